@@ -1,0 +1,41 @@
+cmake_minimum_required(VERSION 3.25)
+project(tide VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+    set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(TIDE_REAL_DOUBLE "Real = double (OFF: Real = float)" ON)
+option(TIDE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(TIDE_WITH_OSMESA "Build the OSMesa (llvmpipe) preview render backend" ON)
+option(TIDE_BUILD_TESTS "Build the test suite" ON)
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/tools/cmake)
+include(TideDependencies)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+    set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(TIDE_SANITIZE)
+    add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+    add_link_options(-fsanitize=address,undefined)
+endif()
+
+# Layer order: core <- solvers, surfacing, render <- pipelines <- tools.
+add_subdirectory(core)
+add_subdirectory(solvers)
+add_subdirectory(surfacing)
+add_subdirectory(render)
+add_subdirectory(pipelines)
+add_subdirectory(tools)
+if(TIDE_BUILD_TESTS)
+    enable_testing()
+    add_subdirectory(tests)
+endif()

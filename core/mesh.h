@@ -1,0 +1,34 @@
+#pragma once
+/// Indexed triangle mesh with per-vertex normals, the geometry passed from surfacing to
+/// rendering and written as PLY. Triangles are counter-clockwise seen from outside.
+#include <string>
+#include <vector>
+
+#include "core/types.h"
+
+namespace tide {
+
+struct TriangleMesh {
+    std::vector<Vec3f> positions;
+    std::vector<Vec3f> normals;  ///< empty, or one unit normal per position
+    std::vector<Tri> triangles;
+
+    bool empty() const { return triangles.empty(); }
+    Aabb bounds() const {
+        Aabb b;
+        for (const auto& p : positions) b.extend(p.cast<Real>());
+        return b;
+    }
+};
+
+/// Surface area in m^2.
+double mesh_area(const TriangleMesh& mesh);
+/// Enclosed volume in m^3 (divergence theorem); positive for an outward-oriented closed mesh.
+double mesh_volume(const TriangleMesh& mesh);
+/// Number of undirected edges not shared by exactly two triangles with opposite directions
+/// (0 for a closed, consistently oriented manifold).
+std::size_t mesh_open_or_inconsistent_edges(const TriangleMesh& mesh);
+/// Area-weighted vertex normals, replacing any present.
+void compute_vertex_normals(TriangleMesh& mesh);
+
+}  // namespace tide

@@ -1,0 +1,44 @@
+#pragma once
+/// Scalar and vector types shared by every layer. `Real` is chosen at configure time
+/// (TIDE_REAL_DOUBLE); geometry written to files and drawn is single precision.
+#include <Eigen/Core>
+#include <algorithm>
+#include <cstdint>
+#include <limits>
+
+namespace tide {
+
+#ifdef TIDE_REAL_DOUBLE
+using Real = double;
+#else
+using Real = float;
+#endif
+
+using Vec3 = Eigen::Matrix<Real, 3, 1>;
+using Vec3i = Eigen::Vector3i;
+using Vec3f = Eigen::Vector3f;
+using Tri = Eigen::Matrix<std::int32_t, 3, 1>;
+
+/// Axis-aligned box; empty when min > max on any axis.
+struct Aabb {
+    Vec3 min = Vec3::Constant(std::numeric_limits<Real>::max());
+    Vec3 max = Vec3::Constant(std::numeric_limits<Real>::lowest());
+
+    void extend(const Vec3& p) {
+        min = min.cwiseMin(p);
+        max = max.cwiseMax(p);
+    }
+    void extend(const Aabb& b) {
+        min = min.cwiseMin(b.min);
+        max = max.cwiseMax(b.max);
+    }
+    bool empty() const { return (min.array() > max.array()).any(); }
+    bool contains(const Vec3& p) const {
+        return (p.array() >= min.array()).all() && (p.array() <= max.array()).all();
+    }
+    Vec3 size() const { return max - min; }
+    Vec3 center() const { return Real(0.5) * (min + max); }
+    Aabb padded(Real r) const { return {min.array() - r, max.array() + r}; }
+};
+
+}  // namespace tide

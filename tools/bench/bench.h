@@ -1,0 +1,31 @@
+#pragma once
+/// tide-bench cases: each measures a fixed workload and returns one result line.
+#include <functional>
+#include <map>
+#include <string>
+
+namespace tide::bench {
+
+struct Args {
+    long size = 0;  ///< case-specific size knob; 0 = the case's default
+    int threads = 0;
+};
+
+struct Result {
+    std::string name;
+    long size = 0;
+    double wall_s = 0;
+    double throughput = 0;
+    std::string unit;
+    std::map<std::string, double> extra;  ///< case-specific figures (printed as JSON fields)
+};
+
+using Case = std::function<Result(const Args&)>;
+
+// Case entry points, one per workload (defined in the cases_*.cpp files).
+Result bench_neighbors(const Args& args);
+Result bench_marching_cubes(const Args& args);
+Result bench_surface_particles(const Args& args);
+Result bench_osmesa_frame(const Args& args);
+
+}  // namespace tide::bench
