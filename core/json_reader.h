@@ -41,6 +41,7 @@ struct ParamDoc {
     std::string path;   ///< JSON path, e.g. /simulate/particle_radius
     std::string type;   ///< number, integer, boolean, string, vec3, ...
     std::string value;  ///< default (the value before reading), as JSON text
+    Json resolved;      ///< the value after reading (the default where the key was absent)
     std::string range;  ///< valid range or choices
     std::string doc;    ///< meaning and unit
 };
@@ -89,8 +90,8 @@ public:
 
 private:
     const Json* lookup(const std::string& key);
-    void record(const std::string& key, const char* type, const Json& def, std::string range,
-                const std::string& doc);
+    void record(const std::string& key, const char* type, const Json& def, const Json& value,
+                std::string range, const std::string& doc);
     Real read_number(const std::string& key, const Json& v, Range range, bool integer);
 
     const Json& node_;
@@ -99,6 +100,9 @@ private:
     Schema* schema_;
     std::shared_ptr<std::set<std::string>> used_;
 };
+
+/// The scene as read, every default filled in: each recorded parameter at its JSON path.
+Json resolved_json(const Schema& schema);
 
 /// Parses a file (comments allowed) or throws IoError / ConfigError naming it.
 Json load_json_file(const std::string& file);

@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "core/image.h"
 #include "core/mesh.h"
 #include "core/types.h"
 
@@ -55,11 +56,8 @@ struct RenderSettings {
     int threads = 0;  ///< 0: backend default
 };
 
-/// Top-to-bottom rows of RGBA8 pixels.
-struct Image {
-    int width = 0, height = 0;
-    std::vector<std::uint8_t> rgba;
-};
+/// Top-to-bottom rows of RGBA8 pixels (core/image.h, which also writes PNG).
+using tide::Image;
 
 class Backend {
 public:

@@ -1,0 +1,34 @@
+#pragma once
+/// RGBA8 images and PNG files (libpng). Rows are stored top to bottom.
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+namespace tide {
+
+struct Image {
+    int width = 0, height = 0;
+    std::vector<std::uint8_t> rgba;  ///< width * height * 4 bytes
+
+    Image() = default;
+    Image(int w, int h) : width(w), height(h), rgba(std::size_t(w) * h * 4, 0) {}
+    std::uint8_t* pixel(int x, int y) { return &rgba[(std::size_t(y) * width + x) * 4]; }
+    const std::uint8_t* pixel(int x, int y) const {
+        return &rgba[(std::size_t(y) * width + x) * 4];
+    }
+};
+
+/// Writes an 8-bit RGBA PNG atomically; IoError on failure.
+void write_png(const std::filesystem::path& path, const Image& image);
+/// Reads any PNG as RGBA8; IoError on failure.
+Image read_png(const std::filesystem::path& path);
+
+/// Image comparison for regression tests: the share of pixels whose largest channel
+/// difference exceeds `threshold` (0-255), and the largest difference seen.
+struct ImageDifference {
+    double fraction_above = 0;
+    int max_difference = 0;
+};
+ImageDifference compare_images(const Image& a, const Image& b, int threshold);
+
+}  // namespace tide

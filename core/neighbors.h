@@ -1,0 +1,56 @@
+#pragma once
+/// Fixed-radius neighbour search on a uniform grid: points are sorted by cell (a parallel
+/// sort of (cell, index) keys, so the order is deterministic), and a query visits the 27
+/// cells around it. Exact: it finds every point within the radius, as brute force would.
+#include <cstdint>
+#include <vector>
+
+#include "core/types.h"
+
+namespace tide {
+
+class NeighborGrid {
+public:
+    /// Sorts `points` into cells of `cell_size` (>= the largest query radius).
+    void build(const std::vector<Vec3>& points, Real cell_size);
+
+    Real cell_size() const { return cell_size_; }
+    /// Point indices in cell order; points of one cell are contiguous and ascending.
+    const std::vector<std::uint32_t>& sorted() const { return sorted_; }
+
+    /// Calls f(j, distance_squared) for every point j with |x_j - p| <= radius (p itself
+    /// included if it is one of the points). `radius` must not exceed cell_size().
+    template <class F>
+    void for_each_neighbor(const Vec3& p, Real radius, F&& f) const {
+        if (sorted_.empty()) return;
+        const Real r2 = radius * radius;
+        Vec3i c = cell_of(p);
+        for (int z = std::max(c.z() - 1, 0); z <= std::min(c.z() + 1, dims_.z() - 1); ++z)
+            for (int y = std::max(c.y() - 1, 0); y <= std::min(c.y() + 1, dims_.y() - 1); ++y) {
+                int x0 = std::max(c.x() - 1, 0), x1 = std::min(c.x() + 1, dims_.x() - 1);
+                if (x0 > x1) continue;
+                // Cells of one row are contiguous in the sorted order: one range per row.
+                std::size_t row = (std::size_t(z) * dims_.y() + y) * dims_.x();
+                for (std::uint32_t s = cell_start_[row + x0]; s < cell_start_[row + x1 + 1]; ++s) {
+                    const std::uint32_t j = sorted_[s];
+                    const Real d2 = (points_[s] - p).squaredNorm();
+                    if (d2 <= r2) f(j, d2);
+                }
+            }
+    }
+
+private:
+    Vec3i cell_of(const Vec3& p) const {
+        Vec3 g = (p - origin_) / cell_size_;
+        return {int(std::floor(g.x())), int(std::floor(g.y())), int(std::floor(g.z()))};
+    }
+
+    Real cell_size_ = 1;
+    Vec3 origin_ = Vec3::Zero();
+    Vec3i dims_ = Vec3i::Zero();
+    std::vector<std::uint32_t> cell_start_;  ///< size cells + 1
+    std::vector<std::uint32_t> sorted_;
+    std::vector<Vec3> points_;  ///< positions in sorted order (cache-friendly queries)
+};
+
+}  // namespace tide

@@ -1,0 +1,256 @@
+#pragma once
+/// Signed-distance obstacles: analytic primitives and closed triangle meshes.
+///
+/// Convention used by every solver: distance(p) is NEGATIVE inside the solid material and
+/// positive in free space (metres); normal(p) is the unit outward gradient, pointing from the
+/// solid into free space. All queries are const and keep no mutable state, so they may be
+/// called concurrently from parallel_for. The up axis is +y (gravity points along -y).
+#include <cstdint>
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/mesh.h"
+#include "core/types.h"
+
+namespace tide {
+
+class JsonReader;
+
+/// Coefficients of a collision response, used by solvers that resolve contacts impulsively
+/// or with penalties: after a contact the normal velocity is reflected and scaled by
+/// `restitution`, and the tangential velocity is reduced Coulomb-style by `friction`.
+struct ContactParams {
+    Real restitution = 0.3;  ///< e in [0, 1]: 0 = inelastic (stops), 1 = elastic bounce [-]
+    Real friction = 0.2;     ///< mu >= 0, Coulomb coefficient, tangential/normal impulse [-]
+};
+
+/// Velocity boundary condition imposed on the liquid at the obstacle surface.
+enum class BoundaryCondition {
+    free_slip,  ///< u.n = v_obstacle.n; tangential velocity is left free
+    no_slip,    ///< u = v_obstacle
+};
+
+/// A rigid solid described by its signed distance.
+class Obstacle {
+  public:
+    explicit Obstacle(std::string name) : name_(std::move(name)) {}
+    virtual ~Obstacle() = default;
+    Obstacle(const Obstacle&) = delete;
+    Obstacle& operator=(const Obstacle&) = delete;
+
+    /// Signed distance [m]: < 0 inside the solid, > 0 in free space.
+    virtual Real distance(const Vec3& p) const = 0;
+    /// Unit outward gradient of distance(). The default uses central differences; primitives
+    /// override it with the analytic gradient.
+    virtual Vec3 normal(const Vec3& p) const;
+    /// Bounds of the solid material; unbounded axes are +-infinity (a plane, a tank).
+    virtual Aabb bounds() const = 0;
+    /// The scene-file type name: "plane", "box", "sphere", ...
+    virtual const char* type() const = 0;
+    /// Velocity of the solid material at p [m/s]. Obstacles are static for now.
+    virtual Vec3 velocity(const Vec3& p) const { return Vec3::Zero(); }
+
+    const std::string& name() const { return name_; }
+    bool inside(const Vec3& p) const { return distance(p) < 0; }
+    /// The point on the surface nearest to p (p - distance * normal).
+    Vec3 closest_point(const Vec3& p) const { return p - distance(p) * normal(p); }
+
+    BoundaryCondition boundary = BoundaryCondition::free_slip;
+    ContactParams contact;
+
+  private:
+    std::string name_;
+};
+
+/// Half-space below a plane: solid where n.(p - point) < 0.
+class PlaneObstacle : public Obstacle {
+  public:
+    /// `normal` points into free space and need not be unit length (it must be non-zero).
+    PlaneObstacle(std::string name, const Vec3& point, const Vec3& normal);
+    Real distance(const Vec3& p) const override;
+    Vec3 normal(const Vec3& p) const override { return normal_; }
+    Aabb bounds() const override;
+    const char* type() const override { return "plane"; }
+
+  private:
+    Vec3 point_, normal_;
+};
+
+/// Solid axis-aligned box.
+class BoxObstacle : public Obstacle {
+  public:
+    BoxObstacle(std::string name, const Vec3& min, const Vec3& max);
+    Real distance(const Vec3& p) const override;
+    Vec3 normal(const Vec3& p) const override;
+    Aabb bounds() const override { return {min_, max_}; }
+    const char* type() const override { return "box"; }
+
+  private:
+    Vec3 min_, max_;
+};
+
+/// A tank: the free space is the inner box [min, max]; everything outside it is solid (the
+/// walls and all space beyond them), so a particle can never leave. `wall` is the thickness
+/// of the walls that renderers draw (wall_bounds()); it does not change distance(). With
+/// `open_top` the free space extends upwards (+y) without bound: a splash above the rim falls
+/// back into the tank.
+class BoxContainerObstacle : public Obstacle {
+  public:
+    BoxContainerObstacle(std::string name, const Vec3& min, const Vec3& max, Real wall,
+                         bool open_top);
+    Real distance(const Vec3& p) const override;
+    Vec3 normal(const Vec3& p) const override;
+    /// Unbounded: the solid includes everything beyond the walls.
+    Aabb bounds() const override;
+    /// The drawn walls: the inner box padded by `wall` (up to the rim when the top is open).
+    Aabb wall_bounds() const;
+    const char* type() const override { return "box_container"; }
+
+    const Vec3& inner_min() const { return min_; }
+    const Vec3& inner_max() const { return max_; }
+    Real wall() const { return wall_; }
+    bool open_top() const { return open_top_; }
+
+  private:
+    Vec3 min_, max_, free_max_;  // free_max_.y() = +inf with an open top
+    Real wall_;
+    bool open_top_;
+};
+
+class SphereObstacle : public Obstacle {
+  public:
+    SphereObstacle(std::string name, const Vec3& center, Real radius);
+    Real distance(const Vec3& p) const override;
+    Vec3 normal(const Vec3& p) const override;
+    Aabb bounds() const override;
+    const char* type() const override { return "sphere"; }
+
+  private:
+    Vec3 center_;
+    Real radius_;
+};
+
+/// Finite capped cylinder between the cap centres `start` and `end`.
+class CylinderObstacle : public Obstacle {
+  public:
+    CylinderObstacle(std::string name, const Vec3& start, const Vec3& end, Real radius);
+    Real distance(const Vec3& p) const override;
+    Vec3 normal(const Vec3& p) const override;
+    Aabb bounds() const override;
+    const char* type() const override { return "cylinder"; }
+
+  private:
+    Vec3 center_, axis_;  // unit axis
+    Real half_length_, radius_;
+};
+
+/// Points within `radius` of the segment [start, end].
+class CapsuleObstacle : public Obstacle {
+  public:
+    CapsuleObstacle(std::string name, const Vec3& start, const Vec3& end, Real radius);
+    Real distance(const Vec3& p) const override;
+    Vec3 normal(const Vec3& p) const override;
+    Aabb bounds() const override;
+    const char* type() const override { return "capsule"; }
+
+  private:
+    Vec3 closest_on_segment(const Vec3& p) const;
+    Vec3 start_, end_;
+    Real radius_;
+};
+
+/// A closed, consistently oriented triangle mesh. The unsigned distance is exact (closest
+/// triangle through a bounding-volume hierarchy, O(log n) per query); the sign comes from
+/// the angle-weighted pseudo-normal of the closest feature (face, edge or vertex), which is
+/// exact for a closed manifold also at points next to edges and vertices. Computed in double
+/// precision whatever Real is.
+/// @see J. A. Baerentzen, H. Aanaes, Signed distance computation using the angle weighted
+///      pseudonormal, IEEE TVCG 2005.
+class MeshObstacle : public Obstacle {
+  public:
+    /// Throws IoError naming `source` when the mesh has no triangles or is not closed and
+    /// consistently oriented. An inside-out mesh (negative volume) is flipped with a warning.
+    /// Vertices at identical positions are welded first.
+    MeshObstacle(std::string name, const std::vector<Eigen::Vector3d>& vertices,
+                 const std::vector<Tri>& triangles, const std::string& source);
+    MeshObstacle(std::string name, const TriangleMesh& mesh, const std::string& source);
+    ~MeshObstacle() override;
+
+    Real distance(const Vec3& p) const override;
+    /// (p - c) / distance for the closest point c; the pseudo-normal on the surface itself.
+    Vec3 normal(const Vec3& p) const override;
+    Aabb bounds() const override;
+    const char* type() const override { return "mesh"; }
+
+    /// Generalized winding number (1 inside, 0 outside a closed mesh), exact sum of solid
+    /// angles in O(n): a diagnostic and cross-check of the sign, not for inner loops.
+    /// @see A. Jacobson, L. Kavan, O. Sorkine-Hornung, Robust inside-outside segmentation
+    ///      using generalized winding numbers, SIGGRAPH 2013.
+    double winding_number(const Vec3& p) const;
+
+    std::size_t triangle_count() const;
+    /// The mesh as used (welded, outward-oriented), e.g. for drawing.
+    TriangleMesh triangle_mesh() const;
+
+  private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+};
+
+/// Loads a closed mesh (OBJ, PLY, STL, ... anything assimp reads) and maps each vertex x to
+/// scale * x + translation. Throws IoError naming the file when it is missing, unreadable,
+/// has no triangles or is not closed.
+std::unique_ptr<MeshObstacle> load_mesh_obstacle(std::string name,
+                                                 const std::filesystem::path& file, Real scale = 1,
+                                                 const Vec3& translation = Vec3::Zero());
+
+/// Reads one obstacle object, e.g. `{"type": "sphere", "center": [0.5, 0.2, 0.5],
+/// "radius": 0.1}`. Mesh files are relative to `scene_dir`. Calls r.finish() at the end (the
+/// obstacle block belongs to this function), so an unknown key throws ConfigError naming its
+/// JSON path. `default_name` is used when the block has no "name" (empty: the type name).
+std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::path& scene_dir,
+                                        const std::string& default_name = "");
+
+/// Reads the array `key` of `parent` (absent: no obstacles). Unnamed obstacles are named
+/// "<type>_<index>"; duplicate names throw ConfigError.
+std::vector<std::unique_ptr<Obstacle>> read_obstacles(JsonReader& parent,
+                                                      const std::filesystem::path& scene_dir,
+                                                      const std::string& key = "obstacles");
+
+/// Result of ObstacleSet::closest.
+struct ObstacleHit {
+    Real distance = std::numeric_limits<Real>::infinity();  ///< signed [m]; +inf: no obstacle
+    Vec3 normal = Vec3::UnitY();                            ///< unit outward normal
+    int index = -1;                                         ///< obstacle index, -1: none
+};
+
+/// The union of all obstacles: distance is the minimum over them (exact outside the union).
+class ObstacleSet {
+  public:
+    ObstacleSet() = default;
+    explicit ObstacleSet(std::vector<std::unique_ptr<Obstacle>> obstacles);
+
+    void add(std::unique_ptr<Obstacle> obstacle);
+    std::size_t size() const { return obstacles_.size(); }
+    bool empty() const { return obstacles_.empty(); }
+    const Obstacle& operator[](std::size_t i) const { return *obstacles_[i]; }
+    /// Index of the obstacle called `name`, or -1.
+    int find(const std::string& name) const;
+
+    /// Minimum signed distance [m]; +inf when empty. Obstacles whose bounds are farther than
+    /// the best distance so far are skipped.
+    Real distance(const Vec3& p) const;
+    /// The obstacle with the smallest signed distance, its distance and its outward normal.
+    ObstacleHit closest(const Vec3& p) const;
+    /// Union of the obstacles' bounds.
+    Aabb bounds() const;
+
+  private:
+    std::vector<std::unique_ptr<Obstacle>> obstacles_;
+    std::vector<Aabb> bounds_;
+};
+
+}  // namespace tide

@@ -1,0 +1,310 @@
+#include "core/ply.h"
+
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "core/error.h"
+#include "core/files.h"
+
+namespace tide {
+namespace {
+
+static_assert(sizeof(float) == 4 && sizeof(double) == 8);
+
+/// One property of a PLY element, as read: scalar values or, for list properties, lists.
+struct PlyProperty {
+    std::string name;
+    std::string type;       ///< value type
+    std::string count_type; ///< non-empty for list properties
+    std::vector<double> values;
+    std::vector<std::vector<std::int64_t>> lists;
+};
+
+struct PlyElement {
+    std::string name;
+    std::size_t count = 0;
+    std::vector<PlyProperty> properties;
+    const PlyProperty* find(const std::string& n) const {
+        for (const auto& p : properties)
+            if (p.name == n) return &p;
+        return nullptr;
+    }
+};
+
+struct PlyFile {
+    std::vector<PlyElement> elements;
+    PlyComments comments;
+    const PlyElement* find(const std::string& n) const {
+        for (const auto& e : elements)
+            if (e.name == n) return &e;
+        return nullptr;
+    }
+};
+
+int type_size(const std::string& t) {
+    static const std::map<std::string, int> sizes = {
+        {"char", 1},   {"uchar", 1},  {"int8", 1},    {"uint8", 1},   {"short", 2},
+        {"ushort", 2}, {"int16", 2},  {"uint16", 2},  {"int", 4},     {"uint", 4},
+        {"int32", 4},  {"uint32", 4}, {"float", 4},   {"float32", 4}, {"double", 8},
+        {"float64", 8}};
+    auto it = sizes.find(t);
+    return it == sizes.end() ? 0 : it->second;
+}
+
+double decode(const std::string& t, const char* p) {
+    auto get = [p](auto v) {
+        std::memcpy(&v, p, sizeof v);
+        return double(v);
+    };
+    if (t == "char" || t == "int8") return get(std::int8_t{});
+    if (t == "uchar" || t == "uint8") return get(std::uint8_t{});
+    if (t == "short" || t == "int16") return get(std::int16_t{});
+    if (t == "ushort" || t == "uint16") return get(std::uint16_t{});
+    if (t == "int" || t == "int32") return get(std::int32_t{});
+    if (t == "uint" || t == "uint32") return get(std::uint32_t{});
+    if (t == "float" || t == "float32") return get(float{});
+    return get(double{});
+}
+
+PlyFile read_ply(const std::filesystem::path& path) {
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw IoError(path.string() + ": cannot open for reading");
+    auto fail = [&](const std::string& why) -> IoError {
+        return IoError(path.string() + ": not a valid PLY file: " + why);
+    };
+    std::string line;
+    if (!std::getline(in, line) || line.substr(0, 3) != "ply") throw fail("missing 'ply' magic");
+    PlyFile ply;
+    std::string format;
+    while (std::getline(in, line)) {
+        if (!line.empty() && line.back() == '\r') line.pop_back();
+        std::istringstream s(line);
+        std::string word;
+        s >> word;
+        if (word == "format") {
+            s >> format;
+        } else if (word == "comment") {
+            std::string key, value;
+            s >> key;
+            std::getline(s >> std::ws, value);
+            ply.comments.entries.emplace_back(key, value);
+        } else if (word == "element") {
+            PlyElement e;
+            s >> e.name >> e.count;
+            if (!s) throw fail("bad element line '" + line + "'");
+            ply.elements.push_back(e);
+        } else if (word == "property") {
+            if (ply.elements.empty()) throw fail("property before any element");
+            PlyProperty p;
+            std::string t;
+            s >> t;
+            if (t == "list") s >> p.count_type >> p.type >> p.name;
+            else {
+                p.type = t;
+                s >> p.name;
+            }
+            if (!s || !type_size(p.type) || (!p.count_type.empty() && !type_size(p.count_type)))
+                throw fail("bad property line '" + line + "'");
+            ply.elements.back().properties.push_back(p);
+        } else if (word == "end_header") {
+            break;
+        } else if (!word.empty() && word != "obj_info") {
+            throw fail("unknown header line '" + line + "'");
+        }
+    }
+    if (format != "binary_little_endian" && format != "ascii")
+        throw fail("unsupported format '" + format + "' (binary_little_endian or ascii)");
+    const bool binary = format == "binary_little_endian";
+
+    for (auto& e : ply.elements) {
+        for (auto& p : e.properties) {
+            if (p.count_type.empty()) p.values.resize(e.count);
+            else p.lists.resize(e.count);
+        }
+        // Fast path: a fixed-size binary record.
+        std::size_t record = 0;
+        bool fixed = binary;
+        for (auto& p : e.properties) {
+            fixed = fixed && p.count_type.empty();
+            record += type_size(p.type);
+        }
+        if (fixed) {
+            std::vector<char> buf(record * e.count);
+            in.read(buf.data(), std::streamsize(buf.size()));
+            if (std::size_t(in.gcount()) != buf.size()) throw fail("truncated " + e.name + " data");
+            for (std::size_t i = 0; i < e.count; ++i) {
+                const char* p = buf.data() + i * record;
+                for (auto& prop : e.properties) {
+                    prop.values[i] = decode(prop.type, p);
+                    p += type_size(prop.type);
+                }
+            }
+            continue;
+        }
+        for (std::size_t i = 0; i < e.count; ++i) {
+            for (auto& prop : e.properties) {
+                auto next = [&](const std::string& t) {
+                    if (!binary) {
+                        double v;
+                        if (!(in >> v)) throw fail("truncated " + e.name + " data");
+                        return v;
+                    }
+                    char b[8];
+                    in.read(b, type_size(t));
+                    if (!in) throw fail("truncated " + e.name + " data");
+                    return decode(t, b);
+                };
+                if (prop.count_type.empty()) {
+                    prop.values[i] = next(prop.type);
+                } else {
+                    auto n = std::int64_t(next(prop.count_type));
+                    if (n < 0 || n > 1 << 20) throw fail("bad list length");
+                    auto& list = prop.lists[i];
+                    list.resize(std::size_t(n));
+                    for (auto& v : list) v = std::int64_t(next(prop.type));
+                }
+            }
+        }
+    }
+    return ply;
+}
+
+void write_header_start(std::ostream& out, const std::string& what,
+                        const PlyComments& comments) {
+    out << "ply\nformat binary_little_endian 1.0\ncomment tide " << what << "\n";
+    for (const auto& [k, v] : comments.entries) out << "comment " << k << " " << v << "\n";
+}
+
+template <class T>
+void put(std::string& buf, T v) {
+    char b[sizeof(T)];
+    std::memcpy(b, &v, sizeof(T));
+    buf.append(b, sizeof(T));
+}
+
+}  // namespace
+
+std::string PlyComments::get(const std::string& key, const std::string& fallback) const {
+    for (const auto& [k, v] : entries)
+        if (k == key) return v;
+    return fallback;
+}
+
+void write_particles_ply(const std::filesystem::path& path, const ParticleSet& particles,
+                         const PlyComments& comments) {
+    const std::size_t n = particles.size();
+    std::string body;
+    std::size_t record = 4 * (3 + particles.scalars().size() + 3 * particles.vectors().size());
+    body.reserve(record * n);
+    for (std::size_t i = 0; i < n; ++i) {
+        for (int a = 0; a < 3; ++a) put(body, float(particles.position[i][a]));
+        for (const auto& [name, v] : particles.vectors())
+            for (int a = 0; a < 3; ++a) put(body, float(v[i][a]));
+        for (const auto& [name, v] : particles.scalars()) put(body, float(v[i]));
+    }
+    write_file_atomic(path, [&](std::ostream& out) {
+        write_header_start(out, "particles", comments);
+        out << "element vertex " << n << "\n";
+        out << "property float x\nproperty float y\nproperty float z\n";
+        for (const auto& [name, v] : particles.vectors())
+            for (const char* axis : {"x", "y", "z"})
+                out << "property float " << name << axis << "\n";
+        for (const auto& [name, v] : particles.scalars()) out << "property float " << name << "\n";
+        out << "end_header\n";
+        out.write(body.data(), std::streamsize(body.size()));
+    });
+}
+
+ParticleSet read_particles_ply(const std::filesystem::path& path, PlyComments* comments) {
+    PlyFile ply = read_ply(path);
+    const PlyElement* v = ply.find("vertex");
+    if (!v) throw IoError(path.string() + ": PLY has no vertex element");
+    const PlyProperty *x = v->find("x"), *y = v->find("y"), *z = v->find("z");
+    if (!x || !y || !z) throw IoError(path.string() + ": PLY vertices lack x, y or z");
+    ParticleSet set;
+    set.resize(v->count);
+    for (std::size_t i = 0; i < v->count; ++i)
+        set.position[i] = Vec3(Real(x->values[i]), Real(y->values[i]), Real(z->values[i]));
+    const auto& props = v->properties;
+    for (std::size_t k = 0; k < props.size(); ++k) {
+        const std::string& name = props[k].name;
+        if (name == "x" || name == "y" || name == "z" || !props[k].count_type.empty()) continue;
+        std::string stem = name.substr(0, name.size() - 1);
+        if (k + 2 < props.size() && name.back() == 'x' && props[k + 1].name == stem + "y" &&
+            props[k + 2].name == stem + "z") {
+            auto& vec = set.add_vector(stem);
+            for (std::size_t i = 0; i < v->count; ++i)
+                vec[i] = Vec3(Real(props[k].values[i]), Real(props[k + 1].values[i]),
+                              Real(props[k + 2].values[i]));
+            k += 2;
+            continue;
+        }
+        auto& s = set.add_scalar(name);
+        for (std::size_t i = 0; i < v->count; ++i) s[i] = Real(props[k].values[i]);
+    }
+    if (comments) *comments = ply.comments;
+    return set;
+}
+
+void write_mesh_ply(const std::filesystem::path& path, const TriangleMesh& mesh) {
+    const bool normals = mesh.normals.size() == mesh.positions.size() && !mesh.positions.empty();
+    std::string body;
+    body.reserve(mesh.positions.size() * (normals ? 24 : 12) + mesh.triangles.size() * 13);
+    for (std::size_t i = 0; i < mesh.positions.size(); ++i) {
+        for (int a = 0; a < 3; ++a) put(body, mesh.positions[i][a]);
+        if (normals)
+            for (int a = 0; a < 3; ++a) put(body, mesh.normals[i][a]);
+    }
+    for (const auto& t : mesh.triangles) {
+        put(body, std::uint8_t(3));
+        for (int a = 0; a < 3; ++a) put(body, std::int32_t(t[a]));
+    }
+    write_file_atomic(path, [&](std::ostream& out) {
+        write_header_start(out, "mesh", {});
+        out << "element vertex " << mesh.positions.size() << "\n";
+        out << "property float x\nproperty float y\nproperty float z\n";
+        if (normals) out << "property float nx\nproperty float ny\nproperty float nz\n";
+        out << "element face " << mesh.triangles.size() << "\n";
+        out << "property list uchar int vertex_indices\nend_header\n";
+        out.write(body.data(), std::streamsize(body.size()));
+    });
+}
+
+TriangleMesh read_mesh_ply(const std::filesystem::path& path) {
+    PlyFile ply = read_ply(path);
+    const PlyElement* v = ply.find("vertex");
+    if (!v) throw IoError(path.string() + ": PLY has no vertex element");
+    const PlyProperty *x = v->find("x"), *y = v->find("y"), *z = v->find("z");
+    if (!x || !y || !z) throw IoError(path.string() + ": PLY vertices lack x, y or z");
+    const PlyProperty *nx = v->find("nx"), *ny = v->find("ny"), *nz = v->find("nz");
+    TriangleMesh mesh;
+    mesh.positions.resize(v->count);
+    for (std::size_t i = 0; i < v->count; ++i)
+        mesh.positions[i] = Vec3f(float(x->values[i]), float(y->values[i]), float(z->values[i]));
+    if (nx && ny && nz) {
+        mesh.normals.resize(v->count);
+        for (std::size_t i = 0; i < v->count; ++i)
+            mesh.normals[i] = Vec3f(float(nx->values[i]), float(ny->values[i]), float(nz->values[i]));
+    }
+    if (const PlyElement* f = ply.find("face")) {
+        const PlyProperty* idx = f->find("vertex_indices");
+        if (!idx) idx = f->find("vertex_index");
+        if (!idx || idx->count_type.empty())
+            throw IoError(path.string() + ": PLY faces lack a vertex_indices list");
+        for (const auto& poly : idx->lists) {
+            for (std::size_t k = 2; k < poly.size(); ++k) {
+                Tri t(std::int32_t(poly[0]), std::int32_t(poly[k - 1]), std::int32_t(poly[k]));
+                for (int a = 0; a < 3; ++a)
+                    if (t[a] < 0 || std::size_t(t[a]) >= v->count)
+                        throw IoError(path.string() + ": face index " + std::to_string(t[a]) +
+                                      " out of range");
+                mesh.triangles.push_back(t);
+            }
+        }
+    }
+    return mesh;
+}
+
+}  // namespace tide

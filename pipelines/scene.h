@@ -1,0 +1,57 @@
+#pragma once
+/// Scene presets: one JSON file per shot or paper figure, holding every stage's block.
+/// Loading resolves `extends` (a preset that changes a few keys of another), applies the
+/// command line's `--set path=value` overrides, and reads the top-level keys strictly.
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "core/json_reader.h"
+
+namespace tide::pipelines {
+
+namespace fs = std::filesystem;
+
+struct TimeParams {
+    Real fps = 24;          ///< frames per second of the output
+    int frames = 48;        ///< frame 1 is the initial state; frame f is at t = (f-1)/fps
+    Real dt_max = 0.01;     ///< upper bound of a substep [s]
+    int max_substeps = 5000;  ///< per frame; more is reported as an unstable setup
+};
+
+struct OutputParams {
+    bool movie = true;  ///< encode <shot>/<name>.mp4 with ffmpeg
+    int crf = 18;       ///< x264 quality, 0 (lossless) to 51
+};
+
+struct Scene {
+    fs::path file;  ///< the preset file (the one named on the command line)
+    fs::path dir;   ///< its folder: relative asset paths start here
+    Json doc;       ///< after extends and overrides; blocks are read from here
+
+    std::string name, description, paper, figure;
+    TimeParams time;
+    Aabb domain{Vec3::Zero(), Vec3::Ones()};
+    Vec3 gravity{0, -9.81, 0};
+    OutputParams output;
+
+    Schema schema;  ///< the top-level parameters as read (for the manifest and docs)
+};
+
+/// A preset name (searched in the scenes folder) or a path to a JSON file.
+fs::path find_preset(const std::string& name_or_file);
+
+/// Loads, resolves `extends` chains (cycles are errors), applies overrides and reads the
+/// top-level keys. The stage blocks are only checked for being objects; each stage reads
+/// its own block strictly (see validate.h).
+Scene load_scene(const std::string& name_or_file, const std::vector<std::string>& overrides = {});
+
+struct PresetInfo {
+    std::string name, description;
+    fs::path file;
+};
+/// Every preset in the scenes folder (TIDE_SCENES or the source tree's scenes/), by name.
+std::vector<PresetInfo> list_presets();
+fs::path scenes_dir();
+
+}  // namespace tide::pipelines

@@ -1,0 +1,403 @@
+#include "pipelines/shot.h"
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "core/files.h"
+#include "core/image.h"
+#include "core/log.h"
+#include "core/parallel.h"
+#include "core/ply.h"
+#include "core/timer.h"
+#include "surfacing/marching_cubes.h"
+
+namespace tide::pipelines {
+namespace {
+
+const char* kSim = "simulate";
+const char* kSurface = "surface";
+const char* kRender = "render";
+const char* kMovie = "movie";
+
+Json block(const Json& doc, const char* name) {
+    auto it = doc.find(name);
+    return it == doc.end() ? Json::object() : *it;
+}
+
+std::string checkpoint_name(int frame) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "state_%04d.bin", frame);
+    return buf;
+}
+
+/// Obstacles drawn by the renderer: each one's zero level set, meshed by marching cubes over
+/// its bounds clipped to the domain (so planes and tanks become finite slabs).
+std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aabb& domain) {
+    std::vector<TriangleMesh> meshes;
+    const Real voxel = domain.size().maxCoeff() / 160;
+    for (std::size_t i = 0; i < obstacles.size(); ++i) {
+        const Obstacle& o = obstacles[i];
+        Aabb b = o.bounds();
+        Aabb clip = domain.padded(2 * voxel);
+        b.min = b.min.cwiseMax(clip.min);
+        b.max = b.max.cwiseMin(clip.max);
+        if (b.empty()) {
+            meshes.emplace_back();
+            continue;
+        }
+        b = b.padded(voxel);
+        Vec3i dims = (b.size() / voxel).array().ceil().cast<int>() + 1;
+        ScalarGrid<float> field(dims, b.min, voxel);
+        parallel_for(0, std::size_t(dims.z()), [&](std::size_t k) {
+            for (int j = 0; j < dims.y(); ++j)
+                for (int i2 = 0; i2 < dims.x(); ++i2)
+                    field(i2, j, int(k)) = float(-o.distance(field.position(i2, j, int(k))));
+        }, 1);
+        meshes.push_back(surfacing::marching_cubes(field, 0.0f));
+    }
+    return meshes;
+}
+
+/// Runs a command without a shell; returns its exit status.
+int run_command(const std::vector<std::string>& args) {
+    std::vector<char*> argv;
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    pid_t pid = fork();
+    if (pid < 0) throw IoError("cannot start " + args[0]);
+    if (pid == 0) {
+        execvp(argv[0], argv.data());
+        _exit(127);
+    }
+    int status = 0;
+    waitpid(pid, &status, 0);
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128;
+}
+
+}  // namespace
+
+std::filesystem::path default_shot_dir(const Scene& scene) {
+    return std::filesystem::path("shots") / scene.name;
+}
+
+Shot::Shot(Scene scene, std::filesystem::path dir)
+    : scene_(std::move(scene)),
+      dir_(dir.empty() ? default_shot_dir(scene_) : std::move(dir)),
+      manifest_(dir_) {
+    const std::string file = scene_.file.string();
+    // Each block is read strictly with its own schema: the stage keys hash the parameters as
+    // resolved (defaults filled in), so spelling out a default changes nothing.
+    Schema obstacle_schema, sim_schema, surface_schema, render_schema;
+    {
+        JsonReader root(scene_.doc, file, "", &obstacle_schema);
+        obstacles_ = ObstacleSet(read_obstacles(root, scene_.dir));
+    }
+    context_ = {scene_.domain, scene_.gravity, &obstacles_, scene_.dir};
+    {
+        Json sim = block(scene_.doc, kSim);
+        JsonReader r(sim, file, "/simulate", &sim_schema);
+        solvers::make_simulation(r, context_);  // validates; the stage makes its own
+    }
+    {
+        Json surf = block(scene_.doc, kSurface);
+        JsonReader r(surf, file, "/surface", &surface_schema);
+        surface_params_ = surfacing::read_surface_params(r);
+        r.finish();
+    }
+    {
+        Json rend = block(scene_.doc, kRender);
+        JsonReader r(rend, file, "/render", &render_schema);
+        render_params_ = render::read_render_params(r);
+    }
+    Json top = resolved_json(scene_.schema), obst = resolved_json(obstacle_schema);
+    Json sim = resolved_json(sim_schema), surf = resolved_json(surface_schema),
+         rend = resolved_json(render_schema);
+    resolved_ = top;
+    if (obst.contains("obstacles")) resolved_["obstacles"] = obst["obstacles"];
+    resolved_["simulate"] = sim.value("simulate", Json::object());
+    resolved_["surface"] = surf.value("surface", Json::object());
+    resolved_["render"] = rend.value("render", Json::object());
+
+    Json sim_inputs = {{"time", top.value("time", Json())},
+                       {"domain", top.value("domain", Json())},
+                       {"gravity", top.value("gravity", Json())},
+                       {"obstacles", resolved_.value("obstacles", Json())},
+                       {"simulate", resolved_["simulate"]}};
+    sim_key_ = hash_string(sim_inputs.dump());
+    surface_key_ = hash_string(resolved_["surface"].dump());
+    Json render_inputs = {{"render", resolved_["render"]},
+                          {"domain", top.value("domain", Json())},
+                          {"obstacles", resolved_.value("obstacles", Json())}};
+    render_key_ = hash_string(render_inputs.dump());
+}
+
+int Shot::last_frame(const StageOptions& o) const {
+    int last = o.last > 0 ? o.last : scene_.time.frames;
+    if (last > scene_.time.frames)
+        throw ConfigError("--frames: last frame " + std::to_string(last) + " is beyond the scene's " +
+                          std::to_string(scene_.time.frames) + " frames");
+    if (o.first < 1 || o.first > last)
+        throw ConfigError("--frames: first frame " + std::to_string(o.first) +
+                          " must be in 1.." + std::to_string(last));
+    return last;
+}
+
+std::unique_ptr<solvers::Simulation> Shot::make_simulation() const {
+    Json sim = block(scene_.doc, kSim);
+    JsonReader r(sim, scene_.file.string(), "/simulate");
+    return solvers::make_simulation(r, context_);
+}
+
+std::vector<std::string> Shot::fluids() const {
+    const Json* s = manifest_.stage_data_if(kSim);
+    if (!s || !s->contains("fluids"))
+        throw IoError(dir_.string() + ": no simulation found; run `tide-sim` (or `tide run`) first");
+    return (*s)["fluids"].get<std::vector<std::string>>();
+}
+
+void Shot::simulate(const StageOptions& o) {
+    const int last = last_frame(o);
+    const auto sim_dir = dir_ / "sim", ckpt_dir = sim_dir / "checkpoint";
+    ensure_directory(ckpt_dir);
+    manifest_.set_scene(resolved_);
+    manifest_.begin_stage(kSim, sim_key_);
+
+    // Resume from the latest frame k <= last whose frames 1..k are done and whose checkpoint
+    // is on disk; the simulation is sequential, so everything after k is recomputed.
+    int start = 0;
+    if (!o.force)
+        for (int k = 1; k <= last && manifest_.frame(kSim, k) &&
+                        std::filesystem::exists(ckpt_dir / checkpoint_name(k));
+             ++k)
+            start = k;
+    if (start == last) {
+        log::info("simulate: frames 1-{} up to date", last);
+        return;
+    }
+    manifest_.drop_frames_after(kSim, start);
+
+    auto sim = make_simulation();
+    if (start > 0) {
+        std::ifstream in(ckpt_dir / checkpoint_name(start), std::ios::binary);
+        if (!in) throw IoError((ckpt_dir / checkpoint_name(start)).string() + ": cannot read");
+        sim->load_state(in);
+        log::info("simulate: resuming after frame {} (t = {:.4f} s)", start, double(sim->time()));
+    }
+    manifest_.stage_data(kSim)["fluids"] = sim->phase_names();
+
+    Progress silent;
+    Progress& progress = o.progress ? *o.progress : silent;
+    progress.begin("simulate", last - start);
+    const Real frame_dt = 1 / scene_.time.fps;
+    for (int f = start + 1; f <= last; ++f) {
+        if (progress.cancelled()) throw Error("simulate: cancelled after frame " + std::to_string(f - 1));
+        Timer timer;
+        int substeps = 0;
+        if (f > 1) {
+            Real remaining = frame_dt;
+            while (remaining > 0) {
+                if (substeps == scene_.time.max_substeps)
+                    throw NumericalError(
+                        "simulate: frame " + std::to_string(f) + " needs more than time.max_substeps = " +
+                        std::to_string(scene_.time.max_substeps) +
+                        " substeps (stable dt " + std::to_string(double(sim->max_stable_dt())) +
+                        " s); the setup is too stiff or blowing up. Frames 1-" +
+                        std::to_string(f - 1) + " are kept; `tide run` resumes from there");
+                Real dt = std::min(sim->max_stable_dt(), scene_.time.dt_max);
+                if (!(dt > 0))
+                    throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
+                                         std::to_string(substeps + 1) + ": stable time step is " +
+                                         std::to_string(double(dt)));
+                if (dt >= remaining * Real(0.999)) dt = remaining;
+                try {
+                    sim->step(dt);
+                } catch (const NumericalError& e) {
+                    throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
+                                         std::to_string(substeps + 1) + ": " + e.what() +
+                                         ". Frames 1-" + std::to_string(f - 1) +
+                                         " are kept; `tide run` resumes from there");
+                }
+                remaining -= dt;
+                progress.substep(++substeps);
+            }
+        }
+        PlyComments comments;
+        const auto names = sim->phase_names();
+        for (std::size_t p = 0; p < names.size(); ++p)
+            comments.entries.emplace_back("fluid", std::to_string(p) + " " + names[p]);
+        comments.entries.emplace_back("time", std::to_string(double(sim->time())));
+        const auto frame_file = frame_path(sim_dir, "particles", f, "ply");
+        write_particles_ply(frame_file, sim->frame_particles(), comments);
+        write_file_atomic(ckpt_dir / checkpoint_name(f),
+                          [&](std::ostream& out) { sim->save_state(out); });
+        manifest_.set_frame(kSim, f, {sim_key_, hash_file(frame_file), timer.seconds()});
+        manifest_.stage_data(kSim)["frames"][std::to_string(f)]["substeps"] = substeps;
+        manifest_.save();
+        // Keep the two newest checkpoints: enough to resume, bounded on disk.
+        std::error_code ignore;
+        std::filesystem::remove(ckpt_dir / checkpoint_name(f - 2), ignore);
+        progress.frame(f - start, "substeps " + std::to_string(substeps));
+    }
+    progress.end();
+}
+
+void Shot::surface(const StageOptions& o) {
+    const int last = last_frame(o);
+    const auto names = fluids();
+    const auto out_dir = dir_ / "surface";
+    ensure_directory(out_dir);
+    manifest_.begin_stage(kSurface, surface_key_);
+    Progress silent;
+    Progress& progress = o.progress ? *o.progress : silent;
+    progress.begin("surface", last - o.first + 1);
+    for (int f = o.first; f <= last; ++f) {
+        const auto in = frame_path(dir_ / "sim", "particles", f, "ply");
+        if (!std::filesystem::exists(in))
+            throw IoError(in.string() + ": missing; run `tide-sim` for frames up to " +
+                          std::to_string(last) + " first");
+        const std::string inputs = hash_string(surface_key_ + hash_file(in));
+        auto done = manifest_.frame(kSurface, f);
+        bool present = true;
+        for (const auto& n : names) present &= std::filesystem::exists(frame_path(out_dir, n, f, "ply"));
+        if (!o.force && done && done->inputs == inputs && present) {
+            progress.frame(f - o.first + 1, "up to date");
+            continue;
+        }
+        Timer timer;
+        ParticleSet particles = read_particles_ply(in);
+        std::string output;
+        for (std::size_t p = 0; p < names.size(); ++p) {
+            ParticleSet fluid;
+            const auto& phase = particles.scalar("phase");
+            const bool has_radius = particles.has_scalar("radius");
+            auto& radius = fluid.add_scalar("radius");
+            for (std::size_t i = 0; i < particles.size(); ++i) {
+                if (std::lround(phase[i]) != long(p)) continue;
+                fluid.position.push_back(particles.position[i]);
+                radius.push_back(has_radius ? particles.scalar("radius")[i] : Real(0));
+            }
+            TriangleMesh mesh = surfacing::surface_particles(fluid, Real(0), surface_params_);
+            const auto file = frame_path(out_dir, names[p], f, "ply");
+            write_mesh_ply(file, mesh);
+            output += hash_file(file);
+        }
+        manifest_.set_frame(kSurface, f, {inputs, hash_string(output), timer.seconds()});
+        manifest_.save();
+        progress.frame(f - o.first + 1, "");
+    }
+    progress.end();
+}
+
+void Shot::render(const StageOptions& o) {
+    const int last = last_frame(o);
+    const auto names = fluids();
+    const auto out_dir = dir_ / "render";
+    ensure_directory(out_dir);
+    manifest_.begin_stage(kRender, render_key_);
+    const auto& rp = render_params_;
+
+    std::vector<TriangleMesh> obstacle_meshes;  // made once, on the first frame that needs them
+    std::unique_ptr<render::Backend> backend;
+    Progress silent;
+    Progress& progress = o.progress ? *o.progress : silent;
+    progress.begin("render", last - o.first + 1);
+    for (int f = o.first; f <= last; ++f) {
+        std::string inputs = render_key_;
+        std::vector<std::filesystem::path> mesh_files;
+        for (const auto& n : names) {
+            auto file = frame_path(dir_ / "surface", n, f, "ply");
+            if (!std::filesystem::exists(file))
+                throw IoError(file.string() + ": missing; run `tide-surface` for frame " +
+                              std::to_string(f) + " first");
+            inputs += hash_file(file);
+            mesh_files.push_back(file);
+        }
+        inputs = hash_string(inputs);
+        const auto png = frame_path(out_dir, "frame", f, "png");
+        auto done = manifest_.frame(kRender, f);
+        if (!o.force && done && done->inputs == inputs && std::filesystem::exists(png)) {
+            progress.frame(f - o.first + 1, "up to date");
+            continue;
+        }
+        Timer timer;
+        if (!backend) {
+            backend = render::make_backend(rp.backend);
+            if (rp.draw_obstacles) obstacle_meshes = mesh_obstacles(obstacles_, scene_.domain);
+        }
+        std::vector<TriangleMesh> meshes;
+        for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
+        render::RenderScene rs;
+        rs.camera = rp.camera;
+        rs.lights = rp.lights;
+        rs.ground = rp.ground;
+        rs.ground_height = rp.ground_height;
+        rs.ground_color = rp.ground_color;
+        rs.background = rp.background;
+        rs.ambient = rp.ambient;
+        for (std::size_t p = 0; p < names.size(); ++p)
+            rs.objects.push_back({names[p], &meshes[p], rp.material_for(names[p], false)});
+        for (std::size_t i = 0; i < obstacle_meshes.size(); ++i)
+            if (!obstacle_meshes[i].empty())
+                rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes[i],
+                                      rp.material_for(obstacles_[i].name(), true)});
+        write_png(png, backend->render(rs, rp.settings));
+        manifest_.set_frame(kRender, f, {inputs, hash_file(png), timer.seconds()});
+        manifest_.save();
+        progress.frame(f - o.first + 1, "");
+    }
+    progress.end();
+}
+
+void Shot::encode_movie(const StageOptions& o) {
+    if (!scene_.output.movie) return;
+    std::string inputs = std::to_string(scene_.time.fps) + "/" + std::to_string(scene_.output.crf);
+    for (int f = 1; f <= scene_.time.frames; ++f) {
+        auto r = manifest_.frame(kRender, f);
+        if (!r || !std::filesystem::exists(frame_path(dir_ / "render", "frame", f, "png"))) {
+            log::info("movie: skipped, frame {} is not rendered (render all {} frames to encode)",
+                      f, scene_.time.frames);
+            return;
+        }
+        inputs += r->output;
+    }
+    inputs = hash_string(inputs);
+    const auto movie = dir_ / (scene_.name + ".mp4");
+    const Json* m = manifest_.stage_data_if(kMovie);
+    if (!o.force && m && m->value("inputs", "") == inputs && std::filesystem::exists(movie)) {
+        log::info("movie: {} up to date", movie.string());
+        return;
+    }
+    Timer timer;
+    const auto tmp = dir_ / ("." + scene_.name + ".tmp.mp4");
+    char fps[32];
+    std::snprintf(fps, sizeof fps, "%g", double(scene_.time.fps));
+    int status = run_command({"ffmpeg", "-y", "-loglevel", "error", "-framerate", fps,
+                              "-start_number", "1", "-i", (dir_ / "render" / "frame_%04d.png").string(),
+                              "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264",
+                              "-pix_fmt", "yuv420p", "-crf", std::to_string(scene_.output.crf),
+                              tmp.string()});
+    if (status == 127) throw IoError("ffmpeg not found; install it with: apt-get install ffmpeg");
+    if (status != 0) {
+        std::error_code ignore;
+        std::filesystem::remove(tmp, ignore);
+        throw IoError(movie.string() + ": ffmpeg failed with status " + std::to_string(status));
+    }
+    std::filesystem::rename(tmp, movie);
+    manifest_.stage_data(kMovie) = {{"inputs", inputs}, {"file", movie.filename().string()},
+                                    {"wall_s", timer.seconds()}};
+    manifest_.save();
+    log::info("movie: {}", movie.string());
+}
+
+void Shot::run_all(const StageOptions& o) {
+    simulate(o);
+    surface(o);
+    render(o);
+    encode_movie(o);
+}
+
+}  // namespace tide::pipelines

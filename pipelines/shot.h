@@ -1,0 +1,69 @@
+#pragma once
+/// A shot: a loaded scene, its output folder and manifest, and the stages that fill it.
+///
+///   <shot>/sim/particles_%04d.ply, sim/checkpoint/state_%04d.bin   (tide-sim)
+///   <shot>/surface/<fluid>_%04d.ply                                 (tide-surface)
+///   <shot>/render/frame_%04d.png                                    (tide-render)
+///   <shot>/<name>.mp4, <shot>/manifest.json                          (tide)
+///
+/// Each stage skips frames whose inputs are unchanged since they were made, and redoes
+/// exactly the frames whose inputs changed. Every file is written atomically.
+#include <filesystem>
+#include <memory>
+
+#include "core/obstacles.h"
+#include "core/progress.h"
+#include "pipelines/manifest.h"
+#include "pipelines/scene.h"
+#include "render/render_params.h"
+#include "solvers/simulation.h"
+#include "surfacing/surfacer.h"
+
+namespace tide::pipelines {
+
+struct StageOptions {
+    int first = 1;        ///< first frame to produce
+    int last = 0;         ///< last frame; 0 = the scene's last
+    bool force = false;   ///< recompute even frames that are up to date
+    Progress* progress = nullptr;  ///< nullptr: silent
+};
+
+class Shot {
+public:
+    /// Reads every block of the scene strictly (so a bad key fails before any work) and
+    /// opens the manifest of `dir` (default: shots/<name>).
+    Shot(Scene scene, std::filesystem::path dir);
+
+    const Scene& scene() const { return scene_; }
+    const std::filesystem::path& dir() const { return dir_; }
+    Manifest& manifest() { return manifest_; }
+    /// The scene as read, every default filled in.
+    const Json& resolved() const { return resolved_; }
+    int last_frame(const StageOptions& o) const;
+
+    void simulate(const StageOptions& options);
+    void surface(const StageOptions& options);
+    void render(const StageOptions& options);
+    /// Encodes render/frame_%04d.png into <name>.mp4 when all frames are rendered.
+    void encode_movie(const StageOptions& options);
+    void run_all(const StageOptions& options);
+
+private:
+    std::unique_ptr<solvers::Simulation> make_simulation() const;
+    std::vector<std::string> fluids() const;
+
+    Scene scene_;
+    std::filesystem::path dir_;
+    Manifest manifest_;
+    ObstacleSet obstacles_;
+    solvers::SceneContext context_;
+    surfacing::SurfaceParams surface_params_;
+    render::RenderParams render_params_;
+    Json resolved_;
+    std::string sim_key_, surface_key_, render_key_;
+};
+
+/// Default output folder of a scene: ./shots/<name>.
+std::filesystem::path default_shot_dir(const Scene& scene);
+
+}  // namespace tide::pipelines

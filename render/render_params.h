@@ -1,0 +1,32 @@
+#pragma once
+/// The scene's `render` block: backend, image size, camera, lights, ground and a material per
+/// object name (fluids by their name, obstacles by theirs).
+#include <map>
+#include <string>
+
+#include "core/json_reader.h"
+#include "render/render.h"
+
+namespace tide::render {
+
+struct RenderParams {
+    std::string backend = "osmesa";
+    RenderSettings settings;
+    Camera camera;
+    std::vector<Light> lights{Light{}};
+    bool ground = true;
+    Real ground_height = 0;
+    Vec3 ground_color{0.75, 0.75, 0.72};
+    Vec3 background{0.82, 0.87, 0.93};
+    Real ambient = 0.25;
+    std::map<std::string, Material> materials;
+    bool draw_obstacles = true;
+
+    /// The material of `name`, or a default: fluids water-blue, obstacles grey glass.
+    Material material_for(const std::string& name, bool obstacle) const;
+};
+
+/// Reads the block strictly (finishes it: unknown keys throw ConfigError).
+RenderParams read_render_params(JsonReader& block);
+
+}  // namespace tide::render

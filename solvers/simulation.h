@@ -1,0 +1,90 @@
+#pragma once
+/// The solver side of the pipeline: a Simulation is a solver and its state behind one
+/// interface, made by name from the scene's `simulate` block. Substepping a frame happens
+/// once, in the driver (pipelines/simulate_stage), never inside a solver.
+#include <filesystem>
+#include <functional>
+#include <istream>
+#include <memory>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "core/json_reader.h"
+#include "core/obstacles.h"
+#include "core/particles.h"
+#include "core/timer.h"
+
+namespace tide::solvers {
+
+/// What every solver sees of the scene besides its own block.
+struct SceneContext {
+    Aabb domain;                 ///< simulation bounds [m]; particles leaving it are an error
+    Vec3 gravity{0, -9.81, 0};   ///< [m/s^2]
+    const ObstacleSet* obstacles = nullptr;
+    std::filesystem::path scene_dir;
+};
+
+class Simulation {
+public:
+    virtual ~Simulation() = default;
+
+    /// Largest time step [s] the solver is stable at in the current state.
+    virtual Real max_stable_dt() const = 0;
+    /// Advances by dt [s]. Throws NumericalError naming the element when values go bad.
+    virtual void step(Real dt) = 0;
+    /// Simulated time [s].
+    virtual Real time() const = 0;
+
+    /// Particles of the current state for the frame file: attributes v (velocity), radius
+    /// and phase (index into phase_names()).
+    virtual ParticleSet frame_particles() const = 0;
+    virtual std::vector<std::string> phase_names() const = 0;
+
+    /// The whole state, exactly: resuming from it reproduces an uninterrupted run bit for bit.
+    virtual void save_state(std::ostream& out) const = 0;
+    virtual void load_state(std::istream& in) = 0;
+
+    /// Seconds per named stage of step(), for reports and benchmarks.
+    virtual const StageTimers& timers() const = 0;
+};
+
+/// A solver class with Params, State, init(state), max_stable_dt(state), step(state, dt),
+/// save(state, writer), load(reader) -> State and frame(state) as a Simulation.
+template <class Solver>
+class SolverSimulation final : public Simulation {
+public:
+    explicit SolverSimulation(Solver solver) : solver_(std::move(solver)) { solver_.init(state_); }
+
+    Real max_stable_dt() const override { return solver_.max_stable_dt(state_); }
+    void step(Real dt) override { solver_.step(state_, dt); }
+    Real time() const override { return state_.time; }
+    ParticleSet frame_particles() const override { return solver_.frame(state_); }
+    std::vector<std::string> phase_names() const override { return solver_.phase_names(); }
+    void save_state(std::ostream& out) const override { solver_.save(state_, out); }
+    void load_state(std::istream& in) override { state_ = solver_.load(in); }
+    const StageTimers& timers() const override { return solver_.timers(); }
+
+    const typename Solver::State& state() const { return state_; }
+
+private:
+    Solver solver_;
+    typename Solver::State state_;
+};
+
+struct SolverInfo {
+    std::string name;
+    std::string description;
+    std::function<std::unique_ptr<Simulation>(JsonReader& block, const SceneContext& context)>
+        make;
+};
+
+/// Every solver this build has, by name.
+const std::vector<SolverInfo>& solver_registry();
+std::vector<std::string> solver_names();
+
+/// Reads `solver` from the block, then the solver's own parameters (strictly: unknown keys
+/// throw ConfigError), and initialises its state.
+std::unique_ptr<Simulation> make_simulation(JsonReader& block, const SceneContext& context);
+
+}  // namespace tide::solvers

@@ -1,0 +1,90 @@
+// Surfacing benchmarks: marching cubes on an analytic field, and the whole particle ->
+// surface path on a jittered lattice column (the workload OpenVDB's particle surfacing is
+// compared on).
+#include <chrono>
+#include <cmath>
+#include <random>
+
+#include "core/mesh.h"
+#include "core/parallel.h"
+#include "surfacing/marching_cubes.h"
+#include "surfacing/surfacer.h"
+#include "tools/bench/bench.h"
+
+namespace tide::bench {
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+Result bench_marching_cubes(const Args& args) {
+    // A wobbly sphere filling the unit cube: a sphere SDF plus a sine perturbation, so the
+    // surface is large, curved and crosses cells in every configuration class.
+    const int n = args.size > 0 ? int(args.size) : 256;
+    const Real h = Real(1) / (n - 1);
+    ScalarGrid<float> field(Vec3i(n, n, n), Vec3::Zero(), h);
+    parallel_for(
+        0, std::size_t(n),
+        [&](std::size_t k) {
+            for (int j = 0; j < n; ++j)
+                for (int i = 0; i < n; ++i) {
+                    Vec3 p = field.position(i, j, int(k));
+                    double f =
+                        0.4 - (p - Vec3::Constant(0.5)).norm() +
+                        0.03 * std::sin(25 * p.x()) * std::sin(25 * p.y()) * std::sin(25 * p.z());
+                    field(i, j, int(k)) = float(f);
+                }
+        },
+        1);
+    auto t0 = std::chrono::steady_clock::now();
+    TriangleMesh mesh = surfacing::marching_cubes(field, 0.f);
+    double wall = seconds_since(t0);
+    const double cells = std::pow(double(n - 1), 3);
+    return {"marching_cubes",
+            n,
+            wall,
+            cells / wall,
+            "cells/s",
+            {{"triangles", double(mesh.triangles.size())},
+             {"vertices", double(mesh.positions.size())}}};
+}
+
+Result bench_surface_particles(const Args& args) {
+    // A column of particles (footprint : height = 1 : 8) on a lattice of spacing 2r, each
+    // jittered by up to +-r/4 per axis; voxel = r.
+    const long count = args.size > 0 ? args.size : 1000000;
+    const Real r = 0.005;
+    const int side = std::max(1, int(std::lround(std::cbrt(double(count) / 8))));
+    ParticleSet particles;
+    particles.position.reserve(count);
+    std::mt19937 rng(2024);
+    std::uniform_real_distribution<Real> jitter(-0.25 * r, 0.25 * r);
+    for (long p = 0; p < count; ++p) {
+        const long i = p % side, j = (p / side) % side, k = p / (long(side) * side);
+        particles.position.push_back(2 * r * Vec3(Real(i), Real(j), Real(k)) +
+                                     Vec3(jitter(rng), jitter(rng), jitter(rng)));
+    }
+    particles.resize(particles.position.size());
+
+    surfacing::SurfaceParams params;  // metaball, kernel 2r
+    params.voxel_size = r;
+    auto t0 = std::chrono::steady_clock::now();
+    TriangleMesh mesh = surfacing::surface_particles(particles, r, params);
+    double wall = seconds_since(t0);
+    // The grid surface_particles builds: bounds padded by support + 2 voxels.
+    const Aabb b = particles.bounds();
+    double voxels = 1;
+    for (int a = 0; a < 3; ++a)
+        voxels *= std::floor((b.max[a] - b.min[a] + 2 * (params.kernel_scale * r + 2 * r)) / r) + 2;
+    return {"surface_particles",
+            count,
+            wall,
+            double(count) / wall,
+            "particles/s",
+            {{"triangles", double(mesh.triangles.size())}, {"voxels", voxels}}};
+}
+
+}  // namespace tide::bench
