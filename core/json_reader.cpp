@@ -223,6 +223,7 @@ void apply_override(Json& doc, const std::string& assignment) {
         std::string key = path.substr(pos, end == std::string::npos ? end : end - pos);
         if (key.empty()) throw ConfigError("--set " + assignment + ": empty key in path");
         where += "/" + key;
+        if (node->is_null()) *node = Json::object();
         if (!node->is_object())
             throw ConfigError("--set " + assignment + ": " + where + " is not inside an object");
         node = &(*node)[key];

@@ -682,7 +682,9 @@ std::unique_ptr<MeshObstacle> load_mesh_obstacle(std::string name,
 namespace {
 
 void require(JsonReader& r, const std::string& key, const std::string& type) {
-    if (!r.has(key)) r.fail(key, "required by an obstacle of type '" + type + "'");
+    if (!r.has(key))
+        r.fail(key, type.empty() ? "missing; every obstacle needs one"
+                                 : "missing; required for an obstacle of type \"" + type + "\"");
 }
 
 }  // namespace
@@ -692,7 +694,7 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
     static const std::vector<std::string> kTypes = {
         "plane", "box", "box_container", "sphere", "cylinder", "capsule", "mesh"};
     std::string type;
-    require(r, "type", "any");
+    require(r, "type", "");
     r.read_choice("type", type, kTypes, "obstacle shape");
     std::string name = default_name.empty() ? type : default_name;
     r.read("name", name, "obstacle name, used by render materials and logs");
@@ -701,8 +703,8 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
     if (type == "plane") {
         Vec3 point = Vec3::Zero(), normal = Vec3::UnitY();
         r.read("point", point, Range{}, "a point on the plane [m]");
-        r.read("normal", normal, Range::closed(-1e6, 1e6),
-               "plane normal pointing into free space, solid below [-] (normalised)");
+        r.read("normal", normal, Range::closed(-1, 1),
+               "direction into free space, the solid lies below; normalised on reading [-]");
         if (!(normal.norm() > 0)) r.fail("normal", "must be non-zero");
         ob = std::make_unique<PlaneObstacle>(name, point, normal);
     } else if (type == "box" || type == "box_container") {
@@ -768,7 +770,11 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
         const std::filesystem::path path = std::filesystem::path(file).is_absolute()
                                                ? std::filesystem::path(file)
                                                : scene_dir / file;
-        ob = load_mesh_obstacle(name, path, scale, translate);
+        try {
+            ob = load_mesh_obstacle(name, path, scale, translate);
+        } catch (const IoError& e) {  // add where in the scene the file was named
+            throw IoError(r.file() + ": " + r.key_path("file") + ": " + e.what());
+        }
     }
 
     std::string boundary = "free_slip";

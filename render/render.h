@@ -36,6 +36,9 @@ struct Object {
     std::string name;
     const TriangleMesh* mesh = nullptr;  ///< not owned
     Material material;
+    /// The mesh is closed and outward-oriented, so its back faces are never seen: backends
+    /// may cull them (about half the raster work). false draws both sides (open surfaces).
+    bool closed = false;
 };
 
 struct RenderScene {

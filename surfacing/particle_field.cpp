@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <string>
 
 #include "core/error.h"
@@ -52,6 +53,8 @@ Layout build_layout(const ParticleSet& particles, Real default_radius, const Fie
                     float fill) {
     check_params(params);
     const std::size_t np = particles.size();
+    if (np >= std::size_t(std::numeric_limits<std::uint32_t>::max()))
+        throw Error("particle field: " + std::to_string(np) + " particles exceed 32-bit indices");
     // Radii are read in place (no copy): the "radius" attribute, else the default.
     const bool per_particle = particles.has_scalar("radius");
     if (per_particle) {

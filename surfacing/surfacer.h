@@ -13,9 +13,12 @@ namespace tide::surfacing {
 struct SurfaceParams {
     std::string method = "metaball";  ///< one of surfacer_names()
     Real voxel_size = 0;              ///< marching-cubes voxel edge [m]; 0 = mean particle radius
-    Real kernel_scale = 2.5;          ///< kernel support R / particle radius [-], > 1
-    int smoothing_passes = 1;         ///< Laplacian smoothing passes (zhu_bridson2005 only)
-    Real iso = 1;  ///< surface radius of an isolated particle / particle radius [-]
+    /// Kernel support R / particle radius [-], > 1. 2.5 rather than 2: at 2 the metaball sum at
+    /// the centre of a lattice cube of spacing 2r is 8 k(0.87) = 0.125 < iso = 0.42, so a
+    /// liquid at rest would be full of voids; at 2.5 a flat layer's surface sits ~1 r out.
+    Real kernel_scale = 2.5;
+    int smoothing_passes = 1;  ///< Laplacian smoothing passes (zhu_bridson2005 only)
+    Real iso = 1;              ///< surface radius of an isolated particle / its radius [-]
 };
 
 /// Reads a "surface" block strictly; does not call finish() (the caller does).

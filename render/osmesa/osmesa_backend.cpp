@@ -19,10 +19,6 @@
 
 #include "core/error.h"
 #include "core/parallel.h"
-#include <chrono>
-static double prof_now(){return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();}
-#define PROF(name) do{ if(getenv("PROF")){glFinish(); double t=prof_now(); static double last; fprintf(stderr,"%s %.4f\n",name,t-last_t); last_t=t;} }while(0)
-static double last_t;
 
 namespace tide::render {
 namespace {
@@ -229,7 +225,10 @@ void main() {
 }
 )";
 
-const char* const kLitFragment = R"(#version 450 core
+// Compiled twice, with GROUND 0 (objects) and GROUND 1 (the ground plane): llvmpipe runs
+// both sides of a branch under an execution mask, so the variant that is not drawing drops
+// the checker, the fog and the highlight rather than paying for them on every fragment.
+const char* const kLitFragment = R"(
 in vec3 v_position;
 in vec3 v_normal;
 layout(location = 0) out vec4 o_color;
@@ -252,27 +251,31 @@ uniform vec3 u_light_axis;          // unit view direction of the shadow frustum
 uniform float u_shadow_texel_angle; // texel size in metres per metre of depth from the light
 uniform float u_shadow_texel_uv;    // 1 / shadow map size
 
-uniform bool u_ground;
 uniform float u_checker_cell;
 uniform vec3 u_background;
 uniform vec2 u_fog_range;  // horizontal distance from the eye where the ground fades out
 
-// Fraction of the first light reaching p. Normal-offset lookup (Holbert 2011) scaled by the
-// texel footprint complements the slope-scaled polygon offset of the depth pass; 3x3 taps of
-// the hardware 2x2 compare filter give a 4x4-texel PCF kernel (Reeves et al. 1987).
-float light_visibility(vec3 p, vec3 n) {
+// Shadow map coordinates (uv, reference depth) of p. The normal offset (Holbert 2011), one
+// and a half texel footprints along n, complements the slope-scaled polygon offset of the
+// depth pass against acne.
+vec3 shadow_coord(vec3 p, vec3 n) {
     float depth = dot(p - u_light_position[0], u_light_axis);
     vec4 c = u_light_view_proj * vec4(p + n * (1.5 * depth * u_shadow_texel_angle), 1.0);
-    if (c.w <= 0.0) return 1.0;
+    if (c.w <= 0.0) return vec3(0.5, 0.5, 2.0);  // behind the light: never shadowed
     vec3 s = c.xyz / c.w;
-    s.xy = s.xy * 0.5 + 0.5;
+    return vec3(s.xy * 0.5 + 0.5, s.z);
+}
+
+// Percentage-closer filtering (Reeves, Salesin and Cook 1987): 3x3 taps of the hardware 2x2
+// compare filter, `spacing` apart in uv.
+float light_visibility(vec3 s, float spacing) {
     // Outside the frustum nothing casts: the frustum holds every caster and its shadow.
     if (any(lessThan(s.xy, vec2(0.0))) || any(greaterThan(s.xy, vec2(1.0))) || s.z >= 1.0)
         return 1.0;
     float sum = 0.0;
     for (int dy = -1; dy <= 1; ++dy)
         for (int dx = -1; dx <= 1; ++dx)
-            sum += textureLod(u_shadow_map, vec3(s.xy + vec2(dx, dy) * u_shadow_texel_uv, s.z), 0.0);
+            sum += textureLod(u_shadow_map, vec3(s.xy + vec2(dx, dy) * spacing, s.z), 0.0);
     return sum / 9.0;
 }
 
@@ -295,22 +298,40 @@ void main() {
     if (!gl_FrontFacing) n = -n;  // open surfaces are seen from both sides
     vec3 v = normalize(u_eye - v_position);
     vec3 albedo = u_albedo;
-    if (u_ground) albedo *= 1.0 - 0.12 * checker(v_position.xz / u_checker_cell);
+#if GROUND
+    albedo *= 1.0 - 0.12 * checker(v_position.xz / u_checker_cell);
+#endif
+
+    // In uniform control flow, so that the derivatives exist: the kernel widens to half a
+    // pixel's footprint in the map, which anti-aliases shadow edges (MSAA only smooths
+    // geometry edges); capped so grazing views do not blur whole shadows away.
+    vec3 sc = vec3(0.0);
+    float spacing = u_shadow_texel_uv;
+    if (u_shadows) {
+        sc = shadow_coord(v_position, n);
+        vec2 footprint = fwidth(sc.xy);
+        spacing = clamp(0.5 * max(footprint.x, footprint.y), u_shadow_texel_uv,
+                        16.0 * u_shadow_texel_uv);
+    }
 
     vec3 color = u_ambient * albedo;
     for (int i = 0; i < u_light_count; ++i) {
         vec3 l = normalize(u_light_position[i] - v_position);
         float ndl = dot(n, l);
         if (ndl <= 0.0) continue;
+#if GROUND
+        float spec = 0.0;  // a matte floor
+#else
         vec3 h = normalize(l + v);
         float spec = u_specular * pow(max(dot(n, h), 0.0), u_shininess);
-        float vis = (i == 0 && u_shadows) ? light_visibility(v_position, n) : 1.0;
+#endif
+        float vis = (i == 0 && u_shadows) ? light_visibility(sc, spacing) : 1.0;
         color += vis * u_light_radiance[i] * (albedo * ndl + spec);
     }
-    if (u_ground) {
-        float r = length((v_position - u_eye).xz);
-        color = mix(color, u_background, smoothstep(u_fog_range.x, u_fog_range.y, r));
-    }
+#if GROUND
+    float r = length((v_position - u_eye).xz);
+    color = mix(color, u_background, smoothstep(u_fog_range.x, u_fog_range.y, r));
+#endif
     o_color = vec4(srgb_encode(clamp(color, 0.0, 1.0)), u_opacity);
 }
 )";
@@ -319,24 +340,29 @@ struct LitProgram {
     GlHandle program;
     GLint view_proj, eye, albedo, specular, shininess, opacity, ambient, light_count,
         light_position, light_radiance, shadows, shadow_map, light_view_proj, light_axis,
-        shadow_texel_angle, shadow_texel_uv, ground, checker_cell, background, fog_range;
+        shadow_texel_angle, shadow_texel_uv, checker_cell, background, fog_range;
 };
 
-GLint uniform(const GlHandle& program, const char* name) {
+/// A uniform's location; a missing one throws unless `optional` (used by one variant only;
+/// glUniform* ignores location -1).
+GLint uniform(const GlHandle& program, const char* name, bool optional = false) {
     GLint loc = glGetUniformLocation(program.get(), name);
-    if (loc < 0) throw Error(std::string("OSMesa backend: shader has no uniform ") + name);
+    if (loc < 0 && !optional)
+        throw Error(std::string("OSMesa backend: shader has no uniform ") + name);
     return loc;
 }
 
-LitProgram make_lit_program() {
+LitProgram make_lit_program(bool ground) {
     LitProgram p;
-    p.program = link_program(kLitVertex, kLitFragment, "lit");
+    const std::string fs =
+        std::string("#version 450 core\n#define GROUND ") + (ground ? "1" : "0") + kLitFragment;
+    p.program = link_program(kLitVertex, fs.c_str(), ground ? "lit (ground)" : "lit (objects)");
     const GlHandle& g = p.program;
     p.view_proj = uniform(g, "u_view_proj");
     p.eye = uniform(g, "u_eye");
     p.albedo = uniform(g, "u_albedo");
-    p.specular = uniform(g, "u_specular");
-    p.shininess = uniform(g, "u_shininess");
+    p.specular = uniform(g, "u_specular", ground);
+    p.shininess = uniform(g, "u_shininess", ground);
     p.opacity = uniform(g, "u_opacity");
     p.ambient = uniform(g, "u_ambient");
     p.light_count = uniform(g, "u_light_count");
@@ -348,10 +374,9 @@ LitProgram make_lit_program() {
     p.light_axis = uniform(g, "u_light_axis");
     p.shadow_texel_angle = uniform(g, "u_shadow_texel_angle");
     p.shadow_texel_uv = uniform(g, "u_shadow_texel_uv");
-    p.ground = uniform(g, "u_ground");
-    p.checker_cell = uniform(g, "u_checker_cell");
-    p.background = uniform(g, "u_background");
-    p.fog_range = uniform(g, "u_fog_range");
+    p.checker_cell = uniform(g, "u_checker_cell", !ground);
+    p.background = uniform(g, "u_background", !ground);
+    p.fog_range = uniform(g, "u_fog_range", !ground);
     return p;
 }
 
@@ -464,9 +489,42 @@ float nice_floor(float x) {
 // ---------------------------------------------------------------------------------------------
 // Meshes on the GPU
 
+/// A GL buffer kept from frame to frame and refilled in place: reallocating tens of
+/// megabytes per frame costs more in page faults than the copy itself.
+class StreamBuffer {
+  public:
+    GLuint get() const { return buffer_.get(); }
+    void fill(const void* data, std::size_t bytes) {
+        if (buffer_.get() == 0) {
+            GLuint id = 0;
+            glGenBuffers(1, &id);
+            buffer_ = GlHandle(id, [](GLuint i) { glDeleteBuffers(1, &i); });
+        }
+        // The copy target leaves every vertex array's element binding alone.
+        glBindBuffer(GL_COPY_WRITE_BUFFER, buffer_.get());
+        if (bytes > capacity_ || capacity_ == 0) {
+            capacity_ = std::max<std::size_t>(bytes, 1);
+            glBufferData(GL_COPY_WRITE_BUFFER, GLsizeiptr(capacity_), nullptr, GL_DYNAMIC_DRAW);
+        }
+        glBufferSubData(GL_COPY_WRITE_BUFFER, 0, GLsizeiptr(bytes), data);
+        glBindBuffer(GL_COPY_WRITE_BUFFER, 0);
+    }
+
+  private:
+    GlHandle buffer_;
+    std::size_t capacity_ = 0;
+};
+
+/// GPU storage for the k-th object of the scene, reused by the next frame's k-th object.
+struct MeshSlot {
+    GlHandle vao;
+    StreamBuffer positions, normals, indices;
+    std::vector<Vec3f> flat_positions, flat_normals;  ///< scratch for meshes without normals
+};
+
 struct GpuMesh {
     const Object* object = nullptr;
-    GlHandle vao, positions, normals, indices;
+    const MeshSlot* slot = nullptr;
     GLsizei count = 0;  ///< vertices to draw
     bool indexed = false;
     Aabb bounds;
@@ -474,7 +532,7 @@ struct GpuMesh {
 
 /// Uploads positions and normals as-is (Vec3f is packed), or, without normals, one vertex
 /// per triangle corner carrying the face normal (flat shading).
-GpuMesh upload(const Object& object) {
+GpuMesh upload(const Object& object, MeshSlot& slot) {
     const TriangleMesh& m = *object.mesh;
     const std::size_t nv = m.positions.size(), nt = m.triangles.size();
     if (nt * 3 > std::size_t(std::numeric_limits<GLsizei>::max()))
@@ -494,16 +552,19 @@ GpuMesh upload(const Object& object) {
 
     GpuMesh g;
     g.object = &object;
+    g.slot = &slot;
     g.bounds = m.bounds();
     g.count = GLsizei(nt * 3);
-    g.vao = make_vertex_array();
+    if (slot.vao.get() == 0) slot.vao = make_vertex_array();
     if (!m.normals.empty()) {
         g.indexed = true;
-        g.positions = make_buffer(m.positions.data(), nv * sizeof(Vec3f));
-        g.normals = make_buffer(m.normals.data(), nv * sizeof(Vec3f));
-        g.indices = make_buffer(m.triangles.data(), nt * sizeof(Tri));
+        slot.positions.fill(m.positions.data(), nv * sizeof(Vec3f));
+        slot.normals.fill(m.normals.data(), nv * sizeof(Vec3f));
+        slot.indices.fill(m.triangles.data(), nt * sizeof(Tri));
     } else {
-        std::vector<Vec3f> p(nt * 3), n(nt * 3);
+        std::vector<Vec3f>&p = slot.flat_positions, &n = slot.flat_normals;
+        p.resize(nt * 3);
+        n.resize(nt * 3);
         parallel_for(0, nt, [&](std::size_t t) {
             const Tri& tri = m.triangles[t];
             Vec3f a = m.positions[tri[0]], b = m.positions[tri[1]], c = m.positions[tri[2]];
@@ -513,24 +574,25 @@ GpuMesh upload(const Object& object) {
             p[3 * t] = a, p[3 * t + 1] = b, p[3 * t + 2] = c;
             n[3 * t] = n[3 * t + 1] = n[3 * t + 2] = fn;
         });
-        g.positions = make_buffer(p.data(), p.size() * sizeof(Vec3f));
-        g.normals = make_buffer(n.data(), n.size() * sizeof(Vec3f));
+        slot.positions.fill(p.data(), p.size() * sizeof(Vec3f));
+        slot.normals.fill(n.data(), n.size() * sizeof(Vec3f));
     }
-    glBindVertexArray(g.vao.get());
-    const GLuint buffers[2] = {g.positions.get(), g.normals.get()};
+    glBindVertexArray(slot.vao.get());
+    const GLuint buffers[2] = {slot.positions.get(), slot.normals.get()};
     for (GLuint a = 0; a < 2; ++a) {
         glBindBuffer(GL_ARRAY_BUFFER, buffers[a]);
         glVertexAttribPointer(a, 3, GL_FLOAT, GL_FALSE, sizeof(Vec3f), nullptr);
         glEnableVertexAttribArray(a);
     }
-    if (g.indexed) glBindBuffer(GL_ELEMENT_ARRAY_BUFFER, g.indices.get());  // VAO state
+    // Element binding is VAO state; a slot that switched to flat shading unbinds it.
+    glBindBuffer(GL_ELEMENT_ARRAY_BUFFER, g.indexed ? slot.indices.get() : 0);
     glBindVertexArray(0);
     glBindBuffer(GL_ARRAY_BUFFER, 0);
     return g;
 }
 
 void draw(const GpuMesh& g) {
-    glBindVertexArray(g.vao.get());
+    glBindVertexArray(g.slot->vao.get());
     if (g.indexed)
         glDrawElements(GL_TRIANGLES, g.count, GL_UNSIGNED_INT, nullptr);
     else
@@ -574,7 +636,7 @@ namespace {
 
 /// GL objects that live as long as the context; destroyed while it is current.
 struct GlState {
-    LitProgram lit;
+    LitProgram lit_objects, lit_ground;
     GlHandle depth_program;
     GLint depth_view_proj = -1;
     GlHandle shadow_map, shadow_fbo;
@@ -582,6 +644,8 @@ struct GlState {
     int width = 0, height = 0, samples = 0;
     GlHandle ms_fbo, ms_color, ms_depth;          // multisampled, drawn into (samples > 1)
     GlHandle resolve_fbo, resolve_color, depth1;  // single-sample; depth1 only if samples == 1
+    // One per object of the last frame (unique_ptr: GpuMesh points into them).
+    std::vector<std::unique_ptr<MeshSlot>> slots;
 };
 
 }  // namespace
@@ -648,7 +712,8 @@ void create_context(OsmesaRenderContext& c, int threads) {
     glGetIntegerv(GL_MAX_RENDERBUFFER_SIZE, &c.max_size);
 
     auto gl = std::make_unique<GlState>();
-    gl->lit = make_lit_program();
+    gl->lit_objects = make_lit_program(false);
+    gl->lit_ground = make_lit_program(true);
     gl->depth_program = link_program(kDepthVertex, kDepthFragment, "depth");
     gl->depth_view_proj = uniform(gl->depth_program, "u_view_proj");
 
@@ -698,7 +763,7 @@ void ensure_targets(GlState& gl, int w, int h, int samples) {
     if (samples > 1) {
         gl.ms_fbo = make_framebuffer();
         gl.ms_color = make_renderbuffer(GL_RGBA8, samples, w, h);
-        gl.ms_depth = make_renderbuffer(getenv("D24") ? GL_DEPTH_COMPONENT24 : GL_DEPTH_COMPONENT32F, samples, w, h);
+        gl.ms_depth = make_renderbuffer(GL_DEPTH_COMPONENT32F, samples, w, h);
         glBindFramebuffer(GL_FRAMEBUFFER, gl.ms_fbo.get());
         glFramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_RENDERBUFFER,
                                   gl.ms_color.get());
@@ -740,18 +805,18 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
     const int samples = std::clamp(settings.samples, 1, std::max(c.max_samples, 1));
     ensure_targets(gl, w, h, samples);
 
-    PROF("start");
     // 1. Geometry.
     std::vector<GpuMesh> meshes;
     meshes.reserve(scene.objects.size());
     Aabb bounds;
     for (const Object& o : scene.objects) {
         if (o.mesh->empty()) continue;
-        meshes.push_back(upload(o));
+        if (gl.slots.size() == meshes.size()) gl.slots.push_back(std::make_unique<MeshSlot>());
+        meshes.push_back(upload(o, *gl.slots[meshes.size()]));
         bounds.extend(meshes.back().bounds);
     }
+    gl.slots.resize(meshes.size());  // frees the storage of objects that went away
     check_gl("uploading meshes");
-    PROF("upload");
 
     const Camera& cam = scene.camera;
     const V3 eye = to_f(cam.eye), target = to_f(cam.look_at);
@@ -815,12 +880,22 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
         glEnable(GL_POLYGON_OFFSET_FILL);
         glPolygonOffset(1.5f, 2.0f);
         glEnable(GL_DEPTH_CLAMP);
-        for (const GpuMesh& g : meshes) draw(g);
+        // A closed mesh stores its back faces (second-depth shadow maps, Wang and Molnar
+        // 1994): lit faces then lie well in front of the stored depth, which removes
+        // self-shadowing acne outright and halves the pass.
+        glCullFace(GL_FRONT);
+        for (const GpuMesh& g : meshes) {
+            if (g.object->closed)
+                glEnable(GL_CULL_FACE);
+            else
+                glDisable(GL_CULL_FACE);
+            draw(g);
+        }
+        glDisable(GL_CULL_FACE);
         glDisable(GL_POLYGON_OFFSET_FILL);
         glDisable(GL_DEPTH_CLAMP);
     }
     check_gl("the shadow pass");
-    PROF("shadow");
 
     // 3. Main pass.
     const GLuint target_fbo = samples > 1 ? gl.ms_fbo.get() : gl.resolve_fbo.get();
@@ -831,59 +906,65 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
     glClearDepth(0.0);  // reversed Z
     glDepthFunc(GL_GREATER);
     glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-    PROF("clear");
 
-    const LitProgram& lp = gl.lit;
-    glUseProgram(lp.program.get());
-    glUniformMatrix4fv(lp.view_proj, 1, GL_FALSE, view_proj.data());
-    glUniform3fv(lp.eye, 1, eye.data());
-    glUniform1f(lp.ambient, float(scene.ambient));
     std::vector<float> lpos, lrad;
     for (const Light& l : scene.lights) {
         V3 p = to_f(l.position), r = to_f(l.color * l.intensity);
         lpos.insert(lpos.end(), p.data(), p.data() + 3);
         lrad.insert(lrad.end(), r.data(), r.data() + 3);
     }
-    glUniform1i(lp.light_count, GLint(scene.lights.size()));
-    if (!scene.lights.empty()) {
-        glUniform3fv(lp.light_position, GLsizei(scene.lights.size()), lpos.data());
-        glUniform3fv(lp.light_radiance, GLsizei(scene.lights.size()), lrad.data());
-    }
-    glUniform1i(lp.shadows, shadows && !getenv("NOSHADOW") ? 1 : 0);
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_2D, gl.shadow_map.get());
-    glUniform1i(lp.shadow_map, 0);
-    glUniformMatrix4fv(lp.light_view_proj, 1, GL_FALSE, sf.view_proj.data());
-    glUniform3fv(lp.light_axis, 1, sf.axis.data());
-    glUniform1f(lp.shadow_texel_angle, sf.texel_angle);
-    glUniform1f(lp.shadow_texel_uv, 1.0f / float(kShadowMapSize));
-    glUniform1f(lp.checker_cell, checker_cell);
-    glUniform3fv(lp.background, 1, bg.data());
-    glUniform2f(lp.fog_range, fog[0], fog[1]);
+    for (const LitProgram* program : {&gl.lit_objects, &gl.lit_ground}) {
+        const LitProgram& lp = *program;
+        glUseProgram(lp.program.get());
+        glUniformMatrix4fv(lp.view_proj, 1, GL_FALSE, view_proj.data());
+        glUniform3fv(lp.eye, 1, eye.data());
+        glUniform1f(lp.ambient, float(scene.ambient));
+        glUniform1i(lp.light_count, GLint(scene.lights.size()));
+        if (!scene.lights.empty()) {
+            glUniform3fv(lp.light_position, GLsizei(scene.lights.size()), lpos.data());
+            glUniform3fv(lp.light_radiance, GLsizei(scene.lights.size()), lrad.data());
+        }
+        glUniform1i(lp.shadows, shadows ? 1 : 0);
+        glUniform1i(lp.shadow_map, 0);
+        glUniformMatrix4fv(lp.light_view_proj, 1, GL_FALSE, sf.view_proj.data());
+        glUniform3fv(lp.light_axis, 1, sf.axis.data());
+        glUniform1f(lp.shadow_texel_angle, sf.texel_angle);
+        glUniform1f(lp.shadow_texel_uv, 1.0f / float(kShadowMapSize));
+        glUniform1f(lp.checker_cell, checker_cell);
+        glUniform3fv(lp.background, 1, bg.data());
+        glUniform2f(lp.fog_range, fog[0], fog[1]);
+    }
 
     auto set_material = [&](const Material& m, bool ground) {
+        const LitProgram& lp = ground ? gl.lit_ground : gl.lit_objects;
+        glUseProgram(lp.program.get());
         V3 albedo = to_f(m.color);
         glUniform3fv(lp.albedo, 1, albedo.data());
         glUniform1f(lp.specular, float(m.specular));
         glUniform1f(lp.shininess, std::max(float(m.shininess), 1.0f));
         glUniform1f(lp.opacity, std::clamp(float(m.opacity), 0.0f, 1.0f));
-        glUniform1i(lp.ground, ground ? 1 : 0);
     };
 
     // Opaque objects first, then the ground (it is hidden behind them most of the time).
+    // Back faces of closed meshes are culled: with tiny triangles llvmpipe's cost is per
+    // triangle, and multisampling makes each one several times dearer.
     std::vector<const GpuMesh*> transparent;
+    glCullFace(GL_BACK);
     for (const GpuMesh& g : meshes) {
         if (g.object->material.opacity < 1) {
             transparent.push_back(&g);
             continue;
         }
+        if (g.object->closed)
+            glEnable(GL_CULL_FACE);
+        else
+            glDisable(GL_CULL_FACE);
         set_material(g.object->material, false);
-        if(getenv("CULL")) glEnable(GL_CULL_FACE);
-        if(getenv("NOMS")) glDisable(GL_MULTISAMPLE);
         draw(g);
-        glDisable(GL_CULL_FACE); glEnable(GL_MULTISAMPLE);
     }
-    PROF("objects");
+    glDisable(GL_CULL_FACE);
     GlHandle ground_vao, ground_vbo;
     if (scene.ground) {
         std::vector<float> verts;  // position, normal
@@ -905,7 +986,6 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
         glDrawArrays(GL_TRIANGLE_STRIP, 0, 4);
     }
     check_gl("drawing opaque geometry");
-    PROF("ground");
 
     // Transparent objects back to front, without depth writes, each as back faces then
     // front faces: correct for one convex layer, a fair preview otherwise.
@@ -940,22 +1020,20 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
         glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, GL_COLOR_BUFFER_BIT, GL_NEAREST);
         check_gl("resolving the multisampled image");
     }
-    PROF("resolve");
     Image img;
     img.width = w;
     img.height = h;
     img.rgba.resize(std::size_t(w) * h * 4);
-    std::vector<std::uint8_t> bottom_up(img.rgba.size());
     glBindFramebuffer(GL_READ_FRAMEBUFFER, gl.resolve_fbo.get());
     glReadBuffer(GL_COLOR_ATTACHMENT0);
     glPixelStorei(GL_PACK_ALIGNMENT, 1);
-    glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, bottom_up.data());
+    glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, img.rgba.data());
     check_gl("reading pixels");
-    PROF("read");
     const std::size_t row = std::size_t(w) * 4;
-    for (int y = 0; y < h; ++y)
-        std::copy_n(bottom_up.data() + std::size_t(h - 1 - y) * row, row,
-                    img.rgba.data() + std::size_t(y) * row);
+    for (int y = 0; y < h / 2; ++y)
+        std::swap_ranges(img.rgba.begin() + std::ptrdiff_t(y * row),
+                         img.rgba.begin() + std::ptrdiff_t((y + 1) * row),
+                         img.rgba.begin() + std::ptrdiff_t((h - 1 - y) * row));
     glBindFramebuffer(GL_FRAMEBUFFER, 0);
     return img;
 }

@@ -15,11 +15,13 @@ namespace {
 /// opposing the sliding velocity, capped at mu * |F_n| (Coulomb).
 Vec3 contact_force(Real delta, const Vec3& n, const Vec3& v_rel, Real k, Real c, Real mu) {
     const Real vn = v_rel.dot(n);
-    const Real fn = std::max(Real(0), k * delta - c * vn);  // no pull: contacts only push
+    // Not clamped at zero: the brief pull as a contact separates is what makes the linear
+    // model's restitution exactly e (clamping it raises e = 0.3 to about 0.38).
+    const Real fn = k * delta - c * vn;
     Vec3 vt = v_rel - vn * n;
     Vec3 f = fn * n;
     const Real vt_norm = vt.norm();
-    if (vt_norm > Real(1e-12)) f -= std::min(mu * fn, c * vt_norm) * (vt / vt_norm);
+    if (vt_norm > Real(1e-12)) f -= std::min(mu * std::abs(fn), c * vt_norm) * (vt / vt_norm);
     return f;
 }
 

@@ -1,6 +1,7 @@
 // Surfacing benchmarks: marching cubes on an analytic field, and the whole particle ->
 // surface path on a jittered lattice column (the workload OpenVDB's particle surfacing is
 // compared on).
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <random>
@@ -23,7 +24,7 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 Result bench_marching_cubes(const Args& args) {
     // A wobbly sphere filling the unit cube: a sphere SDF plus a sine perturbation, so the
     // surface is large, curved and crosses cells in every configuration class.
-    const int n = args.size > 0 ? int(args.size) : 256;
+    const int n = args.size > 0 ? std::max(2, int(args.size)) : 256;
     const Real h = Real(1) / (n - 1);
     ScalarGrid<float> field(Vec3i(n, n, n), Vec3::Zero(), h);
     parallel_for(

@@ -1,0 +1,106 @@
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <random>
+
+#include "core/grid.h"
+#include "core/neighbors.h"
+#include "core/parallel.h"
+
+namespace tide {
+namespace {
+
+std::vector<Vec3> random_points(std::size_t n, unsigned seed, Real extent) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<Real> u(0, extent);
+    std::vector<Vec3> p(n);
+    for (auto& x : p) x = Vec3(u(rng), u(rng), u(rng));
+    return p;
+}
+
+TEST(NeighborGrid, MatchesBruteForceExactly) {
+    for (unsigned seed : {1u, 2u, 3u}) {
+        auto pts = random_points(3000, seed, 1);
+        pts.push_back(pts[5]);  // a duplicate point
+        const Real radius = 0.07;
+        NeighborGrid grid;
+        grid.build(pts, radius);
+        std::vector<std::vector<std::uint32_t>> found(pts.size());
+        parallel_for(0, pts.size(), [&](std::size_t i) {
+            grid.for_each_neighbor(pts[i], radius,
+                                   [&](std::uint32_t j, Real) { found[i].push_back(j); });
+            std::sort(found[i].begin(), found[i].end());
+        });
+        for (std::size_t i = 0; i < pts.size(); ++i) {
+            std::vector<std::uint32_t> brute;
+            for (std::size_t j = 0; j < pts.size(); ++j)
+                if ((pts[i] - pts[j]).squaredNorm() <= radius * radius) brute.push_back(std::uint32_t(j));
+            ASSERT_EQ(found[i], brute) << "point " << i << " seed " << seed;
+        }
+    }
+}
+
+TEST(NeighborGrid, QueriesOutsideTheBoundsAndEmptySets) {
+    NeighborGrid grid;
+    grid.build({}, 0.1);
+    int n = 0;
+    grid.for_each_neighbor(Vec3::Zero(), 0.1, [&](std::uint32_t, Real) { ++n; });
+    EXPECT_EQ(n, 0);
+    grid.build({Vec3(0, 0, 0), Vec3(0.05, 0, 0)}, 0.1);
+    grid.for_each_neighbor(Vec3(-0.08, 0, 0), 0.1, [&](std::uint32_t, Real) { ++n; });
+    EXPECT_EQ(n, 1);
+    grid.for_each_neighbor(Vec3(5, 5, 5), 0.1, [&](std::uint32_t, Real) { ++n; });
+    EXPECT_EQ(n, 1);
+}
+
+TEST(NeighborGrid, SortedOrderIsIndependentOfThreadCount) {
+    auto pts = random_points(20000, 9, 2);
+    NeighborGrid a, b;
+    {
+        tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
+        a.build(pts, 0.05);
+    }
+    b.build(pts, 0.05);
+    EXPECT_EQ(a.sorted(), b.sorted());
+}
+
+TEST(NeighborGrid, NonFinitePointIsANumericalError) {
+    NeighborGrid grid;
+    std::vector<Vec3> pts{Vec3::Zero(), Vec3(std::nan(""), 0, 0)};
+    EXPECT_THROW(grid.build(pts, 0.1), NumericalError);
+}
+
+TEST(ScalarGrid, TrilinearSampleReproducesLinearFields) {
+    ScalarGrid<Real> g(Vec3i(5, 6, 7), Vec3(1, 2, 3), 0.5);
+    for (int k = 0; k < 7; ++k)
+        for (int j = 0; j < 6; ++j)
+            for (int i = 0; i < 5; ++i) {
+                Vec3 p = g.position(i, j, k);
+                g(i, j, k) = 2 * p.x() - p.y() + 3 * p.z();
+            }
+    Vec3 p(1.7, 3.1, 5.2);
+    EXPECT_NEAR(g.sample(p), 2 * 1.7 - 3.1 + 3 * 5.2, 1e-9);
+}
+
+TEST(MacGrid, FacesAreStaggeredAndDivergenceOfALinearFieldIsExact) {
+    MacGrid mac(Vec3i(4, 4, 4), Vec3::Zero(), 0.25);
+    EXPECT_EQ(mac.face(0).dims(), Vec3i(5, 4, 4));
+    EXPECT_EQ(mac.face(1).origin(), Vec3(0.125, 0, 0.125));
+    // u = x, v = 2y, w = -z: divergence 1 + 2 - 1 = 2 everywhere.
+    for (int a = 0; a < 3; ++a) {
+        auto& f = mac.face(a);
+        const Real scale[3] = {1, 2, -1};
+        for (int k = 0; k < f.dims().z(); ++k)
+            for (int j = 0; j < f.dims().y(); ++j)
+                for (int i = 0; i < f.dims().x(); ++i) f(i, j, k) = scale[a] * f.position(i, j, k)[a];
+    }
+    for (int k = 0; k < 4; ++k)
+        for (int j = 0; j < 4; ++j)
+            for (int i = 0; i < 4; ++i) EXPECT_NEAR(mac.divergence(i, j, k), 2, 1e-9);
+    Vec3 v = mac.velocity(Vec3(0.4, 0.6, 0.3));
+    EXPECT_NEAR(v.x(), 0.4, 1e-9);
+    EXPECT_NEAR(v.y(), 1.2, 1e-9);
+}
+
+}  // namespace
+}  // namespace tide

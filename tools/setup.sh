@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Sets tide up on Debian 12 in one step: installs the missing Debian packages, configures and
+# builds (Release, Ninja, ccache when present, -j2), then either renders the default preset
+# or runs the whole test suite.
+#
+#   tools/setup.sh render [PRESET]   build, then `tide run PRESET` (default: falling_balls)
+#   tools/setup.sh test              build, then run every test (ctest)
+#   tools/setup.sh build             install and build only
+#
+# Environment: BUILD_DIR (default build), JOBS (default 2), CMAKE_ARGS (extra -D options).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+mode=${1:-render}
+preset=${2:-falling_balls}
+build_dir=${BUILD_DIR:-build}
+jobs=${JOBS:-2}
+
+# Exactly what the build, the tests and the movie encoding need.
+packages=(
+  g++ cmake ninja-build pkg-config
+  libeigen3-dev libtbb-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
+  libpng-dev libassimp-dev libosmesa6-dev
+  libgtest-dev libgmock-dev
+  ffmpeg
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing ${missing[*]}"
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+else
+  echo "setup: all ${#packages[@]} packages present"
+fi
+
+# shellcheck disable=SC2086
+cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-}
+cmake --build "$build_dir" -j "$jobs"
+
+case "$mode" in
+  build) ;;
+  render)
+    "$build_dir/pipelines/tide" run "$preset"
+    echo "setup: frames in shots/$preset/render/, movie shots/$preset/$preset.mp4"
+    ;;
+  test)
+    ctest --test-dir "$build_dir" --output-on-failure -j "$jobs"
+    ;;
+  *)
+    echo "usage: tools/setup.sh [render [PRESET] | test | build]" >&2
+    exit 2
+    ;;
+esac
