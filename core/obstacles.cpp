@@ -155,6 +155,11 @@ Aabb BoxContainerObstacle::wall_bounds() const {
     return b;
 }
 
+Real BoxContainerObstacle::wall_distance(const Vec3& p) const {
+    const Aabb w = wall_bounds();
+    return std::max(distance(p), box_sdf(p, w.min, w.max, nullptr));
+}
+
 SphereObstacle::SphereObstacle(std::string name, const Vec3& center, Real radius)
     : Obstacle(std::move(name)), center_(center), radius_(radius) {
     if (!(radius > Real(0)))

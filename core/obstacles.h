@@ -53,6 +53,11 @@ class Obstacle {
     /// Velocity of the solid material at p [m/s]. Obstacles are static for now.
     virtual Vec3 velocity(const Vec3& p) const { return Vec3::Zero(); }
 
+    /// What a renderer draws: by default the solid itself; a tank, whose solid is unbounded,
+    /// draws its finite walls instead.
+    virtual Aabb display_bounds() const { return bounds(); }
+    virtual Real display_distance(const Vec3& p) const { return distance(p); }
+
     const std::string& name() const { return name_; }
     bool inside(const Vec3& p) const { return distance(p) < 0; }
     /// The point on the surface nearest to p (p - distance * normal).
@@ -107,6 +112,11 @@ class BoxContainerObstacle : public Obstacle {
     Aabb bounds() const override;
     /// The drawn walls: the inner box padded by `wall` (up to the rim when the top is open).
     Aabb wall_bounds() const;
+    /// Signed distance of the finite walls only (the solid clipped to wall_bounds()), for
+    /// drawing the tank; solvers use distance().
+    Real wall_distance(const Vec3& p) const;
+    Aabb display_bounds() const override { return wall_bounds(); }
+    Real display_distance(const Vec3& p) const override { return wall_distance(p); }
     const char* type() const override { return "box_container"; }
 
     const Vec3& inner_min() const { return min_; }

@@ -2,6 +2,7 @@
 /// Scalar and vector types shared by every layer. `Real` is chosen at configure time
 /// (TIDE_REAL_DOUBLE); geometry written to files and drawn is single precision.
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cstdint>
 #include <limits>

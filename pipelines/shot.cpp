@@ -34,14 +34,14 @@ std::string checkpoint_name(int frame) {
     return buf;
 }
 
-/// Obstacles drawn by the renderer: each one's zero level set, meshed by marching cubes over
-/// its bounds clipped to the domain (so planes and tanks become finite slabs).
+/// Obstacles drawn by the renderer: each one's displayed zero level set, meshed by marching
+/// cubes over its display bounds clipped to the domain (so a plane becomes a finite slab).
 std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aabb& domain) {
     std::vector<TriangleMesh> meshes;
     const Real voxel = domain.size().maxCoeff() / 160;
     for (std::size_t i = 0; i < obstacles.size(); ++i) {
         const Obstacle& o = obstacles[i];
-        Aabb b = o.bounds();
+        Aabb b = o.display_bounds();
         Aabb clip = domain.padded(2 * voxel);
         b.min = b.min.cwiseMax(clip.min);
         b.max = b.max.cwiseMin(clip.max);
@@ -55,7 +55,7 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
         parallel_for(0, std::size_t(dims.z()), [&](std::size_t k) {
             for (int j = 0; j < dims.y(); ++j)
                 for (int i2 = 0; i2 < dims.x(); ++i2)
-                    field(i2, j, int(k)) = float(-o.distance(field.position(i2, j, int(k))));
+                    field(i2, j, int(k)) = float(-o.display_distance(field.position(i2, j, int(k))));
         }, 1);
         meshes.push_back(surfacing::marching_cubes(field, 0.0f));
     }
@@ -168,12 +168,12 @@ void Shot::simulate(const StageOptions& o) {
 
     // Resume from the latest frame k <= last whose frames 1..k are done and whose checkpoint
     // is on disk; the simulation is sequential, so everything after k is recomputed.
+    int done = 0;
+    while (done < last && manifest_.frame(kSim, done + 1)) ++done;
     int start = 0;
     if (!o.force)
-        for (int k = 1; k <= last && manifest_.frame(kSim, k) &&
-                        std::filesystem::exists(ckpt_dir / checkpoint_name(k));
-             ++k)
-            start = k;
+        for (int k = done; k >= 1 && start == 0; --k)
+            if (std::filesystem::exists(ckpt_dir / checkpoint_name(k))) start = k;
     if (start == last) {
         log::info("simulate: frames 1-{} up to date", last);
         return;
@@ -339,11 +339,13 @@ void Shot::render(const StageOptions& o) {
         rs.background = rp.background;
         rs.ambient = rp.ambient;
         for (std::size_t p = 0; p < names.size(); ++p)
-            rs.objects.push_back({names[p], &meshes[p], rp.material_for(names[p], false)});
+            rs.objects.push_back({names[p], &meshes[p], rp.material_for(names[p], false),
+                                  /*closed=*/true});  // marching cubes meshes are closed
         for (std::size_t i = 0; i < obstacle_meshes.size(); ++i)
             if (!obstacle_meshes[i].empty())
                 rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes[i],
-                                      rp.material_for(obstacles_[i].name(), true)});
+                                      rp.material_for(obstacles_[i].name(), true),
+                                      /*closed=*/true});
         write_png(png, backend->render(rs, rp.settings));
         manifest_.set_frame(kRender, f, {inputs, hash_file(png), timer.seconds()});
         manifest_.save();

@@ -255,12 +255,12 @@ uniform float u_checker_cell;
 uniform vec3 u_background;
 uniform vec2 u_fog_range;  // horizontal distance from the eye where the ground fades out
 
-// Shadow map coordinates (uv, reference depth) of p. The normal offset (Holbert 2011), one
-// and a half texel footprints along n, complements the slope-scaled polygon offset of the
+// Shadow map coordinates (uv, reference depth) of p. The normal offset (Holbert 2011), in
+// texel footprints along n, complements the slope-scaled polygon offset of the
 // depth pass against acne.
-vec3 shadow_coord(vec3 p, vec3 n) {
+vec3 shadow_coord(vec3 p, vec3 n, float offset_texels) {
     float depth = dot(p - u_light_position[0], u_light_axis);
-    vec4 c = u_light_view_proj * vec4(p + n * (1.5 * depth * u_shadow_texel_angle), 1.0);
+    vec4 c = u_light_view_proj * vec4(p + n * (offset_texels * depth * u_shadow_texel_angle), 1.0);
     if (c.w <= 0.0) return vec3(0.5, 0.5, 2.0);  // behind the light: never shadowed
     vec3 s = c.xyz / c.w;
     return vec3(s.xy * 0.5 + 0.5, s.z);
@@ -308,10 +308,11 @@ void main() {
     vec3 sc = vec3(0.0);
     float spacing = u_shadow_texel_uv;
     if (u_shadows) {
-        sc = shadow_coord(v_position, n);
-        vec2 footprint = fwidth(sc.xy);
+        vec2 footprint = fwidth(shadow_coord(v_position, n, 1.5).xy);
         spacing = clamp(0.5 * max(footprint.x, footprint.y), u_shadow_texel_uv,
                         16.0 * u_shadow_texel_uv);
+        // A wider kernel reaches further across a curved surface: offset by its radius too.
+        sc = shadow_coord(v_position, n, 1.5 + 1.5 * spacing / u_shadow_texel_uv);
     }
 
     vec3 color = u_ambient * albedo;

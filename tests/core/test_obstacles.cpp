@@ -239,6 +239,11 @@ TEST(Obstacles, BoxContainerKeepsTankFreeAndWallsSolid) {
     EXPECT_NEAR(open.distance(v3(-0.1, 5, 0.5)), -0.1, kEps);
     EXPECT_NEAR(open.distance(v3(0.5, -0.3, 0.5)), -0.3, kEps);
     EXPECT_EQ(open.wall_bounds().max.y(), Real(1));
+    // The drawn walls: solid only within the wall thickness, cut at the rim.
+    EXPECT_NEAR(open.wall_distance(v3(-0.02, 0.5, 0.5)), -0.02, kEps);  // mid-wall
+    EXPECT_NEAR(open.wall_distance(v3(-0.3, 0.5, 0.5)), 0.25, kEps);    // outside the tank
+    EXPECT_NEAR(open.wall_distance(v3(0.5, 0.5, 0.5)), 0.5, kEps);      // inside the tank
+    EXPECT_NEAR(open.wall_distance(v3(-0.02, 1.5, 0.5)), 0.5, kEps);    // above the rim
 }
 
 TEST(Obstacles, SphereCylinderCapsule) {

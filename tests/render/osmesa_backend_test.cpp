@@ -163,6 +163,7 @@ RenderScene test_scene(const TriangleMesh& mesh) {
     Object o;
     o.name = "sphere";
     o.mesh = &mesh;
+    o.closed = true;
     s.objects.push_back(o);
     return s;
 }
@@ -348,6 +349,16 @@ TEST_F(OsmesaRender, TransparentObjectBlendsWithWhatIsBehind) {
         EXPECT_LT(half[k], std::max(opaque[k], bg[k]) + 2) << "channel " << k;
     }
     EXPECT_NE(half, opaque);
+}
+
+// Culling back faces of a closed mesh (and storing back faces in the shadow map) is an
+// optimisation: the picture must stay the same up to shadow-bias differences.
+TEST_F(OsmesaRender, ClosedAndTwoSidedDrawingAgree) {
+    RenderScene closed = test_scene(sphere_mesh()), open = closed;
+    open.objects[0].closed = false;
+    Image a = backend_->render(closed, reference_settings());
+    Image b = backend_->render(open, reference_settings());
+    EXPECT_LT(compare(a, b, 8).differing, a.rgba.size() / 4 / 200);
 }
 
 TEST_F(OsmesaRender, MeshWithoutNormalsIsFlatShaded) {

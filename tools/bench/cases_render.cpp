@@ -1,4 +1,6 @@
 /// Render bench: one 1920x1080 preview frame of a ~1M-triangle liquid-like blob.
+#include <sys/resource.h>
+
 #include <Eigen/Geometry>
 #include <chrono>
 #include <cmath>
@@ -51,6 +53,15 @@ TriangleMesh blob(long triangles) {
     return m;
 }
 
+/// CPU seconds of the whole process (llvmpipe's rasteriser threads included): on a shared
+/// machine a steadier figure than wall time.
+double cpu_seconds() {
+    rusage r{};
+    getrusage(RUSAGE_SELF, &r);
+    return double(r.ru_utime.tv_sec + r.ru_stime.tv_sec) +
+           1e-6 * double(r.ru_utime.tv_usec + r.ru_stime.tv_usec);
+}
+
 }  // namespace
 
 Result bench_osmesa_frame(const Args& args) {
@@ -60,7 +71,8 @@ Result bench_osmesa_frame(const Args& args) {
 
     render::RenderScene scene;
     scene.lights.push_back(render::Light{});
-    scene.objects.push_back(render::Object{"blob", &mesh, render::Material{}});
+    // Closed, like a marching-cubes surface of a padded grid: back faces are culled.
+    scene.objects.push_back(render::Object{"blob", &mesh, render::Material{}, /*closed=*/true});
     render::RenderSettings settings;
     settings.width = 1920;
     settings.height = 1080;
@@ -77,6 +89,7 @@ Result bench_osmesa_frame(const Args& args) {
     // render stage does for every new frame of a simulation.
     int frames = 0;
     t0 = Clock::now();
+    const double cpu0 = cpu_seconds();
     double total = 0;
     while (frames < 3 || total < 2.0) {
         backend->render(scene, settings);
@@ -96,6 +109,7 @@ Result bench_osmesa_frame(const Args& args) {
     r.extra["samples"] = settings.samples;
     r.extra["frames"] = frames;
     r.extra["first_frame_s"] = first;
+    r.extra["cpu_s_per_frame"] = (cpu_seconds() - cpu0) / frames;
     return r;
 }
 

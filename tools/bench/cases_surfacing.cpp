@@ -40,6 +40,8 @@ Result bench_marching_cubes(const Args& args) {
                 }
         },
         1);
+    // Warm-up on a small grid: starts the TBB workers and builds the case table.
+    surfacing::marching_cubes(ScalarGrid<float>(Vec3i(16, 16, 16), Vec3::Zero(), h, 1.f), 0.f);
     auto t0 = std::chrono::steady_clock::now();
     TriangleMesh mesh = surfacing::marching_cubes(field, 0.f);
     double wall = seconds_since(t0);
@@ -70,8 +72,11 @@ Result bench_surface_particles(const Args& args) {
     }
     particles.resize(particles.position.size());
 
-    surfacing::SurfaceParams params;  // metaball, kernel 2r
+    surfacing::SurfaceParams params;  // defaults: metaball, kernel support 2.5 r
     params.voxel_size = r;
+    ParticleSet warm;  // starts the TBB workers and builds the case table
+    warm.position.assign(8, Vec3::Zero());
+    surfacing::surface_particles(warm, r, params);
     auto t0 = std::chrono::steady_clock::now();
     TriangleMesh mesh = surfacing::surface_particles(particles, r, params);
     double wall = seconds_since(t0);

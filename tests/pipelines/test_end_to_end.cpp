@@ -1,0 +1,188 @@
+// The stage executables and the driver as a user runs them: incremental re-runs, exact
+// resume after SIGKILL, and errors that are one line with a distinct exit code.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <map>
+#include <thread>
+
+#include "core/files.h"
+
+namespace tide {
+namespace {
+
+const std::string kBin = TIDE_BIN_DIR;
+const std::string kTiny = std::string(TIDE_TEST_DATA) + "/tiny.json";
+
+fs::path temp_dir(const std::string& name) {
+    fs::path d = fs::temp_directory_path() / ("tide_e2e_" + name + "_" + std::to_string(getpid()));
+    fs::remove_all(d);
+    fs::create_directories(d);
+    return d;
+}
+
+struct Result {
+    int code;
+    std::string err;
+};
+
+/// Runs a tide executable with the given arguments; stdout is discarded, stderr captured.
+Result run(const std::string& program, const std::string& args, bool stage = true) {
+    fs::path err = fs::temp_directory_path() / ("tide_e2e_err_" + std::to_string(getpid()));
+    std::string cmd = kBin + "/" + program + " " + args + (stage ? " --progress none" : "") +
+                      " >/dev/null 2>" + err.string();
+    int status = std::system(cmd.c_str());
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read_text_file(err)};
+}
+
+/// Every produced file (stages' outputs and checkpoints) with its content hash.
+std::map<std::string, std::string> shot_files(const fs::path& shot) {
+    std::map<std::string, std::string> files;
+    for (const char* stage : {"sim", "surface", "render"})
+        for (auto& e : fs::recursive_directory_iterator(shot / stage))
+            if (e.is_regular_file())
+                files[fs::relative(e.path(), shot).string()] = hash_file(e.path());
+    return files;
+}
+
+std::map<std::string, fs::file_time_type> mtimes(const fs::path& shot, const std::string& stage) {
+    std::map<std::string, fs::file_time_type> t;
+    for (auto& e : fs::directory_iterator(shot / stage))
+        if (e.is_regular_file()) t[e.path().filename().string()] = e.last_write_time();
+    return t;
+}
+
+TEST(EndToEnd, RunWritesEveryStageAndTheMovie) {
+    auto shot = temp_dir("run");
+    Result r = run("tide", "run " + kTiny + " --out " + shot.string());
+    ASSERT_EQ(r.code, 0) << r.err;
+    for (int f = 1; f <= 10; ++f) {
+        EXPECT_TRUE(fs::exists(frame_path(shot / "sim", "particles", f, "ply")));
+        EXPECT_TRUE(fs::exists(frame_path(shot / "surface", "liquid", f, "ply")));
+        EXPECT_TRUE(fs::exists(frame_path(shot / "render", "frame", f, "png")));
+    }
+    EXPECT_GT(fs::file_size(shot / "tiny.mp4"), 1000u);
+    EXPECT_TRUE(fs::exists(shot / "manifest.json"));
+    // No temporary files are left behind.
+    for (auto& e : fs::recursive_directory_iterator(shot))
+        EXPECT_EQ(e.path().extension() == ".tmp", false) << e.path();
+}
+
+TEST(EndToEnd, ChangedParametersRecomputeExactlyTheStagesTheyAffect) {
+    auto shot = temp_dir("incremental");
+    const std::string base = kTiny + " --out " + shot.string() + " --set time.frames=4";
+    ASSERT_EQ(run("tide", "run " + base).code, 0);
+    auto sim0 = mtimes(shot, "sim"), surf0 = mtimes(shot, "surface"), ren0 = mtimes(shot, "render");
+
+    // Unchanged: nothing is rewritten.
+    ASSERT_EQ(run("tide", "run " + base).code, 0);
+    EXPECT_EQ(mtimes(shot, "sim"), sim0);
+    EXPECT_EQ(mtimes(shot, "surface"), surf0);
+    EXPECT_EQ(mtimes(shot, "render"), ren0);
+
+    // A render parameter re-renders only.
+    ASSERT_EQ(run("tide", "run " + base + " render.samples=2").code, 0);
+    EXPECT_EQ(mtimes(shot, "sim"), sim0);
+    EXPECT_EQ(mtimes(shot, "surface"), surf0);
+    auto ren1 = mtimes(shot, "render");
+    for (auto& [name, t] : ren1) EXPECT_NE(t, ren0[name]) << name;
+
+    // A solver parameter re-runs the simulation; every frame after the initial state (which
+    // the density does not change) is surfaced and rendered again.
+    ASSERT_EQ(run("tide", "run " + base + " render.samples=2 simulate.density=900").code, 0);
+    for (auto& [name, t] : mtimes(shot, "sim"))
+        if (name.rfind("particles_", 0) == 0) EXPECT_NE(t, sim0[name]) << name;
+    auto surf2 = mtimes(shot, "surface"), ren2 = mtimes(shot, "render");
+    EXPECT_EQ(surf2["liquid_0001.ply"], surf0["liquid_0001.ply"]);
+    EXPECT_EQ(ren2["frame_0001.png"], ren1["frame_0001.png"]);
+    for (int f = 2; f <= 4; ++f) {
+        auto mesh = frame_path("", "liquid", f, "ply").string();
+        auto png = frame_path("", "frame", f, "png").string();
+        EXPECT_NE(surf2[mesh], surf0[mesh]) << mesh;
+        EXPECT_NE(ren2[png], ren1[png]) << png;
+    }
+}
+
+TEST(EndToEnd, StagesRunAloneGiveTheDriversFiles) {
+    auto a = temp_dir("driver"), b = temp_dir("stages");
+    const std::string opts = kTiny + " --set time.frames=3 --out ";
+    ASSERT_EQ(run("tide", "run " + opts + a.string()).code, 0);
+    ASSERT_EQ(run("tide-sim", opts + b.string()).code, 0);
+    ASSERT_EQ(run("tide-surface", opts + b.string()).code, 0);
+    ASSERT_EQ(run("tide-render", opts + b.string()).code, 0);
+    EXPECT_EQ(shot_files(a), shot_files(b));
+}
+
+/// Starts `tide run`, SIGKILLs it once `marker` exists, then runs it again to the end.
+void kill_and_resume(const fs::path& shot, const fs::path& marker) {
+    pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+        std::string tide = kBin + "/tide";
+        execl(tide.c_str(), tide.c_str(), "run", kTiny.c_str(), "--out", shot.c_str(),
+              "--progress", "none", "--quiet", "--threads", "1", static_cast<char*>(nullptr));
+        _exit(127);
+    }
+    auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (!fs::exists(marker) && std::chrono::steady_clock::now() < deadline)
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+    kill(pid, SIGKILL);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    Result r = run("tide", "run " + kTiny + " --out " + shot.string());
+    ASSERT_EQ(r.code, 0) << r.err;
+}
+
+TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
+    auto reference = temp_dir("reference");
+    ASSERT_EQ(run("tide", "run " + kTiny + " --out " + reference.string()).code, 0);
+    auto expected = shot_files(reference);
+    // Kill once inside the simulation and once inside rendering.
+    for (const std::string& marker : {"sim/particles_0004.ply", "render/frame_0003.png"}) {
+        auto shot = temp_dir("killed");
+        kill_and_resume(shot, shot / marker);
+        auto got = shot_files(shot);
+        // Checkpoints older than the last two are pruned either way; compare the frames.
+        for (auto& [name, hash] : expected) {
+            if (name.find("checkpoint") != std::string::npos) continue;
+            ASSERT_TRUE(got.count(name)) << name << " missing after kill at " << marker;
+            EXPECT_EQ(got[name], hash) << name << " differs after kill at " << marker;
+        }
+    }
+}
+
+TEST(EndToEnd, ErrorsAreOneLineWithADistinctExitCode) {
+    auto shot = temp_dir("errors");
+    Result bad_key = run("tide", "run " + kTiny + " --out " + shot.string() + " --set simulate.stifness=1");
+    EXPECT_EQ(bad_key.code, 2);
+    EXPECT_NE(bad_key.err.find("/simulate/stifness"), std::string::npos) << bad_key.err;
+    EXPECT_EQ(std::count(bad_key.err.begin(), bad_key.err.end(), '\n'), 1) << bad_key.err;
+
+    Result missing = run("tide", "run /nonexistent.json");
+    EXPECT_EQ(missing.code, 3) << missing.err;
+
+    Result no_sim = run("tide-render", kTiny + " --out " + temp_dir("nosim").string());
+    EXPECT_EQ(no_sim.code, 3) << no_sim.err;
+    EXPECT_NE(no_sim.err.find("tide-sim"), std::string::npos) << no_sim.err;
+
+    // A blow-up keeps the frames written before it.
+    auto blown = temp_dir("blown");
+    Result unstable = run("tide", "run " + kTiny + " --out " + blown.string() +
+                                      " --set time.max_substeps=30");
+    EXPECT_EQ(unstable.code, 4) << unstable.err;
+    EXPECT_NE(unstable.err.find("frame 2"), std::string::npos) << unstable.err;
+    EXPECT_TRUE(fs::exists(blown / "sim" / "particles_0001.ply"));
+}
+
+TEST(EndToEnd, ListAndValidate) {
+    Result list = run("tide", "list", false);
+    EXPECT_EQ(list.code, 0);
+    Result valid = run("tide", "validate " + kTiny + " --out " + temp_dir("validate").string());
+    EXPECT_EQ(valid.code, 0) << valid.err;
+}
+
+}  // namespace
+}  // namespace tide
