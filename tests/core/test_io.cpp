@@ -1,5 +1,4 @@
 #include <gtest/gtest.h>
-#include <sys/stat.h>
 
 #include <fstream>
 #include <random>
@@ -103,12 +102,17 @@ TEST(Files, AtomicWriteLeavesOldFileIntactWhenTheWriterFails) {
     EXPECT_EQ(files, 1);
 }
 
-TEST(Files, UnwritableDirectoryIsAnIoError) {
-    if (geteuid() == 0) GTEST_SKIP() << "root writes read-only directories";
-    auto dir = temp_dir("readonly");
-    chmod(dir.c_str(), 0555);
-    EXPECT_THROW(write_text_atomic(dir / "a.txt", "x"), IoError);
-    chmod(dir.c_str(), 0755);
+TEST(Files, UnwritableDestinationIsAnIoErrorNamingThePath) {
+    // A path below a regular file cannot be created, even by root.
+    auto dir = temp_dir("unwritable");
+    write_text_atomic(dir / "plain", "x");
+    try {
+        write_text_atomic(dir / "plain" / "a.txt", "x");
+        FAIL() << "no error";
+    } catch (const IoError& e) {
+        EXPECT_NE(std::string(e.what()).find("plain/a.txt"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(ensure_directory(dir / "plain" / "sub"), IoError);
 }
 
 TEST(Files, HashesAreStableAndContentSensitive) {
