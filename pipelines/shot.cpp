@@ -38,7 +38,7 @@ std::string checkpoint_name(int frame) {
 /// cubes over its display bounds clipped to the domain (so a plane becomes a finite slab).
 std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aabb& domain) {
     std::vector<TriangleMesh> meshes;
-    const Real voxel = domain.size().maxCoeff() / 160;
+    const Real voxel = domain.size().maxCoeff() / 96;  // a preview: walls of 2+ voxels
     for (std::size_t i = 0; i < obstacles.size(); ++i) {
         const Obstacle& o = obstacles[i];
         Aabb b = o.display_bounds();
@@ -80,6 +80,14 @@ int run_command(const std::vector<std::string>& args) {
 
 }  // namespace
 
+std::string params_markdown(const std::vector<ParamDoc>& params) {
+    std::string out = "| key | type | default | valid | meaning [unit] |\n|---|---|---|---|---|\n";
+    for (const auto& p : params)
+        out += "| `" + p.path + "` | " + p.type + " | `" + p.value + "` | " + p.range + " | " +
+               p.doc + " |\n";
+    return out;
+}
+
 std::filesystem::path default_shot_dir(const Scene& scene) {
     return std::filesystem::path("shots") / scene.name;
 }
@@ -113,6 +121,9 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
         JsonReader r(rend, file, "/render", &render_schema);
         render_params_ = render::read_render_params(r);
     }
+    for (const Schema* schema :
+         {&scene_.schema, &obstacle_schema, &sim_schema, &surface_schema, &render_schema})
+        params_.insert(params_.end(), schema->params.begin(), schema->params.end());
     Json top = resolved_json(scene_.schema), obst = resolved_json(obstacle_schema);
     Json sim = resolved_json(sim_schema), surf = resolved_json(surface_schema),
          rend = resolved_json(render_schema);

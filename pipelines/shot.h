@@ -39,6 +39,9 @@ public:
     Manifest& manifest() { return manifest_; }
     /// The scene as read, every default filled in.
     const Json& resolved() const { return resolved_; }
+    /// Every parameter the stages read, with type, default, valid range and doc (for
+    /// `tide params` and scenes/README.md).
+    const std::vector<ParamDoc>& params() const { return params_; }
     int last_frame(const StageOptions& o) const;
 
     void simulate(const StageOptions& options);
@@ -60,8 +63,12 @@ private:
     surfacing::SurfaceParams surface_params_;
     render::RenderParams render_params_;
     Json resolved_;
+    std::vector<ParamDoc> params_;
     std::string sim_key_, surface_key_, render_key_;
 };
+
+/// A Markdown table of `params`: path, type, default, valid range, meaning and unit.
+std::string params_markdown(const std::vector<ParamDoc>& params);
 
 /// Default output folder of a scene: ./shots/<name>.
 std::filesystem::path default_shot_dir(const Scene& scene);

@@ -21,6 +21,10 @@ int main(int argc, char** argv) {
 
     app.add_subcommand("list", "list the presets with one-line descriptions");
 
+    CommonOptions params_options;
+    auto* params = app.add_subcommand("params", "every parameter of a scene: default, range, unit");
+    add_common_options(*params, params_options);
+
     std::string shot_dir;
     auto* info = app.add_subcommand("info", "state of a shot: frames done per stage, wall time, movie");
     info->add_option("shot", shot_dir, "shot folder (e.g. shots/falling_balls)")->required();
@@ -33,6 +37,9 @@ int main(int argc, char** argv) {
         } else if (validate->parsed()) {
             Session session(validate_options);
             std::printf("%s\n", session.shot.resolved().dump(2).c_str());
+        } else if (params->parsed()) {
+            Session session(params_options);
+            std::printf("%s", params_markdown(session.shot.params()).c_str());
         } else if (info->parsed()) {
             std::printf("%s", describe_shot(shot_dir).c_str());
         } else {
