@@ -3,6 +3,7 @@
 #include <fstream>
 
 #include "pipelines/cli.h"
+#include "core/files.h"
 #include "pipelines/scene.h"
 
 namespace tide::pipelines {
@@ -76,6 +77,22 @@ TEST(Frames, ParsesRangesAndRejectsNonsense) {
     EXPECT_EQ(parse_frames("5"), std::make_pair(5, 5));
     for (const char* bad : {"0-3", "9-3", "a-b", "-3", "", "1-"})
         EXPECT_THROW(parse_frames(bad), ConfigError) << bad;
+}
+
+}  // namespace
+}  // namespace tide::pipelines
+
+namespace tide::pipelines {
+namespace {
+
+TEST(SceneDocs, ScenesReadmeHasTheCurrentParameterTableOfEveryPreset) {
+    const std::string readme = read_text_file(fs::path(TIDE_SCENES_DIR) / "README.md");
+    for (const auto& preset : list_presets()) {
+        Shot shot(load_scene(preset.name), temp_dir("docs_" + preset.name));
+        EXPECT_NE(readme.find(params_markdown(shot.params())), std::string::npos)
+            << "scenes/README.md is stale for " << preset.name
+            << ": run tools/gen_scene_docs.sh";
+    }
 }
 
 }  // namespace
