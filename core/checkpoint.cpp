@@ -39,9 +39,11 @@ ParticleSet CheckpointReader::particles() {
         p.add_vector(name) = array<Vec3>();
     }
     for (const auto& [name, v] : p.scalars())
-        if (v.size() != p.size()) throw IoError("checkpoint attribute '" + name + "' has wrong size");
+        if (v.size() != p.size())
+            throw IoError("checkpoint attribute '" + name + "' has wrong size");
     for (const auto& [name, v] : p.vectors())
-        if (v.size() != p.size()) throw IoError("checkpoint attribute '" + name + "' has wrong size");
+        if (v.size() != p.size())
+            throw IoError("checkpoint attribute '" + name + "' has wrong size");
     return p;
 }
 

@@ -13,7 +13,7 @@
 namespace tide {
 
 class CheckpointWriter {
-public:
+  public:
     explicit CheckpointWriter(std::ostream& out) : out_(out) {}
     template <class T>
     void pod(const T& v) {
@@ -31,12 +31,12 @@ public:
     }
     void particles(const ParticleSet& p);
 
-private:
+  private:
     std::ostream& out_;
 };
 
 class CheckpointReader {
-public:
+  public:
     explicit CheckpointReader(std::istream& in) : in_(in) {}
     template <class T>
     T pod() {
@@ -57,7 +57,7 @@ public:
     }
     ParticleSet particles();
 
-private:
+  private:
     std::istream& in_;
 };
 

@@ -39,11 +39,13 @@ void fsync_path(const fs::path& path, int flags) {
 
 void write_file_atomic(const fs::path& path, const std::function<void(std::ostream&)>& writer) {
     fs::path dir = path.parent_path().empty() ? fs::path(".") : path.parent_path();
-    fs::path tmp = dir / ("." + path.filename().string() + "." + std::to_string(::getpid()) + ".tmp");
+    fs::path tmp =
+        dir / ("." + path.filename().string() + "." + std::to_string(::getpid()) + ".tmp");
     try {
         {
             std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-            if (!out) throw IoError(path.string() + ": cannot write (" + std::strerror(errno) + ")");
+            if (!out)
+                throw IoError(path.string() + ": cannot write (" + std::strerror(errno) + ")");
             writer(out);
             out.flush();
             if (!out) throw IoError(path.string() + ": write failed (disk full or I/O error)");

@@ -12,7 +12,7 @@ namespace tide {
 
 template <class T>
 class ScalarGrid {
-public:
+  public:
     ScalarGrid() = default;
     ScalarGrid(Vec3i dims, Vec3 origin, Real spacing, T fill = T{})
         : dims_(dims), origin_(origin), spacing_(spacing) {
@@ -53,7 +53,8 @@ public:
             f[a] = dims_[a] > 1 ? c - i0 : Real(0);
         }
         auto at = [&](int di, int dj, int dk) {
-            return (*this)(std::min(idx[0] + di, dims_.x() - 1), std::min(idx[1] + dj, dims_.y() - 1),
+            return (*this)(std::min(idx[0] + di, dims_.x() - 1),
+                           std::min(idx[1] + dj, dims_.y() - 1),
                            std::min(idx[2] + dk, dims_.z() - 1));
         };
         T c00 = at(0, 0, 0) * (1 - f[0]) + at(1, 0, 0) * f[0];
@@ -65,7 +66,7 @@ public:
         return c0 * (1 - f[2]) + c1 * f[2];
     }
 
-private:
+  private:
     Vec3i dims_ = Vec3i::Zero();
     Vec3 origin_ = Vec3::Zero();
     Real spacing_ = 1;
@@ -75,7 +76,7 @@ private:
 /// Staggered (MAC) grid of n cells of size h from `origin`: u on x-faces, v on y-faces, w on
 /// z-faces, and cell-centred scalars (pressure, labels) with the same cell indexing.
 class MacGrid {
-public:
+  public:
     MacGrid() = default;
     MacGrid(Vec3i cells, Vec3 origin, Real h)
         : cells_(cells),
@@ -109,7 +110,7 @@ public:
                h_;
     }
 
-private:
+  private:
     Vec3i cells_ = Vec3i::Zero();
     Vec3 origin_ = Vec3::Zero();
     Real h_ = 1;

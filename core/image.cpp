@@ -26,7 +26,8 @@ void write_png(const std::filesystem::path& path, const Image& image) {
     std::vector<char> buffer(size);
     if (!png_image_write_to_memory(&png, buffer.data(), &size, 0, image.rgba.data(), 0, nullptr))
         throw IoError(path.string() + ": PNG encoding failed: " + png.message);
-    write_file_atomic(path, [&](std::ostream& out) { out.write(buffer.data(), std::streamsize(size)); });
+    write_file_atomic(path,
+                      [&](std::ostream& out) { out.write(buffer.data(), std::streamsize(size)); });
 }
 
 Image read_png(const std::filesystem::path& path) {

@@ -183,8 +183,8 @@ void JsonReader::finish() const {
         if (used_->count(key)) continue;
         std::string known;
         for (const auto& k : *used_) known += (known.empty() ? "" : ", ") + k;
-        fail(key, "unknown key \"" + key + "\"" +
-                      (known.empty() ? "" : "; valid keys here: " + known));
+        fail(key,
+             "unknown key \"" + key + "\"" + (known.empty() ? "" : "; valid keys here: " + known));
     }
 }
 
@@ -239,10 +239,9 @@ void apply_override(Json& doc, const std::string& assignment) {
             std::size_t index = std::stoul(digits);
             where += "/" + std::to_string(index);
             if (!node->is_array() || index >= node->size())
-                throw ConfigError("--set " + assignment + ": " + where +
-                                  " does not exist (the array has " +
-                                  std::to_string(node->is_array() ? node->size() : 0) +
-                                  " entries)");
+                throw ConfigError(
+                    "--set " + assignment + ": " + where + " does not exist (the array has " +
+                    std::to_string(node->is_array() ? node->size() : 0) + " entries)");
             node = &(*node)[index];
             pos = close + 1;
         }

@@ -6,10 +6,9 @@
 /// setting. Every error names the file, the JSON path, the value and what was expected.
 /// When a Schema is attached, each read also records the parameter (path, type, default,
 /// range, doc) so parameter documentation is generated from the code that reads it.
-#include <nlohmann/json.hpp>
-
 #include <array>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <set>
 #include <string>
@@ -31,7 +30,9 @@ struct Range {
     static Range positive() { return {0, std::numeric_limits<double>::infinity(), true}; }
     static Range non_negative() { return {0, std::numeric_limits<double>::infinity(), false}; }
     static Range closed(double lo, double hi) { return {lo, hi, false}; }
-    static Range at_least(double lo) { return {lo, std::numeric_limits<double>::infinity(), false}; }
+    static Range at_least(double lo) {
+        return {lo, std::numeric_limits<double>::infinity(), false};
+    }
     bool contains(double v) const { return (lo_open ? v > lo : v >= lo) && v <= hi; }
     std::string describe() const;
 };
@@ -52,10 +53,9 @@ struct Schema {
 };
 
 class JsonReader {
-public:
+  public:
     /// `node` must outlive the reader. `file` and `path` only label errors.
-    JsonReader(const Json& node, std::string file, std::string path = "",
-               Schema* schema = nullptr);
+    JsonReader(const Json& node, std::string file, std::string path = "", Schema* schema = nullptr);
 
     const std::string& file() const { return file_; }
     const std::string& path() const { return path_; }
@@ -88,7 +88,7 @@ public:
     [[noreturn]] void fail(const std::string& key, const std::string& message) const;
     std::string key_path(const std::string& key) const;
 
-private:
+  private:
     const Json* lookup(const std::string& key);
     void record(const std::string& key, const char* type, const Json& def, const Json& value,
                 std::string range, const std::string& doc);

@@ -34,20 +34,26 @@ void NeighborGrid::build(const std::vector<Vec3>& points, Real cell_size) {
 
     // Key = cell << 32 | index: one parallel sort gives cell order with ascending indices.
     std::vector<std::uint64_t> keys(points.size());
-    parallel_for(0, points.size(), [&](std::size_t i) {
-        Vec3i c = cell_of(points[i]).cwiseMin(dims_ - Vec3i::Ones());
-        std::uint64_t cell = (std::uint64_t(c.z()) * dims_.y() + c.y()) * dims_.x() + c.x();
-        keys[i] = cell << 32 | std::uint64_t(i);
-    }, 4096);
+    parallel_for(
+        0, points.size(),
+        [&](std::size_t i) {
+            Vec3i c = cell_of(points[i]).cwiseMin(dims_ - Vec3i::Ones());
+            std::uint64_t cell = (std::uint64_t(c.z()) * dims_.y() + c.y()) * dims_.x() + c.x();
+            keys[i] = cell << 32 | std::uint64_t(i);
+        },
+        4096);
     tbb::parallel_sort(keys.begin(), keys.end());
 
     sorted_.resize(points.size());
     points_.resize(points.size());
     cell_start_.assign(cells + 1, 0);
-    parallel_for(0, keys.size(), [&](std::size_t s) {
-        sorted_[s] = std::uint32_t(keys[s] & 0xffffffffu);
-        points_[s] = points[sorted_[s]];
-    }, 4096);
+    parallel_for(
+        0, keys.size(),
+        [&](std::size_t s) {
+            sorted_[s] = std::uint32_t(keys[s] & 0xffffffffu);
+            points_[s] = points[sorted_[s]];
+        },
+        4096);
     // cell_start_[c] = first sorted slot of cell c: count per cell, then a prefix sum.
     for (std::uint64_t k : keys) ++cell_start_[(k >> 32) + 1];
     for (std::size_t c = 0; c < cells; ++c) cell_start_[c + 1] += cell_start_[c];

@@ -10,7 +10,7 @@
 namespace tide {
 
 class NeighborGrid {
-public:
+  public:
     /// Sorts `points` into cells of `cell_size` (>= the largest query radius).
     void build(const std::vector<Vec3>& points, Real cell_size);
 
@@ -39,7 +39,7 @@ public:
             }
     }
 
-private:
+  private:
     Vec3i cell_of(const Vec3& p) const {
         Vec3 g = (p - origin_) / cell_size_;
         return {int(std::floor(g.x())), int(std::floor(g.y())), int(std::floor(g.z()))};

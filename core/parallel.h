@@ -22,8 +22,7 @@ void parallel_for(std::size_t begin, std::size_t end, Body&& body, std::size_t g
 
 /// Calls body(b, e) on disjoint sub-ranges covering [begin, end).
 template <class Body>
-void parallel_for_ranges(std::size_t begin, std::size_t end, Body&& body,
-                         std::size_t grain = 256) {
+void parallel_for_ranges(std::size_t begin, std::size_t end, Body&& body, std::size_t grain = 256) {
     if (begin >= end) return;
     tbb::parallel_for(tbb::blocked_range<std::size_t>(begin, end, grain),
                       [&](const tbb::blocked_range<std::size_t>& r) { body(r.begin(), r.end()); });
@@ -32,7 +31,7 @@ void parallel_for_ranges(std::size_t begin, std::size_t end, Body&& body,
 /// Limits TBB to `threads` workers while alive; 0 keeps the default (all cores, or the
 /// process's CPU affinity mask).
 class ThreadLimit {
-public:
+  public:
     explicit ThreadLimit(int threads) {
         if (threads > 0)
             control_ = std::make_unique<tbb::global_control>(
@@ -42,7 +41,7 @@ public:
         return int(tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism));
     }
 
-private:
+  private:
     std::unique_ptr<tbb::global_control> control_;
 };
 

@@ -11,7 +11,7 @@
 namespace tide {
 
 class ParticleSet {
-public:
+  public:
     std::vector<Vec3> position;
 
     std::size_t size() const { return position.size(); }
@@ -61,7 +61,7 @@ public:
         return b;
     }
 
-private:
+  private:
     template <class V>
     static V* find(const std::vector<std::pair<std::string, V>>& list, const std::string& name) {
         for (auto& entry : list)

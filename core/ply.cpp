@@ -16,8 +16,8 @@ static_assert(sizeof(float) == 4 && sizeof(double) == 8);
 /// One property of a PLY element, as read: scalar values or, for list properties, lists.
 struct PlyProperty {
     std::string name;
-    std::string type;       ///< value type
-    std::string count_type; ///< non-empty for list properties
+    std::string type;        ///< value type
+    std::string count_type;  ///< non-empty for list properties
     std::vector<double> values;
     std::vector<std::vector<std::int64_t>> lists;
 };
@@ -45,10 +45,9 @@ struct PlyFile {
 
 int type_size(const std::string& t) {
     static const std::map<std::string, int> sizes = {
-        {"char", 1},   {"uchar", 1},  {"int8", 1},    {"uint8", 1},   {"short", 2},
-        {"ushort", 2}, {"int16", 2},  {"uint16", 2},  {"int", 4},     {"uint", 4},
-        {"int32", 4},  {"uint32", 4}, {"float", 4},   {"float32", 4}, {"double", 8},
-        {"float64", 8}};
+        {"char", 1},  {"uchar", 1},   {"int8", 1},   {"uint8", 1},  {"short", 2}, {"ushort", 2},
+        {"int16", 2}, {"uint16", 2},  {"int", 4},    {"uint", 4},   {"int32", 4}, {"uint32", 4},
+        {"float", 4}, {"float32", 4}, {"double", 8}, {"float64", 8}};
     auto it = sizes.find(t);
     return it == sizes.end() ? 0 : it->second;
 }
@@ -100,7 +99,8 @@ PlyFile read_ply(const std::filesystem::path& path) {
             PlyProperty p;
             std::string t;
             s >> t;
-            if (t == "list") s >> p.count_type >> p.type >> p.name;
+            if (t == "list")
+                s >> p.count_type >> p.type >> p.name;
             else {
                 p.type = t;
                 s >> p.name;
@@ -120,8 +120,10 @@ PlyFile read_ply(const std::filesystem::path& path) {
 
     for (auto& e : ply.elements) {
         for (auto& p : e.properties) {
-            if (p.count_type.empty()) p.values.resize(e.count);
-            else p.lists.resize(e.count);
+            if (p.count_type.empty())
+                p.values.resize(e.count);
+            else
+                p.lists.resize(e.count);
         }
         // Fast path: a fixed-size binary record.
         std::size_t record = 0;
@@ -171,8 +173,7 @@ PlyFile read_ply(const std::filesystem::path& path) {
     return ply;
 }
 
-void write_header_start(std::ostream& out, const std::string& what,
-                        const PlyComments& comments) {
+void write_header_start(std::ostream& out, const std::string& what, const PlyComments& comments) {
     out << "ply\nformat binary_little_endian 1.0\ncomment tide " << what << "\n";
     for (const auto& [k, v] : comments.entries) out << "comment " << k << " " << v << "\n";
 }
@@ -286,7 +287,8 @@ TriangleMesh read_mesh_ply(const std::filesystem::path& path) {
     if (nx && ny && nz) {
         mesh.normals.resize(v->count);
         for (std::size_t i = 0; i < v->count; ++i)
-            mesh.normals[i] = Vec3f(float(nx->values[i]), float(ny->values[i]), float(nz->values[i]));
+            mesh.normals[i] =
+                Vec3f(float(nx->values[i]), float(ny->values[i]), float(nz->values[i]));
     }
     if (const PlyElement* f = ply.find("face")) {
         const PlyProperty* idx = f->find("vertex_indices");

@@ -22,7 +22,7 @@ std::string format_seconds(double s) {
 
 /// Shared frame counting and ETA; subclasses only format.
 class CountingProgress : public Progress {
-public:
+  public:
     void begin(const std::string& stage, int total) override {
         stage_ = stage;
         total_ = total;
@@ -41,7 +41,7 @@ public:
         if (live()) show();
     }
 
-protected:
+  protected:
     virtual bool live() const { return false; }
     virtual void show() = 0;
     double elapsed() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
@@ -82,9 +82,8 @@ class PlainProgress final : public CountingProgress {
         if (done_ == 0) {
             std::fprintf(stderr, "%s: %d frames\n", stage_.c_str(), total_);
         } else {
-            std::fprintf(stderr, "%s: frame %d/%d %s (elapsed %s, ETA %s)\n", stage_.c_str(),
-                         done_, total_, detail_.c_str(), format_seconds(elapsed()).c_str(),
-                         eta().c_str());
+            std::fprintf(stderr, "%s: frame %d/%d %s (elapsed %s, ETA %s)\n", stage_.c_str(), done_,
+                         total_, detail_.c_str(), format_seconds(elapsed()).c_str(), eta().c_str());
         }
         std::fflush(stderr);
     }
@@ -96,9 +95,12 @@ std::unique_ptr<Progress> make_progress(ProgressStyle style) {
     if (style == ProgressStyle::automatic)
         style = isatty(STDERR_FILENO) ? ProgressStyle::bar : ProgressStyle::plain;
     switch (style) {
-        case ProgressStyle::bar: return std::make_unique<BarProgress>();
-        case ProgressStyle::plain: return std::make_unique<PlainProgress>();
-        default: return std::make_unique<Progress>();
+        case ProgressStyle::bar:
+            return std::make_unique<BarProgress>();
+        case ProgressStyle::plain:
+            return std::make_unique<PlainProgress>();
+        default:
+            return std::make_unique<Progress>();
     }
 }
 

@@ -9,7 +9,7 @@
 namespace tide {
 
 class Progress {
-public:
+  public:
     virtual ~Progress() = default;
     /// A stage starts: `total` frames.
     virtual void begin(const std::string& stage, int total) {}
@@ -23,7 +23,7 @@ public:
     void request_cancel() { cancelled_ = true; }
     bool cancelled() const { return cancelled_; }
 
-private:
+  private:
     std::atomic<bool> cancelled_{false};
 };
 

@@ -8,19 +8,19 @@
 namespace tide {
 
 class Timer {
-public:
+  public:
     Timer() : start_(Clock::now()) {}
     double seconds() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
     void reset() { start_ = Clock::now(); }
 
-private:
+  private:
     using Clock = std::chrono::steady_clock;
     Clock::time_point start_;
 };
 
 /// Accumulated seconds and call counts per named stage.
 class StageTimers {
-public:
+  public:
     struct Entry {
         double seconds = 0;
         long calls = 0;
@@ -28,11 +28,11 @@ public:
 
     /// Times the enclosing scope into stage `name`.
     class Scope {
-    public:
+      public:
         Scope(StageTimers& timers, const char* name) : timers_(timers), name_(name) {}
         ~Scope() { timers_.add(name_, timer_.seconds()); }
 
-    private:
+      private:
         StageTimers& timers_;
         const char* name_;
         Timer timer_;
@@ -52,7 +52,7 @@ public:
     }
     void clear() { entries_.clear(); }
 
-private:
+  private:
     std::map<std::string, Entry> entries_;
 };
 

@@ -103,9 +103,14 @@ std::string help_footer(const std::string& program) {
                "  tide validate my_shot.json --set simulate.density=800\n"
                "  tide info shots/falling_balls\n";
     return "\nExamples:\n"
-           "  " + p + " falling_balls\n"
-           "  " + p + " falling_balls --frames 1-24 --out /tmp/shot\n"
-           "  " + p + " my_shot.json --set time.frames=12 --quiet\n";
+           "  " +
+           p +
+           " falling_balls\n"
+           "  " +
+           p +
+           " falling_balls --frames 1-24 --out /tmp/shot\n"
+           "  " +
+           p + " my_shot.json --set time.frames=12 --quiet\n";
 }
 
 }  // namespace tide::pipelines

@@ -2,7 +2,6 @@
 /// What every executable shares: the common flags, and the mapping of typed errors to one
 /// line on stderr and an exit code. Mains stay a few lines long.
 #include <CLI/CLI.hpp>
-
 #include <functional>
 #include <memory>
 #include <string>
@@ -15,14 +14,14 @@
 namespace tide::pipelines {
 
 struct CommonOptions {
-    std::string scene;               ///< preset name or .json file
-    std::string out;                 ///< shot folder; default shots/<name>
-    std::string frames;              ///< "A-B", "A..B" or "N"; default all
-    int threads = 0;                 ///< 0: all cores (or the CPU affinity mask)
-    std::vector<std::string> sets;   ///< path=value overrides
+    std::string scene;              ///< preset name or .json file
+    std::string out;                ///< shot folder; default shots/<name>
+    std::string frames;             ///< "A-B", "A..B" or "N"; default all
+    int threads = 0;                ///< 0: all cores (or the CPU affinity mask)
+    std::vector<std::string> sets;  ///< path=value overrides
     bool quiet = false;
     bool force = false;
-    std::string progress = "auto";   ///< auto | bar | plain | none
+    std::string progress = "auto";  ///< auto | bar | plain | none
 };
 
 /// Adds the scene argument and the common flags to `app`.

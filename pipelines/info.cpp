@@ -9,7 +9,8 @@ namespace tide::pipelines {
 
 std::string describe_shot(const std::filesystem::path& dir) {
     if (!std::filesystem::exists(dir / "manifest.json"))
-        throw IoError(dir.string() + ": no manifest.json; not a shot folder (run `tide run` first)");
+        throw IoError(dir.string() +
+                      ": no manifest.json; not a shot folder (run `tide run` first)");
     Manifest m(dir);
     const Json& doc = m.json();
     std::ostringstream s;
@@ -27,6 +28,16 @@ std::string describe_shot(const std::filesystem::path& dir) {
         std::snprintf(line, sizeof line, "%-9s %4d / %d frames done, %.1f s\n", stage,
                       m.frames_done(stage), total, wall);
         s << line;
+    }
+    if (const Json* sim = m.stage_data_if("simulate");
+        sim && sim->contains("solver_seconds_last_run")) {
+        s << "solver stages (last run):";
+        for (const auto& [name, seconds] : (*sim)["solver_seconds_last_run"].items()) {
+            char part[96];
+            std::snprintf(part, sizeof part, " %s %.2f s", name.c_str(), seconds.get<double>());
+            s << part;
+        }
+        s << "\n";
     }
     if (const Json* mv = m.stage_data_if("movie"); mv && mv->contains("file"))
         s << "movie:  " << (dir / (*mv)["file"].get<std::string>()).string() << "\n";

@@ -65,8 +65,10 @@ void Manifest::drop_frames_after(const std::string& stage, int last) {
     Json& frames = stage_data(stage)["frames"];
     if (!frames.is_object()) return;
     for (auto it = frames.begin(); it != frames.end();) {
-        if (std::stoi(it.key()) > last) it = frames.erase(it);
-        else ++it;
+        if (std::stoi(it.key()) > last)
+            it = frames.erase(it);
+        else
+            ++it;
     }
 }
 

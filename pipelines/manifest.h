@@ -18,7 +18,7 @@ struct FrameRecord {
 };
 
 class Manifest {
-public:
+  public:
     /// Loads `shot_dir/manifest.json`, or starts an empty one. A corrupt manifest is an
     /// IoError (nothing is overwritten).
     explicit Manifest(std::filesystem::path shot_dir);
@@ -42,7 +42,7 @@ public:
     void save() const;
     const Json& json() const { return doc_; }
 
-private:
+  private:
     std::filesystem::path dir_;
     Json doc_;
 };

@@ -15,8 +15,10 @@ void merge_into(Json& base, const Json& child) {
         return;
     }
     for (const auto& [key, value] : child.items()) {
-        if (base.contains(key)) merge_into(base[key], value);
-        else base[key] = value;
+        if (base.contains(key))
+            merge_into(base[key], value);
+        else
+            base[key] = value;
     }
 }
 
@@ -127,8 +129,7 @@ Scene load_scene(const std::string& name_or_file, const std::vector<std::string>
 
     for (const char* block : {"obstacles", "simulate", "surface", "render"}) r.skip(block);
     for (const char* block : {"simulate", "surface", "render"})
-        if (s.doc.contains(block) && !s.doc[block].is_object())
-            r.fail(block, "expected an object");
+        if (s.doc.contains(block) && !s.doc[block].is_object()) r.fail(block, "expected an object");
     r.finish();
     return s;
 }

@@ -13,9 +13,9 @@ namespace tide::pipelines {
 namespace fs = std::filesystem;
 
 struct TimeParams {
-    Real fps = 24;          ///< frames per second of the output
-    int frames = 48;        ///< frame 1 is the initial state; frame f is at t = (f-1)/fps
-    Real dt_max = 0.01;     ///< upper bound of a substep [s]
+    Real fps = 24;            ///< frames per second of the output
+    int frames = 48;          ///< frame 1 is the initial state; frame f is at t = (f-1)/fps
+    Real dt_max = 0.01;       ///< upper bound of a substep [s]
     int max_substeps = 5000;  ///< per frame; more is reported as an unstable setup
 };
 

@@ -52,11 +52,15 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
         b = b.padded(voxel);
         Vec3i dims = (b.size() / voxel).array().ceil().cast<int>() + 1;
         ScalarGrid<float> field(dims, b.min, voxel);
-        parallel_for(0, std::size_t(dims.z()), [&](std::size_t k) {
-            for (int j = 0; j < dims.y(); ++j)
-                for (int i2 = 0; i2 < dims.x(); ++i2)
-                    field(i2, j, int(k)) = float(-o.display_distance(field.position(i2, j, int(k))));
-        }, 1);
+        parallel_for(
+            0, std::size_t(dims.z()),
+            [&](std::size_t k) {
+                for (int j = 0; j < dims.y(); ++j)
+                    for (int i2 = 0; i2 < dims.x(); ++i2)
+                        field(i2, j, int(k)) =
+                            float(-o.display_distance(field.position(i2, j, int(k))));
+            },
+            1);
         meshes.push_back(surfacing::marching_cubes(field, 0.0f));
     }
     return meshes;
@@ -149,11 +153,12 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
 int Shot::last_frame(const StageOptions& o) const {
     int last = o.last > 0 ? o.last : scene_.time.frames;
     if (last > scene_.time.frames)
-        throw ConfigError("--frames: last frame " + std::to_string(last) + " is beyond the scene's " +
-                          std::to_string(scene_.time.frames) + " frames");
+        throw ConfigError("--frames: last frame " + std::to_string(last) +
+                          " is beyond the scene's " + std::to_string(scene_.time.frames) +
+                          " frames");
     if (o.first < 1 || o.first > last)
-        throw ConfigError("--frames: first frame " + std::to_string(o.first) +
-                          " must be in 1.." + std::to_string(last));
+        throw ConfigError("--frames: first frame " + std::to_string(o.first) + " must be in 1.." +
+                          std::to_string(last));
     return last;
 }
 
@@ -166,7 +171,8 @@ std::unique_ptr<solvers::Simulation> Shot::make_simulation() const {
 std::vector<std::string> Shot::fluids() const {
     const Json* s = manifest_.stage_data_if(kSim);
     if (!s || !s->contains("fluids"))
-        throw IoError(dir_.string() + ": no simulation found; run `tide-sim` (or `tide run`) first");
+        throw IoError(dir_.string() +
+                      ": no simulation found; run `tide-sim` (or `tide run`) first");
     return (*s)["fluids"].get<std::vector<std::string>>();
 }
 
@@ -205,7 +211,8 @@ void Shot::simulate(const StageOptions& o) {
     progress.begin("simulate", last - start);
     const Real frame_dt = 1 / scene_.time.fps;
     for (int f = start + 1; f <= last; ++f) {
-        if (progress.cancelled()) throw Error("simulate: cancelled after frame " + std::to_string(f - 1));
+        if (progress.cancelled())
+            throw Error("simulate: cancelled after frame " + std::to_string(f - 1));
         Timer timer;
         int substeps = 0;
         if (f > 1) {
@@ -213,9 +220,10 @@ void Shot::simulate(const StageOptions& o) {
             while (remaining > 0) {
                 if (substeps == scene_.time.max_substeps)
                     throw NumericalError(
-                        "simulate: frame " + std::to_string(f) + " needs more than time.max_substeps = " +
-                        std::to_string(scene_.time.max_substeps) +
-                        " substeps (stable dt " + std::to_string(double(sim->max_stable_dt())) +
+                        "simulate: frame " + std::to_string(f) +
+                        " needs more than time.max_substeps = " +
+                        std::to_string(scene_.time.max_substeps) + " substeps (stable dt " +
+                        std::to_string(double(sim->max_stable_dt())) +
                         " s); the setup is too stiff or blowing up. Frames 1-" +
                         std::to_string(f - 1) + " are kept; `tide run` resumes from there");
                 Real dt = std::min(sim->max_stable_dt(), scene_.time.dt_max);
@@ -253,6 +261,10 @@ void Shot::simulate(const StageOptions& o) {
         std::filesystem::remove(ckpt_dir / checkpoint_name(f - 2), ignore);
         progress.frame(f - start, "substeps " + std::to_string(substeps));
     }
+    // Where the solver's time went in this run (seconds per named stage of its step).
+    Json& timers = manifest_.stage_data(kSim)["solver_seconds_last_run"];
+    for (const auto& [name, entry] : sim->timers().entries()) timers[name] = entry.seconds;
+    manifest_.save();
     progress.end();
 }
 
@@ -273,7 +285,8 @@ void Shot::surface(const StageOptions& o) {
         const std::string inputs = hash_string(surface_key_ + hash_file(in));
         auto done = manifest_.frame(kSurface, f);
         bool present = true;
-        for (const auto& n : names) present &= std::filesystem::exists(frame_path(out_dir, n, f, "ply"));
+        for (const auto& n : names)
+            present &= std::filesystem::exists(frame_path(out_dir, n, f, "ply"));
         if (!o.force && done && done->inputs == inputs && present) {
             progress.frame(f - o.first + 1, "up to date");
             continue;
@@ -309,7 +322,8 @@ void Shot::render(const StageOptions& o) {
     const auto out_dir = dir_ / "render";
     ensure_directory(out_dir);
     manifest_.begin_stage(kRender, render_key_);
-    const auto& rp = render_params_;
+    render::RenderParams rp = render_params_;
+    rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
 
     std::vector<TriangleMesh> obstacle_meshes;  // made once, on the first frame that needs them
     std::unique_ptr<render::Backend> backend;
@@ -388,11 +402,11 @@ void Shot::encode_movie(const StageOptions& o) {
     const auto tmp = dir_ / ("." + scene_.name + ".tmp.mp4");
     char fps[32];
     std::snprintf(fps, sizeof fps, "%g", double(scene_.time.fps));
-    int status = run_command({"ffmpeg", "-y", "-loglevel", "error", "-framerate", fps,
-                              "-start_number", "1", "-i", (dir_ / "render" / "frame_%04d.png").string(),
-                              "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264",
-                              "-pix_fmt", "yuv420p", "-crf", std::to_string(scene_.output.crf),
-                              tmp.string()});
+    int status =
+        run_command({"ffmpeg", "-y", "-loglevel", "error", "-framerate", fps, "-start_number", "1",
+                     "-i", (dir_ / "render" / "frame_%04d.png").string(), "-vf",
+                     "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p",
+                     "-crf", std::to_string(scene_.output.crf), tmp.string()});
     if (status == 127) throw IoError("ffmpeg not found; install it with: apt-get install ffmpeg");
     if (status != 0) {
         std::error_code ignore;
@@ -400,8 +414,8 @@ void Shot::encode_movie(const StageOptions& o) {
         throw IoError(movie.string() + ": ffmpeg failed with status " + std::to_string(status));
     }
     std::filesystem::rename(tmp, movie);
-    manifest_.stage_data(kMovie) = {{"inputs", inputs}, {"file", movie.filename().string()},
-                                    {"wall_s", timer.seconds()}};
+    manifest_.stage_data(kMovie) = {
+        {"inputs", inputs}, {"file", movie.filename().string()}, {"wall_s", timer.seconds()}};
     manifest_.save();
     log::info("movie: {}", movie.string());
 }

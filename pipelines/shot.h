@@ -22,14 +22,14 @@
 namespace tide::pipelines {
 
 struct StageOptions {
-    int first = 1;        ///< first frame to produce
-    int last = 0;         ///< last frame; 0 = the scene's last
-    bool force = false;   ///< recompute even frames that are up to date
+    int first = 1;                 ///< first frame to produce
+    int last = 0;                  ///< last frame; 0 = the scene's last
+    bool force = false;            ///< recompute even frames that are up to date
     Progress* progress = nullptr;  ///< nullptr: silent
 };
 
 class Shot {
-public:
+  public:
     /// Reads every block of the scene strictly (so a bad key fails before any work) and
     /// opens the manifest of `dir` (default: shots/<name>).
     Shot(Scene scene, std::filesystem::path dir);
@@ -51,7 +51,7 @@ public:
     void encode_movie(const StageOptions& options);
     void run_all(const StageOptions& options);
 
-private:
+  private:
     std::unique_ptr<solvers::Simulation> make_simulation() const;
     std::vector<std::string> fluids() const;
 

@@ -63,7 +63,7 @@ struct RenderSettings {
 using tide::Image;
 
 class Backend {
-public:
+  public:
     virtual ~Backend() = default;
     virtual Image render(const RenderScene& scene, const RenderSettings& settings) = 0;
 };

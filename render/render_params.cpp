@@ -32,8 +32,7 @@ RenderParams read_render_params(JsonReader& b) {
     b.read("resolution", resolution, Range::closed(16, 16384), "image width and height [pixels]");
     p.settings.width = resolution[0];
     p.settings.height = resolution[1];
-    b.read("samples", p.settings.samples, Range::closed(1, 64),
-           "anti-aliasing samples per pixel");
+    b.read("samples", p.settings.samples, Range::closed(1, 64), "anti-aliasing samples per pixel");
     JsonReader cam = b.object("camera", "pinhole camera");
     cam.read("eye", p.camera.eye, Range{}, "camera position [m]");
     cam.read("look_at", p.camera.look_at, Range{}, "point the camera looks at [m]");

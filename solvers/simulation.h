@@ -19,14 +19,14 @@ namespace tide::solvers {
 
 /// What every solver sees of the scene besides its own block.
 struct SceneContext {
-    Aabb domain;                 ///< simulation bounds [m]; particles leaving it are an error
-    Vec3 gravity{0, -9.81, 0};   ///< [m/s^2]
+    Aabb domain;                ///< simulation bounds [m]; particles leaving it are an error
+    Vec3 gravity{0, -9.81, 0};  ///< [m/s^2]
     const ObstacleSet* obstacles = nullptr;
     std::filesystem::path scene_dir;
 };
 
 class Simulation {
-public:
+  public:
     virtual ~Simulation() = default;
 
     /// Largest time step [s] the solver is stable at in the current state.
@@ -53,7 +53,7 @@ public:
 /// save(state, writer), load(reader) -> State and frame(state) as a Simulation.
 template <class Solver>
 class SolverSimulation final : public Simulation {
-public:
+  public:
     explicit SolverSimulation(Solver solver) : solver_(std::move(solver)) { solver_.init(state_); }
 
     Real max_stable_dt() const override { return solver_.max_stable_dt(state_); }
@@ -67,7 +67,7 @@ public:
 
     const typename Solver::State& state() const { return state_; }
 
-private:
+  private:
     Solver solver_;
     typename Solver::State state_;
 };
@@ -75,8 +75,7 @@ private:
 struct SolverInfo {
     std::string name;
     std::string description;
-    std::function<std::unique_ptr<Simulation>(JsonReader& block, const SceneContext& context)>
-        make;
+    std::function<std::unique_ptr<Simulation>(JsonReader& block, const SceneContext& context)> make;
 };
 
 /// Every solver this build has, by name.

@@ -26,7 +26,8 @@ int main(int argc, char** argv) {
     add_common_options(*params, params_options);
 
     std::string shot_dir;
-    auto* info = app.add_subcommand("info", "state of a shot: frames done per stage, wall time, movie");
+    auto* info =
+        app.add_subcommand("info", "state of a shot: frames done per stage, wall time, movie");
     info->add_option("shot", shot_dir, "shot folder (e.g. shots/falling_balls)")->required();
 
     CLI11_PARSE(app, argc, argv);

@@ -3,7 +3,8 @@
 
 int main(int argc, char** argv) {
     using namespace tide::pipelines;
-    CLI::App app{"Turns simulated particles into meshes: writes surface/<fluid>_%04d.ply.", "tide-surface"};
+    CLI::App app{"Turns simulated particles into meshes: writes surface/<fluid>_%04d.ply.",
+                 "tide-surface"};
     CommonOptions options;
     add_common_options(app, options);
     app.footer(help_footer("tide-surface"));

@@ -88,10 +88,11 @@ void DemSpheres::init(State& s) const {
     std::vector<Vec3> velocity;
     std::vector<Real> phase;
     for (const auto& src : params_.sources) {
-        Aabb box = src.shape == "ball" ? Aabb{src.center.array() - src.radius,
-                                              src.center.array() + src.radius}
-                                       : Aabb{src.min, src.max};
-        const Real id = Real(std::find(phases_.begin(), phases_.end(), src.fluid) - phases_.begin());
+        Aabb box = src.shape == "ball"
+                       ? Aabb{src.center.array() - src.radius, src.center.array() + src.radius}
+                       : Aabb{src.min, src.max};
+        const Real id =
+            Real(std::find(phases_.begin(), phases_.end(), src.fluid) - phases_.begin());
         Vec3i n = ((box.size() / spacing).array().floor()).cast<int>().cwiseMax(1);
         for (int k = 0; k < n.z(); ++k)
             for (int j = 0; j < n.y(); ++j)
@@ -131,24 +132,27 @@ void DemSpheres::compute_forces(const State& s) {
     auto t = timers_.time("contacts");
     force_.resize(x.size());
     const ObstacleSet* obstacles = context_.obstacles;
-    parallel_for(0, x.size(), [&](std::size_t i) {
-        Vec3 f = Vec3::Zero();
-        grid_.for_each_neighbor(x[i], 2 * r, [&](std::uint32_t j, Real d2) {
-            if (j == i || d2 <= Real(1e-24)) return;
-            const Real d = std::sqrt(d2);
-            const Vec3 n = (x[i] - x[j]) / d;
-            f += contact_force(2 * r - d, n, v[i] - v[j], k, damping_pair_, mu);
-        });
-        if (obstacles && !obstacles->empty()) {
-            ObstacleHit hit = obstacles->closest(x[i]);
-            if (hit.distance < r) {
-                const Obstacle& o = (*obstacles)[std::size_t(hit.index)];
-                f += contact_force(r - hit.distance, hit.normal, v[i] - o.velocity(x[i]), k,
-                                   dashpot(o.contact.restitution, mass_), o.contact.friction);
+    parallel_for(
+        0, x.size(),
+        [&](std::size_t i) {
+            Vec3 f = Vec3::Zero();
+            grid_.for_each_neighbor(x[i], 2 * r, [&](std::uint32_t j, Real d2) {
+                if (j == i || d2 <= Real(1e-24)) return;
+                const Real d = std::sqrt(d2);
+                const Vec3 n = (x[i] - x[j]) / d;
+                f += contact_force(2 * r - d, n, v[i] - v[j], k, damping_pair_, mu);
+            });
+            if (obstacles && !obstacles->empty()) {
+                ObstacleHit hit = obstacles->closest(x[i]);
+                if (hit.distance < r) {
+                    const Obstacle& o = (*obstacles)[std::size_t(hit.index)];
+                    f += contact_force(r - hit.distance, hit.normal, v[i] - o.velocity(x[i]), k,
+                                       dashpot(o.contact.restitution, mass_), o.contact.friction);
+                }
             }
-        }
-        force_[i] = f;
-    }, 512);
+            force_[i] = f;
+        },
+        512);
 }
 
 void DemSpheres::integrate(State& s, Real dt) const {
@@ -157,19 +161,23 @@ void DemSpheres::integrate(State& s, Real dt) const {
     const Vec3 g = context_.gravity;
     const Aabb domain = context_.domain;
     // Symplectic Euler: v(t+dt) from forces at t, then x(t+dt) from v(t+dt).
-    parallel_for(0, x.size(), [&](std::size_t i) {
-        v[i] += dt * (force_[i] / mass_ + g);
-        x[i] += dt * v[i];
-    }, 2048);
+    parallel_for(
+        0, x.size(),
+        [&](std::size_t i) {
+            v[i] += dt * (force_[i] / mass_ + g);
+            x[i] += dt * v[i];
+        },
+        2048);
     for (std::size_t i = 0; i < x.size(); ++i) {
         if (!x[i].allFinite() || !v[i].allFinite())
             throw NumericalError("dem_spheres: particle " + std::to_string(i) +
                                  " has a non-finite position or velocity at t = " +
                                  std::to_string(s.time) + " s; lower the time step or stiffness");
         if (!domain.contains(x[i]))
-            throw NumericalError("dem_spheres: particle " + std::to_string(i) + " left the domain at (" +
-                                 std::to_string(x[i].x()) + ", " + std::to_string(x[i].y()) + ", " +
-                                 std::to_string(x[i].z()) + ") at t = " + std::to_string(s.time) +
+            throw NumericalError("dem_spheres: particle " + std::to_string(i) +
+                                 " left the domain at (" + std::to_string(x[i].x()) + ", " +
+                                 std::to_string(x[i].y()) + ", " + std::to_string(x[i].z()) +
+                                 ") at t = " + std::to_string(s.time) +
                                  " s; enclose the scene with obstacles or enlarge the domain");
     }
 }

@@ -36,7 +36,7 @@ struct DemParams {
 };
 
 class DemSpheres {
-public:
+  public:
     struct State {
         ParticleSet particles;  ///< attributes: v [m/s], phase
         Real time = 0;
@@ -56,7 +56,7 @@ public:
 
     Real particle_mass() const { return mass_; }
 
-private:
+  private:
     void compute_forces(const State& s);
     void integrate(State& s, Real dt) const;
     Real dashpot(Real restitution, Real effective_mass) const;

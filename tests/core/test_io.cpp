@@ -149,7 +149,12 @@ TEST(Checkpoint, ParticleSetRoundTripIsExact) {
     EXPECT_EQ(q.scalar("density"), p.scalar("density"));
     std::stringstream cut(s.str().substr(0, 100));
     CheckpointReader rc(cut);
-    EXPECT_THROW({ rc.pod<Real>(); rc.particles(); }, IoError);
+    EXPECT_THROW(
+        {
+            rc.pod<Real>();
+            rc.particles();
+        },
+        IoError);
 }
 
 }  // namespace

@@ -66,8 +66,7 @@ TEST(JsonReader, WrongTypeNamesPathValueAndExpectation) {
     EXPECT_NE(e.find("expected a number"), std::string::npos) << e;
     EXPECT_NE(error_of(Json::parse(R"({"count": 2.5})")).find("expected an integer"),
               std::string::npos);
-    EXPECT_NE(error_of(Json::parse(R"({"gravity": [1, 2]})")).find("3 numbers"),
-              std::string::npos);
+    EXPECT_NE(error_of(Json::parse(R"({"gravity": [1, 2]})")).find("3 numbers"), std::string::npos);
 }
 
 TEST(JsonReader, OutOfRangeNamesValueAndRange) {

@@ -34,7 +34,8 @@ TEST(NeighborGrid, MatchesBruteForceExactly) {
         for (std::size_t i = 0; i < pts.size(); ++i) {
             std::vector<std::uint32_t> brute;
             for (std::size_t j = 0; j < pts.size(); ++j)
-                if ((pts[i] - pts[j]).squaredNorm() <= radius * radius) brute.push_back(std::uint32_t(j));
+                if ((pts[i] - pts[j]).squaredNorm() <= radius * radius)
+                    brute.push_back(std::uint32_t(j));
             ASSERT_EQ(found[i], brute) << "point " << i << " seed " << seed;
         }
     }
@@ -92,7 +93,8 @@ TEST(MacGrid, FacesAreStaggeredAndDivergenceOfALinearFieldIsExact) {
         const Real scale[3] = {1, 2, -1};
         for (int k = 0; k < f.dims().z(); ++k)
             for (int j = 0; j < f.dims().y(); ++j)
-                for (int i = 0; i < f.dims().x(); ++i) f(i, j, k) = scale[a] * f.position(i, j, k)[a];
+                for (int i = 0; i < f.dims().x(); ++i)
+                    f(i, j, k) = scale[a] * f.position(i, j, k)[a];
     }
     for (int k = 0; k < 4; ++k)
         for (int j = 0; j < 4; ++j)

@@ -122,8 +122,8 @@ void kill_and_resume(const fs::path& shot, const fs::path& marker) {
     ASSERT_GE(pid, 0);
     if (pid == 0) {
         std::string tide = kBin + "/tide";
-        execl(tide.c_str(), tide.c_str(), "run", kTiny.c_str(), "--out", shot.c_str(),
-              "--progress", "none", "--quiet", "--threads", "1", static_cast<char*>(nullptr));
+        execl(tide.c_str(), tide.c_str(), "run", kTiny.c_str(), "--out", shot.c_str(), "--progress",
+              "none", "--quiet", "--threads", "1", static_cast<char*>(nullptr));
         _exit(127);
     }
     auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
@@ -156,7 +156,8 @@ TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
 
 TEST(EndToEnd, ErrorsAreOneLineWithADistinctExitCode) {
     auto shot = temp_dir("errors");
-    Result bad_key = run("tide", "run " + kTiny + " --out " + shot.string() + " --set simulate.stifness=1");
+    Result bad_key =
+        run("tide", "run " + kTiny + " --out " + shot.string() + " --set simulate.stifness=1");
     EXPECT_EQ(bad_key.code, 2);
     EXPECT_NE(bad_key.err.find("/simulate/stifness"), std::string::npos) << bad_key.err;
     EXPECT_EQ(std::count(bad_key.err.begin(), bad_key.err.end(), '\n'), 1) << bad_key.err;
@@ -170,8 +171,8 @@ TEST(EndToEnd, ErrorsAreOneLineWithADistinctExitCode) {
 
     // A blow-up keeps the frames written before it.
     auto blown = temp_dir("blown");
-    Result unstable = run("tide", "run " + kTiny + " --out " + blown.string() +
-                                      " --set time.max_substeps=30");
+    Result unstable =
+        run("tide", "run " + kTiny + " --out " + blown.string() + " --set time.max_substeps=30");
     EXPECT_EQ(unstable.code, 4) << unstable.err;
     EXPECT_NE(unstable.err.find("frame 2"), std::string::npos) << unstable.err;
     EXPECT_TRUE(fs::exists(blown / "sim" / "particles_0001.ply"));

@@ -2,15 +2,16 @@
 
 #include <fstream>
 
-#include "pipelines/cli.h"
 #include "core/files.h"
+#include "pipelines/cli.h"
 #include "pipelines/scene.h"
 
 namespace tide::pipelines {
 namespace {
 
 fs::path temp_dir(const std::string& name) {
-    fs::path d = fs::temp_directory_path() / ("tide_scene_" + name + "_" + std::to_string(getpid()));
+    fs::path d =
+        fs::temp_directory_path() / ("tide_scene_" + name + "_" + std::to_string(getpid()));
     fs::remove_all(d);
     fs::create_directories(d);
     return d;
@@ -43,7 +44,8 @@ TEST(Scene, TopLevelErrorsNameTheFileAndPath) {
         load_scene(kTiny, {"time.fpz=3"});
         FAIL() << "no error";
     } catch (const ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find("tiny.json: /time/fpz"), std::string::npos) << e.what();
+        EXPECT_NE(std::string(e.what()).find("tiny.json: /time/fpz"), std::string::npos)
+            << e.what();
     }
     EXPECT_THROW(load_scene(kTiny, {"time.frames=0"}), ConfigError);
     EXPECT_THROW(load_scene(kTiny, {"domain.max=[0,0,0]"}), ConfigError);
@@ -53,9 +55,9 @@ TEST(Scene, TopLevelErrorsNameTheFileAndPath) {
 
 TEST(Scene, ShotReadsEveryBlockStrictly) {
     auto dir = temp_dir("strict");
-    for (const char* bad : {"simulate.stifness=3", "surface.metod=\"x\"", "render.samples=0",
-                            "render.camera.eye=[0.2,0.15,0.2]", "obstacles[0].wal=1",
-                            "simulate.solver=nope"}) {
+    for (const char* bad :
+         {"simulate.stifness=3", "surface.metod=\"x\"", "render.samples=0",
+          "render.camera.eye=[0.2,0.15,0.2]", "obstacles[0].wal=1", "simulate.solver=nope"}) {
         Scene s = load_scene(kTiny, {bad});
         EXPECT_THROW(Shot(std::move(s), dir), ConfigError) << bad;
     }
@@ -90,8 +92,7 @@ TEST(SceneDocs, ScenesReadmeHasTheCurrentParameterTableOfEveryPreset) {
     for (const auto& preset : list_presets()) {
         Shot shot(load_scene(preset.name), temp_dir("docs_" + preset.name));
         EXPECT_NE(readme.find(params_markdown(shot.params())), std::string::npos)
-            << "scenes/README.md is stale for " << preset.name
-            << ": run tools/gen_scene_docs.sh";
+            << "scenes/README.md is stale for " << preset.name << ": run tools/gen_scene_docs.sh";
     }
 }
 

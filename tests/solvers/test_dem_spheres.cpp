@@ -130,7 +130,8 @@ TEST(DemSpheres, LeavingTheDomainIsANumericalErrorNamingTheParticle) {
 }
 
 TEST(DemSpheres, ReadParamsIsStrict) {
-    Json doc = Json::parse(R"({"particle_radius": 0.01, "sources": [{"shape": "ball", "radus": 1}]})");
+    Json doc =
+        Json::parse(R"({"particle_radius": 0.01, "sources": [{"shape": "ball", "radus": 1}]})");
     JsonReader r(doc, "s.json", "/simulate");
     try {
         DemSpheres::read_params(r);

@@ -25,7 +25,8 @@ using Case = std::function<Result(const Args&)>;
 // Case entry points, one per workload (defined in the cases_*.cpp files).
 Result bench_neighbors(const Args& args);
 Result bench_marching_cubes(const Args& args);
-Result bench_surface_particles(const Args& args);
+Result bench_surface_particles(const Args& args);         ///< metaball field
+Result bench_surface_particles_smooth(const Args& args);  ///< Zhu & Bridson + smoothing
 Result bench_osmesa_frame(const Args& args);
 
 }  // namespace tide::bench

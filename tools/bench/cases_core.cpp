@@ -27,17 +27,24 @@ Result bench_neighbors(const Args& args) {
     Timer timer;
     for (int r = 0; r < repeats; ++r) {
         grid.build(points, radius);
-        parallel_for(0, points.size(), [&](std::size_t i) {
-            std::uint32_t c = 0;
-            grid.for_each_neighbor(points[i], radius, [&](std::uint32_t, Real) { ++c; });
-            counts[i] = c;
-        }, 1024);
+        parallel_for(
+            0, points.size(),
+            [&](std::size_t i) {
+                std::uint32_t c = 0;
+                grid.for_each_neighbor(points[i], radius, [&](std::uint32_t, Real) { ++c; });
+                counts[i] = c;
+            },
+            1024);
     }
     double wall = timer.seconds() / repeats;
     double mean = 0;
     for (auto c : counts) mean += c;
     mean /= double(counts.size());
-    return {"neighbors", n, wall, double(n) / wall, "particles/s (build + query)",
+    return {"neighbors",
+            n,
+            wall,
+            double(n) / wall,
+            "particles/s (build + query)",
             {{"particles", double(n)}, {"mean_neighbors", mean}}};
 }
 

@@ -55,7 +55,9 @@ Result bench_marching_cubes(const Args& args) {
              {"vertices", double(mesh.positions.size())}}};
 }
 
-Result bench_surface_particles(const Args& args) {
+namespace {
+
+Result surface_column(const Args& args, const std::string& method, const std::string& name) {
     // A column of particles (footprint : height = 1 : 8) on a lattice of spacing 2r, each
     // jittered by up to +-r/4 per axis; voxel = r.
     const long count = args.size > 0 ? args.size : 1000000;
@@ -72,7 +74,8 @@ Result bench_surface_particles(const Args& args) {
     }
     particles.resize(particles.position.size());
 
-    surfacing::SurfaceParams params;  // defaults: metaball, kernel support 2.5 r
+    surfacing::SurfaceParams params;  // defaults: kernel support 2.5 r, one smoothing pass
+    params.method = method;
     params.voxel_size = r;
     ParticleSet warm;  // starts the TBB workers and builds the case table
     warm.position.assign(8, Vec3::Zero());
@@ -85,12 +88,19 @@ Result bench_surface_particles(const Args& args) {
     double voxels = 1;
     for (int a = 0; a < 3; ++a)
         voxels *= std::floor((b.max[a] - b.min[a] + 2 * (params.kernel_scale * r + 2 * r)) / r) + 2;
-    return {"surface_particles",
-            count,
-            wall,
-            double(count) / wall,
-            "particles/s",
-            {{"triangles", double(mesh.triangles.size())}, {"voxels", voxels}}};
+    return {name,          count,
+            wall,          double(count) / wall,
+            "particles/s", {{"triangles", double(mesh.triangles.size())}, {"voxels", voxels}}};
+}
+
+}  // namespace
+
+Result bench_surface_particles(const Args& args) {
+    return surface_column(args, "metaball", "surface_particles");
+}
+
+Result bench_surface_particles_smooth(const Args& args) {
+    return surface_column(args, "zhu_bridson2005", "surface_particles_smooth");
 }
 
 }  // namespace tide::bench

@@ -2,10 +2,9 @@
 // {"case":..., "size":..., "threads":..., "wall_s":..., "throughput":..., "unit":...,
 //  "peak_rss_mb":..., ...case-specific fields}
 #include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
-
 #include <cstdio>
 #include <map>
+#include <nlohmann/json.hpp>
 
 #include "core/parallel.h"
 #include "core/timer.h"
@@ -17,21 +16,24 @@ int main(int argc, char** argv) {
         {"neighbors", bench_neighbors},
         {"marching_cubes", bench_marching_cubes},
         {"surface_particles", bench_surface_particles},
+        {"surface_particles_smooth", bench_surface_particles_smooth},
         {"osmesa_frame", bench_osmesa_frame},
     };
     std::vector<std::string> names;
     for (const auto& [name, c] : cases) names.push_back(name);
 
-    CLI::App app{"tide-bench: measure fixed workloads; prints one JSON line per case", "tide-bench"};
+    CLI::App app{"tide-bench: measure fixed workloads; prints one JSON line per case",
+                 "tide-bench"};
     std::vector<std::string> selected;
     Args args;
-    app.add_option("cases", selected, "cases to run (default: all)")
-        ->check(CLI::IsMember(names));
+    app.add_option("cases", selected, "cases to run (default: all)")->check(CLI::IsMember(names));
     app.add_option("--size", args.size, "size knob of the case (default: the case's own)");
     app.add_option("-j,--threads", args.threads, "worker threads (default: all cores)");
-    app.footer("\nCases: neighbors (1M particles), marching_cubes (256^3), surface_particles "
-               "(1M particles), osmesa_frame (1920x1080, 1M triangles)\n"
-               "Examples:\n  tide-bench\n  tide-bench neighbors --size 100000 -j 1\n");
+    app.footer(
+        "\nCases: neighbors (1M particles), marching_cubes (256^3), surface_particles "
+        "(1M particles, metaball), surface_particles_smooth (the same, Zhu & Bridson 2005 with "
+        "smoothing), osmesa_frame (1920x1080, 1M triangles)\n"
+        "Examples:\n  tide-bench\n  tide-bench neighbors --size 100000 -j 1\n");
     CLI11_PARSE(app, argc, argv);
     if (selected.empty()) selected = names;
 
