@@ -58,6 +58,7 @@ ImageDifference compare_images(const Image& a, const Image& b, int threshold) {
         d.max_difference = std::max(d.max_difference, worst);
         if (worst > threshold) ++above;
     }
+    d.pixels_above = above;
     d.fraction_above = pixels ? double(above) / double(pixels) : 0;
     return d;
 }

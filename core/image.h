@@ -26,6 +26,7 @@ Image read_png(const std::filesystem::path& path);
 /// Image comparison for regression tests: the share of pixels whose largest channel
 /// difference exceeds `threshold` (0-255), and the largest difference seen.
 struct ImageDifference {
+    std::size_t pixels_above = 0;
     double fraction_above = 0;
     int max_difference = 0;
 };

@@ -2,7 +2,9 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
+#include <map>
 
 namespace tide {
 
@@ -72,6 +74,58 @@ void compute_vertex_normals(TriangleMesh& mesh) {
         double len = sum[v].norm();
         mesh.normals[v] = len > 0 ? (sum[v] / len).cast<float>() : Vec3f(0, 0, 1);
     }
+}
+
+TriangleMesh box_mesh(const Vec3f& min, const Vec3f& max) {
+    TriangleMesh m;
+    for (int c = 0; c < 8; ++c)
+        m.positions.emplace_back(c & 1 ? max.x() : min.x(), c & 2 ? max.y() : min.y(),
+                                 c & 4 ? max.z() : min.z());
+    // Each face as a quad, counter-clockwise seen from outside, split in two.
+    const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
+                             {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+    for (const auto& q : quads) {
+        m.triangles.emplace_back(q[0], q[1], q[2]);
+        m.triangles.emplace_back(q[0], q[2], q[3]);
+    }
+    return m;
+}
+
+TriangleMesh icosphere_mesh(const Vec3f& center, float radius, int levels) {
+    const float g = (1.0f + std::sqrt(5.0f)) / 2.0f;
+    std::vector<Vec3f> p = {{-1, g, 0}, {1, g, 0}, {-1, -g, 0}, {1, -g, 0},
+                            {0, -1, g}, {0, 1, g}, {0, -1, -g}, {0, 1, -g},
+                            {g, 0, -1}, {g, 0, 1}, {-g, 0, -1}, {-g, 0, 1}};
+    for (auto& v : p) v.normalize();
+    std::vector<Tri> f = {{0, 11, 5}, {0, 5, 1},  {0, 1, 7},   {0, 7, 10}, {0, 10, 11},
+                          {1, 5, 9},  {5, 11, 4}, {11, 10, 2}, {10, 7, 6}, {7, 1, 8},
+                          {3, 9, 4},  {3, 4, 2},  {3, 2, 6},   {3, 6, 8},  {3, 8, 9},
+                          {4, 9, 5},  {2, 4, 11}, {6, 2, 10},  {8, 6, 7},  {9, 8, 1}};
+    for (int l = 0; l < levels; ++l) {
+        std::map<std::pair<int, int>, int> mid;
+        auto midpoint = [&](int a, int b) {
+            auto key = std::minmax(a, b);
+            auto it = mid.find(key);
+            if (it != mid.end()) return it->second;
+            p.push_back((p[a] + p[b]).normalized());
+            return mid[key] = int(p.size()) - 1;
+        };
+        std::vector<Tri> next;
+        for (const Tri& t : f) {
+            const int a = midpoint(t[0], t[1]), b = midpoint(t[1], t[2]), c = midpoint(t[2], t[0]);
+            next.insert(next.end(), {{t[0], a, c}, {t[1], b, a}, {t[2], c, b}, {a, b, c}});
+        }
+        f = std::move(next);
+    }
+    TriangleMesh m;
+    m.normals = p;
+    for (const auto& v : p) m.positions.push_back(center + radius * v);
+    m.triangles = std::move(f);
+    // The base icosahedron's faces are listed clockwise seen from outside: flip them all.
+    const Tri& t0 = m.triangles[0];
+    if ((p[t0[1]] - p[t0[0]]).cross(p[t0[2]] - p[t0[0]]).dot(p[t0[0]]) < 0)
+        for (Tri& t : m.triangles) std::swap(t[1], t[2]);
+    return m;
 }
 
 }  // namespace tide

@@ -21,6 +21,12 @@ struct TriangleMesh {
     }
 };
 
+/// Axis-aligned box as 12 outward triangles (no normals: faces are flat).
+TriangleMesh box_mesh(const Vec3f& min, const Vec3f& max);
+/// Icosahedron subdivided `levels` times onto the sphere (20 * 4^levels triangles), with
+/// exact unit normals.
+TriangleMesh icosphere_mesh(const Vec3f& center, float radius, int levels);
+
 /// Surface area in m^2.
 double mesh_area(const TriangleMesh& mesh);
 /// Enclosed volume in m^3 (divergence theorem); positive for an outward-oriented closed mesh.

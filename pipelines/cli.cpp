@@ -92,6 +92,19 @@ int run_guarded(const char* program, const std::function<void()>& body) {
     }
 }
 
+int stage_main(int argc, char** argv, const char* program, const char* description,
+               void (Shot::*stage)(const StageOptions&)) {
+    CLI::App app{description, program};
+    CommonOptions options;
+    add_common_options(app, options);
+    app.footer(help_footer(program));
+    CLI11_PARSE(app, argc, argv);
+    return run_guarded(program, [&] {
+        Session session(options);
+        (session.shot.*stage)(session.stage);
+    });
+}
+
 std::string help_footer(const std::string& program) {
     std::string p = program;
     if (program == "tide")

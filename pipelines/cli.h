@@ -44,6 +44,11 @@ struct Session {
 /// 2 configuration, 3 file, 4 numerical, 1 anything else.
 int run_guarded(const char* program, const std::function<void()>& body);
 
+/// The whole main of a stage executable: parses the common flags, then runs `stage` of the
+/// shot under run_guarded. The driver calls the same Shot members.
+int stage_main(int argc, char** argv, const char* program, const char* description,
+               void (Shot::*stage)(const StageOptions&));
+
 /// The examples shown by --help of each executable.
 std::string help_footer(const std::string& program);
 

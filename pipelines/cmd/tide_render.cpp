@@ -2,14 +2,7 @@
 #include "pipelines/cli.h"
 
 int main(int argc, char** argv) {
-    using namespace tide::pipelines;
-    CLI::App app{"Renders surfaced frames: writes render/frame_%04d.png.", "tide-render"};
-    CommonOptions options;
-    add_common_options(app, options);
-    app.footer(help_footer("tide-render"));
-    CLI11_PARSE(app, argc, argv);
-    return run_guarded("tide-render", [&] {
-        Session session(options);
-        session.shot.render(session.stage);
-    });
+    return tide::pipelines::stage_main(argc, argv, "tide-render",
+                                       "Renders surfaced frames: writes render/frame_%04d.png.",
+                                       &tide::pipelines::Shot::render);
 }

@@ -15,6 +15,8 @@
 #include <utility>
 
 #include "core/error.h"
+#include "core/image.h"
+#include "core/mesh.h"
 #include "render/render.h"
 
 namespace tide::render {
@@ -22,92 +24,6 @@ namespace {
 
 // ---------------------------------------------------------------------------------------------
 // Helpers: geometry, PPM files, image comparison, projection.
-
-/// Icosahedron subdivided `levels` times and pushed onto the sphere; exact unit normals.
-TriangleMesh icosphere(const Vec3f& center, float radius, int levels) {
-    const float t = (1.0f + std::sqrt(5.0f)) / 2.0f;
-    std::vector<Vec3f> p = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0},
-                            {0, -1, t}, {0, 1, t}, {0, -1, -t}, {0, 1, -t},
-                            {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
-    for (auto& v : p) v.normalize();
-    std::vector<Tri> f = {{0, 11, 5}, {0, 5, 1},  {0, 1, 7},   {0, 7, 10}, {0, 10, 11},
-                          {1, 5, 9},  {5, 11, 4}, {11, 10, 2}, {10, 7, 6}, {7, 1, 8},
-                          {3, 9, 4},  {3, 4, 2},  {3, 2, 6},   {3, 6, 8},  {3, 8, 9},
-                          {4, 9, 5},  {2, 4, 11}, {6, 2, 10},  {8, 6, 7},  {9, 8, 1}};
-    for (int l = 0; l < levels; ++l) {
-        std::map<std::pair<int, int>, int> mid;
-        auto midpoint = [&](int a, int b) {
-            auto key = std::minmax(a, b);
-            auto it = mid.find(key);
-            if (it != mid.end()) return it->second;
-            p.push_back((p[a] + p[b]).normalized());
-            return mid[key] = int(p.size()) - 1;
-        };
-        std::vector<Tri> g;
-        for (const Tri& tri : f) {
-            int a = midpoint(tri[0], tri[1]), b = midpoint(tri[1], tri[2]),
-                c = midpoint(tri[2], tri[0]);
-            g.insert(g.end(), {{tri[0], a, c}, {tri[1], b, a}, {tri[2], c, b}, {a, b, c}});
-        }
-        f = std::move(g);
-    }
-    TriangleMesh m;
-    m.normals = p;
-    for (const auto& v : p) m.positions.push_back(center + radius * v);
-    m.triangles = f;
-    // Counter-clockwise seen from outside, as TriangleMesh promises.
-    const Tri& t0 = m.triangles[0];
-    Vec3f n = (p[t0[1]] - p[t0[0]]).cross(p[t0[2]] - p[t0[0]]);
-    if (n.dot(p[t0[0]]) < 0)
-        for (Tri& tri : m.triangles) std::swap(tri[1], tri[2]);
-    return m;
-}
-
-void write_ppm(const std::string& path, const Image& img) {
-    std::ofstream out(path, std::ios::binary);
-    out << "P6\n" << img.width << " " << img.height << "\n255\n";
-    for (std::size_t i = 0; i < img.rgba.size(); i += 4)
-        out.write(reinterpret_cast<const char*>(&img.rgba[i]), 3);
-    if (!out) throw IoError("cannot write " + path);
-}
-
-/// Reads a binary PPM (P6, maxval 255, no comments) into an opaque RGBA image.
-Image read_ppm(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) throw IoError("cannot read " + path);
-    std::string magic;
-    int maxval = 0;
-    Image img;
-    in >> magic >> img.width >> img.height >> maxval;
-    in.get();
-    if (magic != "P6" || maxval != 255 || img.width <= 0 || img.height <= 0)
-        throw IoError(path + ": not a P6 PPM with maxval 255");
-    std::vector<char> rgb(std::size_t(img.width) * img.height * 3);
-    in.read(rgb.data(), std::streamsize(rgb.size()));
-    if (!in) throw IoError(path + ": truncated");
-    img.rgba.resize(std::size_t(img.width) * img.height * 4);
-    for (std::size_t i = 0, n = rgb.size() / 3; i < n; ++i) {
-        for (int c = 0; c < 3; ++c) img.rgba[4 * i + c] = std::uint8_t(rgb[3 * i + c]);
-        img.rgba[4 * i + 3] = 255;
-    }
-    return img;
-}
-
-struct Diff {
-    std::size_t differing = 0;  ///< pixels with some channel off by more than the threshold
-    int max_abs = 0;
-};
-Diff compare(const Image& a, const Image& b, int threshold) {
-    Diff d;
-    for (std::size_t i = 0; i < a.rgba.size(); i += 4) {
-        int m = 0;
-        for (int c = 0; c < 4; ++c)
-            m = std::max(m, std::abs(int(a.rgba[i + c]) - int(b.rgba[i + c])));
-        d.max_abs = std::max(d.max_abs, m);
-        if (m > threshold) ++d.differing;
-    }
-    return d;
-}
 
 std::array<int, 3> pixel(const Image& img, int x, int y) {
     const std::uint8_t* p = &img.rgba[(std::size_t(y) * img.width + x) * 4];
@@ -153,7 +69,7 @@ const Vec3 kSphereCenter(0.5, 0.45, 0.5);
 constexpr float kSphereRadius = 0.3f;
 
 const TriangleMesh& sphere_mesh() {
-    static const TriangleMesh m = icosphere(kSphereCenter.cast<float>(), kSphereRadius, 5);
+    static const TriangleMesh m = icosphere_mesh(kSphereCenter.cast<float>(), kSphereRadius, 5);
     return m;
 }
 
@@ -189,7 +105,7 @@ const char* const kThreadDumpEnv = "TIDE_OSMESA_THREAD_TEST_OUTPUT";
         auto backend = make_backend("osmesa");
         RenderSettings r = reference_settings();
         r.threads = 1;
-        write_ppm(out, backend->render(test_scene(sphere_mesh()), r));
+        write_png(out, backend->render(test_scene(sphere_mesh()), r));
     } catch (const std::exception& e) {
         std::fprintf(stderr, "thread test child: %s\n", e.what());
         rc = 1;
@@ -213,7 +129,7 @@ class OsmesaRender : public testing::Test {
 // channel, which absorbs Mesa/LLVM rounding changes but not a moved shadow or a changed
 // shading model. TIDE_UPDATE_REFERENCES=1 rewrites the reference instead of comparing.
 TEST_F(OsmesaRender, MatchesReferenceImage) {
-    const std::string ref = std::string(TIDE_TEST_DATA) + "/osmesa_reference.ppm";
+    const std::string ref = std::string(TIDE_TEST_DATA) + "/osmesa_reference.png";
     Image img = backend_->render(test_scene(sphere_mesh()), reference_settings());
     ASSERT_EQ(img.width, 320);
     ASSERT_EQ(img.height, 180);
@@ -222,18 +138,18 @@ TEST_F(OsmesaRender, MatchesReferenceImage) {
 
     const char* update = std::getenv("TIDE_UPDATE_REFERENCES");
     if (update != nullptr && std::string(update) == "1") {
-        write_ppm(ref, img);
+        write_png(ref, img);
         GTEST_SKIP() << "rewrote " << ref;
     }
-    Image expected = read_ppm(ref);
+    Image expected = read_png(ref);
     ASSERT_EQ(expected.width, img.width);
     ASSERT_EQ(expected.height, img.height);
-    Diff d = compare(img, expected, 8);
+    ImageDifference d = compare_images(img, expected, 8);
     const std::size_t allowed = img.rgba.size() / 4 / 200;  // 0.5 %
-    if (d.differing > allowed) write_ppm(::testing::TempDir() + "osmesa_actual.ppm", img);
-    EXPECT_LE(d.differing, allowed)
-        << "max channel difference " << d.max_abs << "; actual image written to "
-        << ::testing::TempDir() << "osmesa_actual.ppm; rerun with TIDE_UPDATE_REFERENCES=1 "
+    if (d.pixels_above > allowed) write_png(::testing::TempDir() + "osmesa_actual.png", img);
+    EXPECT_LE(d.pixels_above, allowed)
+        << "max channel difference " << d.max_difference << "; actual image written to "
+        << ::testing::TempDir() << "osmesa_actual.png; rerun with TIDE_UPDATE_REFERENCES=1 "
         << "if the change is intended";
 }
 
@@ -268,7 +184,7 @@ TEST_F(OsmesaRender, SilhouetteMatchesProjectedDiskArea) {
         Image bg = img;
         for (std::size_t i = 0; i < bg.rgba.size(); i += 4)
             std::copy_n(img.rgba.begin(), 4, bg.rgba.begin() + i);  // corner = background
-        std::size_t covered = compare(img, bg, 8).differing;
+        std::size_t covered = compare_images(img, bg, 8).pixels_above;
         // Without anti-aliasing a pixel counts iff its centre is covered: unbiased. With 4
         // samples, partly covered edge pixels count too (about +1 % at this radius).
         const double tol = samples == 1 ? 0.015 : 0.03;
@@ -358,7 +274,7 @@ TEST_F(OsmesaRender, ClosedAndTwoSidedDrawingAgree) {
     open.objects[0].closed = false;
     Image a = backend_->render(closed, reference_settings());
     Image b = backend_->render(open, reference_settings());
-    EXPECT_LT(compare(a, b, 8).differing, a.rgba.size() / 4 / 200);
+    EXPECT_LT(compare_images(a, b, 8).pixels_above, a.rgba.size() / 4 / 200);
 }
 
 TEST_F(OsmesaRender, MeshWithoutNormalsIsFlatShaded) {
@@ -367,10 +283,10 @@ TEST_F(OsmesaRender, MeshWithoutNormalsIsFlatShaded) {
     RenderScene smooth_scene = test_scene(sphere_mesh()), flat_scene = test_scene(flat);
     Image a = backend_->render(smooth_scene, reference_settings());
     Image b = backend_->render(flat_scene, reference_settings());
-    Diff d = compare(a, b, 8);
+    ImageDifference d = compare_images(a, b, 8);
     // Same coverage and nearly the same shading (5120 facets at level 5 is fine), no NaNs
     // (which would come out black).
-    EXPECT_LT(d.differing, a.rgba.size() / 4 / 100);
+    EXPECT_LT(d.pixels_above, a.rgba.size() / 4 / 100);
     Eigen::Vector2d c = project(smooth_scene.camera, 320, 180, kSphereCenter);
     EXPECT_GT(luma(b, int(c.x()), int(c.y())), 20);
 }
@@ -426,15 +342,15 @@ TEST_F(OsmesaRender, ThreadCountDoesNotChangeTheImage) {
     ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
     ASSERT_GT(n, 0);
     const std::string out =
-        ::testing::TempDir() + "osmesa_one_thread_" + std::to_string(getpid()) + ".ppm";
+        ::testing::TempDir() + "osmesa_one_thread_" + std::to_string(getpid()) + ".png";
     const std::string cmd = "LP_NUM_THREADS=1 " + std::string(kThreadDumpEnv) + "='" + out + "' '" +
                             std::string(exe) + "' --gtest_list_tests > /dev/null";
     ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
-    Image one = read_ppm(out);
+    Image one = read_png(out);
     std::remove(out.c_str());
     Image many = backend_->render(test_scene(sphere_mesh()), reference_settings());
-    Diff d = compare(one, many, 0);
-    EXPECT_EQ(d.differing, 0u) << "max channel difference " << d.max_abs;
+    ImageDifference d = compare_images(one, many, 0);
+    EXPECT_EQ(d.pixels_above, 0u) << "max channel difference " << d.max_difference;
 }
 
 }  // namespace

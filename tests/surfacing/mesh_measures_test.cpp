@@ -6,18 +6,7 @@
 namespace tide {
 namespace {
 
-TriangleMesh unit_cube() {
-    TriangleMesh m;
-    for (int c = 0; c < 8; ++c) m.positions.emplace_back(c & 1, (c >> 1) & 1, (c >> 2) & 1);
-    // Two counter-clockwise (seen from outside) triangles per face.
-    const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
-                             {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
-    for (const auto& q : quads) {
-        m.triangles.emplace_back(q[0], q[1], q[2]);
-        m.triangles.emplace_back(q[0], q[2], q[3]);
-    }
-    return m;
-}
+TriangleMesh unit_cube() { return box_mesh(Vec3f::Zero(), Vec3f::Ones()); }
 
 TEST(MeshMeasures, UnitCube) {
     TriangleMesh m = unit_cube();
