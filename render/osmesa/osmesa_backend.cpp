@@ -886,6 +886,9 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
         // self-shadowing acne outright and halves the pass.
         glCullFace(GL_FRONT);
         for (const GpuMesh& g : meshes) {
+            // Mostly transparent objects (a glass tank) let the light through: in a preview
+            // without refraction, an opaque shadow of them would darken all they hold.
+            if (g.object->material.opacity < 0.5) continue;
             if (g.object->closed)
                 glEnable(GL_CULL_FACE);
             else
