@@ -1,6 +1,8 @@
 #include "core/json_reader.h"
 
+#include <charconv>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -11,6 +13,18 @@ std::string format_number(double v) {
     std::ostringstream s;
     s << v;
     return s.str();
+}
+
+/// A Real as JSON by its shortest decimal form, so a float build records 0.01, not
+/// 0.009999999776 (documentation and manifests read the same in both precisions).
+Json number_json(Real v) {
+    char buf[32];
+    auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
+    return std::strtod(std::string(buf, end).c_str(), nullptr);
+}
+
+Json vec3_json(const Vec3& v) {
+    return Json::array({number_json(v.x()), number_json(v.y()), number_json(v.z())});
 }
 
 std::string type_name(const Json& v) {
@@ -71,9 +85,9 @@ Real JsonReader::read_number(const std::string& key, const Json& v, Range range,
 }
 
 void JsonReader::read(const std::string& key, Real& value, Range range, const std::string& doc) {
-    Json def = value;
+    Json def = number_json(value);
     if (const Json* v = lookup(key)) value = read_number(key, *v, range, false);
-    record(key, "number", def, value, range.describe(), doc);
+    record(key, "number", def, number_json(value), range.describe(), doc);
 }
 
 void JsonReader::read(const std::string& key, int& value, Range range, const std::string& doc) {
@@ -101,7 +115,7 @@ void JsonReader::read(const std::string& key, std::string& value, const std::str
 }
 
 void JsonReader::read(const std::string& key, Vec3& value, Range range, const std::string& doc) {
-    Json def = Json::array({value.x(), value.y(), value.z()});
+    Json def = vec3_json(value);
     const Json* v = lookup(key);
     if (!v) return record(key, "vec3", def, def, "each component " + range.describe(), doc);
     if (!v->is_array() || v->size() != 3)
@@ -115,8 +129,7 @@ void JsonReader::read(const std::string& key, Vec3& value, Range range, const st
                           " is out of range; valid: " + range.describe());
         value[a] = Real(x);
     }
-    record(key, "vec3", def, Json::array({value.x(), value.y(), value.z()}),
-           "each component " + range.describe(), doc);
+    record(key, "vec3", def, vec3_json(value), "each component " + range.describe(), doc);
 }
 
 void JsonReader::read(const std::string& key, std::array<int, 2>& value, Range range,

@@ -10,6 +10,9 @@
 namespace tide {
 namespace {
 
+/// Round-off of the build's Real: tolerances below scale with it (float and double builds).
+constexpr double kEps = std::numeric_limits<Real>::epsilon();
+
 std::vector<Vec3> random_points(std::size_t n, unsigned seed, Real extent) {
     std::mt19937 rng(seed);
     std::uniform_real_distribution<Real> u(0, extent);
@@ -80,7 +83,7 @@ TEST(ScalarGrid, TrilinearSampleReproducesLinearFields) {
                 g(i, j, k) = 2 * p.x() - p.y() + 3 * p.z();
             }
     Vec3 p(1.7, 3.1, 5.2);
-    EXPECT_NEAR(g.sample(p), 2 * 1.7 - 3.1 + 3 * 5.2, 1e-9);
+    EXPECT_NEAR(g.sample(p), 2 * 1.7 - 3.1 + 3 * 5.2, 64 * kEps * 16);
 }
 
 TEST(MacGrid, FacesAreStaggeredAndDivergenceOfALinearFieldIsExact) {
@@ -98,10 +101,10 @@ TEST(MacGrid, FacesAreStaggeredAndDivergenceOfALinearFieldIsExact) {
     }
     for (int k = 0; k < 4; ++k)
         for (int j = 0; j < 4; ++j)
-            for (int i = 0; i < 4; ++i) EXPECT_NEAR(mac.divergence(i, j, k), 2, 1e-9);
+            for (int i = 0; i < 4; ++i) EXPECT_NEAR(mac.divergence(i, j, k), 2, 64 * kEps * 4);
     Vec3 v = mac.velocity(Vec3(0.4, 0.6, 0.3));
-    EXPECT_NEAR(v.x(), 0.4, 1e-9);
-    EXPECT_NEAR(v.y(), 1.2, 1e-9);
+    EXPECT_NEAR(v.x(), 0.4, 16 * kEps);
+    EXPECT_NEAR(v.y(), 1.2, 16 * kEps);
 }
 
 }  // namespace

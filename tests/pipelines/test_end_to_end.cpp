@@ -185,5 +185,17 @@ TEST(EndToEnd, ListAndValidate) {
     EXPECT_EQ(valid.code, 0) << valid.err;
 }
 
+TEST(EndToEnd, InfoReportsFramesPerStage) {
+    auto shot = temp_dir("info");
+    ASSERT_EQ(run("tide", "run " + kTiny + " --out " + shot.string() + " --frames 1-3").code, 0);
+    fs::path out = shot / "info.txt";
+    ASSERT_EQ(std::system((kBin + "/tide info " + shot.string() + " > " + out.string()).c_str()), 0);
+    std::string info = read_text_file(out);
+    EXPECT_NE(info.find("simulate     3 / 10 frames"), std::string::npos) << info;
+    EXPECT_NE(info.find("render       3 / 10 frames"), std::string::npos) << info;
+    EXPECT_NE(info.find("movie:  not encoded"), std::string::npos) << info;
+    EXPECT_EQ(run("tide", "info " + (shot / "absent").string(), false).code, 3);
+}
+
 }  // namespace
 }  // namespace tide

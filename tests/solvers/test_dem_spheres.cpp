@@ -9,6 +9,9 @@
 namespace tide::solvers {
 namespace {
 
+/// Round-off of the build's Real: exact-arithmetic checks allow a few ulps per step.
+constexpr double kEps = std::numeric_limits<Real>::epsilon();
+
 struct World {
     ObstacleSet obstacles;
     SceneContext context;
@@ -49,12 +52,12 @@ TEST(DemSpheres, FreeFallMatchesTheAnalyticParabola) {
     const Real dt = 1e-3;
     for (int i = 0; i < 500; ++i) solver.step(s, dt);
     const Real t = s.time;
-    EXPECT_NEAR(t, 0.5, 1e-9);
+    EXPECT_NEAR(t, 0.5, 500 * kEps);
     Vec3 x = s.particles.position[0];
     // Symplectic Euler is first order: the error is bounded by g t dt.
     EXPECT_NEAR(x.y(), 5 - 0.5 * 9.81 * t * t, 9.81 * t * dt);
-    EXPECT_NEAR(x.x(), t, 1e-9);
-    EXPECT_NEAR(s.particles.vector("v")[0].y(), -9.81 * t, 1e-9);
+    EXPECT_NEAR(x.x(), t, 1000 * kEps);
+    EXPECT_NEAR(s.particles.vector("v")[0].y(), -9.81 * t, 500 * 10 * kEps);
 }
 
 TEST(DemSpheres, BounceOnTheFloorHasTheWallRestitution) {
@@ -87,8 +90,10 @@ TEST(DemSpheres, PairCollisionConservesMomentumAndHasThePairRestitution) {
         return Vec3(v[0] + v[1]);
     };
     const Vec3 p0 = momentum();
-    for (int i = 0; i < 200000 && s.time < 0.1; ++i) solver.step(s, solver.max_stable_dt(s));
-    EXPECT_NEAR((momentum() - p0).norm(), 0, 1e-12);
+    int steps = 0;
+    for (; steps < 200000 && s.time < 0.1; ++steps) solver.step(s, solver.max_stable_dt(s));
+    // Pair forces are exact negatives; only the velocity updates round (a few ulps a step).
+    EXPECT_NEAR((momentum() - p0).norm(), 0, steps * 4 * kEps * 1.5);
     const auto& v = s.particles.vector("v");
     EXPECT_NEAR(v[1].x() - v[0].x(), e * 1.5, 0.03 * e * 1.5);
 }
