@@ -32,4 +32,18 @@ fs::path frame_path(const fs::path& dir, const std::string& prefix, int frame,
 /// Creates `dir` and its parents, or throws IoError.
 void ensure_directory(const fs::path& dir);
 
+/// An exclusive advisory lock (flock) on `path`, held while the object lives. The kernel
+/// drops it when the process dies, even by SIGKILL, so a lock is never stale. Throws IoError
+/// when another process holds it.
+class FileLock {
+  public:
+    explicit FileLock(const fs::path& path);
+    ~FileLock();
+    FileLock(const FileLock&) = delete;
+    FileLock& operator=(const FileLock&) = delete;
+
+  private:
+    int fd_ = -1;
+};
+
 }  // namespace tide

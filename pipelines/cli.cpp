@@ -1,5 +1,6 @@
 #include "pipelines/cli.h"
 
+#include <atomic>
 #include <csignal>
 #include <cstdio>
 
@@ -8,6 +9,16 @@
 
 namespace tide::pipelines {
 namespace {
+
+constexpr int kExitInterrupted = 130;
+
+/// The progress object of the live Session, for the signal handler (signals are per process).
+std::atomic<Progress*> g_interruptible{nullptr};
+
+extern "C" void request_stop(int signal) {
+    if (Progress* p = g_interruptible.load()) p->request_cancel();
+    std::signal(signal, SIG_DFL);  // a second signal ends the process at once
+}
 
 ProgressStyle progress_style(const CommonOptions& o) {
     if (o.quiet || o.progress == "none") return ProgressStyle::none;
@@ -68,6 +79,15 @@ Session::Session(const CommonOptions& o)
     if (!o.frames.empty()) std::tie(stage.first, stage.last) = parse_frames(o.frames);
     stage.force = o.force;
     stage.progress = progress.get();
+    g_interruptible = progress.get();
+    std::signal(SIGINT, request_stop);
+    std::signal(SIGTERM, request_stop);
+}
+
+Session::~Session() {
+    std::signal(SIGINT, SIG_DFL);
+    std::signal(SIGTERM, SIG_DFL);
+    g_interruptible = nullptr;
 }
 
 int run_guarded(const char* program, const std::function<void()>& body) {
@@ -86,6 +106,9 @@ int run_guarded(const char* program, const std::function<void()>& body) {
     } catch (const NumericalError& e) {
         report("error", e);
         return kExitNumerical;
+    } catch (const Interrupted& e) {
+        report("stopped", e);
+        return kExitInterrupted;
     } catch (const std::exception& e) {
         report("error", e);
         return kExitOther;

@@ -32,8 +32,13 @@ std::pair<int, int> parse_frames(const std::string& text);
 
 /// Everything a stage main needs, built from the options: logging, thread limit, progress,
 /// the loaded scene and its shot.
+/// While a Session lives, SIGINT and SIGTERM ask its stage to stop after the current frame
+/// (a second signal ends the process at once; atomic writes keep every file whole).
 struct Session {
     explicit Session(const CommonOptions& o);
+    ~Session();
+    Session(const Session&) = delete;
+    Session& operator=(const Session&) = delete;
     ThreadLimit threads;
     std::unique_ptr<Progress> progress;
     Shot shot;
@@ -41,7 +46,7 @@ struct Session {
 };
 
 /// Runs `body`, turning tide's exceptions into "tide: error: message" and an exit code:
-/// 2 configuration, 3 file, 4 numerical, 1 anything else.
+/// 2 configuration, 3 file, 4 numerical, 130 interrupted, 1 anything else.
 int run_guarded(const char* program, const std::function<void()>& body);
 
 /// The whole main of a stage executable: parses the common flags, then runs `stage` of the

@@ -150,6 +150,23 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
     render_key_ = hash_string(render_inputs.dump());
 }
 
+void Shot::lock_for_writing() {
+    if (lock_) return;
+    ensure_directory(dir_);
+    lock_ = std::make_unique<FileLock>(dir_ / ".lock");
+    // Another process may have advanced the shot while this one was reading the scene.
+    manifest_ = Manifest(dir_);
+}
+
+/// Stops a stage between frames when asked to (Ctrl-C, SIGTERM from a scheduler).
+static void check_interrupt(const Progress& progress, const char* stage, int frames_done) {
+    if (progress.cancelled())
+        throw Interrupted(std::string(stage) + ": interrupted after " +
+                          std::to_string(frames_done) +
+                          " frames of this run; every finished frame is kept and the next run "
+                          "resumes from there");
+}
+
 int Shot::last_frame(const StageOptions& o) const {
     int last = o.last > 0 ? o.last : scene_.time.frames;
     if (last > scene_.time.frames)
@@ -178,6 +195,7 @@ std::vector<std::string> Shot::fluids() const {
 
 void Shot::simulate(const StageOptions& o) {
     const int last = last_frame(o);
+    lock_for_writing();
     const auto sim_dir = dir_ / "sim", ckpt_dir = sim_dir / "checkpoint";
     ensure_directory(ckpt_dir);
     manifest_.set_scene(resolved_);
@@ -211,8 +229,7 @@ void Shot::simulate(const StageOptions& o) {
     progress.begin("simulate", last - start);
     const Real frame_dt = 1 / scene_.time.fps;
     for (int f = start + 1; f <= last; ++f) {
-        if (progress.cancelled())
-            throw Error("simulate: cancelled after frame " + std::to_string(f - 1));
+        check_interrupt(progress, "simulate", f - 1 - start);
         Timer timer;
         int substeps = 0;
         if (f > 1) {
@@ -270,6 +287,7 @@ void Shot::simulate(const StageOptions& o) {
 
 void Shot::surface(const StageOptions& o) {
     const int last = last_frame(o);
+    lock_for_writing();
     const auto names = fluids();
     const auto out_dir = dir_ / "surface";
     ensure_directory(out_dir);
@@ -278,6 +296,7 @@ void Shot::surface(const StageOptions& o) {
     Progress& progress = o.progress ? *o.progress : silent;
     progress.begin("surface", last - o.first + 1);
     for (int f = o.first; f <= last; ++f) {
+        check_interrupt(progress, "surface", f - o.first);
         const auto in = frame_path(dir_ / "sim", "particles", f, "ply");
         if (!std::filesystem::exists(in))
             throw IoError(in.string() + ": missing; run `tide-sim` for frames up to " +
@@ -318,6 +337,7 @@ void Shot::surface(const StageOptions& o) {
 
 void Shot::render(const StageOptions& o) {
     const int last = last_frame(o);
+    lock_for_writing();
     const auto names = fluids();
     const auto out_dir = dir_ / "render";
     ensure_directory(out_dir);
@@ -331,6 +351,7 @@ void Shot::render(const StageOptions& o) {
     Progress& progress = o.progress ? *o.progress : silent;
     progress.begin("render", last - o.first + 1);
     for (int f = o.first; f <= last; ++f) {
+        check_interrupt(progress, "render", f - o.first);
         std::string inputs = render_key_;
         std::vector<std::filesystem::path> mesh_files;
         for (const auto& n : names) {
@@ -381,6 +402,7 @@ void Shot::render(const StageOptions& o) {
 
 void Shot::encode_movie(const StageOptions& o) {
     if (!scene_.output.movie) return;
+    lock_for_writing();
     std::string inputs = std::to_string(scene_.time.fps) + "/" + std::to_string(scene_.output.crf);
     for (int f = 1; f <= scene_.time.frames; ++f) {
         auto r = manifest_.frame(kRender, f);

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <memory>
 
+#include "core/files.h"
 #include "core/obstacles.h"
 #include "core/progress.h"
 #include "pipelines/manifest.h"
@@ -20,6 +21,13 @@
 #include "surfacing/surfacer.h"
 
 namespace tide::pipelines {
+
+/// Thrown when a stage stops early on request (SIGINT, SIGTERM): everything finished so far
+/// is complete on disk and the next run resumes from it.
+class Interrupted : public Error {
+  public:
+    using Error::Error;
+};
 
 struct StageOptions {
     int first = 1;                 ///< first frame to produce
@@ -52,12 +60,15 @@ class Shot {
     void run_all(const StageOptions& options);
 
   private:
+    /// Creates the shot folder and takes its lock (once): two processes never write one shot.
+    void lock_for_writing();
     std::unique_ptr<solvers::Simulation> make_simulation() const;
     std::vector<std::string> fluids() const;
 
     Scene scene_;
     std::filesystem::path dir_;
     Manifest manifest_;
+    std::unique_ptr<FileLock> lock_;
     ObstacleSet obstacles_;
     solvers::SceneContext context_;
     surfacing::SurfaceParams surface_params_;

@@ -116,10 +116,11 @@ TEST(EndToEnd, StagesRunAloneGiveTheDriversFiles) {
     EXPECT_EQ(shot_files(a), shot_files(b));
 }
 
-/// Starts `tide run`, SIGKILLs it once `marker` exists, then runs it again to the end.
-void kill_and_resume(const fs::path& shot, const fs::path& marker) {
+/// Starts `tide run`, sends `signal` once `marker` exists, then runs it again to the end.
+/// Returns the interrupted run's exit status.
+int kill_and_resume(const fs::path& shot, const fs::path& marker, int signal = SIGKILL) {
     pid_t pid = fork();
-    ASSERT_GE(pid, 0);
+    if (pid < 0) throw std::runtime_error("fork failed");
     if (pid == 0) {
         std::string tide = kBin + "/tide";
         execl(tide.c_str(), tide.c_str(), "run", kTiny.c_str(), "--out", shot.c_str(), "--progress",
@@ -129,11 +130,12 @@ void kill_and_resume(const fs::path& shot, const fs::path& marker) {
     auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
     while (!fs::exists(marker) && std::chrono::steady_clock::now() < deadline)
         std::this_thread::sleep_for(std::chrono::microseconds(200));
-    kill(pid, SIGKILL);
+    kill(pid, signal);
     int status = 0;
     waitpid(pid, &status, 0);
     Result r = run("tide", "run " + kTiny + " --out " + shot.string());
-    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(r.code, 0) << r.err;
+    return status;
 }
 
 TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
@@ -152,6 +154,28 @@ TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
             EXPECT_EQ(got[name], hash) << name << " differs after kill at " << marker;
         }
     }
+}
+
+TEST(EndToEnd, SigtermStopsAfterTheFrameAndResumesExactly) {
+    auto reference = temp_dir("reference_term");
+    ASSERT_EQ(run("tide", "run " + kTiny + " --out " + reference.string()).code, 0);
+    auto shot = temp_dir("terminated");
+    int status = kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGTERM);
+    // Either stopped cleanly between frames (130) or finished before the signal landed.
+    ASSERT_TRUE(WIFEXITED(status)) << "status " << status;
+    EXPECT_TRUE(WEXITSTATUS(status) == 130 || WEXITSTATUS(status) == 0) << WEXITSTATUS(status);
+    auto got = shot_files(shot);
+    for (auto& [name, hash] : shot_files(reference))
+        if (name.find("checkpoint") == std::string::npos) EXPECT_EQ(got[name], hash) << name;
+}
+
+TEST(EndToEnd, ASecondWriterOfAShotIsRefused) {
+    auto shot = temp_dir("locked");
+    fs::create_directories(shot);
+    FileLock held(shot / ".lock");
+    Result r = run("tide", "run " + kTiny + " --out " + shot.string());
+    EXPECT_EQ(r.code, 3);
+    EXPECT_NE(r.err.find("another tide process"), std::string::npos) << r.err;
 }
 
 TEST(EndToEnd, ErrorsAreOneLineWithADistinctExitCode) {
@@ -189,7 +213,8 @@ TEST(EndToEnd, InfoReportsFramesPerStage) {
     auto shot = temp_dir("info");
     ASSERT_EQ(run("tide", "run " + kTiny + " --out " + shot.string() + " --frames 1-3").code, 0);
     fs::path out = shot / "info.txt";
-    ASSERT_EQ(std::system((kBin + "/tide info " + shot.string() + " > " + out.string()).c_str()), 0);
+    ASSERT_EQ(std::system((kBin + "/tide info " + shot.string() + " > " + out.string()).c_str()),
+              0);
     std::string info = read_text_file(out);
     EXPECT_NE(info.find("simulate     3 / 10 frames"), std::string::npos) << info;
     EXPECT_NE(info.find("render       3 / 10 frames"), std::string::npos) << info;
