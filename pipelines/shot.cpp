@@ -66,6 +66,20 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
     return meshes;
 }
 
+/// The particles of one fluid (phase index) with their radii, as the surfacer takes them.
+ParticleSet fluid_particles(const ParticleSet& all, std::size_t phase_index) {
+    const auto& phase = all.scalar("phase");
+    const auto& all_radius = all.scalar("radius");
+    ParticleSet fluid;
+    auto& radius = fluid.add_scalar("radius");
+    for (std::size_t i = 0; i < all.size(); ++i) {
+        if (std::lround(phase[i]) != long(phase_index)) continue;
+        fluid.position.push_back(all.position[i]);
+        radius.push_back(all_radius[i]);
+    }
+    return fluid;
+}
+
 /// Runs a command without a shell; returns its exit status.
 int run_command(const std::vector<std::string>& args) {
     std::vector<char*> argv;
@@ -314,16 +328,8 @@ void Shot::surface(const StageOptions& o) {
         ParticleSet particles = read_particles_ply(in);
         std::string output;
         for (std::size_t p = 0; p < names.size(); ++p) {
-            ParticleSet fluid;
-            const auto& phase = particles.scalar("phase");
-            const bool has_radius = particles.has_scalar("radius");
-            auto& radius = fluid.add_scalar("radius");
-            for (std::size_t i = 0; i < particles.size(); ++i) {
-                if (std::lround(phase[i]) != long(p)) continue;
-                fluid.position.push_back(particles.position[i]);
-                radius.push_back(has_radius ? particles.scalar("radius")[i] : Real(0));
-            }
-            TriangleMesh mesh = surfacing::surface_particles(fluid, Real(0), surface_params_);
+            TriangleMesh mesh = surfacing::surface_particles(fluid_particles(particles, p), Real(0),
+                                                             surface_params_);
             const auto file = frame_path(out_dir, names[p], f, "ply");
             write_mesh_ply(file, mesh);
             output += hash_file(file);

@@ -1,4 +1,5 @@
 #include "solvers/dem/dem_spheres.h"
+#include "solvers/mac_liquid/mac_liquid.h"
 #include "solvers/simulation.h"
 
 namespace tide::solvers {
@@ -11,6 +12,13 @@ const std::vector<SolverInfo>& solver_registry() {
          [](JsonReader& block, const SceneContext& context) -> std::unique_ptr<Simulation> {
              return std::make_unique<SolverSimulation<DemSpheres>>(
                  DemSpheres(DemSpheres::read_params(block), context));
+         }},
+        {"mac_liquid_genevaux2003",
+         "Eulerian MAC-grid liquid with markers (Genevaux, Habibi & Dischler 2003): "
+         "semi-Lagrangian advection, MIC(0)-PCG pressure projection with a free surface",
+         [](JsonReader& block, const SceneContext& context) -> std::unique_ptr<Simulation> {
+             return std::make_unique<SolverSimulation<MacLiquid>>(
+                 MacLiquid(MacLiquid::read_params(block), context));
          }},
     };
     return registry;

@@ -12,7 +12,9 @@ function(tide_add_tests layer)
     target_compile_definitions(tide_tests_${layer} PRIVATE
         TIDE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
         TIDE_BIN_DIR="${PROJECT_BINARY_DIR}/pipelines")
-    gtest_discover_tests(tide_tests_${layer} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+    # Read by LeakSanitizer in TIDE_SANITIZE builds only; harmless otherwise.
+    gtest_discover_tests(tide_tests_${layer} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900
+        ENVIRONMENT "LSAN_OPTIONS=suppressions=${PROJECT_SOURCE_DIR}/tools/lsan.supp")
 endfunction()
 
 tide_add_tests(core tide_core)

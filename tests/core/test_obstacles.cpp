@@ -14,6 +14,7 @@
 
 #include "core/error.h"
 #include "core/json_reader.h"
+#include "core/mesh.h"
 #include "core/obstacles.h"
 
 namespace tide {
@@ -54,49 +55,18 @@ struct RawMesh {
     std::vector<Tri> t;
 };
 
-RawMesh unit_cube() {
+RawMesh raw(const TriangleMesh& mesh) {
     RawMesh m;
-    for (int i = 0; i < 8; ++i) m.v.emplace_back(i & 1, (i >> 1) & 1, (i >> 2) & 1);
-    // Each face as a quad (counter-clockwise seen from outside), split in two.
-    const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
-                             {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
-    for (const auto& q : quads) {
-        m.t.emplace_back(q[0], q[1], q[2]);
-        m.t.emplace_back(q[0], q[2], q[3]);
-    }
+    for (const auto& p : mesh.positions) m.v.push_back(p.cast<double>());
+    m.t = mesh.triangles;
     return m;
 }
 
+RawMesh unit_cube() { return raw(box_mesh(Vec3f::Zero(), Vec3f::Ones())); }
+
+/// core's icosphere; float vertices, held exactly in double.
 RawMesh icosphere(int levels, double radius) {
-    const double g = (1 + std::sqrt(5.0)) / 2;
-    RawMesh m;
-    m.v = {{-1, g, 0},  {1, g, 0},  {-1, -g, 0}, {1, -g, 0}, {0, -1, g},  {0, 1, g},
-           {0, -1, -g}, {0, 1, -g}, {g, 0, -1},  {g, 0, 1},  {-g, 0, -1}, {-g, 0, 1}};
-    m.t = {{0, 11, 5},  {0, 5, 1},  {0, 1, 7},  {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
-           {11, 10, 2}, {10, 7, 6}, {7, 1, 8},  {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
-           {3, 8, 9},   {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
-    for (auto& p : m.v) p.normalize();
-    for (int l = 0; l < levels; ++l) {
-        std::map<std::pair<int, int>, int> mid;
-        auto midpoint = [&](int a, int b) {
-            auto key = std::minmax(a, b);
-            auto it = mid.find(key);
-            if (it != mid.end()) return it->second;
-            m.v.push_back((m.v[a] + m.v[b]).normalized());
-            return mid[key] = int(m.v.size()) - 1;
-        };
-        std::vector<Tri> next;
-        for (const Tri& t : m.t) {
-            const int a = midpoint(t[0], t[1]), b = midpoint(t[1], t[2]), c = midpoint(t[2], t[0]);
-            next.emplace_back(t[0], a, c);
-            next.emplace_back(t[1], b, a);
-            next.emplace_back(t[2], c, b);
-            next.emplace_back(a, b, c);
-        }
-        m.t = std::move(next);
-    }
-    for (auto& p : m.v) p *= radius;
-    return m;
+    return raw(icosphere_mesh(Vec3f::Zero(), float(radius), levels));
 }
 
 /// Torus around the y axis, major radius R, minor radius r, nu x nv quads (2 nu nv triangles).

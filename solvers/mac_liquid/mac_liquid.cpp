@@ -1,0 +1,549 @@
+#include "solvers/mac_liquid/mac_liquid.h"
+
+#include <cmath>
+#include <random>
+
+#include "core/checkpoint.h"
+#include "core/log.h"
+#include "core/parallel.h"
+
+namespace tide::solvers {
+namespace {
+
+constexpr const char* kName = "mac_liquid_genevaux2003";
+
+Vec3i unit(int axis) { return Vec3i::Unit(axis); }
+
+std::string where(const Vec3& p) {
+    return "(" + std::to_string(double(p.x())) + ", " + std::to_string(double(p.y())) + ", " +
+           std::to_string(double(p.z())) + ") m";
+}
+
+/// Calls body(i, j, k) for every node of a grid of `dims`, z slabs in parallel.
+template <class Body>
+void for_each_node(const Vec3i& dims, Body&& body) {
+    parallel_for(
+        0, std::size_t(dims.z()),
+        [&](std::size_t k) {
+            for (int j = 0; j < dims.y(); ++j)
+                for (int i = 0; i < dims.x(); ++i) body(i, j, int(k));
+        },
+        1);
+}
+
+bool inside_source(const MacLiquidSource& src, const Vec3& p) {
+    if (src.shape == "sphere") return (p - src.center).squaredNorm() <= src.radius * src.radius;
+    return (p.array() >= src.min.array()).all() && (p.array() <= src.max.array()).all();
+}
+
+}  // namespace
+
+MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
+    : params_(std::move(params)), context_(context) {
+    const Aabb& d = context_.domain;
+    const Real h = params_.cell_size;
+    if (d.empty() || !d.min.allFinite() || !d.max.allFinite())
+        throw ConfigError(std::string(kName) + ": the domain must be a finite box");
+    const Vec3 n = d.size() / h;
+    if (double(n.x()) * double(n.y()) * double(n.z()) > 512.0 * 512 * 512)
+        throw ConfigError(std::string(kName) + ": cell_size " + std::to_string(double(h)) +
+                          " gives more than 512^3 cells over the domain; raise it");
+    // A few ulps of slack: a 1 m domain with h = 0.02 is 50 cells, not 51.
+    cells_ = ((d.size() / h).array() - Real(1e-4)).ceil().max(Real(1)).cast<int>();
+    origin_ = d.min;
+    MacGrid layout(cells_, origin_, h);
+    external_ = layout;
+
+    // Static solids: a cell is solid when its centre is inside an obstacle or outside the
+    // domain; faces on the grid boundary are walls too, so the domain is a closed box.
+    const auto centres = layout.make_cell_grid<std::uint8_t>();
+    solid_.assign(layout.cell_count(), 0);
+    const ObstacleSet* obstacles = context_.obstacles;
+    for_each_node(cells_, [&](int i, int j, int k) {
+        const Vec3 c = centres.position(i, j, k);
+        bool solid = !d.contains(c);
+        if (!solid && obstacles && !obstacles->empty()) solid = obstacles->distance(c) < 0;
+        solid_[centres.index(i, j, k)] = solid ? 1 : 0;
+    });
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = layout.face(a);
+        for (int k = 0; k < f.dims().z(); ++k)
+            for (int j = 0; j < f.dims().y(); ++j)
+                for (int i = 0; i < f.dims().x(); ++i) {
+                    const Vec3i lo = Vec3i(i, j, k) - unit(a), hi(i, j, k);
+                    auto solid_at = [&](const Vec3i& c) {
+                        return !centres.in_bounds(c.x(), c.y(), c.z()) ||
+                               solid_[centres.index(c.x(), c.y(), c.z())];
+                    };
+                    if (!solid_at(lo) && !solid_at(hi)) continue;
+                    const Vec3 x = f.position(i, j, k);
+                    Real velocity = 0;
+                    if (obstacles && !obstacles->empty()) {
+                        const ObstacleHit hit = obstacles->closest(x);
+                        if (hit.index >= 0 && hit.distance < h)
+                            velocity = (*obstacles)[std::size_t(hit.index)].velocity(x)[a];
+                    }
+                    solid_faces_[a].push_back(std::uint32_t(f.index(i, j, k)));
+                    solid_face_velocity_[a].push_back(velocity);
+                }
+    }
+}
+
+MacLiquidParams MacLiquid::read_params(JsonReader& b) {
+    MacLiquidParams p;
+    b.read("cell_size", p.cell_size, Range::positive(),
+           "MAC cell edge h [m]; the grid covers the scene domain");
+    b.read("density", p.density, Range::positive(), "liquid density rho [kg/m^3]");
+    b.read("markers_per_cell", p.markers_per_cell, Range::closed(1, 64),
+           "markers seeded per liquid cell on a jittered n x n x n pattern; a cube number [-]");
+    const int n = int(std::lround(std::cbrt(double(p.markers_per_cell))));
+    if (n * n * n != p.markers_per_cell)
+        b.fail("markers_per_cell",
+               "value " + std::to_string(p.markers_per_cell) + " must be a cube: 1, 8, 27 or 64");
+    b.read("jitter", p.jitter, Range::closed(0, 1),
+           "random offset of a marker inside its sub-cell [fraction of the sub-cell]");
+    b.read("seed", p.seed, Range::at_least(0), "seed of the marker jitter");
+    b.read("cfl", p.cfl, Range{0, 10, true},
+           "largest distance a velocity sample or marker moves per substep [cells]");
+    b.read("pcg_tolerance", p.pcg_tolerance, Range{0, 1, true},
+           "pressure solve stops at max|residual| <= tolerance * max|divergence| [-]");
+    b.read("pcg_max_iterations", p.pcg_max_iterations, Range::closed(1, 100000),
+           "iteration cap of the pressure solve [-]");
+    for (auto& s : b.objects("liquid", "where the liquid starts: boxes and spheres")) {
+        MacLiquidSource src;
+        s.read_choice("shape", src.shape, {"box", "sphere"}, "shape of the liquid region");
+        if (src.shape == "sphere") {
+            s.read("center", src.center, Range{}, "sphere centre [m]");
+            s.read("radius", src.radius, Range::positive(), "sphere radius [m]");
+        } else {
+            s.read("min", src.min, Range{}, "box minimum corner [m]");
+            s.read("max", src.max, Range{}, "box maximum corner [m]");
+            if ((src.max.array() <= src.min.array()).any())
+                s.fail("max", "must exceed min on every axis");
+        }
+        s.read("velocity", src.velocity, Range{}, "initial velocity [m/s]");
+        s.finish();
+        p.liquid.push_back(src);
+    }
+    if (p.liquid.empty()) b.fail("liquid", "at least one liquid region is needed");
+    return p;
+}
+
+Real MacLiquid::marker_radius() const {
+    // Markers start 2r apart, like the DEM lattice, so the surfacers see the same packing.
+    return params_.cell_size / std::cbrt(Real(params_.markers_per_cell)) / 2;
+}
+
+int MacLiquid::extrapolation_layers() const { return std::max(2, int(std::ceil(params_.cfl)) + 1); }
+
+void MacLiquid::init(State& s) const {
+    const Real h = params_.cell_size;
+    s = State();
+    s.grid = MacGrid(cells_, origin_, h);
+    s.pressure.assign(s.grid.cell_count(), Real(0));
+    s.labels.assign(s.grid.cell_count(), kAir);
+    const int n = int(std::lround(std::cbrt(double(params_.markers_per_cell))));
+    const Real sub = h / Real(n);
+    std::mt19937 rng(std::uint32_t(params_.seed));
+    std::uniform_real_distribution<Real> jitter(-params_.jitter / 2, params_.jitter / 2);
+    std::vector<Vec3> velocity;
+    std::vector<std::size_t> seeded(params_.liquid.size(), 0);
+    const auto cells = s.grid.make_cell_grid<std::uint8_t>();
+    // Cell by cell, so a region seeds exactly markers_per_cell markers in each cell it fills.
+    for (int k = 0; k < cells_.z(); ++k)
+        for (int j = 0; j < cells_.y(); ++j)
+            for (int i = 0; i < cells_.x(); ++i) {
+                if (solid_[cells.index(i, j, k)]) continue;
+                const Vec3 corner = origin_ + h * Vec3(i, j, k);
+                for (int c = 0; c < n * n * n; ++c) {
+                    const Vec3 local(c % n + Real(0.5), (c / n) % n + Real(0.5),
+                                     c / (n * n) + Real(0.5));
+                    const Vec3 jit(jitter(rng), jitter(rng), jitter(rng));
+                    const Vec3 x = corner + sub * (local + jit);
+                    for (std::size_t q = 0; q < params_.liquid.size(); ++q) {
+                        const auto& src = params_.liquid[q];
+                        if (!inside_source(src, x)) continue;
+                        if (context_.obstacles && context_.obstacles->distance(x) < 0) break;
+                        s.markers.position.push_back(x);
+                        velocity.push_back(src.velocity);
+                        ++seeded[q];
+                        break;
+                    }
+                }
+            }
+    for (std::size_t q = 0; q < seeded.size(); ++q)
+        if (seeded[q] == 0)
+            log::warn(
+                "{}: liquid region {} seeds no marker: it lies outside the domain, inside "
+                "obstacles or under earlier regions",
+                kName, q);
+    s.markers.add_vector("v") = velocity;
+    s.markers.add_scalar("phase").assign(s.markers.size(), Real(0));
+
+    // Face velocities: the mean marker velocity of the two cells beside each face.
+    label_cells(s);
+    const auto cell = s.grid.make_cell_grid<Real>();
+    std::vector<Vec3> sum(s.grid.cell_count(), Vec3::Zero());
+    std::vector<int> count(s.grid.cell_count(), 0);
+    for (std::size_t m = 0; m < s.markers.size(); ++m) {
+        const Vec3i c = ((s.markers.position[m] - origin_) / h).array().floor().cast<int>();
+        const Vec3i cc = c.cwiseMax(0).cwiseMin(cells_ - Vec3i::Ones());
+        sum[cell.index(cc.x(), cc.y(), cc.z())] += velocity[m];
+        ++count[cell.index(cc.x(), cc.y(), cc.z())];
+    }
+    for (int a = 0; a < 3; ++a) {
+        ScalarGrid<Real>& f = s.grid.face(a);
+        for_each_node(f.dims(), [&](int i, int j, int k) {
+            Real v = 0;
+            int c = 0;
+            for (const Vec3i& q : {Vec3i(Vec3i(i, j, k) - unit(a)), Vec3i(i, j, k)})
+                if (cell.in_bounds(q.x(), q.y(), q.z())) {
+                    v += sum[cell.index(q.x(), q.y(), q.z())][a];
+                    c += count[cell.index(q.x(), q.y(), q.z())];
+                }
+            f(i, j, k) = c > 0 ? v / Real(c) : Real(0);
+        });
+    }
+    enforce_solid_faces(s);
+    extrapolate_velocity(s);
+    s.time = 0;
+}
+
+Real MacLiquid::max_stable_dt(const State& s) const {
+    // dt = cfl h / (|u|max + sqrt(g h)). |u|max bounds how far a sample or a marker travels
+    // in the step; the sqrt(g h) guard keeps a liquid at rest from taking a step in which
+    // gravity alone (plus the external field) would move it by more than cfl cells:
+    // g dt^2 = cfl^2 h at u = 0.
+    Vec3 umax = Vec3::Zero();
+    for (int a = 0; a < 3; ++a)
+        for (Real v : s.grid.face(a).values()) umax[a] = std::max(umax[a], std::abs(v));
+    Real amax = 0;
+    for (int a = 0; a < 3; ++a)
+        for (Real v : external_.face(a).values()) amax = std::max(amax, std::abs(v));
+    const Real g = context_.gravity.norm() + amax;
+    const Real speed = umax.norm() + std::sqrt(g * params_.cell_size);
+    if (!(speed > 0)) return std::numeric_limits<Real>::infinity();
+    return params_.cfl * params_.cell_size / speed;
+}
+
+void MacLiquid::step(State& s, Real dt) {
+    {
+        auto t = timers_.time("label_cells");
+        label_cells(s);  // §1.2: FLUID = holds >= 1 marker
+    }
+    {
+        auto t = timers_.time("advect_velocity");
+        advect_velocity(s, dt);  // §1.3a: semi-Lagrangian RK2 (Stam 1999)
+    }
+    {
+        auto t = timers_.time("add_forces");
+        add_forces(s, dt);  // §1.3b, eq. (1): F = g + a_int, forward Euler
+    }
+    {
+        auto t = timers_.time("enforce_solid_faces");
+        enforce_solid_faces(s);  // u.n = u_solid.n on faces beside solids
+    }
+    {
+        auto t = timers_.time("project_pressure");
+        project_pressure(s, dt);  // §1.3d, eq. (2): MIC(0) PCG, p = 0 in AIR
+    }
+    {
+        auto t = timers_.time("extrapolate_velocity");
+        extrapolate_velocity(s);  // §1.3e: into the AIR band
+    }
+    {
+        auto t = timers_.time("advect_markers");
+        advect_markers(s, dt);  // §1.4: RK2 in the projected field, out of solids
+    }
+    s.time += dt;
+}
+
+void MacLiquid::label_cells(State& s) const {
+    const Real h = params_.cell_size;
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    s.labels.assign(s.grid.cell_count(), kAir);
+    for (std::size_t c = 0; c < solid_.size(); ++c)
+        if (solid_[c]) s.labels[c] = kSolid;
+    for (const Vec3& x : s.markers.position) {
+        const Vec3i c = ((x - origin_) / h).array().floor().cast<int>();
+        if (!cell.in_bounds(c.x(), c.y(), c.z())) continue;
+        auto& label = s.labels[cell.index(c.x(), c.y(), c.z())];
+        if (label == kAir) label = kFluid;
+    }
+}
+
+bool MacLiquid::face_touches_fluid(const State& s, int axis, int i, int j, int k) const {
+    const Vec3i hi(i, j, k), lo = hi - unit(axis);
+    auto fluid = [&](const Vec3i& c) {
+        return (c.array() >= 0).all() && (c.array() < cells_.array()).all() &&
+               s.labels[(std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + c.x()] == kFluid;
+    };
+    return fluid(lo) || fluid(hi);
+}
+
+void MacLiquid::advect_velocity(State& s, Real dt) const {
+    const MacGrid old = s.grid;
+    for (int a = 0; a < 3; ++a) {
+        ScalarGrid<Real>& f = s.grid.face(a);
+        const ScalarGrid<Real>& f_old = old.face(a);
+        for_each_node(f.dims(), [&](int i, int j, int k) {
+            // Only faces beside the liquid: every other face is overwritten by
+            // extrapolate_velocity before anything reads it.
+            if (!face_touches_fluid(s, a, i, j, k)) return;
+            const Vec3 x = f.position(i, j, k);
+            const Vec3 mid = x - Real(0.5) * dt * old.velocity(x);
+            const Vec3 back = x - dt * old.velocity(mid);
+            f(i, j, k) = f_old.sample(back);  // sample() clamps to the face lattice
+        });
+    }
+}
+
+void MacLiquid::add_forces(State& s, Real dt) const {
+    const Vec3 g = context_.gravity;
+    for (int a = 0; a < 3; ++a) {
+        ScalarGrid<Real>& f = s.grid.face(a);
+        const ScalarGrid<Real>& ext = external_.face(a);
+        for_each_node(f.dims(), [&](int i, int j, int k) {
+            if (face_touches_fluid(s, a, i, j, k)) f(i, j, k) += dt * (g[a] + ext(i, j, k));
+        });
+    }
+}
+
+void MacLiquid::enforce_solid_faces(State& s) const {
+    for (int a = 0; a < 3; ++a) {
+        std::vector<Real>& v = s.grid.face(a).values();
+        for (std::size_t n = 0; n < solid_faces_[a].size(); ++n)
+            v[solid_faces_[a][n]] = solid_face_velocity_[a][n];
+    }
+}
+
+void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
+                                      std::vector<Real>& rhs) const {
+    const Real h = params_.cell_size;
+    const Real scale = dt / (params_.density * h * h);
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    std::vector<std::uint8_t> fluid(s.labels.size());
+    for (std::size_t c = 0; c < fluid.size(); ++c) fluid[c] = s.labels[c] == kFluid;
+    A.reset(cells_, fluid);
+    rhs.assign(s.labels.size(), Real(0));
+    auto label = [&](int i, int j, int k) {
+        return cell.in_bounds(i, j, k) ? s.labels[cell.index(i, j, k)] : std::uint8_t(kSolid);
+    };
+    for_each_node(cells_, [&](int i, int j, int k) {
+        const std::size_t c = cell.index(i, j, k);
+        if (s.labels[c] != kFluid) return;
+        // Bridson 2015 §5.3: each non-SOLID neighbour adds scale to the diagonal; FLUID
+        // neighbours couple with -scale; AIR ones are p = 0 (Dirichlet). Solid faces already
+        // carry the wall velocity, so -div needs no further solid term.
+        Real diag = 0;
+        for (int a = 0; a < 3; ++a)
+            for (int side : {-1, 1}) {
+                const Vec3i q = Vec3i(i, j, k) + side * unit(a);
+                if (label(q.x(), q.y(), q.z()) != kSolid) diag += scale;
+            }
+        A.diag[c] = diag;
+        if (label(i + 1, j, k) == kFluid) A.plus_x[c] = -scale;
+        if (label(i, j + 1, k) == kFluid) A.plus_y[c] = -scale;
+        if (label(i, j, k + 1) == kFluid) A.plus_z[c] = -scale;
+        rhs[c] = -s.grid.divergence(i, j, k);
+    });
+}
+
+void MacLiquid::project_pressure(State& s, Real dt) {
+    PoissonSystem A;
+    std::vector<Real> rhs;
+    build_pressure_system(s, dt, A, rhs);
+    // Below ~20 ulps the residual recurrence of CG in float stagnates: never ask for less.
+    const Real tol =
+        std::max(params_.pcg_tolerance, Real(20) * std::numeric_limits<Real>::epsilon());
+    pcg_ = solve_pcg(A, rhs, s.pressure, tol, params_.pcg_max_iterations);
+    if (!pcg_.converged)
+        log::warn(
+            "{}: pressure solve stopped after {} iterations at residual {:.3g} (target "
+            "{:.3g}) at t = {:.4f} s; raise pcg_max_iterations",
+            kName, pcg_.iterations, pcg_.residual, double(tol) * pcg_.rhs, double(s.time));
+    for (std::uint32_t c : A.rows)
+        if (!std::isfinite(s.pressure[c])) {
+            const Vec3i q(int(c % cells_.x()), int(c / cells_.x() % cells_.y()),
+                          int(c / (std::size_t(cells_.x()) * cells_.y())));
+            throw NumericalError(std::string(kName) + ": non-finite pressure in cell (" +
+                                 std::to_string(q.x()) + ", " + std::to_string(q.y()) + ", " +
+                                 std::to_string(q.z()) + ") at t = " + std::to_string(s.time) +
+                                 " s; lower the time step or cfl");
+        }
+    // u -= dt / (rho h) grad p on every face with a FLUID side and no SOLID side.
+    const Real k_grad = dt / (params_.density * params_.cell_size);
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    for (int a = 0; a < 3; ++a) {
+        ScalarGrid<Real>& f = s.grid.face(a);
+        for_each_node(f.dims(), [&](int i, int j, int k) {
+            const Vec3i hi(i, j, k), lo = hi - unit(a);
+            if (!cell.in_bounds(lo.x(), lo.y(), lo.z()) || !cell.in_bounds(i, j, k)) return;
+            const std::size_t cl = cell.index(lo.x(), lo.y(), lo.z()), ch = cell.index(i, j, k);
+            const std::uint8_t ll = s.labels[cl], lh = s.labels[ch];
+            if (ll == kSolid || lh == kSolid || (ll != kFluid && lh != kFluid)) return;
+            const Real pl = ll == kFluid ? s.pressure[cl] : Real(0);
+            const Real ph = lh == kFluid ? s.pressure[ch] : Real(0);
+            f(i, j, k) -= k_grad * (ph - pl);
+        });
+    }
+    check_finite(s, "project_pressure");
+}
+
+void MacLiquid::extrapolate_velocity(State& s) const {
+    // Foster & Fedkiw 2001: layer by layer, each unknown face takes the mean of its known
+    // neighbours on its own lattice; known = beside a FLUID cell. Faces still unknown after
+    // the band are zeroed, then walls re-imposed. Each layer reads only the previous layer's
+    // knowns, so the result does not depend on the order (or thread) of the updates.
+    const int layers = extrapolation_layers();
+    for (int a = 0; a < 3; ++a) {
+        ScalarGrid<Real>& f = s.grid.face(a);
+        const Vec3i d = f.dims();
+        std::vector<std::uint8_t> known(f.size(), 0), next;
+        for_each_node(d, [&](int i, int j, int k) {
+            known[f.index(i, j, k)] = face_touches_fluid(s, a, i, j, k) ? 1 : 0;
+        });
+        for (int layer = 0; layer < layers; ++layer) {
+            next = known;
+            for_each_node(d, [&](int i, int j, int k) {
+                const std::size_t n = f.index(i, j, k);
+                if (known[n]) return;
+                Real sum = 0;
+                int count = 0;
+                for (int b = 0; b < 3; ++b)
+                    for (int side : {-1, 1}) {
+                        const Vec3i q = Vec3i(i, j, k) + side * unit(b);
+                        if (!f.in_bounds(q.x(), q.y(), q.z())) continue;
+                        const std::size_t m = f.index(q.x(), q.y(), q.z());
+                        if (!known[m]) continue;
+                        sum += f.values()[m];
+                        ++count;
+                    }
+                if (count > 0) {
+                    f.values()[n] = sum / Real(count);
+                    next[n] = 1;
+                }
+            });
+            known.swap(next);
+        }
+        for (std::size_t n = 0; n < f.size(); ++n)
+            if (!known[n]) f.values()[n] = 0;
+    }
+    enforce_solid_faces(s);
+}
+
+void MacLiquid::advect_markers(State& s, Real dt) const {
+    const Real h = params_.cell_size;
+    auto& x = s.markers.position;
+    auto& v = s.markers.vector("v");
+    const ObstacleSet* obstacles = context_.obstacles;
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    // Markers stay a hair inside the grid box so they always label a cell.
+    const Vec3 lo = origin_.array() + Real(1e-3) * h;
+    const Vec3 hi = (origin_ + h * cells_.cast<Real>()).array() - Real(1e-3) * h;
+    parallel_for(
+        0, x.size(),
+        [&](std::size_t m) {
+            const Vec3 mid = x[m] + Real(0.5) * dt * s.grid.velocity(x[m]);
+            Vec3 p = x[m] + dt * s.grid.velocity(mid);
+            // Out of the obstacles to their nearest surface point (closest()), then out of
+            // any cell labelled SOLID into the nearest non-solid neighbour cell.
+            if (obstacles && !obstacles->empty()) {
+                const ObstacleHit hit = obstacles->closest(p);
+                if (hit.distance < 0) p += (Real(1e-3) * h - hit.distance) * hit.normal;
+            }
+            p = p.cwiseMax(lo).cwiseMin(hi);
+            const Vec3i c = ((p - origin_) / h).array().floor().cast<int>();
+            if (cell.in_bounds(c.x(), c.y(), c.z()) && solid_[cell.index(c.x(), c.y(), c.z())]) {
+                Real best = std::numeric_limits<Real>::infinity();
+                Vec3 target = p;
+                for (int dk = -1; dk <= 1; ++dk)
+                    for (int dj = -1; dj <= 1; ++dj)
+                        for (int di = -1; di <= 1; ++di) {
+                            const Vec3i q = c + Vec3i(di, dj, dk);
+                            if (!cell.in_bounds(q.x(), q.y(), q.z()) ||
+                                solid_[cell.index(q.x(), q.y(), q.z())])
+                                continue;
+                            const Vec3 qmin = origin_ + h * q.cast<Real>();
+                            const Vec3 inset = Vec3::Constant(Real(1e-3) * h);
+                            const Vec3 y =
+                                p.cwiseMax(qmin + inset).cwiseMin(qmin + Vec3::Constant(h) - inset);
+                            const Real d2 = (y - p).squaredNorm();
+                            if (d2 < best) {
+                                best = d2;
+                                target = y;
+                            }
+                        }
+                p = target;
+            }
+            x[m] = p;
+            v[m] = s.grid.velocity(p);
+        },
+        1024);
+    for (std::size_t m = 0; m < x.size(); ++m)
+        if (!x[m].allFinite() || !v[m].allFinite())
+            throw NumericalError(std::string(kName) + ": marker " + std::to_string(m) +
+                                 " has a non-finite position or velocity at t = " +
+                                 std::to_string(s.time) + " s; lower the time step or cfl");
+}
+
+void MacLiquid::check_finite(const State& s, const char* stage) const {
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = s.grid.face(a);
+        for (std::size_t n = 0; n < f.size(); ++n)
+            if (!std::isfinite(f.values()[n])) {
+                const int i = int(n % f.dims().x()), j = int(n / f.dims().x() % f.dims().y()),
+                          k = int(n / (std::size_t(f.dims().x()) * f.dims().y()));
+                throw NumericalError(
+                    std::string(kName) + ": " + stage + ": non-finite " + "xyz"[a] +
+                    "-velocity on face (" + std::to_string(i) + ", " + std::to_string(j) + ", " +
+                    std::to_string(k) + ") at " + where(f.position(i, j, k)) +
+                    ", t = " + std::to_string(s.time) + " s; lower the time step or cfl");
+            }
+    }
+}
+
+ParticleSet MacLiquid::frame(const State& s) const {
+    ParticleSet out = s.markers;
+    out.add_scalar("radius").assign(out.size(), marker_radius());
+    return out;
+}
+
+void MacLiquid::save(const State& s, std::ostream& out) const {
+    CheckpointWriter w(out);
+    w.string(kName);
+    w.pod(s.time);
+    for (int a = 0; a < 3; ++a) w.pod(std::int32_t(cells_[a]));
+    for (int a = 0; a < 3; ++a) w.array(s.grid.face(a).values());
+    w.array(s.labels);
+    w.array(s.pressure);
+    w.particles(s.markers);
+}
+
+MacLiquid::State MacLiquid::load(std::istream& in) const {
+    CheckpointReader r(in);
+    if (r.string() != kName) throw IoError(std::string("checkpoint is not a ") + kName + " state");
+    State s;
+    s.time = r.pod<Real>();
+    Vec3i cells;
+    for (int a = 0; a < 3; ++a) cells[a] = r.pod<std::int32_t>();
+    if (cells != cells_)
+        throw IoError(std::string(kName) + " checkpoint has another grid than the scene");
+    s.grid = MacGrid(cells_, origin_, params_.cell_size);
+    for (int a = 0; a < 3; ++a) {
+        auto values = r.array<Real>();
+        if (values.size() != s.grid.face(a).size())
+            throw IoError(std::string(kName) + " checkpoint face array has the wrong size");
+        s.grid.face(a).values() = std::move(values);
+    }
+    s.labels = r.array<std::uint8_t>();
+    s.pressure = r.array<Real>();
+    if (s.labels.size() != s.grid.cell_count() || s.pressure.size() != s.grid.cell_count())
+        throw IoError(std::string(kName) + " checkpoint cell array has the wrong size");
+    s.markers = r.particles();
+    if (!s.markers.has_vector("v") || !s.markers.has_scalar("phase"))
+        throw IoError(std::string(kName) + " checkpoint lacks marker velocity or phase");
+    return s;
+}
+
+}  // namespace tide::solvers

@@ -1,0 +1,171 @@
+#include "solvers/mac_liquid/pressure_solver.h"
+
+#include <cmath>
+
+#include "core/parallel.h"
+
+namespace tide::solvers {
+namespace {
+
+/// Calls body(row) for every unknown, slab by slab in parallel.
+template <class Body>
+void for_rows(const PoissonSystem& A, Body&& body) {
+    parallel_for(
+        0, std::size_t(A.dims.z()),
+        [&](std::size_t k) {
+            for (std::size_t r = A.slab[k]; r < A.slab[k + 1]; ++r) body(A.rows[r]);
+        },
+        1);
+}
+
+/// Sum over the unknowns of f(c), per slab then over slabs in order (thread-count
+/// independent), accumulated in double.
+template <class F>
+double sum_rows(const PoissonSystem& A, std::vector<double>& partial, F&& f) {
+    partial.assign(std::size_t(A.dims.z()), 0.0);
+    parallel_for(
+        0, std::size_t(A.dims.z()),
+        [&](std::size_t k) {
+            double s = 0;
+            for (std::size_t r = A.slab[k]; r < A.slab[k + 1]; ++r) s += f(A.rows[r]);
+            partial[k] = s;
+        },
+        1);
+    double total = 0;
+    for (double s : partial) total += s;
+    return total;
+}
+
+double max_abs(const PoissonSystem& A, const std::vector<Real>& x) {
+    double m = 0;
+    for (std::uint32_t c : A.rows) m = std::max(m, double(std::abs(x[c])));
+    return m;
+}
+
+/// MIC(0) factor E^-1 per cell (Bridson 2015, Fig. 5.7).
+std::vector<Real> mic0(const PoissonSystem& A) {
+    const Real tau = Real(0.97), sigma = Real(0.25);
+    const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
+                      sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y());
+    std::vector<Real> precon(A.cells(), Real(0));
+    auto sq = [](Real x) { return x * x; };
+    for (std::uint32_t c : A.rows) {
+        Real e = A.diag[c];
+        // Neighbours outside the grid or off the unknowns have zero couplings and factors.
+        const Real pi = c >= sx ? precon[c - sx] : 0, ax = c >= sx ? A.plus_x[c - sx] : 0;
+        const Real pj = c >= sy ? precon[c - sy] : 0, ay = c >= sy ? A.plus_y[c - sy] : 0;
+        const Real pk = c >= sz ? precon[c - sz] : 0, az = c >= sz ? A.plus_z[c - sz] : 0;
+        e -= sq(ax * pi) + sq(ay * pj) + sq(az * pk);
+        if (c >= sx) e -= tau * ax * (A.plus_y[c - sx] + A.plus_z[c - sx]) * pi * pi;
+        if (c >= sy) e -= tau * ay * (A.plus_x[c - sy] + A.plus_z[c - sy]) * pj * pj;
+        if (c >= sz) e -= tau * az * (A.plus_x[c - sz] + A.plus_y[c - sz]) * pk * pk;
+        if (e < sigma * A.diag[c]) e = A.diag[c];
+        precon[c] = 1 / std::sqrt(e);
+    }
+    return precon;
+}
+
+/// z = M^-1 r for M = (F + E) E^-2 (F + E)^T: forward then backward substitution.
+void apply_mic0(const PoissonSystem& A, const std::vector<Real>& precon, const std::vector<Real>& r,
+                std::vector<Real>& q, std::vector<Real>& z) {
+    const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
+                      sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y());
+    const std::size_t n = A.cells();
+    for (std::uint32_t c : A.rows) {
+        Real t = r[c];
+        if (c >= sx) t -= A.plus_x[c - sx] * precon[c - sx] * q[c - sx];
+        if (c >= sy) t -= A.plus_y[c - sy] * precon[c - sy] * q[c - sy];
+        if (c >= sz) t -= A.plus_z[c - sz] * precon[c - sz] * q[c - sz];
+        q[c] = t * precon[c];
+    }
+    for (auto it = A.rows.rbegin(); it != A.rows.rend(); ++it) {
+        const std::uint32_t c = *it;
+        Real t = q[c];
+        if (c + sx < n) t -= A.plus_x[c] * precon[c] * z[c + sx];
+        if (c + sy < n) t -= A.plus_y[c] * precon[c] * z[c + sy];
+        if (c + sz < n) t -= A.plus_z[c] * precon[c] * z[c + sz];
+        z[c] = t * precon[c];
+    }
+}
+
+}  // namespace
+
+void PoissonSystem::reset(const Vec3i& d, const std::vector<std::uint8_t>& unknown) {
+    dims = d;
+    const std::size_t n = unknown.size();
+    diag.assign(n, Real(0));
+    plus_x.assign(n, Real(0));
+    plus_y.assign(n, Real(0));
+    plus_z.assign(n, Real(0));
+    rows.clear();
+    slab.assign(std::size_t(d.z()) + 1, 0);
+    const std::size_t per_slab = std::size_t(d.x()) * std::size_t(d.y());
+    for (std::size_t c = 0; c < n; ++c)
+        if (unknown[c]) {
+            rows.push_back(std::uint32_t(c));
+            ++slab[c / per_slab + 1];
+        }
+    for (std::size_t k = 0; k < std::size_t(d.z()); ++k) slab[k + 1] += slab[k];
+}
+
+void PoissonSystem::apply(const std::vector<Real>& x, std::vector<Real>& y) const {
+    const std::size_t sx = 1, sy = std::size_t(dims.x()),
+                      sz = std::size_t(dims.x()) * std::size_t(dims.y());
+    const std::size_t n = cells();
+    y.assign(n, Real(0));
+    for_rows(*this, [&](std::uint32_t c) {
+        Real v = diag[c] * x[c];
+        if (c >= sx) v += plus_x[c - sx] * x[c - sx];
+        if (c + sx < n) v += plus_x[c] * x[c + sx];
+        if (c >= sy) v += plus_y[c - sy] * x[c - sy];
+        if (c + sy < n) v += plus_y[c] * x[c + sy];
+        if (c >= sz) v += plus_z[c - sz] * x[c - sz];
+        if (c + sz < n) v += plus_z[c] * x[c + sz];
+        y[c] = v;
+    });
+}
+
+PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& p,
+                   Real tolerance, int max_iterations) {
+    const std::size_t n = A.cells();
+    PcgStats stats;
+    p.assign(n, Real(0));
+    std::vector<Real> r = b;
+    stats.rhs = max_abs(A, b);
+    stats.residual = stats.rhs;
+    if (stats.rhs == 0) return stats;
+    const double target = double(tolerance) * stats.rhs;
+    const std::vector<Real> precon = mic0(A);
+    std::vector<Real> q(n, Real(0)), z(n, Real(0)), s(n, Real(0)), as;
+    std::vector<double> partial;
+    apply_mic0(A, precon, r, q, z);
+    for (std::uint32_t c : A.rows) s[c] = z[c];
+    double sigma = sum_rows(A, partial, [&](std::uint32_t c) { return double(z[c]) * r[c]; });
+    stats.converged = false;
+    for (int it = 1; it <= max_iterations; ++it) {
+        A.apply(s, as);
+        const double sas =
+            sum_rows(A, partial, [&](std::uint32_t c) { return double(as[c]) * s[c]; });
+        if (!(sas > 0)) break;  // breakdown (exact solution reached or round-off)
+        const Real alpha = Real(sigma / sas);
+        for_rows(A, [&](std::uint32_t c) {
+            p[c] += alpha * s[c];
+            r[c] -= alpha * as[c];
+        });
+        stats.iterations = it;
+        stats.residual = max_abs(A, r);
+        if (stats.residual <= target) {
+            stats.converged = true;
+            break;
+        }
+        apply_mic0(A, precon, r, q, z);
+        const double sigma_new =
+            sum_rows(A, partial, [&](std::uint32_t c) { return double(z[c]) * r[c]; });
+        const Real beta = Real(sigma_new / sigma);
+        for_rows(A, [&](std::uint32_t c) { s[c] = z[c] + beta * s[c]; });
+        sigma = sigma_new;
+    }
+    return stats;
+}
+
+}  // namespace tide::solvers
