@@ -58,20 +58,10 @@ DemParams DemSpheres::read_params(JsonReader& b) {
     b.read("jitter", p.jitter, Range::closed(0, 0.5),
            "random offset of the start lattice [fraction of r]");
     b.read("seed", p.seed, Range::at_least(0), "seed of the start jitter");
-    for (auto& s : b.objects("sources", "where particles start: balls and boxes")) {
+    for (auto& s : b.objects("sources", "where particles start: spheres and boxes")) {
         DemSource src;
-        s.read_choice("shape", src.shape, {"ball", "box"}, "shape of the source");
+        src.region = read_region(s);
         s.read("fluid", src.fluid, "name of the fluid (one mesh and material per fluid)");
-        if (src.shape == "ball") {
-            s.read("center", src.center, Range{}, "ball centre [m]");
-            s.read("radius", src.radius, Range::positive(), "ball radius [m]");
-        } else {
-            s.read("min", src.min, Range{}, "box minimum corner [m]");
-            s.read("max", src.max, Range{}, "box maximum corner [m]");
-            if ((src.max.array() <= src.min.array()).any())
-                s.fail("max", "must exceed min on every axis");
-        }
-        s.read("velocity", src.velocity, Range{}, "initial velocity [m/s]");
         s.finish();
         p.sources.push_back(src);
     }
@@ -88,9 +78,7 @@ void DemSpheres::init(State& s) const {
     std::vector<Vec3> velocity;
     std::vector<Real> phase;
     for (const auto& src : params_.sources) {
-        Aabb box = src.shape == "ball"
-                       ? Aabb{src.center.array() - src.radius, src.center.array() + src.radius}
-                       : Aabb{src.min, src.max};
+        const Aabb box = src.region.bounds();
         const Real id =
             Real(std::find(phases_.begin(), phases_.end(), src.fluid) - phases_.begin());
         Vec3i n = ((box.size() / spacing).array().floor()).cast<int>().cwiseMax(1);
@@ -98,10 +86,10 @@ void DemSpheres::init(State& s) const {
             for (int j = 0; j < n.y(); ++j)
                 for (int i = 0; i < n.x(); ++i) {
                     Vec3 x = box.min + spacing * Vec3(i + 0.5, j + 0.5, k + 0.5);
-                    if (src.shape == "ball" && (x - src.center).norm() > src.radius) continue;
+                    if (!src.region.contains(x)) continue;
                     x += Vec3(jitter(rng), jitter(rng), jitter(rng));
                     p.position.push_back(x);
-                    velocity.push_back(src.velocity);
+                    velocity.push_back(src.region.velocity);
                     phase.push_back(id);
                 }
     }

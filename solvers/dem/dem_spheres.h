@@ -10,18 +10,14 @@
 
 #include "core/json_reader.h"
 #include "core/neighbors.h"
+#include "core/region.h"
 #include "solvers/simulation.h"
 
 namespace tide::solvers {
 
 struct DemSource {
-    std::string shape = "ball";  ///< "ball" (center, radius) or "box" (min, max)
-    std::string fluid = "liquid";
-    Vec3 center{0.5, 0.5, 0.5};
-    Real radius = 0.1;
-    Vec3 min{0.4, 0.4, 0.4};
-    Vec3 max{0.6, 0.6, 0.6};
-    Vec3 velocity = Vec3::Zero();  ///< initial velocity [m/s]
+    Region region;
+    std::string fluid = "liquid";  ///< one mesh and material per fluid
 };
 
 struct DemParams {

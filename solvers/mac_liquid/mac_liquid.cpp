@@ -31,11 +31,6 @@ void for_each_node(const Vec3i& dims, Body&& body) {
         1);
 }
 
-bool inside_source(const MacLiquidSource& src, const Vec3& p) {
-    if (src.shape == "sphere") return (p - src.center).squaredNorm() <= src.radius * src.radius;
-    return (p.array() >= src.min.array()).all() && (p.array() <= src.max.array()).all();
-}
-
 }  // namespace
 
 MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
@@ -110,18 +105,7 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
     b.read("pcg_max_iterations", p.pcg_max_iterations, Range::closed(1, 100000),
            "iteration cap of the pressure solve [-]");
     for (auto& s : b.objects("liquid", "where the liquid starts: boxes and spheres")) {
-        MacLiquidSource src;
-        s.read_choice("shape", src.shape, {"box", "sphere"}, "shape of the liquid region");
-        if (src.shape == "sphere") {
-            s.read("center", src.center, Range{}, "sphere centre [m]");
-            s.read("radius", src.radius, Range::positive(), "sphere radius [m]");
-        } else {
-            s.read("min", src.min, Range{}, "box minimum corner [m]");
-            s.read("max", src.max, Range{}, "box maximum corner [m]");
-            if ((src.max.array() <= src.min.array()).any())
-                s.fail("max", "must exceed min on every axis");
-        }
-        s.read("velocity", src.velocity, Range{}, "initial velocity [m/s]");
+        Region src = read_region(s);
         s.finish();
         p.liquid.push_back(src);
     }
@@ -162,7 +146,7 @@ void MacLiquid::init(State& s) const {
                     const Vec3 x = corner + sub * (local + jit);
                     for (std::size_t q = 0; q < params_.liquid.size(); ++q) {
                         const auto& src = params_.liquid[q];
-                        if (!inside_source(src, x)) continue;
+                        if (!src.contains(x)) continue;
                         if (context_.obstacles && context_.obstacles->distance(x) < 0) break;
                         s.markers.position.push_back(x);
                         velocity.push_back(src.velocity);

@@ -19,19 +19,11 @@
 
 #include "core/grid.h"
 #include "core/json_reader.h"
+#include "core/region.h"
 #include "solvers/mac_liquid/pressure_solver.h"
 #include "solvers/simulation.h"
 
 namespace tide::solvers {
-
-struct MacLiquidSource {
-    std::string shape = "box";  ///< "box" (min, max) or "sphere" (center, radius)
-    Vec3 min{0, 0, 0};
-    Vec3 max{0.2, 0.2, 0.2};
-    Vec3 center{0.5, 0.5, 0.5};
-    Real radius = 0.1;
-    Vec3 velocity = Vec3::Zero();  ///< initial velocity [m/s]
-};
 
 struct MacLiquidParams {
     Real cell_size = 0.02;      ///< h [m], edge of the cubic MAC cells
@@ -42,7 +34,7 @@ struct MacLiquidParams {
     Real cfl = 1;               ///< max cells a sample moves per substep [-]
     Real pcg_tolerance = 1e-6;  ///< stop at max|r| <= tol max|b| [-]
     int pcg_max_iterations = 500;
-    std::vector<MacLiquidSource> liquid;
+    std::vector<Region> liquid;
 };
 
 class MacLiquid {

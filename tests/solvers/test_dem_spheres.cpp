@@ -36,10 +36,10 @@ DemParams params_with(std::vector<DemSource> sources, Real restitution = 0.5) {
 
 DemSource single(Vec3 at, Vec3 v) {
     DemSource s;
-    s.shape = "box";
-    s.min = at.array() - 0.01;
-    s.max = at.array() + 0.01;
-    s.velocity = v;
+    s.region.shape = "box";
+    s.region.min = at.array() - 0.01;
+    s.region.max = at.array() + 0.01;
+    s.region.velocity = v;
     return s;
 }
 
@@ -101,8 +101,9 @@ TEST(DemSpheres, PairCollisionConservesMomentumAndHasThePairRestitution) {
 TEST(DemSpheres, ResumeFromACheckpointIsBitIdentical) {
     World w(true, Vec3(0, -9.81, 0));
     DemSource ball;
-    ball.center = Vec3(0, 0.2, 0);
-    ball.radius = 0.06;
+    ball.region.shape = "sphere";
+    ball.region.center = Vec3(0, 0.2, 0);
+    ball.region.radius = 0.06;
     DemParams p = params_with({ball});
     p.jitter = 0.1;
     DemSpheres a(p, w.context), b(p, w.context);
@@ -136,7 +137,7 @@ TEST(DemSpheres, LeavingTheDomainIsANumericalErrorNamingTheParticle) {
 
 TEST(DemSpheres, ReadParamsIsStrict) {
     Json doc =
-        Json::parse(R"({"particle_radius": 0.01, "sources": [{"shape": "ball", "radus": 1}]})");
+        Json::parse(R"({"particle_radius": 0.01, "sources": [{"shape": "sphere", "radus": 1}]})");
     JsonReader r(doc, "s.json", "/simulate");
     try {
         DemSpheres::read_params(r);

@@ -35,8 +35,8 @@ struct Tank {
     }
 };
 
-MacLiquidSource box(Vec3 min, Vec3 max, Vec3 v = Vec3::Zero()) {
-    MacLiquidSource s;
+Region box(Vec3 min, Vec3 max, Vec3 v = Vec3::Zero()) {
+    Region s;
     s.shape = "box";
     s.min = min;
     s.max = max;
@@ -44,7 +44,7 @@ MacLiquidSource box(Vec3 min, Vec3 max, Vec3 v = Vec3::Zero()) {
     return s;
 }
 
-MacLiquidParams params(Real h, std::vector<MacLiquidSource> liquid) {
+MacLiquidParams params(Real h, std::vector<Region> liquid) {
     MacLiquidParams p;
     p.cell_size = h;
     p.liquid = std::move(liquid);
