@@ -318,6 +318,10 @@ TEST_F(OsmesaRender, BadMeshIndexThrowsError) {
 // Creating and destroying backends (each with its own context) must not leak: after a warm-up
 // that fills Mesa's process-wide caches, resident memory stays flat.
 TEST_F(OsmesaRender, CreatingAndDestroyingContextsDoesNotLeak) {
+#ifdef __SANITIZE_ADDRESS__
+    GTEST_SKIP() << "AddressSanitizer's quarantine keeps freed memory resident; in this build "
+                    "LeakSanitizer checks for leaks instead";
+#endif
     auto rss_mb = [] {
         std::ifstream statm("/proc/self/statm");
         long pages = 0, resident = 0;
