@@ -39,6 +39,8 @@ else
   echo "setup: all ${#packages[@]} packages present"
 fi
 
+# ccache (when installed) then shares compiled objects between checkouts in other folders.
+export CCACHE_BASEDIR="$PWD"
 # shellcheck disable=SC2086
 cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-}
 cmake --build "$build_dir" -j "$jobs"
