@@ -3,6 +3,7 @@
 #include <tbb/enumerable_thread_specific.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -288,6 +289,44 @@ ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radiu
     });
     smooth(L.grid, params.smoothing_passes);
     return {std::move(L.grid), 0.f};
+}
+
+ParticleField marker_count_field(const ParticleSet& particles, Real default_radius,
+                                 const FieldParams& params) {
+    const Real h = params.voxel_size;
+    if (!(h > 0)) throw ConfigError("marker field: voxel size must be positive");
+    const std::vector<Real> radii = particle_radii(particles, default_radius);
+    double mean_radius = 0;
+    for (Real r : radii) mean_radius += r;
+    mean_radius /= double(std::max<std::size_t>(radii.size(), 1));
+    for (const auto& x : particles.position)
+        if (!x.allFinite()) throw NumericalError("marker field: a marker position is not finite");
+
+    // Nodes reach two voxels plus the smoothing's spread beyond the markers, so the
+    // boundary stays outside.
+    const int pad = 2 + params.smoothing_passes;
+    const Aabb b = particles.bounds();
+    const Vec3 origin = b.min.array() - pad * h;
+    const Vec3i dims = ((b.size() / h).array().ceil().cast<int>() + 2 * pad + 1).matrix();
+    ScalarGrid<float> grid(dims, origin, h, 0.f);
+
+    // Integer counts: the atomic adds make the result independent of the order.
+    std::vector<int> counts(grid.size(), 0);
+    parallel_for(
+        0, particles.size(),
+        [&](std::size_t i) {
+            const Vec3 g = (particles.position[i] - origin) / h;
+            const std::size_t node = grid.index(int(std::lround(g.x())), int(std::lround(g.y())),
+                                                int(std::lround(g.z())));
+            std::atomic_ref<int>(counts[node]).fetch_add(1, std::memory_order_relaxed);
+        },
+        4096);
+    const double full = std::pow(double(h) / (2 * mean_radius), 3);  // markers in a full voxel
+    parallel_for(
+        0, counts.size(), [&](std::size_t i) { grid.data()[i] = float(counts[i] / full); },
+        1 << 16);
+    smooth(grid, params.smoothing_passes);
+    return {std::move(grid), 0.5f};
 }
 
 }  // namespace tide::surfacing

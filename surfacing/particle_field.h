@@ -20,7 +20,7 @@ struct FieldParams {
     Real voxel_size = 0;       ///< node spacing [m]; must be > 0
     Real kernel_scale = 2.5;   ///< kernel support R as a multiple of the particle radius [-], > 1
     Real iso = 1;              ///< surface radius of an isolated particle / its radius [-]
-    int smoothing_passes = 1;  ///< Laplacian smoothing passes (zhu_bridson2005 only)
+    int smoothing_passes = 1;  ///< Laplacian smoothing passes (zhu_bridson2005, marker_field)
 };
 
 struct ParticleField {
@@ -50,5 +50,13 @@ ParticleField metaball_field(const ParticleSet& particles, Real default_radius,
 /// radius rho inward by about voxel^2 / (6 rho); flat surfaces do not move.
 ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radius,
                                 const FieldParams& params);
+
+/// Genevaux, Habibi & Dischler 2003, §2.3 (PHYSICS.md §1.7): markers counted per voxel
+/// (each marker to its nearest node), divided by the count of a voxel full of markers at
+/// spacing 2r, then `smoothing_passes` Laplacian passes; iso = 1/2, half full. Cheap and
+/// faithful to the paper, with its known artefact: droplets of a few markers fall below the
+/// level and disappear, and the surface is only as smooth as the smoothing makes it.
+ParticleField marker_count_field(const ParticleSet& particles, Real default_radius,
+                                 const FieldParams& params);
 
 }  // namespace tide::surfacing

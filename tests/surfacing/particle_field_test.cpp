@@ -107,6 +107,37 @@ TEST(ParticleField, LatticeBlockVolume) {
     }
 }
 
+TEST(ParticleField, MarkerFieldOfABlockIsClosedWithTheBlocksVolume) {
+    // Genevaux et al.'s marker count: voxel = marker spacing 2r, two smoothing passes. The
+    // half-full level sits on the block's faces (each face voxel is half inside), so the
+    // volume is the block's up to the rounding of edges and corners by the smoothing.
+    // Tolerance: 10 % below (the rounding), 2 % above.
+    const Real r = 0.01;
+    const double block = std::pow(16 * r, 3);
+    SurfaceParams p;
+    p.method = "marker_field";
+    p.smoothing_passes = 2;
+    TriangleMesh m = surface_particles(lattice_block(8, r, 0.2 * r), r, p);
+    EXPECT_EQ(mesh_open_or_inconsistent_edges(m), 0u);
+    const double ratio = mesh_volume(m) / block;
+    EXPECT_GT(ratio, 0.90) << ratio;  // measured 0.945
+    EXPECT_LT(ratio, 1.02) << ratio;
+    long chi =
+        long(m.positions.size()) - long(3 * m.triangles.size() / 2) + long(m.triangles.size());
+    EXPECT_EQ(chi, 2);
+}
+
+TEST(ParticleField, MarkerFieldDropsIsolatedMarkersAsThePaperReports) {
+    // A lone marker fills 1/1 voxel; one smoothing pass halves it to the iso level, so it is
+    // no longer inside: the "disappearing droplets" of marker-count smoothing.
+    ParticleSet ps;
+    ps.resize(1);
+    SurfaceParams p;
+    p.method = "marker_field";
+    p.smoothing_passes = 1;
+    EXPECT_TRUE(surface_particles(ps, 0.01, p).empty());
+}
+
 TEST(ParticleField, SameResultWithOneAndTwoThreads) {
     const Real r = 0.01;
     ParticleSet ps = lattice_block(12, r, 0.4 * r, 3);

@@ -41,7 +41,8 @@ TEST(SurfaceParams, RejectsBadValues) {
 }
 
 TEST(SurfaceParams, Names) {
-    EXPECT_EQ(surfacer_names(), (std::vector<std::string>{"metaball", "zhu_bridson2005"}));
+    EXPECT_EQ(surfacer_names(),
+              (std::vector<std::string>{"metaball", "zhu_bridson2005", "marker_field"}));
 }
 
 }  // namespace
