@@ -4,22 +4,30 @@
 
 namespace tide::solvers {
 
+namespace {
+
+/// A registry entry for a solver class with read_params(block) and a (params, context)
+/// constructor.
+template <class Solver>
+SolverInfo entry(std::string name, std::string description) {
+    return {std::move(name), std::move(description),
+            [](JsonReader& block, const SceneContext& context) -> std::unique_ptr<Simulation> {
+                return std::make_unique<SolverSimulation<Solver>>(
+                    Solver(Solver::read_params(block), context));
+            }};
+}
+
+}  // namespace
+
 const std::vector<SolverInfo>& solver_registry() {
     static const std::vector<SolverInfo> registry = {
-        {"dem_spheres",
-         "soft-sphere discrete elements (Cundall & Strack 1979): balls of particles that fall, "
-         "collide and pile up",
-         [](JsonReader& block, const SceneContext& context) -> std::unique_ptr<Simulation> {
-             return std::make_unique<SolverSimulation<DemSpheres>>(
-                 DemSpheres(DemSpheres::read_params(block), context));
-         }},
-        {"mac_liquid_genevaux2003",
-         "Eulerian MAC-grid liquid with markers (Genevaux, Habibi & Dischler 2003): "
-         "semi-Lagrangian advection, MIC(0)-PCG pressure projection with a free surface",
-         [](JsonReader& block, const SceneContext& context) -> std::unique_ptr<Simulation> {
-             return std::make_unique<SolverSimulation<MacLiquid>>(
-                 MacLiquid(MacLiquid::read_params(block), context));
-         }},
+        entry<DemSpheres>("dem_spheres",
+                          "soft-sphere discrete elements (Cundall & Strack 1979): balls of "
+                          "particles that fall, collide and pile up"),
+        entry<MacLiquid>("mac_liquid_genevaux2003",
+                         "Eulerian MAC-grid liquid with markers (Genevaux, Habibi & Dischler "
+                         "2003): semi-Lagrangian advection, MIC(0)-PCG pressure projection with "
+                         "a free surface"),
     };
     return registry;
 }

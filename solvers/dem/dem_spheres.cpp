@@ -32,6 +32,9 @@ DemSpheres::DemSpheres(DemParams params, const SceneContext& context)
     const Real r = params_.particle_radius;
     mass_ = Real(4.0 / 3.0 * std::numbers::pi) * r * r * r * params_.density;
     damping_pair_ = dashpot(params_.restitution, mass_ / 2);
+    if (context_.obstacles)
+        for (std::size_t i = 0; i < context_.obstacles->size(); ++i)
+            damping_wall_.push_back(dashpot((*context_.obstacles)[i].contact.restitution, mass_));
     for (const auto& src : params_.sources)
         if (std::find(phases_.begin(), phases_.end(), src.fluid) == phases_.end())
             phases_.push_back(src.fluid);
@@ -135,7 +138,7 @@ void DemSpheres::compute_forces(const State& s) {
                 if (hit.distance < r) {
                     const Obstacle& o = (*obstacles)[std::size_t(hit.index)];
                     f += contact_force(r - hit.distance, hit.normal, v[i] - o.velocity(x[i]), k,
-                                       dashpot(o.contact.restitution, mass_), o.contact.friction);
+                                       damping_wall_[std::size_t(hit.index)], o.contact.friction);
                 }
             }
             force_[i] = f;

@@ -61,7 +61,8 @@ class DemSpheres {
     SceneContext context_;
     std::vector<std::string> phases_;
     Real mass_ = 0;
-    Real damping_pair_ = 0;  ///< c_n for particle pairs [kg/s]
+    Real damping_pair_ = 0;           ///< c_n for particle pairs [kg/s]
+    std::vector<Real> damping_wall_;  ///< c_n against each obstacle (its restitution) [kg/s]
     NeighborGrid grid_;
     std::vector<Vec3> force_;
     StageTimers timers_;

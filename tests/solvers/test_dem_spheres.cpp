@@ -62,9 +62,11 @@ TEST(DemSpheres, FreeFallMatchesTheAnalyticParabola) {
 
 TEST(DemSpheres, BounceOnTheFloorHasTheWallRestitution) {
     for (Real e : {0.3, 0.8}) {
-        World w(true, Vec3::Zero());  // no gravity: the rebound speed is e times the impact
+        World w(false, Vec3::Zero());  // no gravity: the rebound speed is e times the impact
+        auto floor = std::make_unique<PlaneObstacle>("floor", Vec3::Zero(), Vec3::UnitY());
+        floor->contact.restitution = e;
+        w.obstacles.add(std::move(floor));
         DemSpheres solver(params_with({single(Vec3(0, 0.05, 0), Vec3(0, -1, 0))}), w.context);
-        const_cast<Obstacle&>(w.obstacles[0]).contact.restitution = e;
         DemSpheres::State s;
         solver.init(s);
         // The step's first-order error shows in e (about 5 % at the default step for
