@@ -14,6 +14,22 @@ constexpr const char* kName = "mac_liquid_genevaux2003";
 
 Vec3i unit(int axis) { return Vec3i::Unit(axis); }
 
+/// The smallest fractional surface distance of the ghost-fluid boundary: closer surfaces are
+/// clamped, which keeps the Poisson matrix's diagonal within 1/kThetaMin of its off-diagonals.
+constexpr Real kThetaMin = Real(0.05);
+
+/// Deterministic jitter in [-1/2, 1/2) from three integers (SplitMix64 finaliser), so emitted
+/// and reseeded markers do not depend on a random-number stream that a checkpoint would need.
+Real hash_unit(std::uint64_t a, std::uint64_t b, std::uint64_t c) {
+    std::uint64_t z = a * 0x9E3779B97F4A7C15ull ^
+                      (b + 0xBF58476D1CE4E5B9ull) * 0x94D049BB133111EBull ^
+                      (c + 1) * 0xD6E8FEB86659FD93ull;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return Real(double(z >> 11) * 0x1.0p-53 - 0.5);
+}
+
 std::string where(const Vec3& p) {
     return "(" + std::to_string(double(p.x())) + ", " + std::to_string(double(p.y())) + ", " +
            std::to_string(double(p.z())) + ") m";
@@ -82,6 +98,42 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
                     solid_face_velocity_[a].push_back(velocity);
                 }
     }
+    // Which condition each solid face imposes on tangential flow: the nearest obstacle's
+    // within a cell, else the grid box's.
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = layout.face(a);
+        face_boundary_[a].assign(f.size(), 0);
+        for (std::uint32_t n : solid_faces_[a]) {
+            const Vec3 x = f.position(int(n % f.dims().x()), int(n / f.dims().x() % f.dims().y()),
+                                      int(n / (std::size_t(f.dims().x()) * f.dims().y())));
+            BoundaryCondition bc = params_.domain_boundary;
+            if (obstacles && !obstacles->empty()) {
+                const ObstacleHit hit = obstacles->closest(x);
+                if (hit.index >= 0 && hit.distance < h)
+                    bc = (*obstacles)[std::size_t(hit.index)].boundary;
+            }
+            face_boundary_[a][n] = std::uint8_t(1 + int(bc));
+        }
+    }
+    for (const MacInflow& nozzle : params_.inflow) {
+        std::vector<std::uint32_t> cells;
+        for (std::size_t c = 0; c < solid_.size(); ++c) {
+            const Vec3i q(int(c % cells_.x()), int(c / cells_.x() % cells_.y()),
+                          int(c / (std::size_t(cells_.x()) * cells_.y())));
+            if (!solid_[c] && nozzle.region.contains(centres.position(q.x(), q.y(), q.z())))
+                cells.push_back(std::uint32_t(c));
+        }
+        if (cells.empty())
+            throw ConfigError(std::string(kName) + ": an inflow region holds no cell centre " +
+                              "of the grid outside the obstacles; enlarge it to at least one " +
+                              "cell (" + std::to_string(double(h)) + " m)");
+        inflow_cells_.push_back(std::move(cells));
+    }
+}
+
+Vec3 MacShake::at(Real t) const {
+    if (!(t < duration)) return Vec3::Zero();
+    return acceleration * std::sin(Real(2 * M_PI) * frequency * t);
 }
 
 MacLiquidParams MacLiquid::read_params(JsonReader& b) {
@@ -89,6 +141,9 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
     b.read("cell_size", p.cell_size, Range::positive(),
            "MAC cell edge h [m]; the grid covers the scene domain");
     b.read("density", p.density, Range::positive(), "liquid density rho [kg/m^3]");
+    b.read("viscosity", p.viscosity, Range::non_negative(),
+           "kinematic viscosity nu [m^2/s]: water 1e-6, oil 1e-4, honey 1e-2; explicit where "
+           "nu dt / h^2 <= 1/6, implicit above");
     b.read("markers_per_cell", p.markers_per_cell, Range::closed(1, 64),
            "markers seeded per liquid cell on a jittered n x n x n pattern; a cube number [-]");
     const int n = int(std::lround(std::cbrt(double(p.markers_per_cell))));
@@ -104,12 +159,41 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
            "pressure solve stops at max|residual| <= tolerance * max|divergence| [-]");
     b.read("pcg_max_iterations", p.pcg_max_iterations, Range::closed(1, 100000),
            "iteration cap of the pressure solve [-]");
-    for (auto& s : b.objects("liquid", "where the liquid starts: boxes and spheres")) {
+    b.read("volume_relaxation_time", p.volume_relaxation_time, Range::non_negative(),
+           "markers that bunch or thin out are spread back to markers_per_cell per cell within "
+           "this time, which keeps the liquid volume [s]; 0 = off");
+    b.read("reseed", p.reseed,
+           "put a marker back into empty cells inside the liquid (no AIR neighbour)");
+    std::string walls = "free_slip";
+    b.read_choice("domain_boundary", walls, {"free_slip", "no_slip"},
+                  "tangential condition at the walls of the grid box (obstacles set their own)");
+    p.domain_boundary =
+        walls == "no_slip" ? BoundaryCondition::no_slip : BoundaryCondition::free_slip;
+    for (auto& s : b.objects("liquid", "where the liquid starts: boxes, spheres, closed meshes")) {
         Region src = read_region(s);
         s.finish();
         p.liquid.push_back(src);
     }
-    if (p.liquid.empty()) b.fail("liquid", "at least one liquid region is needed");
+    for (auto& s : b.objects("inflow", "nozzles: regions kept full of liquid moving at velocity")) {
+        MacInflow nozzle;
+        nozzle.region = read_region(s);
+        s.read("start", nozzle.start, Range::non_negative(), "time the nozzle opens [s]");
+        Real end = -1;
+        s.read("end", end, Range{}, "time the nozzle closes [s]; negative = never");
+        if (end >= 0) nozzle.end = end;
+        if (!(nozzle.end > nozzle.start)) s.fail("end", "must be later than start");
+        s.finish();
+        p.inflow.push_back(nozzle);
+    }
+    if (p.liquid.empty() && p.inflow.empty())
+        b.fail("liquid", "at least one liquid region or inflow nozzle is needed");
+    JsonReader shake = b.object("shake", "the tank shaken sideways, for sloshing");
+    shake.read("acceleration", p.shake.acceleration, Range{},
+               "amplitude A of the added acceleration A sin(2 pi f t) [m/s^2]");
+    shake.read("frequency", p.shake.frequency, Range::positive(), "f [Hz]");
+    shake.read("duration", p.shake.duration, Range::non_negative(),
+               "shaking stops at this time [s]; 0 = no shaking");
+    shake.finish();
     return p;
 }
 
@@ -204,7 +288,8 @@ Real MacLiquid::max_stable_dt(const State& s) const {
     Real amax = 0;
     for (int a = 0; a < 3; ++a)
         for (Real v : external_.face(a).values()) amax = std::max(amax, std::abs(v));
-    const Real g = context_.gravity.norm() + amax;
+    const Real g = context_.gravity.norm() + amax +
+                   (s.time < params_.shake.duration ? params_.shake.acceleration.norm() : Real(0));
     const Real speed = umax.norm() + std::sqrt(g * params_.cell_size);
     if (!(speed > 0)) return std::numeric_limits<Real>::infinity();
     return params_.cfl * params_.cell_size / speed;
@@ -213,7 +298,8 @@ Real MacLiquid::max_stable_dt(const State& s) const {
 void MacLiquid::step(State& s, Real dt) {
     {
         auto t = timers_.time("label_cells");
-        label_cells(s);  // §1.2: FLUID = holds >= 1 marker
+        label_cells(s);  // §1.2: FLUID = holds >= 1 marker; nozzle cells are fixed
+        emit_markers(s);
     }
     {
         auto t = timers_.time("advect_velocity");
@@ -221,15 +307,16 @@ void MacLiquid::step(State& s, Real dt) {
     }
     {
         auto t = timers_.time("add_forces");
-        add_forces(s, dt);  // §1.3b, eq. (1): F = g + a_int, forward Euler
+        add_forces(s, dt);       // §1.3b, eq. (1): F = g + a_int, forward Euler
+        enforce_solid_faces(s);  // u.n = u_solid.n on faces beside solids and nozzles
     }
-    {
-        auto t = timers_.time("enforce_solid_faces");
-        enforce_solid_faces(s);  // u.n = u_solid.n on faces beside solids
+    if (params_.viscosity > 0) {
+        auto t = timers_.time("viscosity");
+        apply_viscosity(s, dt);  // §1.3c: FTCS, or backward Euler above its bound
     }
     {
         auto t = timers_.time("project_pressure");
-        project_pressure(s, dt);  // §1.3d, eq. (2): MIC(0) PCG, p = 0 in AIR
+        project_pressure(s, dt);  // §1.3d, eq. (2): MIC(0) PCG, ghost-fluid surface
     }
     {
         auto t = timers_.time("extrapolate_velocity");
@@ -238,22 +325,146 @@ void MacLiquid::step(State& s, Real dt) {
     {
         auto t = timers_.time("advect_markers");
         advect_markers(s, dt);  // §1.4: RK2 in the projected field, out of solids
+        if (params_.reseed) reseed_markers(s);
     }
     s.time += dt;
+    ++s.steps;
 }
 
-void MacLiquid::label_cells(State& s) const {
+void MacLiquid::count_markers(State& s) const {
     const Real h = params_.cell_size;
+    s.counts.assign(s.grid.cell_count(), 0);
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
-    s.labels.assign(s.grid.cell_count(), kAir);
-    for (std::size_t c = 0; c < solid_.size(); ++c)
-        if (solid_[c]) s.labels[c] = kSolid;
     for (const Vec3& x : s.markers.position) {
         const Vec3i c = ((x - origin_) / h).array().floor().cast<int>();
         if (!cell.in_bounds(c.x(), c.y(), c.z())) continue;
-        auto& label = s.labels[cell.index(c.x(), c.y(), c.z())];
-        if (label == kAir) label = kFluid;
+        auto& n = s.counts[cell.index(c.x(), c.y(), c.z())];
+        if (n < std::numeric_limits<std::uint16_t>::max()) ++n;
     }
+}
+
+void MacLiquid::label_cells(State& s) const {
+    count_markers(s);
+    s.labels.assign(s.grid.cell_count(), kAir);
+    for (std::size_t c = 0; c < solid_.size(); ++c)
+        s.labels[c] = solid_[c] ? kSolid : s.counts[c] > 0 ? kFluid : kAir;
+    // An open nozzle is a solid boundary whose faces move at its velocity: it pushes liquid
+    // into its neighbours without being a pressure unknown itself.
+    for (std::size_t e = 0; e < inflow_cells_.size(); ++e)
+        if (params_.inflow[e].active(s.time))
+            for (std::uint32_t c : inflow_cells_[e]) s.labels[c] = kSolid;
+}
+
+Real MacLiquid::surface_theta(const State& s, std::size_t cell) const {
+    // phi = 1/2 - fill: -1/2 in a full cell, +1/2 in an AIR cell, so a full cell beside an
+    // empty one puts the surface on their shared face (theta = 1/2), where a hydrostatic
+    // column that fills whole cells has it.
+    const Real fill = std::min(Real(1), Real(s.counts[cell]) / Real(params_.markers_per_cell));
+    const Real phi = Real(0.5) - fill;
+    if (!(phi < 0)) return kThetaMin;
+    return std::max(kThetaMin, phi / (phi - Real(0.5)));
+}
+
+Real MacLiquid::liquid_volume(const State& s) const {
+    double sum = 0;
+    for (std::size_t c = 0; c < s.counts.size(); ++c)
+        if (!solid_[c])
+            sum += std::min(1.0, double(s.counts[c]) / double(params_.markers_per_cell));
+    const double h = params_.cell_size;
+    return Real(sum * h * h * h);
+}
+
+void MacLiquid::emit_markers(State& s) const {
+    const int n = int(std::lround(std::cbrt(double(params_.markers_per_cell))));
+    const Real h = params_.cell_size, sub = h / Real(n);
+    auto& v = s.markers.vector("v");
+    auto& phase = s.markers.scalar("phase");
+    for (std::size_t e = 0; e < inflow_cells_.size(); ++e) {
+        const MacInflow& nozzle = params_.inflow[e];
+        if (!nozzle.active(s.time)) continue;
+        // Which sub-cells of each nozzle cell already hold a marker (markers_per_cell <= 64).
+        std::vector<std::int32_t> slot(s.grid.cell_count(), -1);
+        for (std::size_t q = 0; q < inflow_cells_[e].size(); ++q)
+            slot[inflow_cells_[e][q]] = std::int32_t(q);
+        std::vector<std::uint64_t> occupied(inflow_cells_[e].size(), 0);
+        for (const Vec3& x : s.markers.position) {
+            const Vec3 g = (x - origin_) / h;
+            const Vec3i c = g.array().floor().cast<int>();
+            if ((c.array() < 0).any() || (c.array() >= cells_.array()).any()) continue;
+            const std::int32_t q =
+                slot[(std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + std::size_t(c.x())];
+            if (q < 0) continue;
+            const Vec3i b = ((g - c.cast<Real>()) * Real(n)).array().floor().cast<int>().min(n - 1);
+            occupied[std::size_t(q)] |= std::uint64_t(1) << ((b.z() * n + b.y()) * n + b.x());
+        }
+        for (std::size_t q = 0; q < inflow_cells_[e].size(); ++q) {
+            const std::uint32_t c = inflow_cells_[e][q];
+            const Vec3 corner = origin_ + h * Vec3(c % cells_.x(), c / cells_.x() % cells_.y(),
+                                                   c / (std::size_t(cells_.x()) * cells_.y()));
+            for (int b = 0; b < n * n * n; ++b) {
+                if (occupied[q] >> b & 1) continue;
+                const Vec3 local(b % n + Real(0.5), (b / n) % n + Real(0.5),
+                                 b / (n * n) + Real(0.5));
+                Vec3 jit;
+                for (int a = 0; a < 3; ++a)
+                    jit[a] = params_.jitter * hash_unit(s.steps, std::uint64_t(c) * 64 + b, a);
+                s.markers.position.push_back(corner + sub * (local + jit));
+                v.push_back(nozzle.region.velocity);
+                phase.push_back(0);
+            }
+        }
+    }
+}
+
+std::size_t MacLiquid::reseed_markers(State& s) const {
+    count_markers(s);
+    const Real h = params_.cell_size;
+    const Real sub = h / std::cbrt(Real(params_.markers_per_cell));
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    std::vector<std::uint32_t> holes;
+    for (int k = 0; k < cells_.z(); ++k)
+        for (int j = 0; j < cells_.y(); ++j)
+            for (int i = 0; i < cells_.x(); ++i) {
+                const std::size_t c = cell.index(i, j, k);
+                if (solid_[c] || s.counts[c] > 0) continue;
+                // Enclosed: every face neighbour holds markers or is solid, one at least
+                // holding markers (a cell walled in by solids alone is not a hole).
+                bool enclosed = true, wet = false;
+                for (int a = 0; a < 3 && enclosed; ++a)
+                    for (int side : {-1, 1}) {
+                        const Vec3i q = Vec3i(i, j, k) + side * unit(a);
+                        if (!cell.in_bounds(q.x(), q.y(), q.z())) continue;
+                        const std::size_t m = cell.index(q.x(), q.y(), q.z());
+                        if (solid_[m]) continue;
+                        if (s.counts[m] == 0) {
+                            enclosed = false;
+                            break;
+                        }
+                        wet = true;
+                    }
+                if (enclosed && wet) holes.push_back(std::uint32_t(c));
+            }
+    auto& v = s.markers.vector("v");
+    auto& phase = s.markers.scalar("phase");
+    std::size_t added = 0;
+    for (std::uint32_t c : holes) {
+        // One marker at a jittered spot near the centre: enough to make the cell FLUID
+        // again; the volume correction then draws the neighbours' markers in, where filling
+        // it to markers_per_cell would add liquid that was never lost.
+        const Vec3 centre =
+            origin_ + h * Vec3(Real(c % cells_.x()) + Real(0.5),
+                               Real(c / cells_.x() % cells_.y()) + Real(0.5),
+                               Real(c / (std::size_t(cells_.x()) * cells_.y())) + Real(0.5));
+        Vec3 jit;
+        for (int a = 0; a < 3; ++a) jit[a] = params_.jitter * hash_unit(~s.steps, c, a);
+        const Vec3 x = centre + sub * jit;
+        s.markers.position.push_back(x);
+        v.push_back(s.grid.velocity(x));
+        phase.push_back(0);
+        ++added;
+        s.counts[c] = 1;
+    }
+    return added;
 }
 
 bool MacLiquid::face_touches_fluid(const State& s, int axis, int i, int j, int k) const {
@@ -283,7 +494,7 @@ void MacLiquid::advect_velocity(State& s, Real dt) const {
 }
 
 void MacLiquid::add_forces(State& s, Real dt) const {
-    const Vec3 g = context_.gravity;
+    const Vec3 g = context_.gravity + params_.shake.at(s.time + dt / 2);
     for (int a = 0; a < 3; ++a) {
         ScalarGrid<Real>& f = s.grid.face(a);
         const ScalarGrid<Real>& ext = external_.face(a);
@@ -294,11 +505,49 @@ void MacLiquid::add_forces(State& s, Real dt) const {
 }
 
 void MacLiquid::enforce_solid_faces(State& s) const {
+    // Nozzle faces first, so a wall between a nozzle and an obstacle stays a wall.
+    for (std::size_t e = 0; e < inflow_cells_.size(); ++e) {
+        if (!params_.inflow[e].active(s.time)) continue;
+        const Vec3& u = params_.inflow[e].region.velocity;
+        for (std::uint32_t c : inflow_cells_[e]) {
+            const int i = int(c % cells_.x()), j = int(c / cells_.x() % cells_.y()),
+                      k = int(c / (std::size_t(cells_.x()) * cells_.y()));
+            for (int a = 0; a < 3; ++a) {
+                ScalarGrid<Real>& f = s.grid.face(a);
+                const Vec3i hi = Vec3i(i, j, k) + unit(a);
+                f(i, j, k) = u[a];
+                f(hi.x(), hi.y(), hi.z()) = u[a];
+            }
+        }
+    }
     for (int a = 0; a < 3; ++a) {
         std::vector<Real>& v = s.grid.face(a).values();
         for (std::size_t n = 0; n < solid_faces_[a].size(); ++n)
             v[solid_faces_[a][n]] = solid_face_velocity_[a][n];
     }
+}
+
+Real MacLiquid::volume_source(const State& s, std::size_t c, int i, int j, int k, Real dt) const {
+    // Markers ride an interpolated velocity that is divergence-free per cell, not pointwise,
+    // so they bunch in some cells and thin out in others: the volume they stand for drifts.
+    // A divergence target (fill - 1) / tau makes over-full cells expand and, inside the bulk,
+    // thinned-out ones contract, so the marker density relaxes to markers_per_cell in tau
+    // (Kim et al. 2007, volume control). Surface cells are not full by nature: only their
+    // excess counts.
+    const Real tau = params_.volume_relaxation_time;
+    if (!(tau > 0)) return 0;
+    const Real excess = Real(s.counts[c]) / Real(params_.markers_per_cell) - 1;
+    if (!(excess > 0)) {
+        for (int a = 0; a < 3; ++a)
+            for (int side : {-1, 1}) {
+                const Vec3i q = Vec3i(i, j, k) + side * unit(a);
+                if ((q.array() >= 0).all() && (q.array() < cells_.array()).all() &&
+                    s.labels[(std::size_t(q.z()) * cells_.y() + q.y()) * cells_.x() + q.x()] ==
+                        kAir)
+                    return 0;
+            }
+    }
+    return excess / std::max(tau, dt);
 }
 
 void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
@@ -316,21 +565,117 @@ void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
     for_each_node(cells_, [&](int i, int j, int k) {
         const std::size_t c = cell.index(i, j, k);
         if (s.labels[c] != kFluid) return;
-        // Bridson 2015 §5.3: each non-SOLID neighbour adds scale to the diagonal; FLUID
-        // neighbours couple with -scale; AIR ones are p = 0 (Dirichlet). Solid faces already
-        // carry the wall velocity, so -div needs no further solid term.
+        // Bridson 2015 §5.3: a FLUID neighbour adds scale to the diagonal and couples with
+        // -scale. An AIR neighbour is the ghost-fluid surface (Gibou et al. 2002): p = 0 at
+        // the fraction theta of the way, so it adds scale / theta. SOLID neighbours add
+        // nothing: their faces already carry the wall velocity, which -div includes.
         Real diag = 0;
+        const Real air = scale / surface_theta(s, c);
         for (int a = 0; a < 3; ++a)
             for (int side : {-1, 1}) {
                 const Vec3i q = Vec3i(i, j, k) + side * unit(a);
-                if (label(q.x(), q.y(), q.z()) != kSolid) diag += scale;
+                const std::uint8_t l = label(q.x(), q.y(), q.z());
+                if (l == kFluid) diag += scale;
+                if (l == kAir) diag += air;
             }
         A.diag[c] = diag;
         if (label(i + 1, j, k) == kFluid) A.plus_x[c] = -scale;
         if (label(i, j + 1, k) == kFluid) A.plus_y[c] = -scale;
         if (label(i, j, k + 1) == kFluid) A.plus_z[c] = -scale;
-        rhs[c] = -s.grid.divergence(i, j, k);
+        rhs[c] = -s.grid.divergence(i, j, k) + volume_source(s, c, i, j, k, dt);
     });
+}
+
+bool MacLiquid::viscosity_is_implicit(Real dt) const {
+    const Real h = params_.cell_size;
+    return params_.viscosity * dt / (h * h) > Real(1) / 6;
+}
+
+void MacLiquid::build_viscosity_system(const State& s, int a, Real dt, PoissonSystem& A,
+                                       std::vector<Real>& rhs) const {
+    // PHYSICS.md §1.3c on the faces of axis a: h^2 L(u)_f = sum of the six neighbours' values
+    // g_n minus 6 u_f. A neighbour that is itself unknown couples; an AIR face gives its
+    // extrapolated value; across a wall (a tangential neighbour on a solid face or off the
+    // grid) the ghost is u_f for free slip and 2 u_wall - u_f for no slip; a fixed normal
+    // face (wall, nozzle) gives its value. Backward Euler: (I - alpha h^2 L) u = u*.
+    const Real alpha = params_.viscosity * dt / (params_.cell_size * params_.cell_size);
+    const ScalarGrid<Real>& f = s.grid.face(a);
+    const Vec3i d = f.dims();
+    auto fixed = [&](int i, int j, int k) {  // a face with a solid (or nozzle) cell beside it
+        const Vec3i hi(i, j, k), lo = hi - unit(a);
+        auto solid = [&](const Vec3i& c) {
+            return (c.array() < 0).any() || (c.array() >= cells_.array()).any() ||
+                   s.labels[(std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + c.x()] ==
+                       kSolid;
+        };
+        return solid(lo) || solid(hi);
+    };
+    std::vector<std::uint8_t> unknown(f.size(), 0);
+    for_each_node(d, [&](int i, int j, int k) {
+        unknown[f.index(i, j, k)] = face_touches_fluid(s, a, i, j, k) && !fixed(i, j, k);
+    });
+    A.reset(d, unknown);
+    rhs.assign(f.size(), Real(0));
+    const BoundaryCondition walls = params_.domain_boundary;
+    for_each_node(d, [&](int i, int j, int k) {
+        const std::size_t n = f.index(i, j, k);
+        if (!unknown[n]) return;
+        const Real u = f.values()[n];
+        Real terms = 0, constant = 0;
+        for (int b = 0; b < 3; ++b)
+            for (int side : {-1, 1}) {
+                const Vec3i q = Vec3i(i, j, k) + side * unit(b);
+                const bool inside = f.in_bounds(q.x(), q.y(), q.z());
+                const std::size_t m = inside ? f.index(q.x(), q.y(), q.z()) : 0;
+                if (inside && unknown[m]) {
+                    terms += 1;
+                    if (side > 0) (b == 0 ? A.plus_x : b == 1 ? A.plus_y : A.plus_z)[n] = -alpha;
+                    continue;
+                }
+                const int wall = !inside ? 1 + int(walls) : face_boundary_[a][m];
+                if (b != a && wall != 0) {
+                    if (BoundaryCondition(wall - 1) == BoundaryCondition::no_slip) {
+                        terms += 2;  // g = 2 u_wall - u_f
+                        constant += 2 * (inside ? f.values()[m] : Real(0));
+                    }
+                    continue;  // free slip: g = u_f, no term
+                }
+                terms += 1;
+                constant += f.values()[m];
+            }
+        A.diag[n] = 1 + alpha * terms;
+        rhs[n] = u + alpha * constant;
+    });
+}
+
+void MacLiquid::apply_viscosity(State& s, Real dt) {
+    const bool implicit = viscosity_is_implicit(dt);
+    viscosity_pcg_ = PcgStats();
+    PoissonSystem A;
+    std::vector<Real> rhs, u, Au;
+    for (int a = 0; a < 3; ++a) {
+        build_viscosity_system(s, a, dt, A, rhs);
+        std::vector<Real>& face = s.grid.face(a).values();
+        if (implicit) {
+            const PcgStats st =
+                solve_pcg(A, rhs, u, params_.pcg_tolerance, params_.pcg_max_iterations);
+            viscosity_pcg_.iterations += st.iterations;
+            viscosity_pcg_.residual = std::max(viscosity_pcg_.residual, st.residual);
+            viscosity_pcg_.rhs = std::max(viscosity_pcg_.rhs, st.rhs);
+            viscosity_pcg_.converged = viscosity_pcg_.converged && st.converged;
+            for (std::uint32_t n : A.rows) face[n] = u[n];
+        } else {
+            // FTCS: u + dt nu L(u) = u + (b - A u) with the same stencil.
+            A.apply(face, Au);
+            for (std::uint32_t n : A.rows) face[n] += rhs[n] - Au[n];
+        }
+    }
+    if (implicit && !viscosity_pcg_.converged)
+        log::warn(
+            "{}: viscosity solve stopped after {} iterations at t = {:.4f} s; raise "
+            "pcg_max_iterations",
+            kName, viscosity_pcg_.iterations, double(s.time));
+    check_finite(s, "apply_viscosity");
 }
 
 void MacLiquid::project_pressure(State& s, Real dt) {
@@ -366,8 +711,12 @@ void MacLiquid::project_pressure(State& s, Real dt) {
             const std::size_t cl = cell.index(lo.x(), lo.y(), lo.z()), ch = cell.index(i, j, k);
             const std::uint8_t ll = s.labels[cl], lh = s.labels[ch];
             if (ll == kSolid || lh == kSolid || (ll != kFluid && lh != kFluid)) return;
-            const Real pl = ll == kFluid ? s.pressure[cl] : Real(0);
-            const Real ph = lh == kFluid ? s.pressure[ch] : Real(0);
+            // The AIR side's ghost pressure extends the linear profile that is 0 at the
+            // surface: p_ghost = p (1 - 1/theta).
+            const Real pl =
+                ll == kFluid ? s.pressure[cl] : s.pressure[ch] * (1 - 1 / surface_theta(s, ch));
+            const Real ph =
+                lh == kFluid ? s.pressure[ch] : s.pressure[cl] * (1 - 1 / surface_theta(s, cl));
             f(i, j, k) -= k_grad * (ph - pl);
         });
     }
@@ -497,6 +846,7 @@ void MacLiquid::save(const State& s, std::ostream& out) const {
     CheckpointWriter w(out);
     w.string(kName);
     w.pod(s.time);
+    w.pod(s.steps);
     for (int a = 0; a < 3; ++a) w.pod(std::int32_t(cells_[a]));
     for (int a = 0; a < 3; ++a) w.array(s.grid.face(a).values());
     w.array(s.labels);
@@ -509,6 +859,7 @@ MacLiquid::State MacLiquid::load(std::istream& in) const {
     if (r.string() != kName) throw IoError(std::string("checkpoint is not a ") + kName + " state");
     State s;
     s.time = r.pod<Real>();
+    s.steps = r.pod<std::uint64_t>();
     Vec3i cells;
     for (int a = 0; a < 3; ++a) cells[a] = r.pod<std::int32_t>();
     if (cells != cells_)
@@ -527,6 +878,7 @@ MacLiquid::State MacLiquid::load(std::istream& in) const {
     s.markers = r.particles();
     if (!s.markers.has_vector("v") || !s.markers.has_scalar("phase"))
         throw IoError(std::string(kName) + " checkpoint lacks marker velocity or phase");
+    count_markers(s);
     return s;
 }
 

@@ -1,40 +1,66 @@
 #pragma once
 /// Eulerian liquid on a staggered MAC grid with marker particles: the liquid half of
 /// Genevaux, Habibi & Dischler 2003 (PHYSICS.md §1.1-1.4, §1.8). Cells holding a marker are
-/// liquid; velocities are advected semi-Lagrangian, projected with a MIC(0)-preconditioned CG
-/// (free surface p = 0, solid faces at the obstacle velocity) and extrapolated into the air;
-/// the markers ride the projected field.
+/// liquid; velocities are advected semi-Lagrangian, made viscous (explicit FTCS where stable,
+/// backward Euler otherwise), projected with a MIC(0)-preconditioned CG (ghost-fluid free
+/// surface, solid faces at the obstacle velocity) and extrapolated into the air; the markers
+/// ride the projected field, holes inside the bulk are reseeded, nozzles inject liquid.
 ///
-/// Not in this slice: viscosity (§1.3c), the solid coupling force (§1.6; the
-/// external_acceleration() face field is its entry point), ghost-fluid surface pressure (the
-/// free surface is first-order Dirichlet: p = 0 at the centre of the first AIR cell), and
-/// marker reseeding (§1.4).
+/// The coupling force of the solids (§1.6) enters through external_acceleration().
 ///
 /// @see Genevaux, Habibi, Dischler, Simulating fluid-solid interaction, GI 2003
 /// @see J. Stam, Stable fluids, SIGGRAPH 1999 (semi-Lagrangian advection)
 /// @see R. Bridson, Fluid Simulation for Computer Graphics, 2nd ed. 2015 (projection, MIC(0))
+/// @see F. Gibou et al., A second-order-accurate symmetric discretization of the Poisson
+///      equation on irregular domains, JCP 2002 (ghost-fluid free surface)
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
 #include "core/grid.h"
 #include "core/json_reader.h"
+#include "core/obstacles.h"
 #include "core/region.h"
 #include "solvers/mac_liquid/pressure_solver.h"
 #include "solvers/simulation.h"
 
 namespace tide::solvers {
 
+/// A nozzle: while active, the cells whose centre is inside `region` are kept full of
+/// markers and their faces move at region.velocity, so liquid streams out of it.
+struct MacInflow {
+    Region region;
+    Real start = 0;                                    ///< [s]
+    Real end = std::numeric_limits<Real>::infinity();  ///< [s]
+    bool active(Real t) const { return t >= start && t < end; }
+};
+
+/// The tank shaken: a uniform acceleration A sin(2 pi f t), t < duration, added to gravity
+/// (the fictitious force of the tank's frame), for sloshing.
+struct MacShake {
+    Vec3 acceleration = Vec3::Zero();  ///< amplitude A [m/s^2]
+    Real frequency = 1;                ///< f [Hz]
+    Real duration = 0;                 ///< [s]; 0 = no shaking
+    Vec3 at(Real t) const;
+};
+
 struct MacLiquidParams {
     Real cell_size = 0.02;      ///< h [m], edge of the cubic MAC cells
     Real density = 1000;        ///< rho [kg/m^3]
+    Real viscosity = 0;         ///< kinematic nu [m^2/s]; water 1e-6, honey ~1e-2
     int markers_per_cell = 8;   ///< markers seeded per liquid cell; a cube: 1, 8, 27, 64
     Real jitter = 0.5;          ///< random offset of a marker in its sub-cell [fraction]
     int seed = 1;               ///< of the jitter
     Real cfl = 1;               ///< max cells a sample moves per substep [-]
     Real pcg_tolerance = 1e-6;  ///< stop at max|r| <= tol max|b| [-]
     int pcg_max_iterations = 500;
+    Real volume_relaxation_time = 0.05;  ///< tau [s] of the marker-density correction; 0 = off
+    bool reseed = true;                  ///< refill cells inside the liquid that lost their markers
+    BoundaryCondition domain_boundary = BoundaryCondition::free_slip;  ///< grid-box walls
     std::vector<Region> liquid;
+    std::vector<MacInflow> inflow;
+    MacShake shake;
 };
 
 class MacLiquid {
@@ -46,7 +72,11 @@ class MacLiquid {
         MacGrid grid;                      ///< face velocities [m/s]
         std::vector<std::uint8_t> labels;  ///< per cell, from the markers at the step start
         std::vector<Real> pressure;        ///< per cell [Pa], of the last projection
+        /// Markers per cell at the step start (saturating); min(1, count / markers_per_cell)
+        /// is the fill that places the free surface.
+        std::vector<std::uint16_t> counts;
         Real time = 0;
+        std::uint64_t steps = 0;  ///< substeps taken; seeds the emitted markers' jitter
     };
 
     MacLiquid(MacLiquidParams params, const SceneContext& context);
@@ -66,9 +96,23 @@ class MacLiquid {
     void advect_velocity(State& s, Real dt) const;
     void add_forces(State& s, Real dt) const;
     void enforce_solid_faces(State& s) const;
+    void apply_viscosity(State& s, Real dt);
     void project_pressure(State& s, Real dt);
     void extrapolate_velocity(State& s) const;
     void advect_markers(State& s, Real dt) const;
+    /// Tops up every active nozzle cell to markers_per_cell markers (after label_cells).
+    void emit_markers(State& s) const;
+    /// Puts a marker back into every empty cell none of whose face neighbours is AIR: holes
+    /// opened inside the bulk by stretching flow, which would otherwise be spurious p = 0
+    /// bubbles (PHYSICS.md §1.4). Returns the markers added.
+    std::size_t reseed_markers(State& s) const;
+
+    /// Viscosity is explicit (FTCS) when nu dt / h^2 <= 1/6, its stability bound, and
+    /// implicit (backward Euler, solved by PCG) above it.
+    bool viscosity_is_implicit(Real dt) const;
+    /// The liquid volume the markers fill: sum over cells of min(1, count/markers_per_cell)
+    /// h^3 [m^3], from the counts of the last label_cells.
+    Real liquid_volume(const State& s) const;
 
     /// Extra acceleration [m/s^2] on the faces (the coupling field a_int of §1.6), added to
     /// gravity on every face touching a liquid cell; zero unless a caller sets it.
@@ -81,6 +125,8 @@ class MacLiquid {
                                std::vector<Real>& rhs) const;
 
     const PcgStats& last_pcg() const { return pcg_; }
+    /// Of the last implicit viscosity solve, summed over the three axes.
+    const PcgStats& last_viscosity_pcg() const { return viscosity_pcg_; }
     const MacLiquidParams& params() const { return params_; }
     Real marker_radius() const;
     /// Layers of faces filled by extrapolate_velocity: max(2, ceil(cfl) + 1).
@@ -88,6 +134,16 @@ class MacLiquid {
 
   private:
     bool face_touches_fluid(const State& s, int axis, int i, int j, int k) const;
+    /// Fractional distance from a FLUID cell's centre to the surface towards an AIR
+    /// neighbour, from its fill: phi = 1/2 - fill at both centres, AIR having fill 0.
+    Real surface_theta(const State& s, std::size_t cell) const;
+    void count_markers(State& s) const;
+    /// Divergence target [1/s] of cell c that relaxes its marker density (volume control).
+    Real volume_source(const State& s, std::size_t c, int i, int j, int k, Real dt) const;
+    /// The viscous system (I - dt nu L) u = b of the faces of one axis that touch the liquid
+    /// and are not fixed by a solid or a nozzle.
+    void build_viscosity_system(const State& s, int axis, Real dt, PoissonSystem& A,
+                                std::vector<Real>& rhs) const;
     void check_finite(const State& s, const char* stage) const;
 
     MacLiquidParams params_;
@@ -98,8 +154,11 @@ class MacLiquid {
     /// Faces with a solid cell (or the grid boundary) on a side: index and wall velocity.
     std::vector<std::uint32_t> solid_faces_[3];
     std::vector<Real> solid_face_velocity_[3];
+    /// Per face: 0 = free, else 1 + BoundaryCondition of the solid it borders.
+    std::vector<std::uint8_t> face_boundary_[3];
+    std::vector<std::vector<std::uint32_t>> inflow_cells_;  ///< per nozzle
     MacGrid external_;
-    PcgStats pcg_;
+    PcgStats pcg_, viscosity_pcg_;
     StageTimers timers_;
 };
 

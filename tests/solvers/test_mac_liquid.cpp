@@ -98,6 +98,7 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
     Tank tank(Vec3(0.4, 0.4, 0.4), true);
     MacLiquidParams p =
         params(0.025, {box(Vec3(0.05, 0.2, 0.05), Vec3(0.3, 0.35, 0.3), Vec3(0.5, -0.5, 0.2))});
+    p.volume_relaxation_time = 0;  // its divergence targets are tested on their own
     MacLiquid solver(p, tank.context);
     MacLiquid::State s;
     solver.init(s);
@@ -128,8 +129,8 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
 }
 
 TEST(MacLiquid, HydrostaticTankStaysAtRest) {
-    // PHYSICS T1: a tank half full at rest. With p = 0 at the first AIR cell centre the
-    // discrete hydrostatic pressure rho g (y_air - y_c) is an exact solution.
+    // PHYSICS T1: a tank half full at rest. The ghost-fluid surface of a column that fills
+    // whole cells lies on the face above the top cells, so rho g (H - y_c) is exact.
     const Real h = 0.05;
     Tank tank(Vec3(0.4, 0.6, 0.4));
     MacLiquidParams p = params(h, {box(Vec3::Zero(), Vec3(0.4, 0.3, 0.4))});
@@ -151,8 +152,8 @@ TEST(MacLiquid, HydrostaticTankStaysAtRest) {
     for (std::size_t m = 0; m < x0.size(); ++m)
         drift = std::max(drift, double((s.markers.position[m] - x0[m]).norm()));
     EXPECT_LT(drift, 0.05 * h);
-    // Pressure: 6 liquid layers, the first AIR centre at y = 0.325 m.
-    const double y_air = 0.325, H = 0.3, rho = p.density;
+    // Pressure: 6 liquid layers, the surface at y = H = 0.3 m.
+    const double H = 0.3, rho = p.density;
     double perr = 0;
     const Vec3i n = s.grid.cells();
     for (int k = 0; k < n.z(); ++k)
@@ -160,7 +161,7 @@ TEST(MacLiquid, HydrostaticTankStaysAtRest) {
             for (int i = 0; i < n.x(); ++i) {
                 const double y_c = (j + 0.5) * h;
                 const double pc = s.pressure[(std::size_t(k) * n.y() + j) * n.x() + i];
-                perr = std::max(perr, std::abs(pc - rho * g * (y_air - y_c)));
+                perr = std::max(perr, std::abs(pc - rho * g * (H - y_c)));
             }
     EXPECT_LT(perr, std::max(1e-6, 1e4 * kEps) * rho * g * H);
     std::printf(
@@ -241,14 +242,16 @@ TEST(MacLiquid, PcgAgreesWithADirectSolve) {
 }
 
 TEST(MacLiquid, DamBreakConservesMarkersAndLiquidVolume) {
-    // PHYSICS T13: the marker count is exact. The FLUID-cell volume counts every cell the
-    // surface crosses as full, so it grows when the column (cell-aligned at t = 0) spreads
-    // into a thin, wavy layer: by about h/2 times the surface area, 15-20 % for this coarse
-    // grid (8 x 12 x 8 column cells). Allowed: -5 % (a real loss: markers bunching or
-    // leaking into solids) to +25 % over 1 s. T13's +-5 % is for gentle sloshing.
+    // PHYSICS T13. Without reseeding the marker count is exact. The filled volume (sum of
+    // min(1, markers / markers_per_cell) h^3) is what the markers stand for: it drops where
+    // markers bunch, which the volume correction counters. The FLUID-cell volume counts every
+    // cell the surface crosses as full, so it grows when the column (cell-aligned at t = 0)
+    // spreads into a thin, wavy layer, by about h/2 times the surface area: 25-30 % for this
+    // coarse grid (8 x 12 x 8 column cells).
     Tank tank(kDamTank);
     tank.context.gravity = Vec3(0, -9.81, 0);
     MacLiquidParams p = dam_break_params(0.025);
+    p.reseed = false;
     MacLiquid solver(p, tank.context);
     MacLiquid::State s;
     solver.init(s);
@@ -257,8 +260,10 @@ TEST(MacLiquid, DamBreakConservesMarkersAndLiquidVolume) {
     const int cells0 = fluid_cells(s);
     ASSERT_EQ(cells0, 8 * 12 * 8);
     EXPECT_EQ(markers, std::size_t(cells0) * 8);
+    const double v0 = 0.2 * 0.3 * 0.2;
+    EXPECT_NEAR(solver.liquid_volume(s), v0, 1e-9);
     int steps = 0;
-    double lowest = 1, highest = 1;
+    double lowest = 1, highest = 1, fill_lowest = 1, fill_highest = 1;
     long iterations = 0;
     Timer timer;
     while (s.time < 1) {
@@ -266,23 +271,29 @@ TEST(MacLiquid, DamBreakConservesMarkersAndLiquidVolume) {
         ++steps;
         iterations += solver.last_pcg().iterations;
         EXPECT_TRUE(solver.last_pcg().converged) << "step " << steps;
+        solver.label_cells(s);
         const double ratio = double(fluid_cells(s)) / cells0;
         lowest = std::min(lowest, ratio);
         highest = std::max(highest, ratio);
+        const double fill = double(solver.liquid_volume(s)) / v0;
+        fill_lowest = std::min(fill_lowest, fill);
+        fill_highest = std::max(fill_highest, fill);
     }
     const double seconds = timer.seconds();
     EXPECT_EQ(s.markers.size(), markers);
+    EXPECT_GT(fill_lowest, 0.9);
+    EXPECT_LT(fill_highest, 1.0 + 1e-9);
     EXPECT_GT(lowest, 0.95);
-    EXPECT_LT(highest, 1.25);
+    EXPECT_LT(highest, 1.35);
     // The column must have collapsed and spread along the floor to the far wall.
     double x_max = 0;
     for (const Vec3& x : s.markers.position) x_max = std::max(x_max, double(x.x()));
     EXPECT_GT(x_max, 0.7);
     std::printf(
-        "[ info ] dam break: %d steps, FLUID volume / V0 in [%.3f, %.3f], %.3g "
-        "cell-steps/s, %.1f PCG iterations per step\n",
-        steps, lowest, highest, double(s.grid.cell_count()) * steps / seconds,
-        double(iterations) / steps);
+        "[ info ] dam break: %d steps, FLUID volume / V0 in [%.3f, %.3f], filled volume / V0 "
+        "in [%.3f, %.3f], %.3g cell-steps/s, %.1f PCG iterations per step\n",
+        steps, lowest, highest, fill_lowest, fill_highest,
+        double(s.grid.cell_count()) * steps / seconds, double(iterations) / steps);
 }
 
 TEST(MacLiquid, ResumeFromACheckpointIsBitIdentical) {

@@ -28,5 +28,7 @@ Result bench_marching_cubes(const Args& args);
 Result bench_surface_particles(const Args& args);         ///< metaball field
 Result bench_surface_particles_smooth(const Args& args);  ///< Zhu & Bridson + smoothing
 Result bench_osmesa_frame(const Args& args);
+Result bench_mac_step(const Args& args);      ///< db dam break, 1 s simulated, CFL 5
+Result bench_mac_pressure(const Args& args);  ///< db dam break, one pressure solve at 0.25 s
 
 }  // namespace tide::bench

@@ -18,6 +18,8 @@ int main(int argc, char** argv) {
         {"surface_particles", bench_surface_particles},
         {"surface_particles_smooth", bench_surface_particles_smooth},
         {"osmesa_frame", bench_osmesa_frame},
+        {"mac_step", bench_mac_step},
+        {"mac_pressure", bench_mac_pressure},
     };
     std::vector<std::string> names;
     for (const auto& [name, c] : cases) names.push_back(name);
@@ -32,7 +34,9 @@ int main(int argc, char** argv) {
     app.footer(
         "\nCases: neighbors (1M particles), marching_cubes (256^3), surface_particles "
         "(1M particles, metaball), surface_particles_smooth (the same, Zhu & Bridson 2005 with "
-        "smoothing), osmesa_frame (1920x1080, 1M triangles)\n"
+        "smoothing), osmesa_frame (1920x1080, 1M triangles), mac_step and mac_pressure (the db dam "
+        "break: "
+        "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24)\n"
         "Examples:\n  tide-bench\n  tide-bench neighbors --size 100000 -j 1\n");
     CLI11_PARSE(app, argc, argv);
     if (selected.empty()) selected = names;

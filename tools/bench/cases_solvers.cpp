@@ -1,0 +1,103 @@
+// Solver benchmarks on the fixed `db` dam break (BENCHMARKS.md): a closed 4 x 3 x 1.5 m tank,
+// a 1 m^3 block of water in one corner, gravity, 128 x 96 x 48 cells (dx = 3.125 cm) with 8
+// markers per liquid cell; --size 64 is the 64 x 48 x 24 small size.
+#include "core/timer.h"
+#include "solvers/mac_liquid/mac_liquid.h"
+#include "tools/bench/bench.h"
+
+namespace tide::bench {
+namespace {
+
+using solvers::MacLiquid;
+
+struct DamBreak {
+    solvers::SceneContext context;
+    solvers::MacLiquidParams params;
+    long nx = 128;
+
+    explicit DamBreak(const Args& args, Real cfl = 5) {
+        nx = args.size > 0 ? args.size : 128;
+        if (nx != 64 && nx != 128) throw ConfigError("the db workload has --size 64 or 128");
+        context.domain = {Vec3::Zero(), Vec3(4, 3, 1.5)};
+        params.cell_size = Real(4) / Real(nx);
+        params.markers_per_cell = 8;
+        params.cfl = cfl;
+        Region block;
+        block.min = Vec3::Zero();
+        block.max = Vec3(1, 1, 1);
+        params.liquid = {block};
+    }
+    double cells() const { return double(nx) * double(nx * 3 / 4) * double(nx * 3 / 8); }
+};
+
+/// Advances to `until` [s] with the solver's own adaptive substeps; returns the substeps.
+long run_until(MacLiquid& solver, MacLiquid::State& s, Real until, long& pcg_iterations) {
+    long substeps = 0;
+    while (s.time < until - Real(1e-9)) {
+        const Real dt = std::min(solver.max_stable_dt(s), until - s.time);
+        solver.step(s, dt);
+        pcg_iterations += solver.last_pcg().iterations;
+        ++substeps;
+    }
+    return substeps;
+}
+
+}  // namespace
+
+Result bench_mac_step(const Args& args) {
+    DamBreak db(args);
+    MacLiquid solver(db.params, db.context);
+    MacLiquid::State s;
+    solver.init(s);
+    const std::size_t markers = s.markers.size();
+    long pcg = 0;
+    Timer timer;
+    const long substeps = run_until(solver, s, 1, pcg);
+    const double wall = timer.seconds();
+    Result r{"mac_step", db.nx, wall, db.cells() * double(substeps) / wall, "cell-steps/s", {}};
+    r.extra = {{"cells", db.cells()},
+               {"markers", double(markers)},
+               {"substeps", double(substeps)},
+               {"cfl", double(db.params.cfl)},
+               {"wall_s_per_simulated_s", wall},
+               {"mean_pcg_iterations", double(pcg) / double(substeps)}};
+    for (const auto& [phase, entry] : solver.timers().entries())
+        r.extra["phase_s_" + phase] = entry.seconds;
+    return r;
+}
+
+Result bench_mac_pressure(const Args& args) {
+    // The state at t = 0.25 s (the front half-way along the floor), solved repeatedly.
+    DamBreak db(args);
+    MacLiquid solver(db.params, db.context);
+    MacLiquid::State s;
+    solver.init(s);
+    long pcg = 0;
+    run_until(solver, s, Real(0.25), pcg);
+    solver.label_cells(s);
+    const Real dt = solver.max_stable_dt(s);
+    solver.advect_velocity(s, dt);
+    solver.add_forces(s, dt);
+    solver.enforce_solid_faces(s);
+    const MacLiquid::State before = s;
+    const int solves = 5;
+    Timer timer;
+    for (int n = 0; n < solves; ++n) {
+        s = before;
+        solver.project_pressure(s, dt);
+    }
+    const double per_solve = timer.seconds() / solves;
+    std::size_t fluid = 0;
+    for (auto l : s.labels) fluid += l == MacLiquid::kFluid;
+    return {"mac_pressure",
+            db.nx,
+            per_solve,
+            double(fluid) / per_solve,
+            "unknowns/s",
+            {{"unknowns", double(fluid)},
+             {"pcg_iterations", double(solver.last_pcg().iterations)},
+             {"relative_residual", solver.last_pcg().residual / solver.last_pcg().rhs},
+             {"seconds_per_solve", per_solve}}};
+}
+
+}  // namespace tide::bench
