@@ -1,6 +1,7 @@
 #pragma once
 /// Structure-of-arrays particle set: positions plus any number of named scalar and vector
 /// attributes, kept in insertion order so files list them the same way every frame.
+#include <cstdint>
 #include <string>
 #include <utility>
 #include <vector>
@@ -21,6 +22,19 @@ class ParticleSet {
         position.resize(n, Vec3::Zero());
         for (auto& [name, values] : scalars_) values.resize(n, Real(0));
         for (auto& [name, values] : vectors_) values.resize(n, Vec3::Zero());
+    }
+
+    /// Keeps the particles whose keep[i] is non-zero, in their order, with every attribute.
+    void keep_if(const std::vector<std::uint8_t>& keep) {
+        auto compact = [&](auto& values) {
+            std::size_t out = 0;
+            for (std::size_t i = 0; i < values.size(); ++i)
+                if (keep[i]) values[out++] = values[i];
+            values.resize(out);
+        };
+        compact(position);
+        for (auto& [name, values] : scalars_) compact(values);
+        for (auto& [name, values] : vectors_) compact(values);
     }
 
     /// Returns the named attribute, adding it (zero-filled) if it does not exist yet.

@@ -118,8 +118,7 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
     for (const MacInflow& nozzle : params_.inflow) {
         std::vector<std::uint32_t> cells;
         for (std::size_t c = 0; c < solid_.size(); ++c) {
-            const Vec3i q(int(c % cells_.x()), int(c / cells_.x() % cells_.y()),
-                          int(c / (std::size_t(cells_.x()) * cells_.y())));
+            const Vec3i q = cell_coords(c);
             if (!solid_[c] && nozzle.region.contains(centres.position(q.x(), q.y(), q.z())))
                 cells.push_back(std::uint32_t(c));
         }
@@ -159,11 +158,9 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
            "pressure solve stops at max|residual| <= tolerance * max|divergence| [-]");
     b.read("pcg_max_iterations", p.pcg_max_iterations, Range::closed(1, 100000),
            "iteration cap of the pressure solve [-]");
-    b.read("volume_relaxation_time", p.volume_relaxation_time, Range::non_negative(),
-           "markers that bunch or thin out are spread back to markers_per_cell per cell within "
-           "this time, which keeps the liquid volume [s]; 0 = off");
     b.read("reseed", p.reseed,
-           "put a marker back into empty cells inside the liquid (no AIR neighbour)");
+           "keep the marker density even: cells inside the liquid are topped up to "
+           "markers_per_cell, cells beyond 1.5 times it are thinned out");
     std::string walls = "free_slip";
     b.read_choice("domain_boundary", walls, {"free_slip", "no_slip"},
                   "tangential condition at the walls of the grid box (obstacles set their own)");
@@ -375,40 +372,56 @@ Real MacLiquid::liquid_volume(const State& s) const {
 }
 
 void MacLiquid::emit_markers(State& s) const {
+    // A conveyor: the markers of an open nozzle are replaced every step by a lattice of
+    // markers_per_cell per cell that has moved with the nozzle's velocity, so exactly the
+    // lattice layers that have crossed the nozzle's faces since the last step stay outside:
+    // the flux is density * velocity * area, with no aliasing between step and lattice.
+    const Real h = params_.cell_size;
     const int n = int(std::lround(std::cbrt(double(params_.markers_per_cell))));
-    const Real h = params_.cell_size, sub = h / Real(n);
+    const Real sub = h / Real(n);
+    std::vector<std::int32_t> nozzle_of(s.grid.cell_count(), -1);
+    bool any = false;
+    for (std::size_t e = 0; e < inflow_cells_.size(); ++e)
+        if (params_.inflow[e].active(s.time)) {
+            any = true;
+            for (std::uint32_t c : inflow_cells_[e]) nozzle_of[c] = std::int32_t(e);
+        }
+    if (!any) return;
+    auto cell_of = [&](const Vec3& x) -> std::int64_t {
+        const Vec3i c = ((x - origin_) / h).array().floor().cast<int>();
+        if ((c.array() < 0).any() || (c.array() >= cells_.array()).any()) return -1;
+        return (std::int64_t(c.z()) * cells_.y() + c.y()) * cells_.x() + c.x();
+    };
+    std::vector<std::uint8_t> keep(s.markers.size());
+    for (std::size_t m = 0; m < keep.size(); ++m) {
+        const std::int64_t c = cell_of(s.markers.position[m]);
+        keep[m] = c < 0 || nozzle_of[std::size_t(c)] < 0;
+    }
+    s.markers.keep_if(keep);
     auto& v = s.markers.vector("v");
     auto& phase = s.markers.scalar("phase");
     for (std::size_t e = 0; e < inflow_cells_.size(); ++e) {
         const MacInflow& nozzle = params_.inflow[e];
         if (!nozzle.active(s.time)) continue;
-        // Which sub-cells of each nozzle cell already hold a marker (markers_per_cell <= 64).
-        std::vector<std::int32_t> slot(s.grid.cell_count(), -1);
-        for (std::size_t q = 0; q < inflow_cells_[e].size(); ++q)
-            slot[inflow_cells_[e][q]] = std::int32_t(q);
-        std::vector<std::uint64_t> occupied(inflow_cells_[e].size(), 0);
-        for (const Vec3& x : s.markers.position) {
-            const Vec3 g = (x - origin_) / h;
-            const Vec3i c = g.array().floor().cast<int>();
-            if ((c.array() < 0).any() || (c.array() >= cells_.array()).any()) continue;
-            const std::int32_t q =
-                slot[(std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + std::size_t(c.x())];
-            if (q < 0) continue;
-            const Vec3i b = ((g - c.cast<Real>()) * Real(n)).array().floor().cast<int>().min(n - 1);
-            occupied[std::size_t(q)] |= std::uint64_t(1) << ((b.z() * n + b.y()) * n + b.x());
-        }
-        for (std::size_t q = 0; q < inflow_cells_[e].size(); ++q) {
-            const std::uint32_t c = inflow_cells_[e][q];
-            const Vec3 corner = origin_ + h * Vec3(c % cells_.x(), c / cells_.x() % cells_.y(),
-                                                   c / (std::size_t(cells_.x()) * cells_.y()));
+        // Travel since the nozzle opened, in sub-cells: whole ones name the lattice site
+        // (its jitter moves with it), the fraction shifts the lattice.
+        const Vec3 travel = nozzle.region.velocity * (s.time - nozzle.start) / sub;
+        const Vec3 whole = travel.array().floor(), shift = travel - whole;
+        for (std::uint32_t c : inflow_cells_[e]) {
+            const Vec3i cell = cell_coords(c);
             for (int b = 0; b < n * n * n; ++b) {
-                if (occupied[q] >> b & 1) continue;
-                const Vec3 local(b % n + Real(0.5), (b / n) % n + Real(0.5),
-                                 b / (n * n) + Real(0.5));
+                const Vec3i local(b % n, (b / n) % n, b / (n * n));
+                const Vec3i site = n * cell + local - whole.cast<int>();
                 Vec3 jit;
                 for (int a = 0; a < 3; ++a)
-                    jit[a] = params_.jitter * hash_unit(s.steps, std::uint64_t(c) * 64 + b, a);
-                s.markers.position.push_back(corner + sub * (local + jit));
+                    jit[a] = params_.jitter *
+                             hash_unit(std::uint64_t(std::uint32_t(site.x())) << 32 |
+                                           std::uint32_t(site.y()),
+                                       std::uint64_t(std::uint32_t(site.z())) << 8 | e, a);
+                // Jitter within the sub-cell, then the lattice shift wraps inside the cell.
+                Vec3 q = local.cast<Real>() + Vec3::Constant(Real(0.5)) + jit + shift;
+                for (int a = 0; a < 3; ++a) q[a] = std::fmod(q[a] + Real(n), Real(n));
+                s.markers.position.push_back(origin_ + h * cell.cast<Real>() + sub * q);
                 v.push_back(nozzle.region.velocity);
                 phase.push_back(0);
             }
@@ -417,54 +430,86 @@ void MacLiquid::emit_markers(State& s) const {
 }
 
 std::size_t MacLiquid::reseed_markers(State& s) const {
+    // Markers ride an interpolated velocity that is divergence-free per cell, not pointwise,
+    // so they bunch in some cells and thin out in others (PHYSICS.md §1.4): the volume they
+    // stand for drifts, and emptied cells inside the bulk become spurious p = 0 bubbles. A
+    // cell inside the liquid (every face neighbour solid or at least half full) is topped up
+    // to markers_per_cell on its empty sub-cells; a cell beyond 1.5 markers_per_cell is
+    // thinned to markers_per_cell, which bounds the count and loses no filled volume.
     count_markers(s);
-    const Real h = params_.cell_size;
-    const Real sub = h / std::cbrt(Real(params_.markers_per_cell));
+    const int per_cell = params_.markers_per_cell;
+    const int n = int(std::lround(std::cbrt(double(per_cell))));
+    const Real h = params_.cell_size, sub = h / Real(n);
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
-    std::vector<std::uint32_t> holes;
+    auto interior = [&](int i, int j, int k) {
+        for (int a = 0; a < 3; ++a)
+            for (int side : {-1, 1}) {
+                const Vec3i q = Vec3i(i, j, k) + side * unit(a);
+                if (!cell.in_bounds(q.x(), q.y(), q.z())) continue;
+                const std::size_t m = cell.index(q.x(), q.y(), q.z());
+                if (!solid_[m] && 2 * int(s.counts[m]) < per_cell) return false;
+            }
+        return true;
+    };
+    // Per cell: -1 = leave, else its slot in the list of cells to top up.
+    std::vector<std::int32_t> slot(s.grid.cell_count(), -1);
+    std::vector<std::uint32_t> thin, fill;
     for (int k = 0; k < cells_.z(); ++k)
         for (int j = 0; j < cells_.y(); ++j)
             for (int i = 0; i < cells_.x(); ++i) {
                 const std::size_t c = cell.index(i, j, k);
-                if (solid_[c] || s.counts[c] > 0) continue;
-                // Enclosed: every face neighbour holds markers or is solid, one at least
-                // holding markers (a cell walled in by solids alone is not a hole).
-                bool enclosed = true, wet = false;
-                for (int a = 0; a < 3 && enclosed; ++a)
-                    for (int side : {-1, 1}) {
-                        const Vec3i q = Vec3i(i, j, k) + side * unit(a);
-                        if (!cell.in_bounds(q.x(), q.y(), q.z())) continue;
-                        const std::size_t m = cell.index(q.x(), q.y(), q.z());
-                        if (solid_[m]) continue;
-                        if (s.counts[m] == 0) {
-                            enclosed = false;
-                            break;
-                        }
-                        wet = true;
-                    }
-                if (enclosed && wet) holes.push_back(std::uint32_t(c));
+                if (solid_[c] || s.labels[c] == kSolid) continue;  // solids and open nozzles
+                if (2 * int(s.counts[c]) > 3 * per_cell) {
+                    thin.push_back(std::uint32_t(c));
+                } else if (s.counts[c] < per_cell && interior(i, j, k)) {
+                    slot[c] = std::int32_t(fill.size());
+                    fill.push_back(std::uint32_t(c));
+                }
             }
+    if (thin.empty() && fill.empty()) return 0;
+    // One pass over the markers: thin (keep the first per_cell of a crowded cell, in marker
+    // order) and record which sub-cells of the cells to fill are occupied.
+    std::vector<std::uint16_t> kept(s.grid.cell_count(), 0);
+    std::vector<std::uint8_t> crowded(s.grid.cell_count(), 0), keep(s.markers.size(), 1);
+    for (std::uint32_t c : thin) crowded[c] = 1;
+    std::vector<std::uint64_t> occupied(fill.size(), 0);
+    for (std::size_t m = 0; m < s.markers.size(); ++m) {
+        const Vec3 g = (s.markers.position[m] - origin_) / h;
+        const Vec3i c = g.array().floor().cast<int>();
+        if (!cell.in_bounds(c.x(), c.y(), c.z())) continue;
+        const std::size_t ci = cell.index(c.x(), c.y(), c.z());
+        if (crowded[ci] && kept[ci]++ >= per_cell) keep[m] = 0;
+        if (slot[ci] >= 0) {
+            const Vec3i b = ((g - c.cast<Real>()) * Real(n)).array().floor().cast<int>().min(n - 1);
+            occupied[std::size_t(slot[ci])] |= std::uint64_t(1)
+                                               << ((b.z() * n + b.y()) * n + b.x());
+        }
+    }
+    const std::size_t before = s.markers.size();
+    if (!thin.empty()) s.markers.keep_if(keep);
     auto& v = s.markers.vector("v");
     auto& phase = s.markers.scalar("phase");
     std::size_t added = 0;
-    for (std::uint32_t c : holes) {
-        // One marker at a jittered spot near the centre: enough to make the cell FLUID
-        // again; the volume correction then draws the neighbours' markers in, where filling
-        // it to markers_per_cell would add liquid that was never lost.
-        const Vec3 centre =
-            origin_ + h * Vec3(Real(c % cells_.x()) + Real(0.5),
-                               Real(c / cells_.x() % cells_.y()) + Real(0.5),
-                               Real(c / (std::size_t(cells_.x()) * cells_.y())) + Real(0.5));
-        Vec3 jit;
-        for (int a = 0; a < 3; ++a) jit[a] = params_.jitter * hash_unit(~s.steps, c, a);
-        const Vec3 x = centre + sub * jit;
-        s.markers.position.push_back(x);
-        v.push_back(s.grid.velocity(x));
-        phase.push_back(0);
-        ++added;
-        s.counts[c] = 1;
+    for (std::size_t q = 0; q < fill.size(); ++q) {
+        const std::uint32_t c = fill[q];
+        const Vec3 corner = origin_ + h * cell_coords(c).cast<Real>();
+        int missing = per_cell - s.counts[c];
+        for (int b = 0; b < n * n * n && missing > 0; ++b) {
+            if (occupied[q] >> b & 1) continue;
+            const Vec3 local(b % n + Real(0.5), (b / n) % n + Real(0.5), b / (n * n) + Real(0.5));
+            Vec3 jit;
+            for (int a = 0; a < 3; ++a)
+                jit[a] = params_.jitter * hash_unit(s.steps, std::uint64_t(c) * 64 + b, a);
+            const Vec3 x = corner + sub * (local + jit);
+            s.markers.position.push_back(x);
+            v.push_back(s.grid.velocity(x));
+            phase.push_back(0);
+            ++added;
+            --missing;
+        }
     }
-    return added;
+    count_markers(s);
+    return added + before - (s.markers.size() - added);
 }
 
 bool MacLiquid::face_touches_fluid(const State& s, int axis, int i, int j, int k) const {
@@ -510,12 +555,11 @@ void MacLiquid::enforce_solid_faces(State& s) const {
         if (!params_.inflow[e].active(s.time)) continue;
         const Vec3& u = params_.inflow[e].region.velocity;
         for (std::uint32_t c : inflow_cells_[e]) {
-            const int i = int(c % cells_.x()), j = int(c / cells_.x() % cells_.y()),
-                      k = int(c / (std::size_t(cells_.x()) * cells_.y()));
+            const Vec3i q = cell_coords(c);
             for (int a = 0; a < 3; ++a) {
                 ScalarGrid<Real>& f = s.grid.face(a);
-                const Vec3i hi = Vec3i(i, j, k) + unit(a);
-                f(i, j, k) = u[a];
+                const Vec3i hi = q + unit(a);
+                f(q.x(), q.y(), q.z()) = u[a];
                 f(hi.x(), hi.y(), hi.z()) = u[a];
             }
         }
@@ -525,29 +569,6 @@ void MacLiquid::enforce_solid_faces(State& s) const {
         for (std::size_t n = 0; n < solid_faces_[a].size(); ++n)
             v[solid_faces_[a][n]] = solid_face_velocity_[a][n];
     }
-}
-
-Real MacLiquid::volume_source(const State& s, std::size_t c, int i, int j, int k, Real dt) const {
-    // Markers ride an interpolated velocity that is divergence-free per cell, not pointwise,
-    // so they bunch in some cells and thin out in others: the volume they stand for drifts.
-    // A divergence target (fill - 1) / tau makes over-full cells expand and, inside the bulk,
-    // thinned-out ones contract, so the marker density relaxes to markers_per_cell in tau
-    // (Kim et al. 2007, volume control). Surface cells are not full by nature: only their
-    // excess counts.
-    const Real tau = params_.volume_relaxation_time;
-    if (!(tau > 0)) return 0;
-    const Real excess = Real(s.counts[c]) / Real(params_.markers_per_cell) - 1;
-    if (!(excess > 0)) {
-        for (int a = 0; a < 3; ++a)
-            for (int side : {-1, 1}) {
-                const Vec3i q = Vec3i(i, j, k) + side * unit(a);
-                if ((q.array() >= 0).all() && (q.array() < cells_.array()).all() &&
-                    s.labels[(std::size_t(q.z()) * cells_.y() + q.y()) * cells_.x() + q.x()] ==
-                        kAir)
-                    return 0;
-            }
-    }
-    return excess / std::max(tau, dt);
 }
 
 void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
@@ -582,7 +603,7 @@ void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
         if (label(i + 1, j, k) == kFluid) A.plus_x[c] = -scale;
         if (label(i, j + 1, k) == kFluid) A.plus_y[c] = -scale;
         if (label(i, j, k + 1) == kFluid) A.plus_z[c] = -scale;
-        rhs[c] = -s.grid.divergence(i, j, k) + volume_source(s, c, i, j, k, dt);
+        rhs[c] = -s.grid.divergence(i, j, k);
     });
 }
 
@@ -693,8 +714,7 @@ void MacLiquid::project_pressure(State& s, Real dt) {
             kName, pcg_.iterations, pcg_.residual, double(tol) * pcg_.rhs, double(s.time));
     for (std::uint32_t c : A.rows)
         if (!std::isfinite(s.pressure[c])) {
-            const Vec3i q(int(c % cells_.x()), int(c / cells_.x() % cells_.y()),
-                          int(c / (std::size_t(cells_.x()) * cells_.y())));
+            const Vec3i q = cell_coords(c);
             throw NumericalError(std::string(kName) + ": non-finite pressure in cell (" +
                                  std::to_string(q.x()) + ", " + std::to_string(q.y()) + ", " +
                                  std::to_string(q.z()) + ") at t = " + std::to_string(s.time) +
@@ -736,6 +756,15 @@ void MacLiquid::extrapolate_velocity(State& s) const {
         for_each_node(d, [&](int i, int j, int k) {
             known[f.index(i, j, k)] = face_touches_fluid(s, a, i, j, k) ? 1 : 0;
         });
+        // An open nozzle's faces are known too: liquid leaving it keeps the nozzle velocity
+        // instead of meeting still air faces.
+        for (std::size_t e = 0; e < inflow_cells_.size(); ++e)
+            if (params_.inflow[e].active(s.time))
+                for (std::uint32_t c : inflow_cells_[e]) {
+                    const Vec3i lo = cell_coords(c), hi = lo + unit(a);
+                    known[f.index(lo.x(), lo.y(), lo.z())] = 1;
+                    known[f.index(hi.x(), hi.y(), hi.z())] = 1;
+                }
         for (int layer = 0; layer < layers; ++layer) {
             next = known;
             for_each_node(d, [&](int i, int j, int k) {

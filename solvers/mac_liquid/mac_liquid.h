@@ -55,8 +55,7 @@ struct MacLiquidParams {
     Real cfl = 1;               ///< max cells a sample moves per substep [-]
     Real pcg_tolerance = 1e-6;  ///< stop at max|r| <= tol max|b| [-]
     int pcg_max_iterations = 500;
-    Real volume_relaxation_time = 0.05;  ///< tau [s] of the marker-density correction; 0 = off
-    bool reseed = true;                  ///< refill cells inside the liquid that lost their markers
+    bool reseed = true;  ///< refill cells inside the liquid that lost their markers
     BoundaryCondition domain_boundary = BoundaryCondition::free_slip;  ///< grid-box walls
     std::vector<Region> liquid;
     std::vector<MacInflow> inflow;
@@ -102,9 +101,9 @@ class MacLiquid {
     void advect_markers(State& s, Real dt) const;
     /// Tops up every active nozzle cell to markers_per_cell markers (after label_cells).
     void emit_markers(State& s) const;
-    /// Puts a marker back into every empty cell none of whose face neighbours is AIR: holes
-    /// opened inside the bulk by stretching flow, which would otherwise be spurious p = 0
-    /// bubbles (PHYSICS.md §1.4). Returns the markers added.
+    /// Evens the marker density after advection: cells inside the liquid that lost markers
+    /// are topped up, crowded cells thinned (PHYSICS.md §1.4). Returns markers added plus
+    /// markers removed.
     std::size_t reseed_markers(State& s) const;
 
     /// Viscosity is explicit (FTCS) when nu dt / h^2 <= 1/6, its stability bound, and
@@ -133,13 +132,15 @@ class MacLiquid {
     int extrapolation_layers() const;
 
   private:
+    Vec3i cell_coords(std::size_t c) const {
+        return {int(c % cells_.x()), int(c / cells_.x() % cells_.y()),
+                int(c / (std::size_t(cells_.x()) * cells_.y()))};
+    }
     bool face_touches_fluid(const State& s, int axis, int i, int j, int k) const;
     /// Fractional distance from a FLUID cell's centre to the surface towards an AIR
     /// neighbour, from its fill: phi = 1/2 - fill at both centres, AIR having fill 0.
     Real surface_theta(const State& s, std::size_t cell) const;
     void count_markers(State& s) const;
-    /// Divergence target [1/s] of cell c that relaxes its marker density (volume control).
-    Real volume_source(const State& s, std::size_t c, int i, int j, int k, Real dt) const;
     /// The viscous system (I - dt nu L) u = b of the faces of one axis that touch the liquid
     /// and are not fixed by a solid or a nozzle.
     void build_viscosity_system(const State& s, int axis, Real dt, PoissonSystem& A,

@@ -2,8 +2,12 @@
 // rest (PHYSICS T1), PCG against a direct solve, volume conservation of a dam break (T13),
 // exact resume from a checkpoint, strict parameters and thread-count independence.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <Eigen/SparseCholesky>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
 #include <random>
 #include <sstream>
 
@@ -57,6 +61,23 @@ MacLiquidParams dam_break_params(Real h) {
 }
 const Vec3 kDamTank(0.8, 0.4, 0.2);
 
+/// An open box of space without gravity: the grid box's walls only.
+SceneContext weightless(Vec3 size) {
+    SceneContext c;
+    c.domain = {Vec3::Zero(), size};
+    c.gravity = Vec3::Zero();
+    return c;
+}
+
+/// Sets every face of axis a to f(position of the face).
+template <class F>
+void fill_faces(MacGrid& g, int a, F&& f) {
+    ScalarGrid<Real>& face = g.face(a);
+    for (int k = 0; k < face.dims().z(); ++k)
+        for (int j = 0; j < face.dims().y(); ++j)
+            for (int i = 0; i < face.dims().x(); ++i) face(i, j, k) = f(face.position(i, j, k));
+}
+
 int fluid_cells(const MacLiquid::State& s) {
     int n = 0;
     for (auto l : s.labels) n += l == MacLiquid::kFluid;
@@ -98,7 +119,7 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
     Tank tank(Vec3(0.4, 0.4, 0.4), true);
     MacLiquidParams p =
         params(0.025, {box(Vec3(0.05, 0.2, 0.05), Vec3(0.3, 0.35, 0.3), Vec3(0.5, -0.5, 0.2))});
-    p.volume_relaxation_time = 0;  // its divergence targets are tested on their own
+    p.reseed = false;  // it adds and removes markers: tested on its own
     MacLiquid solver(p, tank.context);
     MacLiquid::State s;
     solver.init(s);
@@ -281,8 +302,24 @@ TEST(MacLiquid, DamBreakConservesMarkersAndLiquidVolume) {
     }
     const double seconds = timer.seconds();
     EXPECT_EQ(s.markers.size(), markers);
-    EXPECT_GT(fill_lowest, 0.9);
+    EXPECT_GT(fill_lowest, 0.85);  // bunching, which reseeding evens out:
     EXPECT_LT(fill_highest, 1.0 + 1e-9);
+    p.reseed = true;
+    MacLiquid reseeded(p, tank.context);
+    reseeded.init(s);
+    double reseeded_lowest = 1, reseeded_highest = 1;
+    while (s.time < 1) {
+        reseeded.step(s, reseeded.max_stable_dt(s));
+        reseeded.label_cells(s);
+        const double fill = double(reseeded.liquid_volume(s)) / v0;
+        reseeded_lowest = std::min(reseeded_lowest, fill);
+        reseeded_highest = std::max(reseeded_highest, fill);
+    }
+    EXPECT_GT(reseeded_lowest, 0.95);
+    EXPECT_LT(reseeded_highest, 1.05);
+    std::printf(
+        "[ info ] dam break, reseeded: filled volume / V0 in [%.3f, %.3f], markers x %.3f\n",
+        reseeded_lowest, reseeded_highest, double(s.markers.size()) / double(markers));
     EXPECT_GT(lowest, 0.95);
     EXPECT_LT(highest, 1.35);
     // The column must have collapsed and spread along the floor to the far wall.
@@ -324,6 +361,317 @@ TEST(MacLiquid, OneAndTwoThreadsGiveIdenticalResults) {
     };
     const MacLiquid::State one = run(1), two = run(2);
     expect_identical(one, two);
+}
+
+TEST(MacLiquid, AdvectingAUniformFieldChangesNothing) {
+    MacLiquidParams p = params(0.05, {box(Vec3(0.2, 0.2, 0.2), Vec3(0.8, 0.8, 0.8))});
+    MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
+    MacLiquid::State s;
+    solver.init(s);
+    const Vec3 u(0.3, -0.2, 0.1);
+    for (int a = 0; a < 3; ++a) fill_faces(s.grid, a, [&](const Vec3&) { return u[a]; });
+    solver.label_cells(s);
+    solver.advect_velocity(s, Real(0.1));
+    double worst = 0;
+    for (int a = 0; a < 3; ++a)
+        for (Real v : s.grid.face(a).values()) worst = std::max(worst, double(std::abs(v - u[a])));
+    // Trilinear weights sum to one up to round-off: c (1 - f) + c f is c within an ulp or two.
+    EXPECT_LE(worst, 8 * kEps);
+}
+
+TEST(MacLiquid, ProjectingADivergenceFreeFieldChangesNothing) {
+    // A block drifting through weightless space: uniform velocity, zero divergence.
+    MacLiquidParams p = params(0.05, {box(Vec3(0.3, 0.3, 0.3), Vec3(0.7, 0.7, 0.7))});
+    MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
+    MacLiquid::State s;
+    solver.init(s);
+    const Vec3 u(0.3, -0.2, 0.1);
+    for (int a = 0; a < 3; ++a) fill_faces(s.grid, a, [&](const Vec3&) { return u[a]; });
+    solver.label_cells(s);
+    const MacGrid before = s.grid;
+    solver.project_pressure(s, Real(0.05));
+    for (int a = 0; a < 3; ++a) EXPECT_EQ(s.grid.face(a).values(), before.face(a).values());
+    EXPECT_EQ(solver.last_pcg().iterations, 0);
+}
+
+TEST(MacLiquid, SurfaceBetweenCellCentresIsPlacedByTheFill) {
+    // Ghost fluid: a column 3/4 of a cell above whole cells. With 64 markers per cell the top
+    // cell holds 3 of 4 marker layers (fill 3/4, theta 1/3): the surface sits h/12 above the
+    // true one, where the first-order p = 0 at the first AIR centre would put it 3/4 h above.
+    const Real h = 0.05;
+    Tank tank(Vec3(0.4, 0.6, 0.4));
+    const Real H = Real(0.3) + Real(0.75) * h;
+    MacLiquidParams p = params(h, {box(Vec3::Zero(), Vec3(0.4, H, 0.4))});
+    p.markers_per_cell = 64;
+    p.jitter = 0;
+    p.pcg_tolerance = 1e-10;
+    MacLiquid solver(p, tank.context);
+    MacLiquid::State s;
+    solver.init(s);
+    solver.step(s, Real(1) / 60);
+    const double g = 9.81, rho = p.density, h_err = h / 12;
+    const Vec3i n = s.grid.cells();
+    double worst = 0;
+    for (int j = 0; j < 7; ++j) {
+        const double y_c = (j + 0.5) * h;
+        const double pc = s.pressure[(std::size_t(2) * n.y() + j) * n.x() + 3];
+        worst = std::max(worst, std::abs(pc - rho * g * (H - y_c)));
+    }
+    EXPECT_NEAR(worst, rho * g * h_err, 0.02 * rho * g * h);
+    std::printf(
+        "[ info ] surface 3/4 into a cell: pressure error %.3g rho g h (first order: "
+        "0.75)\n",
+        worst / (rho * g * h));
+}
+
+TEST(MacLiquid, ExternalAccelerationFieldDrivesTheLiquid) {
+    // The coupling's entry point: a known face field a_x = k (y - 1/2), divergence-free, on a
+    // weightless block. Every marker must move at v_x = k (y - 1/2) t.
+    MacLiquidParams p = params(0.05, {box(Vec3(0.3, 0.3, 0.3), Vec3(0.7, 0.7, 0.7))});
+    p.reseed = false;  // markers only ride the field here
+    MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
+    const Real k = 2;
+    fill_faces(solver.external_acceleration(), 0, [&](const Vec3& x) { return k * (x.y() - 0.5); });
+    MacLiquid::State s;
+    solver.init(s);
+    const Real t_end = 0.2;
+    while (s.time < t_end - 1e-9) solver.step(s, std::min(Real(0.02), t_end - s.time));
+    const auto& v = s.markers.vector("v");
+    double worst = 0;
+    for (std::size_t m = 0; m < v.size(); ++m) {
+        const Vec3& x = s.markers.position[m];
+        // Within a cell of the surface the velocity interpolates extrapolated faces, which
+        // continue the field as a constant rather than a line.
+        if ((x.array() < 0.35).any() || (x.array() > 0.65).any()) continue;
+        worst = std::max(worst, double(std::abs(v[m].x() - k * (x.y() - 0.5) * t_end)));
+        worst = std::max(worst, double(std::abs(v[m].y())) + double(std::abs(v[m].z())));
+    }
+    EXPECT_LT(worst, 0.01 * k * 0.2 * t_end);
+}
+
+/// Amplitude of the mode u_x = sin(pi x) cos(pi z) in the x-faces (least squares).
+double shear_mode_amplitude(const MacGrid& g) {
+    const ScalarGrid<Real>& u = g.face(0);
+    double num = 0, den = 0;
+    for (int k = 0; k < u.dims().z(); ++k)
+        for (int j = 0; j < u.dims().y(); ++j)
+            for (int i = 0; i < u.dims().x(); ++i) {
+                const Vec3 x = u.position(i, j, k);
+                const double m =
+                    std::sin(std::numbers::pi * x.x()) * std::cos(std::numbers::pi * x.z());
+                num += m * u(i, j, k);
+                den += m * m;
+            }
+    return num / den;
+}
+
+void expect_shear_mode_decay(Real alpha, bool implicit) {
+    // u_x = sin(pi x) cos(pi z) in a unit box full of liquid with free-slip walls is an
+    // eigenmode of the viscous operator: it decays as exp(-2 pi^2 nu t).
+    const Real h = Real(1) / 32, nu = 0.01, dt = alpha * h * h / nu;
+    MacLiquidParams p = params(h, {box(Vec3::Zero(), Vec3(1, 1, 1))});
+    p.viscosity = nu;
+    p.pcg_tolerance = 1e-10;
+    MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
+    ASSERT_EQ(solver.viscosity_is_implicit(dt), implicit);
+    MacLiquid::State s;
+    solver.init(s);
+    for (int a = 0; a < 3; ++a) fill_faces(s.grid, a, [](const Vec3&) { return Real(0); });
+    fill_faces(s.grid, 0, [](const Vec3& x) {
+        return Real(std::sin(std::numbers::pi * x.x()) * std::cos(std::numbers::pi * x.z()));
+    });
+    solver.label_cells(s);
+    const double t_end = std::log(2.0) / (2 * std::numbers::pi * std::numbers::pi * nu);
+    const int steps = int(std::lround(t_end / dt));
+    for (int n = 0; n < steps; ++n) solver.apply_viscosity(s, dt);
+    const double t = steps * double(dt);
+    const double expected = std::exp(-2 * std::numbers::pi * std::numbers::pi * nu * t);
+    const double measured = shear_mode_amplitude(s.grid);
+    EXPECT_NEAR(measured / expected, 1, 0.02) << (implicit ? "implicit" : "explicit");
+    EXPECT_LT(max_face_speed(s.grid), 1.0);
+    for (int a = 1; a < 3; ++a)
+        for (Real v : s.grid.face(a).values()) ASSERT_EQ(v, 0);
+    std::printf("[ info ] shear mode, %s, nu dt/h^2 = %.2f, %d steps: decay %.5f vs %.5f\n",
+                implicit ? "implicit" : "explicit", double(alpha), steps, measured, expected);
+}
+
+TEST(MacLiquid, ViscousShearModeDecaysAtTheAnalyticRate) {
+    expect_shear_mode_decay(Real(0.1), false);
+    expect_shear_mode_decay(Real(1), true);
+}
+
+TEST(MacLiquid, NoSlipFloorMatchesStokesFirstProblem) {
+    // A layer of depth H sliding at U over a floor at rest, between side walls at z = 0 and 1.
+    // With no slip each wall's boundary layer is erf(d / (2 sqrt(nu t))) (Stokes' first
+    // problem; the layers stay thin), taking U 2 sqrt(nu t / pi) per unit of width: the mean
+    // speed is U (1 - 2 sqrt(nu t / pi) / H) (1 - 4 sqrt(nu t / pi) / 1 m). With free slip it
+    // stays U.
+    const double H = 0.2, nu = 0.01, t_end = 0.2;
+    auto slide = [&](BoundaryCondition floor) {
+        MacLiquidParams p =
+            params(0.02, {box(Vec3(0.1, 0, 0), Vec3(0.5, Real(H), 1), Vec3(1, 0, 0))});
+        p.viscosity = Real(nu);
+        p.domain_boundary = floor;
+        MacLiquid solver(p, weightless(Vec3(1, 0.4, 1)));
+        MacLiquid::State s;
+        solver.init(s);
+        while (s.time < t_end - 1e-9) solver.step(s, Real(0.005));
+        double mean = 0;
+        for (const Vec3& v : s.markers.vector("v")) mean += double(v.x());
+        return mean / double(s.markers.size());
+    };
+    const double free = slide(BoundaryCondition::free_slip),
+                 stuck = slide(BoundaryCondition::no_slip);
+    const double delta = std::sqrt(nu * t_end / std::numbers::pi);
+    const double expected = (1 - 2 * delta / H) * (1 - 4 * delta / 1.0);
+    EXPECT_NEAR(free, 1, 1e-6);
+    EXPECT_NEAR((1 - stuck) / (1 - expected), 1, 0.05);
+    std::printf(
+        "[ info ] layer sliding %.1f s: mean speed %.4f (free slip), %.4f (no slip; "
+        "Stokes: %.4f)\n",
+        t_end, free, stuck, expected);
+}
+
+TEST(MacLiquid, HoneyRunsAtTheInviscidTimeStep) {
+    // nu = 0.05 m^2/s is 1000 times beyond the explicit bound at this step: the implicit
+    // solve must keep a slumping column finite and slower than water.
+    auto front_after = [](Real nu) {
+        SceneContext c;
+        c.domain = {Vec3::Zero(), kDamTank};
+        MacLiquidParams p = dam_break_params(0.025);
+        p.viscosity = nu;
+        p.domain_boundary = BoundaryCondition::no_slip;  // honey sticks to the tank
+        MacLiquid solver(p, c);
+        MacLiquid::State s;
+        solver.init(s);
+        while (s.time < 0.3) solver.step(s, solver.max_stable_dt(s));
+        EXPECT_TRUE(nu == 0 || solver.viscosity_is_implicit(solver.max_stable_dt(s)));
+        EXPECT_TRUE(nu == 0 || solver.last_viscosity_pcg().converged);
+        double x_max = 0;
+        for (const Vec3& x : s.markers.position) x_max = std::max(x_max, double(x.x()));
+        return x_max;
+    };
+    const double water = front_after(0), honey = front_after(0.05);
+    EXPECT_GT(water, 0.6);
+    EXPECT_LT(honey, 0.8 * water);
+    EXPECT_GT(honey, 0.2);  // it still slumps
+    std::printf("[ info ] front after 0.3 s: water %.3f m, honey %.3f m\n", water, honey);
+}
+
+TEST(MacLiquid, NozzleInjectsItsFlux) {
+    // A 0.2 x 0.2 m nozzle at 1 m/s in weightless space: 0.04 m^3/s.
+    MacInflow nozzle;
+    nozzle.region = box(Vec3(0.1, 0.4, 0.4), Vec3(0.2, 0.6, 0.6), Vec3(1, 0, 0));
+    MacLiquidParams p = params(0.05, {});
+    p.inflow = {nozzle};
+    MacLiquid solver(p, weightless(Vec3(1.2, 1, 1)));
+    MacLiquid::State s;
+    solver.init(s);
+    const double marker_volume = std::pow(0.05, 3) / 8;
+    const Real t_end = 0.5;
+    while (s.time < t_end - 1e-9) solver.step(s, std::min(solver.max_stable_dt(s), t_end - s.time));
+    // The liquid outside the nozzle (its cells are refilled at the start of each step).
+    double emitted = 0;
+    for (const Vec3& x : s.markers.position) emitted += x.x() > 0.2 ? marker_volume : 0;
+    EXPECT_NEAR(emitted / (0.04 * t_end), 1, 0.05);
+    double x_max = 0;
+    for (const Vec3& x : s.markers.position) x_max = std::max(x_max, double(x.x()));
+    EXPECT_NEAR(x_max, 0.2 + t_end, 0.06);
+    std::printf("[ info ] nozzle: emitted %.4f m^3 (expected %.4f), front at %.3f m\n", emitted,
+                0.04 * t_end, x_max);
+}
+
+TEST(MacLiquid, ReseedingEvensTheMarkerDensity) {
+    // Inside a weightless block, move every marker of one cell into its +x neighbour: one
+    // cell empty (a spurious bubble), one with 16 markers. Reseeding must restore 8 and 8
+    // and leave every other cell as it was.
+    const Real h = 0.05;
+    MacLiquidParams p = params(h, {box(Vec3(0.25, 0.25, 0.25), Vec3(0.75, 0.75, 0.75))});
+    MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
+    MacLiquid::State s;
+    solver.init(s);
+    const Vec3 lo(0.45, 0.45, 0.45);
+    for (Vec3& x : s.markers.position)
+        if (((x - lo).array() >= 0).all() && ((x - lo).array() < h).all()) x.x() += h;
+    solver.label_cells(s);
+    const std::size_t empty = (std::size_t(9) * 20 + 9) * 20 + 9, crowded = empty + 1;
+    ASSERT_EQ(s.counts[empty], 0);
+    ASSERT_EQ(s.counts[crowded], 16);
+    const auto before = s.counts;
+    const std::size_t markers = s.markers.size();
+    EXPECT_EQ(solver.reseed_markers(s), 16u);
+    EXPECT_EQ(s.counts[empty], 8);
+    EXPECT_EQ(s.counts[crowded], 8);
+    EXPECT_EQ(s.markers.size(), markers);
+    for (std::size_t c = 0; c < before.size(); ++c)
+        if (c != empty && c != crowded) ASSERT_EQ(s.counts[c], before[c]) << "cell " << c;
+    // A full block at rest has nothing to even out.
+    EXPECT_EQ(solver.reseed_markers(s), 0u);
+}
+
+TEST(MacLiquid, SloshingTankKeepsItsVolume) {
+    // PHYSICS T13: a tank shaken near its first sloshing mode (0.7 Hz) for 3 s, then left to
+    // slosh; over 5 s the volume the markers fill stays within 5 %.
+    ObstacleSet none;
+    SceneContext c;
+    c.domain = {Vec3::Zero(), Vec3(1, 0.6, 0.4)};
+    const Real h = 0.04;
+    MacLiquidParams p = params(h, {box(Vec3::Zero(), Vec3(1, 0.24, 0.4))});
+    p.cfl = 2;
+    p.shake.acceleration = Vec3(0.5, 0, 0);
+    p.shake.frequency = 0.7;
+    p.shake.duration = 3;
+    MacLiquid solver(p, c);
+    MacLiquid::State s;
+    solver.init(s);
+    solver.label_cells(s);
+    const double v0 = solver.liquid_volume(s);
+    double lowest = 1, highest = 1, rise = 0;
+    while (s.time < 5) {
+        solver.step(s, std::min(solver.max_stable_dt(s), Real(1) / 60));
+        solver.label_cells(s);
+        const double v = solver.liquid_volume(s) / v0;
+        lowest = std::min(lowest, v);
+        highest = std::max(highest, v);
+        for (const Vec3& x : s.markers.position) rise = std::max(rise, double(x.y()) - 0.24);
+    }
+    EXPECT_GT(lowest, 0.95);
+    EXPECT_LT(highest, 1.05);
+    EXPECT_GT(rise, 0.05);  // it did slosh
+    std::printf("[ info ] sloshing 5 s: filled volume / V0 in [%.3f, %.3f], highest rise %.3f m\n",
+                lowest, highest, rise);
+}
+
+TEST(MacLiquid, MeshRegionSeedsTheCellsInsideIt) {
+    const std::filesystem::path dir =
+        std::filesystem::temp_directory_path() / ("tide_mac_mesh_" + std::to_string(::getpid()));
+    std::filesystem::create_directories(dir);
+    {
+        std::ofstream obj(dir / "cube.obj");
+        obj << "v 0.1 0.1 0.1\nv 0.3 0.1 0.1\nv 0.3 0.3 0.1\nv 0.1 0.3 0.1\n"
+               "v 0.1 0.1 0.3\nv 0.3 0.1 0.3\nv 0.3 0.3 0.3\nv 0.1 0.3 0.3\n"
+               "f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\n"
+               "f 4 7 3\nf 4 8 7\nf 1 8 4\nf 1 5 8\nf 2 3 7\nf 2 7 6\n";
+    }
+    Json doc = Json::parse(R"({"cell_size": 0.05,
+        "liquid": [{"shape": "mesh", "file": "cube.obj", "velocity": [0, -1, 0]}]})");
+    JsonReader r(doc, (dir / "s.json").string(), "/simulate");
+    const MacLiquidParams p = MacLiquid::read_params(r);
+    MacLiquid solver(p, weightless(Vec3(0.5, 0.5, 0.5)));
+    MacLiquid::State s;
+    solver.init(s);
+    EXPECT_EQ(s.markers.size(), 4u * 4 * 4 * 8);
+    for (const Vec3& v : s.markers.vector("v")) ASSERT_EQ(v, Vec3(0, -1, 0));
+    Json missing = Json::parse(R"({"liquid": [{"shape": "mesh", "file": "nope.obj"}]})");
+    JsonReader rm(missing, (dir / "s.json").string(), "/simulate");
+    try {
+        MacLiquid::read_params(rm);
+        FAIL() << "no error";
+    } catch (const IoError& e) {
+        EXPECT_NE(std::string(e.what()).find("/simulate/liquid/0/file"), std::string::npos)
+            << e.what();
+    }
+    std::filesystem::remove_all(dir);
 }
 
 TEST(MacLiquid, ReadParamsIsStrict) {
