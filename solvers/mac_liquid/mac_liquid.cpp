@@ -672,14 +672,15 @@ void MacLiquid::build_viscosity_system(const State& s, int a, Real dt, PoissonSy
 void MacLiquid::apply_viscosity(State& s, Real dt) {
     const bool implicit = viscosity_is_implicit(dt);
     viscosity_pcg_ = PcgStats();
-    PoissonSystem A;
-    std::vector<Real> rhs, u, Au;
+    PoissonSystem& A = system_;
+    std::vector<Real>& rhs = rhs_;
+    std::vector<Real> u, Au;
     for (int a = 0; a < 3; ++a) {
         build_viscosity_system(s, a, dt, A, rhs);
         std::vector<Real>& face = s.grid.face(a).values();
         if (implicit) {
             const PcgStats st =
-                solve_pcg(A, rhs, u, params_.pcg_tolerance, params_.pcg_max_iterations);
+                solve_pcg(A, rhs, u, params_.pcg_tolerance, params_.pcg_max_iterations, work_);
             viscosity_pcg_.iterations += st.iterations;
             viscosity_pcg_.residual = std::max(viscosity_pcg_.residual, st.residual);
             viscosity_pcg_.rhs = std::max(viscosity_pcg_.rhs, st.rhs);
@@ -700,13 +701,13 @@ void MacLiquid::apply_viscosity(State& s, Real dt) {
 }
 
 void MacLiquid::project_pressure(State& s, Real dt) {
-    PoissonSystem A;
-    std::vector<Real> rhs;
+    PoissonSystem& A = system_;
+    std::vector<Real>& rhs = rhs_;
     build_pressure_system(s, dt, A, rhs);
     // Below ~20 ulps the residual recurrence of CG in float stagnates: never ask for less.
     const Real tol =
         std::max(params_.pcg_tolerance, Real(20) * std::numeric_limits<Real>::epsilon());
-    pcg_ = solve_pcg(A, rhs, s.pressure, tol, params_.pcg_max_iterations);
+    pcg_ = solve_pcg(A, rhs, s.pressure, tol, params_.pcg_max_iterations, work_);
     if (!pcg_.converged)
         log::warn(
             "{}: pressure solve stopped after {} iterations at residual {:.3g} (target "
@@ -752,7 +753,7 @@ void MacLiquid::extrapolate_velocity(State& s) const {
     for (int a = 0; a < 3; ++a) {
         ScalarGrid<Real>& f = s.grid.face(a);
         const Vec3i d = f.dims();
-        std::vector<std::uint8_t> known(f.size(), 0), next;
+        std::vector<std::uint8_t> known(f.size(), 0);
         for_each_node(d, [&](int i, int j, int k) {
             known[f.index(i, j, k)] = face_touches_fluid(s, a, i, j, k) ? 1 : 0;
         });
@@ -765,28 +766,52 @@ void MacLiquid::extrapolate_velocity(State& s) const {
                     known[f.index(lo.x(), lo.y(), lo.z())] = 1;
                     known[f.index(hi.x(), hi.y(), hi.z())] = 1;
                 }
-        for (int layer = 0; layer < layers; ++layer) {
-            next = known;
-            for_each_node(d, [&](int i, int j, int k) {
-                const std::size_t n = f.index(i, j, k);
-                if (known[n]) return;
-                Real sum = 0;
-                int count = 0;
+        // The band grows from a frontier (the faces that became known in the last layer), so
+        // a layer costs the band's size, not the grid's.
+        std::vector<std::uint32_t> frontier, candidates;
+        for (std::size_t n = 0; n < f.size(); ++n)
+            if (known[n]) frontier.push_back(std::uint32_t(n));
+        std::vector<Real> value;
+        const Vec3i stride(1, d.x(), d.x() * d.y());
+        for (int layer = 0; layer < layers && !frontier.empty(); ++layer) {
+            candidates.clear();
+            for (std::uint32_t n : frontier) {
+                const Vec3i p(int(n % d.x()), int(n / d.x() % d.y()), int(n / stride.z()));
                 for (int b = 0; b < 3; ++b)
                     for (int side : {-1, 1}) {
-                        const Vec3i q = Vec3i(i, j, k) + side * unit(b);
-                        if (!f.in_bounds(q.x(), q.y(), q.z())) continue;
-                        const std::size_t m = f.index(q.x(), q.y(), q.z());
-                        if (!known[m]) continue;
-                        sum += f.values()[m];
-                        ++count;
+                        const int q = p[b] + side;
+                        if (q < 0 || q >= d[b]) continue;
+                        const std::uint32_t m = std::uint32_t(n + side * stride[b]);
+                        if (known[m]) continue;
+                        known[m] = 2;  // a candidate of this layer, not yet readable
+                        candidates.push_back(m);
                     }
-                if (count > 0) {
-                    f.values()[n] = sum / Real(count);
-                    next[n] = 1;
-                }
-            });
-            known.swap(next);
+            }
+            value.resize(candidates.size());
+            parallel_for(
+                0, candidates.size(),
+                [&](std::size_t c) {
+                    const std::uint32_t n = candidates[c];
+                    const Vec3i p(int(n % d.x()), int(n / d.x() % d.y()), int(n / stride.z()));
+                    Real sum = 0;
+                    int count = 0;
+                    for (int b = 0; b < 3; ++b)
+                        for (int side : {-1, 1}) {
+                            const int q = p[b] + side;
+                            if (q < 0 || q >= d[b]) continue;
+                            const std::uint32_t m = std::uint32_t(n + side * stride[b]);
+                            if (known[m] != 1) continue;
+                            sum += f.values()[m];
+                            ++count;
+                        }
+                    value[c] = sum / Real(count);  // a candidate has a known neighbour
+                },
+                256);
+            for (std::size_t c = 0; c < candidates.size(); ++c) {
+                f.values()[candidates[c]] = value[c];
+                known[candidates[c]] = 1;
+            }
+            frontier.swap(candidates);
         }
         for (std::size_t n = 0; n < f.size(); ++n)
             if (!known[n]) f.values()[n] = 0;

@@ -160,6 +160,10 @@ class MacLiquid {
     std::vector<std::vector<std::uint32_t>> inflow_cells_;  ///< per nozzle
     MacGrid external_;
     PcgStats pcg_, viscosity_pcg_;
+    // Reused by every solve (pressure and viscosity): no per-step allocation of grid arrays.
+    PoissonSystem system_;
+    std::vector<Real> rhs_;
+    PcgWorkspace work_;
     StageTimers timers_;
 };
 

@@ -43,11 +43,11 @@ double max_abs(const PoissonSystem& A, const std::vector<Real>& x) {
 }
 
 /// MIC(0) factor E^-1 per cell (Bridson 2015, Fig. 5.7).
-std::vector<Real> mic0(const PoissonSystem& A) {
+void mic0(const PoissonSystem& A, std::vector<Real>& precon) {
     const Real tau = Real(0.97), sigma = Real(0.25);
     const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
                       sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y());
-    std::vector<Real> precon(A.cells(), Real(0));
+    precon.resize(A.cells());  // read only at unknowns, all written below before use
     auto sq = [](Real x) { return x * x; };
     for (std::uint32_t c : A.rows) {
         Real e = A.diag[c];
@@ -62,7 +62,6 @@ std::vector<Real> mic0(const PoissonSystem& A) {
         if (e < sigma * A.diag[c]) e = A.diag[c];
         precon[c] = 1 / std::sqrt(e);
     }
-    return precon;
 }
 
 /// z = M^-1 r for M = (F + E) E^-2 (F + E)^T: forward then backward substitution.
@@ -112,7 +111,7 @@ void PoissonSystem::apply(const std::vector<Real>& x, std::vector<Real>& y) cons
     const std::size_t sx = 1, sy = std::size_t(dims.x()),
                       sz = std::size_t(dims.x()) * std::size_t(dims.y());
     const std::size_t n = cells();
-    y.assign(n, Real(0));
+    if (y.size() != n) y.assign(n, Real(0));
     for_rows(*this, [&](std::uint32_t c) {
         Real v = diag[c] * x[c];
         if (c >= sx) v += plus_x[c - sx] * x[c - sx];
@@ -126,45 +125,51 @@ void PoissonSystem::apply(const std::vector<Real>& x, std::vector<Real>& y) cons
 }
 
 PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& p,
-                   Real tolerance, int max_iterations) {
+                   Real tolerance, int max_iterations, PcgWorkspace& w) {
     const std::size_t n = A.cells();
     PcgStats stats;
     p.assign(n, Real(0));
-    std::vector<Real> r = b;
     stats.rhs = max_abs(A, b);
     stats.residual = stats.rhs;
     if (stats.rhs == 0) return stats;
     const double target = double(tolerance) * stats.rhs;
-    const std::vector<Real> precon = mic0(A);
-    std::vector<Real> q(n, Real(0)), z(n, Real(0)), s(n, Real(0)), as;
-    std::vector<double> partial;
-    apply_mic0(A, precon, r, q, z);
-    for (std::uint32_t c : A.rows) s[c] = z[c];
-    double sigma = sum_rows(A, partial, [&](std::uint32_t c) { return double(z[c]) * r[c]; });
+    // Only the unknowns' entries are read and written, except that the off-grid-neighbour
+    // reads of the triangular solves and of apply() see whatever the arrays hold at cells
+    // that are not unknowns: those must be 0, so the arrays are zeroed on a size change and
+    // their unknown entries reset after the solve.
+    for (auto* v : {&w.r, &w.q, &w.z, &w.s, &w.as})
+        if (v->size() != n) v->assign(n, Real(0));
+    for (std::uint32_t c : A.rows) w.r[c] = b[c];
+    mic0(A, w.precon);
+    apply_mic0(A, w.precon, w.r, w.q, w.z);
+    for (std::uint32_t c : A.rows) w.s[c] = w.z[c];
+    double sigma = sum_rows(A, w.partial, [&](std::uint32_t c) { return double(w.z[c]) * w.r[c]; });
     stats.converged = false;
     for (int it = 1; it <= max_iterations; ++it) {
-        A.apply(s, as);
+        A.apply(w.s, w.as);
         const double sas =
-            sum_rows(A, partial, [&](std::uint32_t c) { return double(as[c]) * s[c]; });
+            sum_rows(A, w.partial, [&](std::uint32_t c) { return double(w.as[c]) * w.s[c]; });
         if (!(sas > 0)) break;  // breakdown (exact solution reached or round-off)
         const Real alpha = Real(sigma / sas);
         for_rows(A, [&](std::uint32_t c) {
-            p[c] += alpha * s[c];
-            r[c] -= alpha * as[c];
+            p[c] += alpha * w.s[c];
+            w.r[c] -= alpha * w.as[c];
         });
         stats.iterations = it;
-        stats.residual = max_abs(A, r);
+        stats.residual = max_abs(A, w.r);
         if (stats.residual <= target) {
             stats.converged = true;
             break;
         }
-        apply_mic0(A, precon, r, q, z);
+        apply_mic0(A, w.precon, w.r, w.q, w.z);
         const double sigma_new =
-            sum_rows(A, partial, [&](std::uint32_t c) { return double(z[c]) * r[c]; });
+            sum_rows(A, w.partial, [&](std::uint32_t c) { return double(w.z[c]) * w.r[c]; });
         const Real beta = Real(sigma_new / sigma);
-        for_rows(A, [&](std::uint32_t c) { s[c] = z[c] + beta * s[c]; });
+        for_rows(A, [&](std::uint32_t c) { w.s[c] = w.z[c] + beta * w.s[c]; });
         sigma = sigma_new;
     }
+    for (auto* v : {&w.r, &w.q, &w.z, &w.s, &w.as})
+        for (std::uint32_t c : A.rows) (*v)[c] = 0;
     return stats;
 }
 

@@ -23,8 +23,16 @@ struct PoissonSystem {
     std::size_t cells() const { return diag.size(); }
     /// Sets dims, sizes the arrays and fills rows/slab from a per-cell unknown flag.
     void reset(const Vec3i& dims, const std::vector<std::uint8_t>& unknown);
-    /// y = A x on the unknowns (x and y are full per-cell arrays; y is 0 elsewhere).
+    /// y = A x on the unknowns (x and y are full per-cell arrays). y is sized and zeroed
+    /// when its size is not cells(); otherwise only the unknowns' entries are written.
     void apply(const std::vector<Real>& x, std::vector<Real>& y) const;
+};
+
+/// Scratch arrays of solve_pcg, kept between solves so that a solve allocates (and the kernel
+/// zero-fills) nothing once the grid size is reached.
+struct PcgWorkspace {
+    std::vector<Real> r, q, z, s, as, precon;
+    std::vector<double> partial;
 };
 
 struct PcgStats {
@@ -39,6 +47,6 @@ struct PcgStats {
 /// slab and then over slabs in order, so the result is the same for any thread count; the
 /// MIC(0) triangular solves are sequential (they are a recurrence in index order).
 PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& p,
-                   Real tolerance, int max_iterations);
+                   Real tolerance, int max_iterations, PcgWorkspace& work);
 
 }  // namespace tide::solvers

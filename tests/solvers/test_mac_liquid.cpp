@@ -250,7 +250,8 @@ TEST(MacLiquid, PcgAgreesWithADirectSolve) {
 
     const double tol = effective_tolerance(1e-10);
     std::vector<Real> pressure;
-    PcgStats stats = solve_pcg(A, b, pressure, Real(tol), 1000);
+    PcgWorkspace work;
+    PcgStats stats = solve_pcg(A, b, pressure, Real(tol), 1000, work);
     EXPECT_TRUE(stats.converged);
     EXPECT_LT(stats.iterations, n);
     double err = 0;
