@@ -16,6 +16,7 @@ namespace {
 
 const std::string kBin = TIDE_BIN_DIR;
 const std::string kTiny = std::string(TIDE_TEST_DATA) + "/tiny.json";
+const std::string kTinyMac = std::string(TIDE_TEST_DATA) + "/tiny_mac.json";
 
 fs::path temp_dir(const std::string& name) {
     fs::path d = fs::temp_directory_path() / ("tide_e2e_" + name + "_" + std::to_string(getpid()));
@@ -118,12 +119,13 @@ TEST(EndToEnd, StagesRunAloneGiveTheDriversFiles) {
 
 /// Starts `tide run`, sends `signal` once `marker` exists, then runs it again to the end.
 /// Returns the interrupted run's exit status.
-int kill_and_resume(const fs::path& shot, const fs::path& marker, int signal = SIGKILL) {
+int kill_and_resume(const fs::path& shot, const fs::path& marker, int signal = SIGKILL,
+                    const std::string& scene = kTiny) {
     pid_t pid = fork();
     if (pid < 0) throw std::runtime_error("fork failed");
     if (pid == 0) {
         std::string tide = kBin + "/tide";
-        execl(tide.c_str(), tide.c_str(), "run", kTiny.c_str(), "--out", shot.c_str(), "--progress",
+        execl(tide.c_str(), tide.c_str(), "run", scene.c_str(), "--out", shot.c_str(), "--progress",
               "none", "--quiet", "--threads", "1", static_cast<char*>(nullptr));
         _exit(127);
     }
@@ -133,7 +135,7 @@ int kill_and_resume(const fs::path& shot, const fs::path& marker, int signal = S
     kill(pid, signal);
     int status = 0;
     waitpid(pid, &status, 0);
-    Result r = run("tide", "run " + kTiny + " --out " + shot.string());
+    Result r = run("tide", "run " + scene + " --out " + shot.string());
     EXPECT_EQ(r.code, 0) << r.err;
     return status;
 }
@@ -153,6 +155,24 @@ TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
             ASSERT_TRUE(got.count(name)) << name << " missing after kill at " << marker;
             EXPECT_EQ(got[name], hash) << name << " differs after kill at " << marker;
         }
+    }
+}
+
+TEST(EndToEnd, MacLiquidShotResumesToIdenticalFiles) {
+    // The MAC liquid through every stage, killed mid-simulation while its nozzle is open:
+    // markers, grid, emitted and reseeded markers all come back from the checkpoint.
+    auto reference = temp_dir("mac_reference");
+    Result r = run("tide", "run " + kTinyMac + " --out " + reference.string());
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_GT(fs::file_size(reference / "tiny_mac.mp4"), 1000u);
+    auto expected = shot_files(reference);
+    auto shot = temp_dir("mac_killed");
+    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, kTinyMac);
+    auto got = shot_files(shot);
+    for (auto& [name, hash] : expected) {
+        if (name.find("checkpoint") != std::string::npos) continue;
+        ASSERT_TRUE(got.count(name)) << name << " missing after the kill";
+        EXPECT_EQ(got[name], hash) << name << " differs after the kill";
     }
 }
 
