@@ -207,6 +207,12 @@ std::vector<std::string> Shot::fluids() const {
     return (*s)["fluids"].get<std::vector<std::string>>();
 }
 
+std::vector<std::string> Shot::solids() const {
+    const Json* s = manifest_.stage_data_if(kSim);
+    if (!s || !s->contains("solids")) return {};
+    return (*s)["solids"].get<std::vector<std::string>>();
+}
+
 void Shot::simulate(const StageOptions& o) {
     const int last = last_frame(o);
     lock_for_writing();
@@ -237,6 +243,7 @@ void Shot::simulate(const StageOptions& o) {
         log::info("simulate: resuming after frame {} (t = {:.4f} s)", start, double(sim->time()));
     }
     manifest_.stage_data(kSim)["fluids"] = sim->phase_names();
+    manifest_.stage_data(kSim)["solids"] = sim->solid_names();
 
     Progress silent;
     Progress& progress = o.progress ? *o.progress : silent;
@@ -280,11 +287,23 @@ void Shot::simulate(const StageOptions& o) {
         for (std::size_t p = 0; p < names.size(); ++p)
             comments.entries.emplace_back("fluid", std::to_string(p) + " " + names[p]);
         comments.entries.emplace_back("time", std::to_string(double(sim->time())));
+        const auto solid_names = sim->solid_names();
+        for (std::size_t q = 0; q < solid_names.size(); ++q)
+            comments.entries.emplace_back("solid",
+                                          std::to_string(names.size() + q) + " " + solid_names[q]);
         const auto frame_file = frame_path(sim_dir, "particles", f, "ply");
         write_particles_ply(frame_file, sim->frame_particles(), comments);
+        // Each solid's surface mesh, with the particles in the frame's output hash.
+        std::string output = hash_file(frame_file);
+        const auto solid_meshes = sim->solid_meshes();
+        for (std::size_t q = 0; q < solid_names.size(); ++q) {
+            const auto file = frame_path(sim_dir, "solid_" + solid_names[q], f, "ply");
+            write_mesh_ply(file, solid_meshes[q]);
+            output += hash_file(file);
+        }
         write_file_atomic(ckpt_dir / checkpoint_name(f),
                           [&](std::ostream& out) { sim->save_state(out); });
-        manifest_.set_frame(kSim, f, {sim_key_, hash_file(frame_file), timer.seconds()});
+        manifest_.set_frame(kSim, f, {sim_key_, hash_string(output), timer.seconds()});
         manifest_.stage_data(kSim)["frames"][std::to_string(f)]["substeps"] = substeps;
         manifest_.save();
         // Keep the two newest checkpoints: enough to resume, bounded on disk.
@@ -368,6 +387,15 @@ void Shot::render(const StageOptions& o) {
             inputs += hash_file(file);
             mesh_files.push_back(file);
         }
+        const auto solid_names = solids();
+        for (const auto& n : solid_names) {
+            auto file = frame_path(dir_ / "sim", "solid_" + n, f, "ply");
+            if (!std::filesystem::exists(file))
+                throw IoError(file.string() + ": missing; run `tide-sim` for frame " +
+                              std::to_string(f) + " first");
+            inputs += hash_file(file);
+            mesh_files.push_back(file);
+        }
         inputs = hash_string(inputs);
         const auto png = frame_path(out_dir, "frame", f, "png");
         auto done = manifest_.frame(kRender, f);
@@ -390,9 +418,13 @@ void Shot::render(const StageOptions& o) {
         rs.ground_color = rp.ground_color;
         rs.background = rp.background;
         rs.ambient = rp.ambient;
+        // Liquids (marching cubes meshes are closed), then the solids' closed surfaces.
         for (std::size_t p = 0; p < names.size(); ++p)
             rs.objects.push_back({names[p], &meshes[p], rp.material_for(names[p], false),
-                                  /*closed=*/true});  // marching cubes meshes are closed
+                                  /*closed=*/true});
+        for (std::size_t q = 0; q < solid_names.size(); ++q)
+            rs.objects.push_back({solid_names[q], &meshes[names.size() + q],
+                                  rp.material_for(solid_names[q], false), /*closed=*/true});
         for (std::size_t i = 0; i < obstacle_meshes.size(); ++i)
             if (!obstacle_meshes[i].empty())
                 rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes[i],

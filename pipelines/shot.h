@@ -64,6 +64,8 @@ class Shot {
     void lock_for_writing();
     std::unique_ptr<solvers::Simulation> make_simulation() const;
     std::vector<std::string> fluids() const;
+    /// Names of the simulated solids (their meshes are sim/solid_<name>_NNNN.ply).
+    std::vector<std::string> solids() const;
 
     Scene scene_;
     std::filesystem::path dir_;

@@ -1,6 +1,8 @@
 #include "solvers/dem/dem_spheres.h"
+#include "solvers/genevaux2003/coupled.h"
 #include "solvers/mac_liquid/mac_liquid.h"
 #include "solvers/simulation.h"
+#include "solvers/spring_mass/spring_mass.h"
 
 namespace tide::solvers {
 
@@ -28,6 +30,13 @@ const std::vector<SolverInfo>& solver_registry() {
                          "Eulerian MAC-grid liquid with markers (Genevaux, Habibi & Dischler "
                          "2003): semi-Lagrangian advection, MIC(0)-PCG pressure projection with "
                          "a free surface"),
+        entry<SpringMass>("spring_mass",
+                          "spring-mass solids on a cubic lattice (Genevaux et al. 2003, §2.2): "
+                          "balls, boxes and meshes that fall, bounce and deform"),
+        entry<Genevaux2003>("genevaux2003",
+                            "the MAC liquid two-way coupled to spring-mass solids by the "
+                            "marker-node force (Genevaux, Habibi & Dischler 2003): balls that "
+                            "splash, float and bob, cubes pushed by jets"),
     };
     return registry;
 }

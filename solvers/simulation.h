@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/json_reader.h"
+#include "core/mesh.h"
 #include "core/obstacles.h"
 #include "core/particles.h"
 #include "core/timer.h"
@@ -40,6 +41,10 @@ class Simulation {
     /// and phase (index into phase_names()).
     virtual ParticleSet frame_particles() const = 0;
     virtual std::vector<std::string> phase_names() const = 0;
+    /// Solids (their nodes are the particles of phase phase_names().size() + index) and
+    /// their surface meshes in the current state, one per name.
+    virtual std::vector<std::string> solid_names() const = 0;
+    virtual std::vector<TriangleMesh> solid_meshes() const = 0;
 
     /// The whole state, exactly: resuming from it reproduces an uninterrupted run bit for bit.
     virtual void save_state(std::ostream& out) const = 0;
@@ -61,6 +66,18 @@ class SolverSimulation final : public Simulation {
     Real time() const override { return state_.time; }
     ParticleSet frame_particles() const override { return solver_.frame(state_); }
     std::vector<std::string> phase_names() const override { return solver_.phase_names(); }
+    std::vector<std::string> solid_names() const override {
+        if constexpr (requires { solver_.solid_names(); })
+            return solver_.solid_names();
+        else
+            return {};
+    }
+    std::vector<TriangleMesh> solid_meshes() const override {
+        if constexpr (requires { solver_.solid_meshes(state_); })
+            return solver_.solid_meshes(state_);
+        else
+            return {};
+    }
     void save_state(std::ostream& out) const override { solver_.save(state_, out); }
     void load_state(std::istream& in) override { state_ = solver_.load(in); }
     const StageTimers& timers() const override { return solver_.timers(); }

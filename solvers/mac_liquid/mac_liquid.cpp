@@ -461,7 +461,8 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
                 if (solid_[c] || s.labels[c] == kSolid) continue;  // solids and open nozzles
                 if (2 * int(s.counts[c]) > 3 * per_cell) {
                     thin.push_back(std::uint32_t(c));
-                } else if (s.counts[c] < per_cell && interior(i, j, k)) {
+                } else if (s.counts[c] < per_cell && interior(i, j, k) &&
+                           (reseed_exclusion_.empty() || !reseed_exclusion_[c])) {
                     slot[c] = std::int32_t(fill.size());
                     fill.push_back(std::uint32_t(c));
                 }

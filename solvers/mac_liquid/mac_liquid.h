@@ -116,6 +116,9 @@ class MacLiquid {
     /// Extra acceleration [m/s^2] on the faces (the coupling field a_int of §1.6), added to
     /// gravity on every face touching a liquid cell; zero unless a caller sets it.
     MacGrid& external_acceleration() { return external_; }
+    /// Per cell, non-zero where reseeding must not add markers: the cells a coupled solid
+    /// occupies, which the coupling force keeps free of liquid. Empty = none.
+    std::vector<std::uint8_t>& reseed_exclusion() { return reseed_exclusion_; }
     const MacGrid& external_acceleration() const { return external_; }
 
     /// Assembles Bridson's Poisson matrix scaled by dt / (rho h^2) for the FLUID cells of
@@ -159,6 +162,7 @@ class MacLiquid {
     std::vector<std::uint8_t> face_boundary_[3];
     std::vector<std::vector<std::uint32_t>> inflow_cells_;  ///< per nozzle
     MacGrid external_;
+    std::vector<std::uint8_t> reseed_exclusion_;
     PcgStats pcg_, viscosity_pcg_;
     // Reused by every solve (pressure and viscosity): no per-step allocation of grid arrays.
     PoissonSystem system_;

@@ -605,7 +605,9 @@ TEST(MacLiquid, ReseedingEvensTheMarkerDensity) {
     EXPECT_EQ(s.counts[crowded], 8);
     EXPECT_EQ(s.markers.size(), markers);
     for (std::size_t c = 0; c < before.size(); ++c)
-        if (c != empty && c != crowded) ASSERT_EQ(s.counts[c], before[c]) << "cell " << c;
+        if (c != empty && c != crowded) {
+            ASSERT_EQ(s.counts[c], before[c]) << "cell " << c;
+        }
     // A full block at rest has nothing to even out.
     EXPECT_EQ(solver.reseed_markers(s), 0u);
 }

@@ -1,0 +1,439 @@
+#include "solvers/spring_mass/spring_mass.h"
+
+#include <array>
+#include <cmath>
+#include <filesystem>
+#include <numbers>
+#include <set>
+
+#include "core/checkpoint.h"
+#include "core/log.h"
+#include "core/parallel.h"
+
+namespace tide::solvers {
+namespace {
+
+constexpr const char* kName = "spring_mass";
+
+/// The 13 lattice offsets of one half of the 26 neighbours: each spring is made once.
+const std::array<Vec3i, 13> kHalfNeighbours = {
+    Vec3i(1, 0, 0),  Vec3i(0, 1, 0),  Vec3i(0, 0, 1),   Vec3i(1, 1, 0),  Vec3i(1, -1, 0),
+    Vec3i(1, 0, 1),  Vec3i(1, 0, -1), Vec3i(0, 1, 1),   Vec3i(0, 1, -1), Vec3i(1, 1, 1),
+    Vec3i(1, 1, -1), Vec3i(1, -1, 1), Vec3i(1, -1, -1),
+};
+
+/// A box with every face cut into m x m squares (two triangles each), outward.
+TriangleMesh subdivided_box_mesh(const Vec3f& lo, const Vec3f& hi, int m) {
+    TriangleMesh mesh;
+    for (int axis = 0; axis < 3; ++axis)
+        for (int side : {0, 1}) {
+            const int u = (axis + 1) % 3, v = (axis + 2) % 3;
+            const auto base = std::int32_t(mesh.positions.size());
+            for (int b = 0; b <= m; ++b)
+                for (int a = 0; a <= m; ++a) {
+                    Vec3f p;
+                    p[axis] = side ? hi[axis] : lo[axis];
+                    p[u] = lo[u] + (hi[u] - lo[u]) * float(a) / float(m);
+                    p[v] = lo[v] + (hi[v] - lo[v]) * float(b) / float(m);
+                    mesh.positions.push_back(p);
+                }
+            for (int b = 0; b < m; ++b)
+                for (int a = 0; a < m; ++a) {
+                    const std::int32_t p00 = base + b * (m + 1) + a, p10 = p00 + 1,
+                                       p01 = p00 + (m + 1), p11 = p01 + 1;
+                    // (u, v, axis) is right-handed: counter-clockwise in (u, v) faces +axis.
+                    if (side) {
+                        mesh.triangles.emplace_back(p00, p10, p11);
+                        mesh.triangles.emplace_back(p00, p11, p01);
+                    } else {
+                        mesh.triangles.emplace_back(p00, p11, p10);
+                        mesh.triangles.emplace_back(p00, p01, p11);
+                    }
+                }
+        }
+    return mesh;
+}
+
+bool valid_name(const std::string& n) {
+    if (n.empty()) return false;
+    for (char c : n)
+        if (!std::isalnum(static_cast<unsigned char>(c)) && c != '_') return false;
+    return true;
+}
+
+}  // namespace
+
+bool SolidSpec::contains(const Vec3& p) const {
+    if (shape == "ball") return (p - center).squaredNorm() <= radius * radius;
+    if (shape == "box") return (p.array() >= min.array()).all() && (p.array() <= max.array()).all();
+    return mesh->bounds().contains(p) && mesh->distance(p) < 0;
+}
+
+Real SolidSpec::volume() const {
+    if (shape == "ball") return Real(4.0 / 3.0 * std::numbers::pi) * radius * radius * radius;
+    if (shape == "box") return (max - min).prod();
+    return Real(mesh_volume(mesh->triangle_mesh()));
+}
+
+SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
+    : params_(std::move(params)), context_(context) {
+    for (std::size_t i = 0; i < params_.solids.size(); ++i) build_solid(i);
+    node_k_.assign(mass_.size(), 0);
+    node_damping_.assign(mass_.size(), 0);
+    for (const Spring& sp : springs_) {
+        node_k_[sp.i] += sp.k;
+        node_k_[sp.j] += sp.k;
+        node_damping_[sp.i] += sp.damping;
+        node_damping_[sp.j] += sp.damping;
+    }
+}
+
+void SpringMass::build_solid(std::size_t index) {
+    const SolidSpec& spec = params_.solids[index];
+    // Lattice: anchor + spacing * (i, j, k); the nodes are the lattice points inside the
+    // shape (a ball keeps those within r - s/2, PHYSICS.md §1.5; a box has its nodes at the
+    // centres of n^3 voxels; a mesh at the voxel centres inside it).
+    Vec3 anchor, step = Vec3::Constant(spec.spacing);
+    Vec3i count;
+    std::function<bool(const Vec3&)> keep;
+    if (spec.shape == "ball") {
+        const int n = int(std::ceil(spec.radius / spec.spacing));
+        anchor = spec.center - spec.spacing * Vec3::Constant(Real(n));
+        count = Vec3i::Constant(2 * n + 1);
+        const Real r = std::max(spec.radius - spec.spacing / 2, Real(0));
+        keep = [&, r](const Vec3& p) { return (p - spec.center).norm() <= r + Real(1e-9); };
+    } else if (spec.shape == "box") {
+        const Vec3 size = spec.max - spec.min;
+        for (int a = 0; a < 3; ++a) {
+            count[a] = std::max(1, int(std::lround(size[a] / spec.spacing)));
+            step[a] = size[a] / Real(count[a]);
+        }
+        anchor = spec.min + step / 2;
+        keep = [](const Vec3&) { return true; };
+    } else {
+        const Aabb b = spec.mesh->bounds();
+        anchor = b.min + step / 2;
+        count = ((b.max - b.min) / spec.spacing).array().ceil().cast<int>().max(1);
+        keep = [&](const Vec3& p) { return spec.mesh->distance(p) < 0; };
+    }
+    const std::size_t first = rest_.size();
+    std::vector<std::int32_t> node_at(std::size_t(count.prod()), -1);
+    auto lattice_index = [&](const Vec3i& c) {
+        return (std::size_t(c.z()) * count.y() + c.y()) * count.x() + c.x();
+    };
+    std::vector<Vec3i> coords;
+    for (int k = 0; k < count.z(); ++k)
+        for (int j = 0; j < count.y(); ++j)
+            for (int i = 0; i < count.x(); ++i) {
+                const Vec3 p = anchor + step.cwiseProduct(Vec3(i, j, k));
+                if (!keep(p)) continue;
+                node_at[lattice_index({i, j, k})] = std::int32_t(rest_.size());
+                rest_.push_back(p);
+                coords.emplace_back(i, j, k);
+                solid_of_.push_back(std::uint32_t(index));
+            }
+    const std::size_t nodes = rest_.size() - first;
+    if (nodes == 0)
+        throw ConfigError("solid '" + spec.name + "': no lattice node inside it; lower spacing " +
+                          std::to_string(double(spec.spacing)) + " m");
+    const Real m = spec.density * spec.volume() / Real(nodes);
+    mass_.resize(rest_.size(), m);
+
+    // Springs to the 26 lattice neighbours with rest length the initial distance. With all
+    // springs equal, the lattice's Young modulus is 2.7 k / s (Poisson ratio 0.35: the
+    // elastic constants C11 = 13/3 k/s, C12 = C44 = 7/3 k/s of the 6 + 12 + 8 springs).
+    const Real s = step.mean();
+    const Real k =
+        spec.spring_stiffness > 0 ? spec.spring_stiffness : spec.youngs_modulus * s / Real(2.7);
+    const Real damping = spec.spring_damping >= 0 ? spec.spring_damping
+                                                  : 2 * spec.damping_ratio * std::sqrt(k * m / 2);
+    for (std::size_t a = 0; a < nodes; ++a)
+        for (const Vec3i& d : kHalfNeighbours) {
+            const Vec3i c = coords[a] + d;
+            if ((c.array() < 0).any() || (c.array() >= count.array()).any()) continue;
+            const std::int32_t b = node_at[lattice_index(c)];
+            if (b < 0) continue;
+            const auto i = std::uint32_t(first + a), j = std::uint32_t(b);
+            springs_.push_back({i, j, (rest_[i] - rest_[j]).norm(), k, damping});
+        }
+
+    // Surface mesh embedded in the lattice: each vertex follows its nearest node and that
+    // node's axis neighbours towards it, with the affine weights of its rest offset, so a
+    // translated, rotated or uniformly stretched lattice carries the mesh exactly.
+    Embedding e;
+    if (spec.shape == "ball")
+        e.rest = icosphere_mesh(spec.center.cast<float>(), float(spec.radius), 3);
+    else if (spec.shape == "box")
+        e.rest = subdivided_box_mesh(spec.min.cast<float>(), spec.max.cast<float>(),
+                                     std::max(4, count.maxCoeff()));
+    else
+        e.rest = spec.mesh->triangle_mesh();
+    for (const Vec3f& vf : e.rest.positions) {
+        const Vec3 v = vf.cast<Real>();
+        std::size_t best = first;
+        Real best_d2 = std::numeric_limits<Real>::infinity();
+        for (std::size_t a = first; a < rest_.size(); ++a) {
+            const Real d2 = (rest_[a] - v).squaredNorm();
+            if (d2 < best_d2) best_d2 = d2, best = a;
+        }
+        std::array<std::uint32_t, 4> ids{std::uint32_t(best), std::uint32_t(best),
+                                         std::uint32_t(best), std::uint32_t(best)};
+        std::array<Real, 4> w{1, 0, 0, 0};
+        const Vec3i c = coords[best - first];
+        for (int axis = 0; axis < 3; ++axis) {
+            const Real offset = v[axis] - rest_[best][axis];
+            for (int sign : {offset >= 0 ? 1 : -1, offset >= 0 ? -1 : 1}) {
+                const Vec3i q = c + sign * Vec3i::Unit(axis);
+                if ((q.array() < 0).any() || (q.array() >= count.array()).any()) continue;
+                const std::int32_t b = node_at[lattice_index(q)];
+                if (b < 0) continue;
+                const Real lambda = offset / (rest_[std::size_t(b)][axis] - rest_[best][axis]);
+                ids[std::size_t(axis) + 1] = std::uint32_t(b);
+                w[std::size_t(axis) + 1] = lambda;
+                w[0] -= lambda;
+                break;
+            }
+        }
+        // An axis with no neighbour at all (a one-node-thick solid) follows the node.
+        e.nodes.push_back(ids);
+        e.weights.push_back(w);
+    }
+    // The translation a missing axis cannot express is the rest offset itself.
+    surfaces_.push_back(std::move(e));
+}
+
+std::vector<SolidSpec> SpringMass::read_solids(JsonReader& b) {
+    std::vector<SolidSpec> solids;
+    std::set<std::string> names;
+    for (auto& r : b.objects("solids", "spring-mass solids: balls, boxes and closed meshes")) {
+        SolidSpec s;
+        s.name = "solid" + std::to_string(solids.size() + 1);
+        r.read("name", s.name, "file stem and material name of the solid (letters, digits, _)");
+        if (!valid_name(s.name)) r.fail("name", "'" + s.name + "' must be letters, digits or _");
+        if (!names.insert(s.name).second) r.fail("name", "'" + s.name + "' is used twice");
+        r.read_choice("shape", s.shape, {"ball", "box", "mesh"}, "shape of the solid");
+        if (s.shape == "ball") {
+            r.read("center", s.center, Range{}, "ball centre [m]");
+            r.read("radius", s.radius, Range::positive(), "ball radius [m]");
+        } else if (s.shape == "box") {
+            r.read("min", s.min, Range{}, "box minimum corner [m]");
+            r.read("max", s.max, Range{}, "box maximum corner [m]");
+            if ((s.max.array() <= s.min.array()).any())
+                r.fail("max", "must exceed min on every axis");
+        } else {
+            std::string file;
+            Real scale = 1;
+            Vec3 translate = Vec3::Zero();
+            if (!r.has("file")) r.fail("file", "missing; required for a solid of shape \"mesh\"");
+            r.read("file", file,
+                   "closed triangle mesh (OBJ, PLY, STL), relative to the scene file");
+            r.read("scale", scale, Range::positive(), "uniform scale of the file's coordinates");
+            r.read("translate", translate, Range{}, "offset added after scaling [m]");
+            std::filesystem::path path(file);
+            if (path.is_relative()) path = std::filesystem::path(r.file()).parent_path() / path;
+            try {
+                s.mesh = load_mesh_obstacle(s.name, path, scale, translate);
+            } catch (const IoError& e) {
+                throw IoError(r.file() + ": " + r.key_path("file") + ": " + e.what());
+            }
+        }
+        r.read("spacing", s.spacing, Range::positive(), "lattice spacing of the nodes s [m]");
+        r.read("density", s.density, Range::positive(), "density rho_s [kg/m^3] (water: 1000)");
+        r.read("youngs_modulus", s.youngs_modulus, Range::positive(),
+               "Young's modulus E [Pa]: springs k = E s / 2.7 (rubber 1e5-1e6, jelly 1e3)");
+        r.read("spring_stiffness", s.spring_stiffness, Range::non_negative(),
+               "raw spring constant k [N/m]; overrides youngs_modulus when > 0");
+        r.read("damping_ratio", s.damping_ratio, Range::non_negative(),
+               "damping ratio zeta of each spring [-]: 0 rings, 1 is critical");
+        r.read("spring_damping", s.spring_damping, Range{},
+               "raw spring damping lambda [N s/m]; overrides damping_ratio when >= 0");
+        r.read("velocity", s.velocity, Range{}, "initial velocity [m/s]");
+        r.read("restitution", s.contact.restitution, Range::closed(0, 1),
+               "normal velocity kept after hitting a wall or obstacle [-]");
+        r.read("friction", s.contact.friction, Range::non_negative(),
+               "Coulomb friction with walls and obstacles [-]");
+        r.finish();
+        solids.push_back(s);
+    }
+    return solids;
+}
+
+SpringMassParams SpringMass::read_params(JsonReader& b) {
+    SpringMassParams p;
+    p.solids = read_solids(b);
+    if (p.solids.empty()) b.fail("solids", "at least one solid is needed");
+    return p;
+}
+
+void SpringMass::init(State& s) const {
+    s = State();
+    s.x = rest_;
+    s.v.resize(rest_.size());
+    for (std::size_t n = 0; n < rest_.size(); ++n) s.v[n] = params_.solids[solid_of_[n]].velocity;
+}
+
+Real SpringMass::max_stable_dt(const State& s) const {
+    // Sub-cycling takes care of the springs; a step should still not carry a node through
+    // more than half a lattice spacing between contact checks of the fluid or the walls.
+    Real vmax = 0;
+    for (const Vec3& v : s.v) vmax = std::max(vmax, v.norm());
+    Real spacing = std::numeric_limits<Real>::infinity();
+    for (const SolidSpec& spec : params_.solids) spacing = std::min(spacing, spec.spacing);
+    const Real g = context_.gravity.norm();
+    return Real(0.5) * spacing / (vmax + std::sqrt(g * spacing) + Real(1e-12));
+}
+
+int SpringMass::substeps(Real dt, Real extra_omega) const {
+    Real h = std::numeric_limits<Real>::infinity();
+    for (std::size_t n = 0; n < mass_.size(); ++n) {
+        const Real omega = std::sqrt(2 * node_k_[n] / mass_[n]) + extra_omega;
+        if (omega > 0) h = std::min(h, Real(0.5) / omega);
+        if (node_damping_[n] > 0) h = std::min(h, mass_[n] / node_damping_[n]);
+    }
+    return std::max(1, int(std::ceil(dt / h - Real(1e-9))));
+}
+
+void SpringMass::spring_forces(const State& s, std::vector<Vec3>& f) const {
+    f.assign(s.x.size(), Vec3::Zero());
+    for (const Spring& sp : springs_) {
+        const Vec3 d = s.x[sp.i] - s.x[sp.j];
+        const Real len = d.norm();
+        if (!(len > 0)) continue;
+        const Vec3 n = d / len;
+        // PHYSICS.md §1.5: f = -k (d - d0) - lambda d', positive pushes apart.
+        const Real rate = (s.v[sp.i] - s.v[sp.j]).dot(n);
+        const Real force = -sp.k * (len - sp.rest) - sp.damping * rate;
+        f[sp.i] += force * n;
+        f[sp.j] -= force * n;
+    }
+}
+
+void SpringMass::substep(State& s, Real h, const std::vector<Vec3>* external) const {
+    std::vector<Vec3> f;
+    spring_forces(s, f);
+    const Vec3 g = context_.gravity;
+    for (std::size_t n = 0; n < s.x.size(); ++n) {
+        Vec3 a = g + f[n] / mass_[n];
+        if (external) a += (*external)[n] / mass_[n];
+        s.v[n] += h * a;  // symplectic Euler: velocity first, then position with it
+        s.x[n] += h * s.v[n];
+    }
+    contact(s);
+    s.time += h;
+    for (std::size_t n = 0; n < s.x.size(); ++n)
+        if (!s.x[n].allFinite() || !s.v[n].allFinite())
+            throw NumericalError(std::string(kName) + ": node " + std::to_string(n) +
+                                 " of solid '" + params_.solids[solid_of_[n]].name +
+                                 "' is non-finite at t = " + std::to_string(double(s.time)) +
+                                 " s; lower the stiffness or the coupling stiffness");
+}
+
+void SpringMass::contact(State& s) const {
+    // A node inside a wall or an obstacle goes back to its surface; the normal velocity
+    // reverses with the restitution, the tangential one loses at most mu times the normal
+    // change (Coulomb). The domain box is a wall like the fluid's.
+    const ObstacleSet* obstacles = context_.obstacles;
+    const Aabb& d = context_.domain;
+    for (std::size_t n = 0; n < s.x.size(); ++n) {
+        const ContactParams& c = params_.solids[solid_of_[n]].contact;
+        auto resolve = [&](Real depth, const Vec3& normal) {
+            s.x[n] += depth * normal;
+            const Real vn = s.v[n].dot(normal);
+            if (vn >= 0) return;
+            Vec3 vt = s.v[n] - vn * normal;
+            const Real dv = -(1 + c.restitution) * vn;
+            const Real t = vt.norm();
+            vt *= t > 0 ? std::max(Real(0), t - c.friction * dv) / t : Real(0);
+            s.v[n] = vt - c.restitution * vn * normal;
+        };
+        if (obstacles && !obstacles->empty()) {
+            const ObstacleHit hit = obstacles->closest(s.x[n]);
+            if (hit.index >= 0 && hit.distance < 0) resolve(-hit.distance, hit.normal);
+        }
+        if (!d.empty())
+            for (int a = 0; a < 3; ++a) {
+                if (s.x[n][a] < d.min[a]) resolve(d.min[a] - s.x[n][a], Vec3::Unit(a));
+                if (s.x[n][a] > d.max[a]) resolve(s.x[n][a] - d.max[a], -Vec3::Unit(a));
+            }
+    }
+}
+
+void SpringMass::step(State& s, Real dt) {
+    auto t = timers_.time("solids");
+    const int n = substeps(dt);
+    for (int i = 0; i < n; ++i) substep(s, dt / Real(n), nullptr);
+}
+
+double SpringMass::energy(const State& s) const {
+    double e = 0;
+    for (std::size_t n = 0; n < s.x.size(); ++n)
+        e += 0.5 * double(mass_[n]) * double(s.v[n].squaredNorm()) -
+             double(mass_[n]) * double(context_.gravity.dot(s.x[n]));
+    for (const Spring& sp : springs_) {
+        const double stretch = double((s.x[sp.i] - s.x[sp.j]).norm() - sp.rest);
+        e += 0.5 * double(sp.k) * stretch * stretch;
+    }
+    return e;
+}
+
+ParticleSet SpringMass::frame(const State& s) const {
+    ParticleSet out;
+    out.position = s.x;
+    out.add_vector("v") = s.v;
+    auto& phase = out.add_scalar("phase");
+    auto& radius = out.add_scalar("radius");
+    for (std::size_t n = 0; n < s.x.size(); ++n) {
+        phase[n] = Real(solid_of_[n]);
+        radius[n] = params_.solids[solid_of_[n]].spacing / 2;
+    }
+    return out;
+}
+
+std::vector<std::string> SpringMass::solid_names() const {
+    std::vector<std::string> names;
+    for (const SolidSpec& s : params_.solids) names.push_back(s.name);
+    return names;
+}
+
+std::vector<TriangleMesh> SpringMass::solid_meshes(const State& s) const {
+    std::vector<TriangleMesh> out;
+    for (const Embedding& e : surfaces_) {
+        TriangleMesh m = e.rest;
+        for (std::size_t v = 0; v < m.positions.size(); ++v) {
+            // Weights sum to 1, so the rest offset not covered by an axis (weight left on
+            // the nearest node) is carried along with it.
+            Vec3 p = Vec3::Zero(), p0 = Vec3::Zero();
+            for (int q = 0; q < 4; ++q) {
+                p += e.weights[v][q] * s.x[e.nodes[v][q]];
+                p0 += e.weights[v][q] * rest_[e.nodes[v][q]];
+            }
+            m.positions[v] = (p + (e.rest.positions[v].cast<Real>() - p0)).cast<float>();
+        }
+        m.normals.clear();
+        compute_vertex_normals(m);
+        out.push_back(std::move(m));
+    }
+    return out;
+}
+
+void SpringMass::save(const State& s, std::ostream& out) const {
+    CheckpointWriter w(out);
+    w.string(kName);
+    w.pod(s.time);
+    w.array(s.x);
+    w.array(s.v);
+}
+
+SpringMass::State SpringMass::load(std::istream& in) const {
+    CheckpointReader r(in);
+    if (r.string() != kName) throw IoError(std::string("checkpoint is not a ") + kName + " state");
+    State s;
+    s.time = r.pod<Real>();
+    s.x = r.array<Vec3>();
+    s.v = r.array<Vec3>();
+    if (s.x.size() != rest_.size() || s.v.size() != rest_.size())
+        throw IoError(std::string(kName) + " checkpoint has another node count than the scene");
+    return s;
+}
+
+}  // namespace tide::solvers

@@ -1,0 +1,115 @@
+#pragma once
+/// Spring-mass solids of Genevaux, Habibi & Dischler 2003 (§2.2, PHYSICS.md §1.5): nodes on
+/// a cubic lattice joined by visco-elastic springs to their 26 lattice neighbours (structural,
+/// shear and volume springs), gravity, contact with the obstacles and the domain walls, and
+/// symplectic Euler sub-cycled at the network's own stable step, so a stiff, nearly rigid
+/// body is as stable as a rubbery one. Each solid carries a surface mesh embedded in its
+/// lattice (affine-exact weights) that follows the nodes, for rendering.
+///
+/// @see Genevaux, Habibi, Dischler, Simulating fluid-solid interaction, GI 2003
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/json_reader.h"
+#include "core/mesh.h"
+#include "core/obstacles.h"
+#include "solvers/simulation.h"
+
+namespace tide::solvers {
+
+/// One solid of a scene: its shape, its lattice and its material.
+struct SolidSpec {
+    std::string name = "solid";  ///< file stem and material name
+    std::string shape = "ball";  ///< ball (center, radius), box (min, max), mesh (file)
+    Vec3 center{0.5, 0.5, 0.5};
+    Real radius = 0.1;
+    Vec3 min{0.4, 0.4, 0.4}, max{0.6, 0.6, 0.6};
+    std::shared_ptr<const MeshObstacle> mesh;
+    Real spacing = 0.02;           ///< s [m], lattice spacing of the nodes
+    Real density = 500;            ///< rho_s [kg/m^3]
+    Real youngs_modulus = 2e4;     ///< E [Pa]; springs k = E s / 2.7
+    Real spring_stiffness = 0;     ///< k [N/m]; overrides youngs_modulus when > 0
+    Real damping_ratio = 0.1;      ///< zeta of a spring between two nodes [-]
+    Real spring_damping = -1;      ///< lambda [N s/m]; overrides damping_ratio when >= 0
+    Vec3 velocity = Vec3::Zero();  ///< initial [m/s]
+    ContactParams contact;         ///< with obstacles and walls
+
+    /// Inside the solid's rest shape.
+    bool contains(const Vec3& p) const;
+    Real volume() const;
+};
+
+struct SpringMassParams {
+    std::vector<SolidSpec> solids;
+};
+
+class SpringMass {
+  public:
+    struct State {
+        std::vector<Vec3> x, v;  ///< node positions [m] and velocities [m/s]
+        Real time = 0;
+    };
+    struct Spring {
+        std::uint32_t i, j;
+        Real rest, k, damping;
+    };
+
+    SpringMass(SpringMassParams params, const SceneContext& context);
+    static SpringMassParams read_params(JsonReader& block);
+    /// The `solids` list of a block (shared with the coupled solver).
+    static std::vector<SolidSpec> read_solids(JsonReader& block);
+
+    void init(State& s) const;
+    Real max_stable_dt(const State& s) const;
+    /// Advances by dt in substeps() symplectic Euler substeps, without external forces.
+    void step(State& s, Real dt);
+    /// One symplectic Euler substep of h with per-node external forces [N] (may be null).
+    void substep(State& s, Real h, const std::vector<Vec3>* external) const;
+    /// Substeps of dt that keep symplectic Euler within its stability bound with margin:
+    /// h <= 0.5 / omega_max (Gershgorin: omega_max^2 <= 2 sum k / m at a node) and
+    /// h <= m / sum(lambda), plus `extra_omega` (a coupling spring's) in the first bound.
+    int substeps(Real dt, Real extra_omega = 0) const;
+
+    ParticleSet frame(const State& s) const;
+    std::vector<std::string> phase_names() const { return {}; }
+    std::vector<std::string> solid_names() const;
+    std::vector<TriangleMesh> solid_meshes(const State& s) const;
+    void save(const State& s, std::ostream& out) const;
+    State load(std::istream& in) const;
+    const StageTimers& timers() const { return timers_; }
+
+    std::size_t node_count() const { return mass_.size(); }
+    const std::vector<Real>& masses() const { return mass_; }
+    const std::vector<Spring>& springs() const { return springs_; }
+    /// Solid index of each node.
+    const std::vector<std::uint32_t>& solid_of() const { return solid_of_; }
+    const SpringMassParams& params() const { return params_; }
+    /// Spring forces on every node [N] (no gravity, no contact).
+    void spring_forces(const State& s, std::vector<Vec3>& f) const;
+    /// Kinetic + gravitational + elastic energy [J].
+    double energy(const State& s) const;
+
+  private:
+    void build_solid(std::size_t index);
+    void contact(State& s) const;
+
+    SpringMassParams params_;
+    SceneContext context_;
+    std::vector<Vec3> rest_;  ///< node positions at t = 0
+    std::vector<Real> mass_;
+    std::vector<std::uint32_t> solid_of_;
+    std::vector<Spring> springs_;
+    /// Per node: sum of the stiffness and of the damping of its springs.
+    std::vector<Real> node_k_, node_damping_;
+    /// Surface mesh per solid, with each vertex's 4 nodes and affine weights.
+    struct Embedding {
+        TriangleMesh rest;
+        std::vector<std::array<std::uint32_t, 4>> nodes;
+        std::vector<std::array<Real, 4>> weights;
+    };
+    std::vector<Embedding> surfaces_;
+    StageTimers timers_;
+};
+
+}  // namespace tide::solvers

@@ -1,0 +1,298 @@
+// Spring-mass solids and their two-way coupling with the MAC liquid (Genevaux et al. 2003):
+// the two-node oscillator (PHYSICS T9), a lattice cube at rest, the embedded surface mesh,
+// coupling conservation (T10), floating and sinking balls, exact resume.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+#include "solvers/genevaux2003/coupled.h"
+#include "solvers/spring_mass/spring_mass.h"
+
+namespace tide::solvers {
+namespace {
+
+constexpr double kEps = std::numeric_limits<Real>::epsilon();
+
+SceneContext open_space() {
+    SceneContext c;
+    c.domain = {Vec3::Constant(-10), Vec3::Constant(10)};
+    c.gravity = Vec3::Zero();
+    return c;
+}
+
+/// Two 1 kg nodes 0.1 m apart joined by one spring of k = 100 N/m: a box of two voxels.
+SolidSpec two_nodes(Real damping) {
+    SolidSpec s;
+    s.name = "pair";
+    s.shape = "box";
+    s.min = Vec3::Zero();
+    s.max = Vec3(0.2, 0.1, 0.1);
+    s.spacing = 0.1;
+    s.density = 1000;  // 0.002 m^3 over 2 nodes
+    s.spring_stiffness = 100;
+    s.spring_damping = damping;
+    return s;
+}
+
+/// Runs the stretched pair with substeps of h; returns the length deviation per substep.
+std::vector<double> oscillate(Real damping, Real h, int steps) {
+    SpringMass solid({{two_nodes(damping)}}, open_space());
+    EXPECT_EQ(solid.node_count(), 2u);
+    EXPECT_EQ(solid.springs().size(), 1u);
+    SpringMass::State s;
+    solid.init(s);
+    s.x[1].x() += Real(0.001);
+    std::vector<double> stretch;
+    for (int n = 0; n < steps; ++n) {
+        solid.substep(s, h, nullptr);
+        stretch.push_back(double((s.x[1] - s.x[0]).norm()) - 0.1);
+    }
+    return stretch;
+}
+
+/// Times of the upward zero crossings (linear interpolation).
+std::vector<double> up_crossings(const std::vector<double>& y, double h) {
+    std::vector<double> t;
+    for (std::size_t n = 1; n < y.size(); ++n)
+        if (y[n - 1] < 0 && y[n] >= 0) t.push_back(h * (double(n) - y[n] / (y[n] - y[n - 1])));
+    return t;
+}
+
+TEST(SpringMass, TwoNodeOscillatorHasTheAnalyticPeriodAndDamping) {
+    // PHYSICS T9: mu = 0.5 kg, omega = sqrt(k / mu) = 14.14 1/s, T = 0.4443 s.
+    const double omega = std::sqrt(200.0), h = 0.1 / omega;
+    const auto free = oscillate(0, Real(h), int(50 * 0.4443 / h));
+    const auto t = up_crossings(free, h);
+    ASSERT_GE(t.size(), 40u);
+    const double period = (t.back() - t.front()) / double(t.size() - 1);
+    EXPECT_NEAR(period, 0.4443, 0.005 * 0.4443);
+    // Damped: lambda = 1 N s/m, zeta = 0.0707, amplitude ratio per period 0.6406.
+    const auto damped = oscillate(1, Real(h), int(3 * 0.4454 / h));
+    const int per = int(std::lround(0.4454 / h));
+    double a0 = 0, a1 = 0;
+    for (int n = 0; n < per; ++n) a0 = std::max(a0, damped[std::size_t(n)]);
+    for (int n = per; n < 2 * per; ++n) a1 = std::max(a1, damped[std::size_t(n)]);
+    EXPECT_NEAR(a1 / a0, 0.6406, 0.02 * 0.6406);
+    std::printf("[ info ] two-node spring: period %.5f s (0.4443), damped ratio %.4f (0.6406)\n",
+                period, a1 / a0);
+}
+
+TEST(SpringMass, SymplecticEulerIsStableJustBelowTwoOverOmega) {
+    const double omega = std::sqrt(200.0);
+    auto peak = [&](double factor) {
+        double m = 0;
+        for (double y : oscillate(0, Real(factor * 2 / omega), 2000)) m = std::max(m, std::abs(y));
+        return m;
+    };
+    EXPECT_LT(peak(0.98), 0.02);  // bounded (symplectic Euler's ellipse grows near the limit)
+    EXPECT_GT(peak(1.02), 1.0);   // blown up
+}
+
+TEST(SpringMass, EnergyStaysBoundedOverAThousandPeriods) {
+    SpringMass solid({{two_nodes(0)}}, open_space());
+    SpringMass::State s;
+    solid.init(s);
+    s.x[1].x() += Real(0.001);
+    const double e0 = solid.energy(s),
+                 h = 0.05 / std::sqrt(200.0);  // its shadow energy swings by ~omega h / 2
+    double worst = 0;
+    Vec3 momentum0 = Vec3::Zero();
+    for (int n = 0; n < int(1000 * 0.4443 / h); ++n) {
+        solid.substep(s, Real(h), nullptr);
+        worst = std::max(worst, std::abs(solid.energy(s) - e0) / e0);
+    }
+    const Vec3 momentum = s.v[0] + s.v[1];
+    EXPECT_LT(worst, 0.05);
+    EXPECT_LT((momentum - momentum0).norm(), 1e-12);
+}
+
+TEST(SpringMass, CubeOnTheFloorKeepsItsShape) {
+    // A 10 x 10 x 10-node rubber cube resting on a floor for 10 s: every node stays within
+    // 2 % of the edge of where the rigidly moved rest shape puts it.
+    ObstacleSet floor;
+    floor.add(std::make_unique<PlaneObstacle>("floor", Vec3::Zero(), Vec3(0, 1, 0)));
+    SceneContext c;
+    c.domain = {Vec3(-1, -1, -1), Vec3(1, 1, 1)};
+    c.obstacles = &floor;
+    SolidSpec cube;
+    cube.name = "cube";
+    cube.shape = "box";
+    cube.min = Vec3(-0.1, 0, -0.1);
+    cube.max = Vec3(0.1, 0.2, 0.1);
+    cube.spacing = 0.02;
+    cube.density = 1100;
+    cube.youngs_modulus = 3e5;
+    cube.damping_ratio = 0.3;
+    SpringMass solid({{cube}}, c);
+    ASSERT_EQ(solid.node_count(), 1000u);
+    SpringMass::State s;
+    solid.init(s);
+    const auto rest = s.x;
+    while (s.time < 10) solid.step(s, Real(1) / 240);
+    Vec3 shift = Vec3::Zero();
+    for (std::size_t n = 0; n < rest.size(); ++n) shift += s.x[n] - rest[n];
+    shift /= Real(rest.size());
+    double worst = 0;
+    for (std::size_t n = 0; n < rest.size(); ++n)
+        worst = std::max(worst, double((s.x[n] - rest[n] - shift).norm()));
+    EXPECT_LT(worst, 0.02 * 0.2);
+    double lowest = 1;
+    for (const Vec3& x : s.x) lowest = std::min(lowest, double(x.y()));
+    EXPECT_GT(lowest, -1e-6);
+    std::printf(
+        "[ info ] cube on the floor after 10 s: largest deformation %.3g of the edge, "
+        "%d substeps per 1/240 s\n",
+        worst / 0.2, solid.substeps(Real(1) / 240));
+}
+
+TEST(SpringMass, EmbeddedSurfaceFollowsARigidMotionExactly) {
+    SolidSpec ball;
+    ball.name = "ball";
+    ball.center = Vec3(0.3, 0.2, 0.1);
+    ball.radius = 0.1;
+    ball.spacing = 0.025;
+    SpringMass solid({{ball}}, open_space());
+    SpringMass::State s;
+    solid.init(s);
+    const TriangleMesh rest = solid.solid_meshes(s)[0];
+    EXPECT_EQ(mesh_open_or_inconsistent_edges(rest), 0u);
+    EXPECT_NEAR(mesh_volume(rest), double(ball.volume()), 0.02 * double(ball.volume()));
+    const Eigen::AngleAxis<Real> rotation(Real(0.7), Vec3(1, 2, 3).normalized());
+    const Vec3 move(0.5, -0.2, 0.3);
+    for (Vec3& x : s.x) x = rotation * (x - ball.center) + ball.center + move;
+    const TriangleMesh moved = solid.solid_meshes(s)[0];
+    double worst = 0;
+    for (std::size_t v = 0; v < rest.positions.size(); ++v) {
+        const Vec3 expected =
+            rotation * (rest.positions[v].cast<Real>() - ball.center) + ball.center + move;
+        worst = std::max(worst, double((moved.positions[v].cast<Real>() - expected).norm()));
+    }
+    EXPECT_LT(worst, 1e-5);  // float vertices
+}
+
+// --- coupling ---------------------------------------------------------------------------
+
+struct Tank {
+    ObstacleSet obstacles;
+    SceneContext context;
+    explicit Tank(Vec3 size) {
+        obstacles.add(
+            std::make_unique<BoxContainerObstacle>("tank", Vec3::Zero(), size, Real(0.02), true));
+        context.domain = {Vec3::Zero(), Vec3(size.x(), size.y() * 1.3, size.z())};
+        context.obstacles = &obstacles;
+    }
+};
+
+/// A 0.6 m tank, water 0.3 m deep, h = 0.03, and a ball of radius 0.09 m.
+Genevaux2003Params pool(Real ball_density, Real ball_y) {
+    Genevaux2003Params p;
+    p.liquid.cell_size = 0.03;
+    p.liquid.cfl = 2;
+    Region water;
+    water.min = Vec3::Zero();
+    water.max = Vec3(0.6, 0.3, 0.6);
+    p.liquid.liquid = {water};
+    SolidSpec ball;
+    ball.name = "ball";
+    ball.center = Vec3(0.3, ball_y, 0.3);
+    ball.radius = 0.09;
+    ball.spacing = 0.03;
+    ball.density = ball_density;
+    ball.youngs_modulus = 1e5;
+    ball.damping_ratio = 0.2;
+    p.solids.solids = {ball};
+    return p;
+}
+
+Vec3 centre(const SpringMass::State& s) {
+    Vec3 c = Vec3::Zero();
+    for (const Vec3& x : s.x) c += x;
+    return c / Real(s.x.size());
+}
+
+TEST(Coupling, ForcesOnMarkersAndNodesCancel) {
+    // PHYSICS T10: pairwise action and reaction; away from the walls the faces carry exactly
+    // the markers' force.
+    Tank tank(Vec3(0.6, 0.6, 0.6));
+    Genevaux2003 g(pool(500, 0.3), tank.context);
+    Genevaux2003::State s;
+    g.init(s);
+    for (int n = 0; n < 20; ++n) {
+        g.step(s, Real(1) / 240);
+        const auto& e = g.last_exchange();
+        ASSERT_GT(e.pairs, 0u);
+        const double scale = e.force_on_nodes.norm() + 1;
+        EXPECT_LT((e.force_on_markers + e.force_on_nodes).norm(), 1e-9 * scale) << "step " << n;
+        EXPECT_LT((e.face_force - e.force_on_markers).norm(), 1e-9 * scale) << "step " << n;
+    }
+}
+
+TEST(Coupling, LightBallFloatsHeavyBallSinks) {
+    Tank tank(Vec3(0.6, 0.6, 0.6));
+    auto settle = [&](Real density, Real y0) {
+        Genevaux2003 g(pool(density, y0), tank.context);
+        Genevaux2003::State s;
+        g.init(s);
+        while (s.time < 2.5) g.step(s, std::min(g.max_stable_dt(s), Real(1) / 240));
+        int inside = 0;
+        const Vec3 c = centre(s.solid);
+        for (const Vec3& x : s.fluid.markers.position)
+            inside += (x - c).norm() < 0.09 - g.coupling_radius();
+        return std::make_pair(c, inside);
+    };
+    // Released at rest half a radius too deep, the light ball rises to float half submerged
+    // (its centre near the surface, a little higher: the force reaches R beyond the nodes).
+    const auto [light, light_inside] = settle(500, 0.25);
+    EXPECT_NEAR(light.y(), 0.3, 0.03);
+    EXPECT_EQ(light_inside, 0);
+    const auto [heavy, heavy_inside] = settle(2000, 0.3);
+    EXPECT_LT(heavy.y(), 0.09 + 0.05);
+    std::printf(
+        "[ info ] ball of 500 kg/m^3 floats at y = %.3f m (surface 0.3, %d markers inside); "
+        "of 2000 kg/m^3 rests at y = %.3f m\n",
+        light.y(), light_inside, heavy.y());
+}
+
+TEST(Coupling, ResumeFromACheckpointIsBitIdentical) {
+    Tank tank(Vec3(0.6, 0.6, 0.6));
+    Genevaux2003 g(pool(500, 0.45), tank.context);
+    Genevaux2003::State a;
+    g.init(a);
+    for (int n = 0; n < 30; ++n) g.step(a, Real(1) / 240);
+    std::stringstream buffer;
+    g.save(a, buffer);
+    Genevaux2003 g2(pool(500, 0.45), tank.context);
+    Genevaux2003::State b = g2.load(buffer);
+    for (int n = 0; n < 20; ++n) {
+        g.step(a, Real(1) / 240);
+        g2.step(b, Real(1) / 240);
+    }
+    EXPECT_EQ(a.solid.x, b.solid.x);
+    EXPECT_EQ(a.solid.v, b.solid.v);
+    EXPECT_EQ(a.fluid.markers.position, b.fluid.markers.position);
+    for (int axis = 0; axis < 3; ++axis)
+        EXPECT_EQ(a.fluid.grid.face(axis).values(), b.fluid.grid.face(axis).values());
+}
+
+TEST(Coupling, ReadParamsIsStrict) {
+    Json doc = Json::parse(R"({"cell_size": 0.02,
+        "liquid": [{"shape": "box", "min": [0,0,0], "max": [1,0.4,1]}],
+        "solids": [{"shape": "ball", "center": [0.5,0.7,0.5], "radius": 0.1, "densty": 500}]})");
+    JsonReader r(doc, "s.json", "/simulate");
+    try {
+        Genevaux2003::read_params(r);
+        FAIL() << "no error";
+    } catch (const ConfigError& e) {
+        EXPECT_NE(std::string(e.what()).find("/simulate/solids/0/densty"), std::string::npos)
+            << e.what();
+    }
+    Json twice = Json::parse(R"({"solids": [{"name": "a"}, {"name": "a"}]})");
+    JsonReader rt(twice, "s.json", "/simulate");
+    EXPECT_THROW(SpringMass::read_params(rt), ConfigError);
+}
+
+}  // namespace
+}  // namespace tide::solvers
