@@ -133,11 +133,11 @@ std::string help_footer(const std::string& program) {
     if (program == "tide")
         return "\nExamples:\n"
                "  tide list\n"
-               "  tide run falling_balls                       # shots/falling_balls/...\n"
-               "  tide run falling_balls --frames 1-12 --set render.samples=8\n"
+               "  tide run ball_in_tank                        # shots/ball_in_tank/...\n"
+               "  tide run ball_in_tank --frames 1-12 --set render.samples=8\n"
                "  tide run scenes/demo/falling_balls.json --out /tmp/shot -j 2\n"
                "  tide validate my_shot.json --set simulate.density=800\n"
-               "  tide info shots/falling_balls\n";
+               "  tide info shots/ball_in_tank\n";
     return "\nExamples:\n"
            "  " +
            p +

@@ -430,6 +430,7 @@ void Shot::render(const StageOptions& o) {
                 rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes[i],
                                       rp.material_for(obstacles_[i].name(), true),
                                       /*closed=*/true});
+        std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
         write_png(png, backend->render(rs, rp.settings));
         manifest_.set_frame(kRender, f, {inputs, hash_file(png), timer.seconds()});
         manifest_.save();

@@ -58,11 +58,12 @@ class Shot {
     /// Encodes render/frame_%04d.png into <name>.mp4 when all frames are rendered.
     void encode_movie(const StageOptions& options);
     void run_all(const StageOptions& options);
+    /// A fresh simulation of the scene, initialised (the simulate stage's, for tools).
+    std::unique_ptr<solvers::Simulation> make_simulation() const;
 
   private:
     /// Creates the shot folder and takes its lock (once): two processes never write one shot.
     void lock_for_writing();
-    std::unique_ptr<solvers::Simulation> make_simulation() const;
     std::vector<std::string> fluids() const;
     /// Names of the simulated solids (their meshes are sim/solid_<name>_NNNN.ply).
     std::vector<std::string> solids() const;

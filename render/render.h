@@ -29,7 +29,8 @@ struct Material {
     Vec3 color{0.2, 0.45, 0.85};  ///< diffuse albedo, linear RGB in [0, 1]
     Real specular = 0.3;          ///< strength of the Blinn-Phong highlight
     Real shininess = 64;
-    Real opacity = 1;  ///< < 1 blends (a preview of transparency only)
+    Real opacity = 1;     ///< < 1 blends (a preview of transparency only)
+    bool visible = true;  ///< false leaves the object out of the image (a solids-only view)
 };
 
 struct Object {

@@ -9,6 +9,7 @@ Material read_material(JsonReader& m) {
     m.read("specular", mat.specular, Range::closed(0, 1), "highlight strength [0-1]");
     m.read("shininess", mat.shininess, Range::closed(1, 4096), "Blinn-Phong exponent [-]");
     m.read("opacity", mat.opacity, Range::closed(0, 1), "1 opaque, < 1 blended [0-1]");
+    m.read("visible", mat.visible, "false leaves the object out of the image");
     m.finish();
     return mat;
 }

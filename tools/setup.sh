@@ -3,7 +3,7 @@
 # builds (Release, Ninja, ccache when present, -j2), then either renders the default preset
 # or runs the whole test suite.
 #
-#   tools/setup.sh render [PRESET]   build, then `tide run PRESET` (default: falling_balls)
+#   tools/setup.sh render [PRESET]   build, then `tide run PRESET` (default: ball_in_tank)
 #   tools/setup.sh test              build, then run every test (ctest)
 #   tools/setup.sh build             install and build only
 #
@@ -12,7 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 mode=${1:-render}
-preset=${2:-falling_balls}
+preset=${2:-ball_in_tank}
 build_dir=${BUILD_DIR:-build}
 jobs=${JOBS:-2}
 

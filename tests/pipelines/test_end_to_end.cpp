@@ -159,12 +159,14 @@ TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
 }
 
 TEST(EndToEnd, MacLiquidShotResumesToIdenticalFiles) {
-    // The MAC liquid through every stage, killed mid-simulation while its nozzle is open:
-    // markers, grid, emitted and reseeded markers all come back from the checkpoint.
+    // The MAC liquid coupled to a ball through every stage, killed mid-simulation while its
+    // nozzle is open: markers, grid, nodes, emitted and reseeded markers all come back from
+    // the checkpoint, and the ball's mesh is written and rendered with the liquid.
     auto reference = temp_dir("mac_reference");
     Result r = run("tide", "run " + kTinyMac + " --out " + reference.string());
     ASSERT_EQ(r.code, 0) << r.err;
     EXPECT_GT(fs::file_size(reference / "tiny_mac.mp4"), 1000u);
+    EXPECT_TRUE(fs::exists(frame_path(reference / "sim", "solid_ball", 8, "ply")));
     auto expected = shot_files(reference);
     auto shot = temp_dir("mac_killed");
     kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, kTinyMac);

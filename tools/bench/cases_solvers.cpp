@@ -1,7 +1,11 @@
 // Solver benchmarks on the fixed `db` dam break (BENCHMARKS.md): a closed 4 x 3 x 1.5 m tank,
 // a 1 m^3 block of water in one corner, gravity, 128 x 96 x 48 cells (dx = 3.125 cm) with 8
 // markers per liquid cell; --size 64 is the 64 x 48 x 24 small size.
+#include <filesystem>
+
 #include "core/timer.h"
+#include "pipelines/scene.h"
+#include "pipelines/shot.h"
 #include "solvers/mac_liquid/mac_liquid.h"
 #include "tools/bench/bench.h"
 
@@ -98,6 +102,44 @@ Result bench_mac_pressure(const Args& args) {
              {"pcg_iterations", double(solver.last_pcg().iterations)},
              {"relative_residual", solver.last_pcg().residual / solver.last_pcg().rhs},
              {"seconds_per_solve", per_solve}}};
+}
+
+}  // namespace tide::bench
+
+namespace tide::bench {
+
+Result bench_coupled_step(const Args& args) {
+    // The ball_in_tank preset at its own resolution: 0.6 s from the drop, through the impact.
+    const double simulated = args.size > 0 ? double(args.size) / 1000 : 0.6;
+    pipelines::Shot shot(pipelines::load_scene("ball_in_tank"),
+                         std::filesystem::temp_directory_path() / "tide_bench_coupled");
+    auto sim = shot.make_simulation();
+    const Real dt_max = shot.scene().time.dt_max;
+    long steps = 0;
+    Timer timer;
+    while (sim->time() < Real(simulated) - Real(1e-9)) {
+        sim->step(std::min({sim->max_stable_dt(), dt_max, Real(simulated) - sim->time()}));
+        ++steps;
+    }
+    const double wall = timer.seconds();
+    const auto& t = sim->timers();
+    const double total = t.total();
+    auto share = [&](const char* name) {
+        auto it = t.entries().find(name);
+        return it == t.entries().end() ? 0.0 : it->second.seconds / total;
+    };
+    return {"coupled_step",
+            long(simulated * 1000),
+            wall,
+            double(steps) / wall,
+            "steps/s",
+            {{"steps", double(steps)},
+             {"simulated_s", simulated},
+             {"wall_s_per_simulated_s", wall / simulated},
+             {"coupling_share", share("coupling")},
+             {"solids_share", share("solids")},
+             {"pressure_share", share("project_pressure")},
+             {"markers_share", share("advect_markers")}}};
 }
 
 }  // namespace tide::bench
