@@ -2,6 +2,7 @@
 /// Regular grids. A ScalarGrid stores values at the nodes origin + (i, j, k) * spacing; a MAC
 /// grid is three such grids on the cell faces plus cell-centred scalars, so that every stored
 /// value has a well-defined position in metres.
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -43,26 +44,34 @@ class ScalarGrid {
 
     /// Trilinear interpolation; positions outside are clamped to the nearest node.
     T sample(const Vec3& p) const {
-        Vec3 g = (p - origin_) / spacing_;
-        int idx[3];
+        // The hottest function of the grid solvers (every advected face and marker samples
+        // it several times): one division-free pass per axis, then the 8 corners by stride.
+        std::size_t offset = 0, step[3];
         Real f[3];
+        const std::size_t stride[3] = {1, std::size_t(dims_.x()),
+                                       std::size_t(dims_.x()) * std::size_t(dims_.y())};
+        const Real inv = 1 / spacing_;
         for (int a = 0; a < 3; ++a) {
-            Real c = std::clamp(g[a], Real(0), Real(dims_[a] - 1));
-            int i0 = std::min(int(c), dims_[a] - 2 < 0 ? 0 : dims_[a] - 2);
-            idx[a] = i0;
-            f[a] = dims_[a] > 1 ? c - i0 : Real(0);
+            const int n = dims_[a];
+            if (n == 1) {
+                f[a] = 0;
+                step[a] = 0;
+                continue;
+            }
+            const Real g = std::clamp((p[a] - origin_[a]) * inv, Real(0), Real(n - 1));
+            const int i0 = std::min(int(g), n - 2);
+            f[a] = g - Real(i0);
+            offset += std::size_t(i0) * stride[a];
+            step[a] = stride[a];
         }
-        auto at = [&](int di, int dj, int dk) {
-            return (*this)(std::min(idx[0] + di, dims_.x() - 1),
-                           std::min(idx[1] + dj, dims_.y() - 1),
-                           std::min(idx[2] + dk, dims_.z() - 1));
-        };
-        T c00 = at(0, 0, 0) * (1 - f[0]) + at(1, 0, 0) * f[0];
-        T c10 = at(0, 1, 0) * (1 - f[0]) + at(1, 1, 0) * f[0];
-        T c01 = at(0, 0, 1) * (1 - f[0]) + at(1, 0, 1) * f[0];
-        T c11 = at(0, 1, 1) * (1 - f[0]) + at(1, 1, 1) * f[0];
-        T c0 = c00 * (1 - f[1]) + c10 * f[1];
-        T c1 = c01 * (1 - f[1]) + c11 * f[1];
+        const T* c = data_.data() + offset;
+        const std::size_t x = step[0], y = step[1], z = step[2];
+        const T c00 = c[0] * (1 - f[0]) + c[x] * f[0];
+        const T c10 = c[y] * (1 - f[0]) + c[y + x] * f[0];
+        const T c01 = c[z] * (1 - f[0]) + c[z + x] * f[0];
+        const T c11 = c[z + y] * (1 - f[0]) + c[z + y + x] * f[0];
+        const T c0 = c00 * (1 - f[1]) + c10 * f[1];
+        const T c1 = c01 * (1 - f[1]) + c11 * f[1];
         return c0 * (1 - f[2]) + c1 * f[2];
     }
 

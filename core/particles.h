@@ -37,6 +37,18 @@ class ParticleSet {
         for (auto& [name, values] : vectors_) compact(values);
     }
 
+    /// Reorders the particles: the new i-th is the old order[i] (order is a permutation).
+    void reorder(const std::vector<std::uint32_t>& order) {
+        auto permute = [&](auto& values) {
+            std::remove_reference_t<decltype(values)> out(values.size());
+            for (std::size_t i = 0; i < order.size(); ++i) out[i] = values[order[i]];
+            values.swap(out);
+        };
+        permute(position);
+        for (auto& [name, values] : scalars_) permute(values);
+        for (auto& [name, values] : vectors_) permute(values);
+    }
+
     /// Returns the named attribute, adding it (zero-filled) if it does not exist yet.
     std::vector<Real>& add_scalar(const std::string& name) {
         if (auto* v = find(scalars_, name)) return *v;

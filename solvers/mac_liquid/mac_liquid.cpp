@@ -160,7 +160,7 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
            "iteration cap of the pressure solve [-]");
     b.read("reseed", p.reseed,
            "keep the marker density even: cells inside the liquid are topped up to "
-           "markers_per_cell, cells beyond 1.5 times it are thinned out");
+           "markers_per_cell, cells beyond twice it are thinned out");
     std::string walls = "free_slip";
     b.read_choice("domain_boundary", walls, {"free_slip", "no_slip"},
                   "tangential condition at the walls of the grid box (obstacles set their own)");
@@ -242,7 +242,6 @@ void MacLiquid::init(State& s) const {
                 "{}: liquid region {} seeds no marker: it lies outside the domain, inside "
                 "obstacles or under earlier regions",
                 kName, q);
-    s.markers.add_vector("v") = velocity;
     s.markers.add_scalar("phase").assign(s.markers.size(), Real(0));
 
     // Face velocities: the mean marker velocity of the two cells beside each face.
@@ -295,6 +294,7 @@ Real MacLiquid::max_stable_dt(const State& s) const {
 void MacLiquid::step(State& s, Real dt) {
     {
         auto t = timers_.time("label_cells");
+        sort_markers(s);
         label_cells(s);  // §1.2: FLUID = holds >= 1 marker; nozzle cells are fixed
         emit_markers(s);
     }
@@ -338,6 +338,28 @@ void MacLiquid::count_markers(State& s) const {
         auto& n = s.counts[cell.index(c.x(), c.y(), c.z())];
         if (n < std::numeric_limits<std::uint16_t>::max()) ++n;
     }
+}
+
+void MacLiquid::sort_markers(State& s) const {
+    // Markers in cell order (a stable counting sort): the grid samples of neighbouring
+    // markers then share cache lines, where a shuffled order would miss on every sample.
+    const Real h = params_.cell_size;
+    const std::size_t cells = s.grid.cell_count(), n = s.markers.size();
+    std::vector<std::uint32_t> key(n), start(cells + 1, 0), order(n);
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    for (std::size_t m = 0; m < n; ++m) {
+        const Vec3i c = ((s.markers.position[m] - origin_) / h)
+                            .array()
+                            .floor()
+                            .cast<int>()
+                            .max(0)
+                            .min(cells_.array() - 1);
+        key[m] = std::uint32_t(cell.index(c.x(), c.y(), c.z()));
+        ++start[key[m] + 1];
+    }
+    for (std::size_t c = 0; c < cells; ++c) start[c + 1] += start[c];
+    for (std::size_t m = 0; m < n; ++m) order[start[key[m]]++] = std::uint32_t(m);
+    s.markers.reorder(order);
 }
 
 void MacLiquid::label_cells(State& s) const {
@@ -398,7 +420,6 @@ void MacLiquid::emit_markers(State& s) const {
         keep[m] = c < 0 || nozzle_of[std::size_t(c)] < 0;
     }
     s.markers.keep_if(keep);
-    auto& v = s.markers.vector("v");
     auto& phase = s.markers.scalar("phase");
     for (std::size_t e = 0; e < inflow_cells_.size(); ++e) {
         const MacInflow& nozzle = params_.inflow[e];
@@ -422,7 +443,6 @@ void MacLiquid::emit_markers(State& s) const {
                 Vec3 q = local.cast<Real>() + Vec3::Constant(Real(0.5)) + jit + shift;
                 for (int a = 0; a < 3; ++a) q[a] = std::fmod(q[a] + Real(n), Real(n));
                 s.markers.position.push_back(origin_ + h * cell.cast<Real>() + sub * q);
-                v.push_back(nozzle.region.velocity);
                 phase.push_back(0);
             }
         }
@@ -433,9 +453,11 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
     // Markers ride an interpolated velocity that is divergence-free per cell, not pointwise,
     // so they bunch in some cells and thin out in others (PHYSICS.md §1.4): the volume they
     // stand for drifts, and emptied cells inside the bulk become spurious p = 0 bubbles. A
-    // cell inside the liquid (every face neighbour solid or at least half full) is topped up
-    // to markers_per_cell on its empty sub-cells; a cell beyond 1.5 markers_per_cell is
-    // thinned to markers_per_cell, which bounds the count and loses no filled volume.
+    // cell inside the liquid (every face neighbour solid or at least 3/4 full) is topped up
+    // to markers_per_cell on its empty sub-cells; a cell beyond twice markers_per_cell is
+    // thinned to markers_per_cell, which bounds the count and loses no filled volume. (Less
+    // strict thresholds add volume in violent flow, thinning earlier removes liquid that
+    // would have spread again: these keep a dam break and a slosh within 3 %.)
     count_markers(s);
     const int per_cell = params_.markers_per_cell;
     const int n = int(std::lround(std::cbrt(double(per_cell))));
@@ -447,7 +469,7 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
                 const Vec3i q = Vec3i(i, j, k) + side * unit(a);
                 if (!cell.in_bounds(q.x(), q.y(), q.z())) continue;
                 const std::size_t m = cell.index(q.x(), q.y(), q.z());
-                if (!solid_[m] && 2 * int(s.counts[m]) < per_cell) return false;
+                if (!solid_[m] && 4 * int(s.counts[m]) < 3 * per_cell) return false;
             }
         return true;
     };
@@ -459,7 +481,7 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
             for (int i = 0; i < cells_.x(); ++i) {
                 const std::size_t c = cell.index(i, j, k);
                 if (solid_[c] || s.labels[c] == kSolid) continue;  // solids and open nozzles
-                if (2 * int(s.counts[c]) > 3 * per_cell) {
+                if (int(s.counts[c]) > 2 * per_cell) {
                     thin.push_back(std::uint32_t(c));
                 } else if (s.counts[c] < per_cell && interior(i, j, k) &&
                            (reseed_exclusion_.empty() || !reseed_exclusion_[c])) {
@@ -488,7 +510,6 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
     }
     const std::size_t before = s.markers.size();
     if (!thin.empty()) s.markers.keep_if(keep);
-    auto& v = s.markers.vector("v");
     auto& phase = s.markers.scalar("phase");
     std::size_t added = 0;
     for (std::size_t q = 0; q < fill.size(); ++q) {
@@ -503,7 +524,6 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
                 jit[a] = params_.jitter * hash_unit(s.steps, std::uint64_t(c) * 64 + b, a);
             const Vec3 x = corner + sub * (local + jit);
             s.markers.position.push_back(x);
-            v.push_back(s.grid.velocity(x));
             phase.push_back(0);
             ++added;
             --missing;
@@ -823,7 +843,6 @@ void MacLiquid::extrapolate_velocity(State& s) const {
 void MacLiquid::advect_markers(State& s, Real dt) const {
     const Real h = params_.cell_size;
     auto& x = s.markers.position;
-    auto& v = s.markers.vector("v");
     const ObstacleSet* obstacles = context_.obstacles;
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
     // Markers stay a hair inside the grid box so they always label a cell.
@@ -865,14 +884,13 @@ void MacLiquid::advect_markers(State& s, Real dt) const {
                 p = target;
             }
             x[m] = p;
-            v[m] = s.grid.velocity(p);
         },
         1024);
     for (std::size_t m = 0; m < x.size(); ++m)
-        if (!x[m].allFinite() || !v[m].allFinite())
+        if (!x[m].allFinite())
             throw NumericalError(std::string(kName) + ": marker " + std::to_string(m) +
-                                 " has a non-finite position or velocity at t = " +
-                                 std::to_string(s.time) + " s; lower the time step or cfl");
+                                 " has a non-finite position at t = " + std::to_string(s.time) +
+                                 " s; lower the time step or cfl");
 }
 
 void MacLiquid::check_finite(const State& s, const char* stage) const {
@@ -892,7 +910,12 @@ void MacLiquid::check_finite(const State& s, const char* stage) const {
 }
 
 ParticleSet MacLiquid::frame(const State& s) const {
+    // Markers carry only their position (PHYSICS.md §1.4); the frame gives each the grid
+    // velocity where it is.
     ParticleSet out = s.markers;
+    auto& v = out.add_vector("v");
+    parallel_for(
+        0, out.size(), [&](std::size_t m) { v[m] = s.grid.velocity(out.position[m]); }, 4096);
     out.add_scalar("radius").assign(out.size(), marker_radius());
     return out;
 }
@@ -931,8 +954,8 @@ MacLiquid::State MacLiquid::load(std::istream& in) const {
     if (s.labels.size() != s.grid.cell_count() || s.pressure.size() != s.grid.cell_count())
         throw IoError(std::string(kName) + " checkpoint cell array has the wrong size");
     s.markers = r.particles();
-    if (!s.markers.has_vector("v") || !s.markers.has_scalar("phase"))
-        throw IoError(std::string(kName) + " checkpoint lacks marker velocity or phase");
+    if (!s.markers.has_scalar("phase"))
+        throw IoError(std::string(kName) + " checkpoint lacks the marker phase");
     count_markers(s);
     return s;
 }

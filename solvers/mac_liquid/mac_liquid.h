@@ -67,7 +67,7 @@ class MacLiquid {
     enum Label : std::uint8_t { kAir = 0, kFluid = 1, kSolid = 2 };
 
     struct State {
-        ParticleSet markers;               ///< attributes: v [m/s] (grid velocity), phase
+        ParticleSet markers;               ///< positions and phase (markers carry no velocity)
         MacGrid grid;                      ///< face velocities [m/s]
         std::vector<std::uint8_t> labels;  ///< per cell, from the markers at the step start
         std::vector<Real> pressure;        ///< per cell [Pa], of the last projection
@@ -144,6 +144,7 @@ class MacLiquid {
     /// neighbour, from its fill: phi = 1/2 - fill at both centres, AIR having fill 0.
     Real surface_theta(const State& s, std::size_t cell) const;
     void count_markers(State& s) const;
+    void sort_markers(State& s) const;
     /// The viscous system (I - dt nu L) u = b of the faces of one axis that touch the liquid
     /// and are not fixed by a solid or a nozzle.
     void build_viscosity_system(const State& s, int axis, Real dt, PoissonSystem& A,

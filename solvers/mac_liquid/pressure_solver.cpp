@@ -42,49 +42,75 @@ double max_abs(const PoissonSystem& A, const std::vector<Real>& x) {
     return m;
 }
 
-/// MIC(0) factor E^-1 per cell (Bridson 2015, Fig. 5.7).
+/// The preconditioner is MIC(0) of each of kBlocks z ranges on its own (A restricted to the
+/// block: couplings across a block boundary are dropped), so the blocks factor and solve in
+/// parallel. The blocks depend on the grid only, never on the thread count, so results are
+/// the same on any machine; the dropped couplings cost a few iterations.
+constexpr int kBlocks = 2;
+
+/// Calls body(z_begin, z_end) for each block, in parallel.
+template <class Body>
+void for_blocks(const PoissonSystem& A, Body&& body) {
+    const int nz = A.dims.z(), blocks = std::min(kBlocks, nz);
+    parallel_for(
+        0, std::size_t(blocks),
+        [&](std::size_t b) { body(int(b) * nz / blocks, (int(b) + 1) * nz / blocks); }, 1);
+}
+
+/// MIC(0) factor E^-1 per cell (Bridson 2015, Fig. 5.7), block by block.
 void mic0(const PoissonSystem& A, std::vector<Real>& precon) {
     const Real tau = Real(0.97), sigma = Real(0.25);
     const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
                       sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y());
     precon.resize(A.cells());  // read only at unknowns, all written below before use
     auto sq = [](Real x) { return x * x; };
-    for (std::uint32_t c : A.rows) {
-        Real e = A.diag[c];
-        // Neighbours outside the grid or off the unknowns have zero couplings and factors.
-        const Real pi = c >= sx ? precon[c - sx] : 0, ax = c >= sx ? A.plus_x[c - sx] : 0;
-        const Real pj = c >= sy ? precon[c - sy] : 0, ay = c >= sy ? A.plus_y[c - sy] : 0;
-        const Real pk = c >= sz ? precon[c - sz] : 0, az = c >= sz ? A.plus_z[c - sz] : 0;
-        e -= sq(ax * pi) + sq(ay * pj) + sq(az * pk);
-        if (c >= sx) e -= tau * ax * (A.plus_y[c - sx] + A.plus_z[c - sx]) * pi * pi;
-        if (c >= sy) e -= tau * ay * (A.plus_x[c - sy] + A.plus_z[c - sy]) * pj * pj;
-        if (c >= sz) e -= tau * az * (A.plus_x[c - sz] + A.plus_y[c - sz]) * pk * pk;
-        if (e < sigma * A.diag[c]) e = A.diag[c];
-        precon[c] = 1 / std::sqrt(e);
-    }
+    for_blocks(A, [&](int z0, int z1) {
+        // +z coupling of cell c within the block (0 from its last slab).
+        auto up = [&](std::size_t c) { return int(c / sz) + 1 < z1 ? A.plus_z[c] : Real(0); };
+        for (std::size_t r = A.slab[std::size_t(z0)]; r < A.slab[std::size_t(z1)]; ++r) {
+            const std::uint32_t c = A.rows[r];
+            const bool below = int(c / sz) > z0;  // the -z neighbour is in the block
+            Real e = A.diag[c];
+            // Neighbours outside the grid or off the unknowns have zero couplings and factors.
+            const Real pi = c >= sx ? precon[c - sx] : 0, ax = c >= sx ? A.plus_x[c - sx] : 0;
+            const Real pj = c >= sy ? precon[c - sy] : 0, ay = c >= sy ? A.plus_y[c - sy] : 0;
+            const Real pk = below ? precon[c - sz] : 0, az = below ? A.plus_z[c - sz] : 0;
+            e -= sq(ax * pi) + sq(ay * pj) + sq(az * pk);
+            if (c >= sx) e -= tau * ax * (A.plus_y[c - sx] + up(c - sx)) * pi * pi;
+            if (c >= sy) e -= tau * ay * (A.plus_x[c - sy] + up(c - sy)) * pj * pj;
+            if (below) e -= tau * az * (A.plus_x[c - sz] + A.plus_y[c - sz]) * pk * pk;
+            if (e < sigma * A.diag[c]) e = A.diag[c];
+            precon[c] = 1 / std::sqrt(e);
+        }
+    });
 }
 
-/// z = M^-1 r for M = (F + E) E^-2 (F + E)^T: forward then backward substitution.
+/// z = M^-1 r for M = (F + E) E^-2 (F + E)^T of each block: forward then backward
+/// substitution.
 void apply_mic0(const PoissonSystem& A, const std::vector<Real>& precon, const std::vector<Real>& r,
                 std::vector<Real>& q, std::vector<Real>& z) {
     const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
                       sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y());
     const std::size_t n = A.cells();
-    for (std::uint32_t c : A.rows) {
-        Real t = r[c];
-        if (c >= sx) t -= A.plus_x[c - sx] * precon[c - sx] * q[c - sx];
-        if (c >= sy) t -= A.plus_y[c - sy] * precon[c - sy] * q[c - sy];
-        if (c >= sz) t -= A.plus_z[c - sz] * precon[c - sz] * q[c - sz];
-        q[c] = t * precon[c];
-    }
-    for (auto it = A.rows.rbegin(); it != A.rows.rend(); ++it) {
-        const std::uint32_t c = *it;
-        Real t = q[c];
-        if (c + sx < n) t -= A.plus_x[c] * precon[c] * z[c + sx];
-        if (c + sy < n) t -= A.plus_y[c] * precon[c] * z[c + sy];
-        if (c + sz < n) t -= A.plus_z[c] * precon[c] * z[c + sz];
-        z[c] = t * precon[c];
-    }
+    for_blocks(A, [&](int z0, int z1) {
+        const std::size_t first = A.slab[std::size_t(z0)], last = A.slab[std::size_t(z1)];
+        for (std::size_t i = first; i < last; ++i) {
+            const std::uint32_t c = A.rows[i];
+            Real t = r[c];
+            if (c >= sx) t -= A.plus_x[c - sx] * precon[c - sx] * q[c - sx];
+            if (c >= sy) t -= A.plus_y[c - sy] * precon[c - sy] * q[c - sy];
+            if (int(c / sz) > z0) t -= A.plus_z[c - sz] * precon[c - sz] * q[c - sz];
+            q[c] = t * precon[c];
+        }
+        for (std::size_t i = last; i-- > first;) {
+            const std::uint32_t c = A.rows[i];
+            Real t = q[c];
+            if (c + sx < n) t -= A.plus_x[c] * precon[c] * z[c + sx];
+            if (c + sy < n) t -= A.plus_y[c] * precon[c] * z[c + sy];
+            if (int(c / sz) + 1 < z1) t -= A.plus_z[c] * precon[c] * z[c + sz];
+            z[c] = t * precon[c];
+        }
+    });
 }
 
 }  // namespace

@@ -109,7 +109,6 @@ void expect_identical(const MacLiquid::State& a, const MacLiquid::State& b) {
     EXPECT_EQ(a.labels, b.labels);
     EXPECT_EQ(a.pressure, b.pressure);
     EXPECT_EQ(a.markers.position, b.markers.position);
-    EXPECT_EQ(a.markers.vector("v"), b.markers.vector("v"));
     EXPECT_EQ(a.markers.scalar("phase"), b.markers.scalar("phase"));
 }
 
@@ -437,7 +436,8 @@ TEST(MacLiquid, ExternalAccelerationFieldDrivesTheLiquid) {
     solver.init(s);
     const Real t_end = 0.2;
     while (s.time < t_end - 1e-9) solver.step(s, std::min(Real(0.02), t_end - s.time));
-    const auto& v = s.markers.vector("v");
+    const ParticleSet frame = solver.frame(s);
+    const auto& v = frame.vector("v");
     double worst = 0;
     for (std::size_t m = 0; m < v.size(); ++m) {
         const Vec3& x = s.markers.position[m];
@@ -518,7 +518,8 @@ TEST(MacLiquid, NoSlipFloorMatchesStokesFirstProblem) {
         solver.init(s);
         while (s.time < t_end - 1e-9) solver.step(s, Real(0.005));
         double mean = 0;
-        for (const Vec3& v : s.markers.vector("v")) mean += double(v.x());
+        const ParticleSet frame = solver.frame(s);
+        for (const Vec3& v : frame.vector("v")) mean += double(v.x());
         return mean / double(s.markers.size());
     };
     const double free = slide(BoundaryCondition::free_slip),
@@ -583,29 +584,36 @@ TEST(MacLiquid, NozzleInjectsItsFlux) {
 }
 
 TEST(MacLiquid, ReseedingEvensTheMarkerDensity) {
-    // Inside a weightless block, move every marker of one cell into its +x neighbour: one
-    // cell empty (a spurious bubble), one with 16 markers. Reseeding must restore 8 and 8
-    // and leave every other cell as it was.
+    // Inside a weightless block, move every marker of two cells into the cell between them:
+    // two cells empty (spurious bubbles), one with 24 markers. Reseeding must restore 8, 8
+    // and 8 and leave every other cell as it was.
     const Real h = 0.05;
     MacLiquidParams p = params(h, {box(Vec3(0.25, 0.25, 0.25), Vec3(0.75, 0.75, 0.75))});
     MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
     MacLiquid::State s;
     solver.init(s);
-    const Vec3 lo(0.45, 0.45, 0.45);
-    for (Vec3& x : s.markers.position)
-        if (((x - lo).array() >= 0).all() && ((x - lo).array() < h).all()) x.x() += h;
+    auto in_cell = [&](const Vec3& x, const Vec3& lo) {
+        return ((x - lo).array() >= 0).all() && ((x - lo).array() < h).all();
+    };
+    const Vec3 left(0.4, 0.45, 0.45), right(0.5, 0.45, 0.45);
+    for (Vec3& x : s.markers.position) {
+        if (in_cell(x, left))
+            x.x() += h;
+        else if (in_cell(x, right))
+            x.x() -= h;
+    }
     solver.label_cells(s);
-    const std::size_t empty = (std::size_t(9) * 20 + 9) * 20 + 9, crowded = empty + 1;
-    ASSERT_EQ(s.counts[empty], 0);
-    ASSERT_EQ(s.counts[crowded], 16);
+    const std::size_t middle = (std::size_t(9) * 20 + 9) * 20 + 9;
+    ASSERT_EQ(s.counts[middle - 1], 0);
+    ASSERT_EQ(s.counts[middle], 24);
+    ASSERT_EQ(s.counts[middle + 1], 0);
     const auto before = s.counts;
     const std::size_t markers = s.markers.size();
-    EXPECT_EQ(solver.reseed_markers(s), 16u);
-    EXPECT_EQ(s.counts[empty], 8);
-    EXPECT_EQ(s.counts[crowded], 8);
+    EXPECT_EQ(solver.reseed_markers(s), 32u);  // 16 added, 16 removed
+    for (std::size_t c : {middle - 1, middle, middle + 1}) EXPECT_EQ(s.counts[c], 8);
     EXPECT_EQ(s.markers.size(), markers);
     for (std::size_t c = 0; c < before.size(); ++c)
-        if (c != empty && c != crowded) {
+        if (c + 1 < middle || c > middle + 1) {
             ASSERT_EQ(s.counts[c], before[c]) << "cell " << c;
         }
     // A full block at rest has nothing to even out.
@@ -664,7 +672,8 @@ TEST(MacLiquid, MeshRegionSeedsTheCellsInsideIt) {
     MacLiquid::State s;
     solver.init(s);
     EXPECT_EQ(s.markers.size(), 4u * 4 * 4 * 8);
-    for (const Vec3& v : s.markers.vector("v")) ASSERT_EQ(v, Vec3(0, -1, 0));
+    const ParticleSet frame = solver.frame(s);
+    for (const Vec3& v : frame.vector("v")) ASSERT_LT((v - Vec3(0, -1, 0)).norm(), 1e-9);
     Json missing = Json::parse(R"({"liquid": [{"shape": "mesh", "file": "nope.obj"}]})");
     JsonReader rm(missing, (dir / "s.json").string(), "/simulate");
     try {
