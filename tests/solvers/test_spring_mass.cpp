@@ -225,8 +225,9 @@ TEST(Coupling, ForcesOnMarkersAndNodesCancel) {
         const auto& e = g.last_exchange();
         ASSERT_GT(e.pairs, 0u);
         const double scale = e.force_on_nodes.norm() + 1;
-        EXPECT_LT((e.force_on_markers + e.force_on_nodes).norm(), 1e-9 * scale) << "step " << n;
-        EXPECT_LT((e.face_force - e.force_on_markers).norm(), 1e-9 * scale) << "step " << n;
+        EXPECT_LT((e.force_on_markers + e.force_on_nodes).norm(), 100 * kEps * scale)
+            << "step " << n;
+        EXPECT_LT((e.face_force - e.force_on_markers).norm(), 100 * kEps * scale) << "step " << n;
     }
 }
 
