@@ -363,14 +363,22 @@ TEST(MacLiquid, OneAndTwoThreadsGiveIdenticalResults) {
     expect_identical(one, two);
 }
 
-TEST(MacLiquid, AdvectingAUniformFieldChangesNothing) {
-    MacLiquidParams p = params(0.05, {box(Vec3(0.2, 0.2, 0.2), Vec3(0.8, 0.8, 0.8))});
-    MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
+/// A block of liquid in weightless space with every face at one velocity u, labelled.
+struct DriftingBlock {
+    const Vec3 u{0.3, -0.2, 0.1};
+    MacLiquid solver;
     MacLiquid::State s;
-    solver.init(s);
-    const Vec3 u(0.3, -0.2, 0.1);
-    for (int a = 0; a < 3; ++a) fill_faces(s.grid, a, [&](const Vec3&) { return u[a]; });
-    solver.label_cells(s);
+    DriftingBlock(Vec3 lo, Vec3 hi)
+        : solver(params(0.05, {box(lo, hi)}), weightless(Vec3(1, 1, 1))) {
+        solver.init(s);
+        for (int a = 0; a < 3; ++a) fill_faces(s.grid, a, [&](const Vec3&) { return u[a]; });
+        solver.label_cells(s);
+    }
+};
+
+TEST(MacLiquid, AdvectingAUniformFieldChangesNothing) {
+    DriftingBlock b(Vec3(0.2, 0.2, 0.2), Vec3(0.8, 0.8, 0.8));
+    auto& [u, solver, s] = b;
     solver.advect_velocity(s, Real(0.1));
     double worst = 0;
     for (int a = 0; a < 3; ++a)
@@ -381,13 +389,8 @@ TEST(MacLiquid, AdvectingAUniformFieldChangesNothing) {
 
 TEST(MacLiquid, ProjectingADivergenceFreeFieldChangesNothing) {
     // A block drifting through weightless space: uniform velocity, zero divergence.
-    MacLiquidParams p = params(0.05, {box(Vec3(0.3, 0.3, 0.3), Vec3(0.7, 0.7, 0.7))});
-    MacLiquid solver(p, weightless(Vec3(1, 1, 1)));
-    MacLiquid::State s;
-    solver.init(s);
-    const Vec3 u(0.3, -0.2, 0.1);
-    for (int a = 0; a < 3; ++a) fill_faces(s.grid, a, [&](const Vec3&) { return u[a]; });
-    solver.label_cells(s);
+    DriftingBlock b(Vec3(0.3, 0.3, 0.3), Vec3(0.7, 0.7, 0.7));
+    auto& [u, solver, s] = b;
     const MacGrid before = s.grid;
     solver.project_pressure(s, Real(0.05));
     for (int a = 0; a < 3; ++a) EXPECT_EQ(s.grid.face(a).values(), before.face(a).values());
