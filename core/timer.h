@@ -58,5 +58,7 @@ class StageTimers {
 
 /// Peak resident set size of this process in MiB (from /proc/self/status; 0 if unknown).
 double peak_rss_mib();
+/// Physical memory of the machine in bytes (sysconf; 0 if unknown).
+double physical_memory_bytes();
 
 }  // namespace tide

@@ -114,6 +114,14 @@ Scene load_scene(const std::string& name_or_file, const std::vector<std::string>
            "substeps per frame beyond which the run stops as unstable");
     t.finish();
 
+    JsonReader l = r.object("limits", "what a run may take before it is stopped or refused");
+    l.read("max_speed", s.limits.max_speed, Range::positive(),
+           "a velocity beyond this stops the simulation as blowing up [m/s]");
+    l.read("memory_gb", s.limits.memory_gb, Range::non_negative(),
+           "a scene estimated to need more memory is refused before it starts [GiB]; 0 = 80 % "
+           "of this machine's memory");
+    l.finish();
+
     JsonReader d = r.object("domain", "simulation bounds");
     d.read("min", s.domain.min, Range{}, "minimum corner [m]");
     d.read("max", s.domain.max, Range{}, "maximum corner [m]");

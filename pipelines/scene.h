@@ -19,6 +19,12 @@ struct TimeParams {
     int max_substeps = 5000;  ///< per frame; more is reported as an unstable setup
 };
 
+/// What a run may take before it is stopped or refused.
+struct LimitParams {
+    Real max_speed = 100;  ///< [m/s]; faster is a blow-up
+    Real memory_gb = 0;    ///< [GiB]; 0 = 80 % of the machine's memory
+};
+
 struct OutputParams {
     bool movie = true;  ///< encode <shot>/<name>.mp4 with ffmpeg
     int crf = 18;       ///< x264 quality, 0 (lossless) to 51
@@ -31,6 +37,7 @@ struct Scene {
 
     std::string name, description, paper, figure;
     TimeParams time;
+    LimitParams limits;
     Aabb domain{Vec3::Zero(), Vec3::Ones()};
     Vec3 gravity{0, -9.81, 0};
     OutputParams output;

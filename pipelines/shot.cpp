@@ -123,6 +123,10 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
         obstacles_ = ObstacleSet(read_obstacles(root, scene_.dir));
     }
     context_ = {scene_.domain, scene_.gravity, &obstacles_, scene_.dir};
+    context_.max_speed = scene_.limits.max_speed;
+    context_.memory_budget = scene_.limits.memory_gb > 0
+                                 ? double(scene_.limits.memory_gb) * 1024 * 1024 * 1024
+                                 : 0.8 * physical_memory_bytes();
     {
         Json sim = block(scene_.doc, kSim);
         JsonReader r(sim, file, "/simulate", &sim_schema);

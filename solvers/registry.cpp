@@ -1,3 +1,5 @@
+#include <cstdio>
+
 #include "solvers/dem/dem_spheres.h"
 #include "solvers/genevaux2003/coupled.h"
 #include "solvers/mac_liquid/mac_liquid.h"
@@ -39,6 +41,22 @@ const std::vector<SolverInfo>& solver_registry() {
                             "splash, float and bob, cubes pushed by jets"),
     };
     return registry;
+}
+
+void check_memory_budget(const SceneContext& context, const std::string& solver, double bytes,
+                         const std::string& breakdown) {
+    if (!(context.memory_budget > 0) || bytes <= context.memory_budget) return;
+    auto size = [](double b) {
+        char text[32];
+        if (b >= 1024.0 * 1024 * 1024)
+            std::snprintf(text, sizeof text, "%.1f GiB", b / (1024.0 * 1024 * 1024));
+        else
+            std::snprintf(text, sizeof text, "%.1f MiB", b / (1024.0 * 1024));
+        return std::string(text);
+    };
+    throw ConfigError(solver + ": the scene needs about " + size(bytes) + " (" + breakdown +
+                      "), beyond the memory budget of " + size(context.memory_budget) +
+                      "; coarsen it or raise limits.memory_gb");
 }
 
 std::vector<std::string> solver_names() {

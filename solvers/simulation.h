@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <functional>
 #include <istream>
+#include <limits>
 #include <memory>
 #include <ostream>
 #include <string>
@@ -24,7 +25,17 @@ struct SceneContext {
     Vec3 gravity{0, -9.81, 0};  ///< [m/s^2]
     const ObstacleSet* obstacles = nullptr;
     std::filesystem::path scene_dir;
+    /// Watchdog: a speed beyond this [m/s] stops the run as blowing up.
+    Real max_speed = std::numeric_limits<Real>::infinity();
+    /// Memory a solver may plan for [bytes]; a scene estimated beyond it is refused before
+    /// anything is allocated. 0 = no limit.
+    double memory_budget = 0;
 };
+
+/// Throws ConfigError when `bytes` exceeds the context's budget, with the estimate and what
+/// it is made of.
+void check_memory_budget(const SceneContext& context, const std::string& solver, double bytes,
+                         const std::string& breakdown);
 
 class Simulation {
   public:

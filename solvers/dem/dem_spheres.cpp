@@ -160,10 +160,12 @@ void DemSpheres::integrate(State& s, Real dt) const {
         },
         2048);
     for (std::size_t i = 0; i < x.size(); ++i) {
-        if (!x[i].allFinite() || !v[i].allFinite())
-            throw NumericalError("dem_spheres: particle " + std::to_string(i) +
-                                 " has a non-finite position or velocity at t = " +
-                                 std::to_string(s.time) + " s; lower the time step or stiffness");
+        if (!x[i].allFinite() || !(v[i].norm() <= context_.max_speed))  // NaN fails too
+            throw NumericalError(
+                "dem_spheres: particle " + std::to_string(i) +
+                (x[i].allFinite() && v[i].allFinite() ? " is faster than limits.max_speed"
+                                                      : " has a non-finite position or velocity") +
+                " at t = " + std::to_string(s.time) + " s; lower the time step or stiffness");
         if (!domain.contains(x[i]))
             throw NumericalError("dem_spheres: particle " + std::to_string(i) +
                                  " left the domain at (" + std::to_string(x[i].x()) + ", " +

@@ -61,6 +61,25 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
                           " gives more than 512^3 cells over the domain; raise it");
     // A few ulps of slack: a 1 m domain with h = 0.02 is 50 cells, not 51.
     cells_ = ((d.size() / h).array() - Real(1e-4)).ceil().max(Real(1)).cast<int>();
+    {
+        // Before anything is allocated: per cell the face grids (state, advection copy,
+        // coupling field), pressure, the solver's system and workspace, labels and counts
+        // (about 25 Reals and 8 bytes); per marker its position and phase, the frame's copy
+        // with velocity and radius, and the sort (about 12 Reals and 16 bytes). The markers
+        // are counted from the sources' bounds, an upper bound.
+        const double cells = double(cells_.prod());
+        double volume = 0;
+        for (const Region& r : params_.liquid) {
+            const Aabb b = r.bounds();
+            volume += double((b.max.cwiseMin(d.max) - b.min.cwiseMax(d.min)).cwiseMax(0).prod());
+        }
+        const double markers = volume / double(h * h * h) * params_.markers_per_cell;
+        const double bytes =
+            cells * (25.0 * sizeof(Real) + 8) + markers * (12.0 * sizeof(Real) + 16);
+        check_memory_budget(
+            context_, kName, bytes,
+            std::to_string(long(cells)) + " cells, " + std::to_string(long(markers)) + " markers");
+    }
     origin_ = d.min;
     MacGrid layout(cells_, origin_, h);
     external_ = layout;
@@ -894,17 +913,22 @@ void MacLiquid::advect_markers(State& s, Real dt) const {
 }
 
 void MacLiquid::check_finite(const State& s, const char* stage) const {
+    const Real limit = context_.max_speed;
     for (int a = 0; a < 3; ++a) {
         const ScalarGrid<Real>& f = s.grid.face(a);
         for (std::size_t n = 0; n < f.size(); ++n)
-            if (!std::isfinite(f.values()[n])) {
+            if (!(std::abs(f.values()[n]) <= limit)) {  // also catches NaN
                 const int i = int(n % f.dims().x()), j = int(n / f.dims().x() % f.dims().y()),
                           k = int(n / (std::size_t(f.dims().x()) * f.dims().y()));
-                throw NumericalError(
-                    std::string(kName) + ": " + stage + ": non-finite " + "xyz"[a] +
-                    "-velocity on face (" + std::to_string(i) + ", " + std::to_string(j) + ", " +
-                    std::to_string(k) + ") at " + where(f.position(i, j, k)) +
-                    ", t = " + std::to_string(s.time) + " s; lower the time step or cfl");
+                const Real u = f.values()[n];
+                throw NumericalError(std::string(kName) + ": " + stage + ": " +
+                                     (std::isfinite(u) ? std::to_string(double(u)) +
+                                                             " m/s, beyond limits.max_speed, as "
+                                                       : std::string("non-finite ")) +
+                                     "xyz"[a] + "-velocity on face (" + std::to_string(i) + ", " +
+                                     std::to_string(j) + ", " + std::to_string(k) + ") at " +
+                                     where(f.position(i, j, k)) + ", t = " +
+                                     std::to_string(s.time) + " s; lower the time step or cfl");
             }
     }
 }

@@ -321,10 +321,13 @@ void SpringMass::substep(State& s, Real h, const std::vector<Vec3>* external) co
     contact(s);
     s.time += h;
     for (std::size_t n = 0; n < s.x.size(); ++n)
-        if (!s.x[n].allFinite() || !s.v[n].allFinite())
+        if (!s.x[n].allFinite() || !(s.v[n].norm() <= context_.max_speed))  // NaN fails too
             throw NumericalError(std::string(kName) + ": node " + std::to_string(n) +
-                                 " of solid '" + params_.solids[solid_of_[n]].name +
-                                 "' is non-finite at t = " + std::to_string(double(s.time)) +
+                                 " of solid '" + params_.solids[solid_of_[n]].name + "' is " +
+                                 (s.x[n].allFinite() && s.v[n].allFinite()
+                                      ? "faster than limits.max_speed"
+                                      : "non-finite") +
+                                 " at t = " + std::to_string(double(s.time)) +
                                  " s; lower the stiffness or the coupling stiffness");
 }
 

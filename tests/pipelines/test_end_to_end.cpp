@@ -208,6 +208,13 @@ TEST(EndToEnd, ErrorsAreOneLineWithADistinctExitCode) {
     EXPECT_NE(bad_key.err.find("/simulate/stifness"), std::string::npos) << bad_key.err;
     EXPECT_EQ(std::count(bad_key.err.begin(), bad_key.err.end(), '\n'), 1) << bad_key.err;
 
+    // Too big for the memory budget: refused before any work, with the estimate.
+    Result big = run("tide", "run " + kTinyMac + " --out " + temp_dir("big").string() +
+                                 " --set limits.memory_gb=0.00001");
+    EXPECT_EQ(big.code, 2) << big.err;
+    EXPECT_NE(big.err.find("memory budget"), std::string::npos) << big.err;
+    EXPECT_EQ(std::count(big.err.begin(), big.err.end(), '\n'), 1) << big.err;
+
     Result missing = run("tide", "run /nonexistent.json");
     EXPECT_EQ(missing.code, 3) << missing.err;
 

@@ -733,6 +733,38 @@ TEST(MacLiquid, FrameHasVelocityPhaseAndRadius) {
     EXPECT_EQ(solver.phase_names(), std::vector<std::string>{"liquid"});
 }
 
+TEST(MacLiquid, SpeedBeyondTheLimitStopsTheRunNamingTheFace) {
+    Tank tank(kDamTank);
+    tank.context.max_speed = 50;
+    MacLiquid solver(dam_break_params(0.04), tank.context);
+    MacLiquid::State s;
+    solver.init(s);
+    solver.external_acceleration().face(0)(3, 2, 2) = 1e5;  // 1000 m/s in one 0.01 s step
+    try {
+        solver.step(s, 0.01);
+        FAIL() << "no error";
+    } catch (const NumericalError& e) {
+        const std::string what = e.what();
+        EXPECT_NE(what.find("max_speed"), std::string::npos) << what;
+        EXPECT_NE(what.find("face ("), std::string::npos) << what;
+    }
+}
+
+TEST(MacLiquid, SceneBeyondTheMemoryBudgetIsRefusedUpFront) {
+    Tank tank(kDamTank);
+    tank.context.memory_budget = 1 << 20;  // 1 MiB
+    try {
+        MacLiquid solver(dam_break_params(0.005), tank.context);  // 160 x 80 x 40 cells
+        FAIL() << "no error";
+    } catch (const ConfigError& e) {
+        const std::string what = e.what();
+        EXPECT_NE(what.find("512000 cells"), std::string::npos) << what;
+        EXPECT_NE(what.find("memory budget"), std::string::npos) << what;
+    }
+    tank.context.memory_budget = 1e9;
+    EXPECT_NO_THROW(MacLiquid(dam_break_params(0.02), tank.context));
+}
+
 TEST(MacLiquid, NonFiniteVelocityIsANumericalErrorNamingTheFace) {
     Tank tank(kDamTank);
     MacLiquid solver(dam_break_params(0.04), tank.context);
