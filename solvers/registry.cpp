@@ -4,6 +4,7 @@
 #include "solvers/genevaux2003/coupled.h"
 #include "solvers/mac_liquid/mac_liquid.h"
 #include "solvers/simulation.h"
+#include "solvers/sph/sph_mao2006.h"
 #include "solvers/spring_mass/spring_mass.h"
 
 namespace tide::solvers {
@@ -39,6 +40,9 @@ const std::vector<SolverInfo>& solver_registry() {
                             "the MAC liquid two-way coupled to spring-mass solids by the "
                             "marker-node force (Genevaux, Habibi & Dischler 2003): balls that "
                             "splash, float and bob, cubes pushed by jets"),
+        entry<SphMao2006>("sph_mao2006",
+                          "SPH viscoelastic fluids that collide without mixing (Mao & Yang "
+                          "2006): convex-hull detection, virtual-particle response, projection"),
     };
     return registry;
 }

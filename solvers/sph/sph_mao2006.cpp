@@ -1,0 +1,467 @@
+#include "solvers/sph/sph_mao2006.h"
+
+#include <cmath>
+#include <set>
+
+#include "core/checkpoint.h"
+#include "core/parallel.h"
+#include "solvers/sph/hull.h"
+#include "solvers/sph/kernel.h"
+
+namespace tide::solvers {
+namespace {
+
+constexpr const char* kName = "sph_mao2006";
+using Mat3 = Eigen::Matrix<Real, 3, 3>;
+
+}  // namespace
+
+SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
+    : params_(std::move(params)), context_(context), h_(params_.support * params_.spacing) {
+    // Particles on a lattice of `spacing` inside each fluid's regions, fluid by fluid.
+    const Real dp = params_.spacing;
+    const CubicKernel W(h_);
+    for (std::size_t f = 0; f < params_.fluids.size(); ++f) {
+        const SphFluid& fluid = params_.fluids[f];
+        for (const Region& r : fluid.regions) {
+            const Aabb b = r.bounds();
+            const Vec3i n = ((b.max - b.min) / dp).array().floor().cast<int>() + 1;
+            for (int k = 0; k < n.z(); ++k)
+                for (int j = 0; j < n.y(); ++j)
+                    for (int i = 0; i < n.x(); ++i) {
+                        const Vec3 x = b.min + dp * (Vec3(i, j, k) + Vec3::Constant(Real(0.5)));
+                        if (!r.contains(x) || !context_.domain.contains(x)) continue;
+                        if (context_.obstacles && context_.obstacles->distance(x) < 0) continue;
+                        initial_x_.push_back(x);
+                        initial_v_.push_back(r.velocity);
+                        fluid_.push_back(std::uint32_t(f));
+                        mass_.push_back(fluid.density * dp * dp * dp);
+                    }
+        }
+        // Rest density: the kernel sum of a full lattice, so the initial state is at rest.
+        Real sum = 0;
+        const int reach = int(std::ceil(h_ / dp));
+        for (int k = -reach; k <= reach; ++k)
+            for (int j = -reach; j <= reach; ++j)
+                for (int i = -reach; i <= reach; ++i) sum += W.value(dp * Vec3(i, j, k).norm());
+        rest_.push_back(fluid.density * dp * dp * dp * sum);
+    }
+    // The walls' share of density and pressure (a lattice continued beyond a plane: the
+    // layer a particle resting at half a spacing from it would see, like boundary particles).
+    wall_density_.resize(kWallSamples);
+    wall_gradient_.resize(kWallSamples);
+    const int m = int(std::ceil(h_ / dp));
+    for (int q = 0; q < kWallSamples; ++q) {
+        const Real d = h_ * Real(q) / Real(kWallSamples - 1);
+        Real rho = 0, grad = 0;
+        for (int k = 0; k <= m; ++k)
+            for (int j = -m; j <= m; ++j)
+                for (int i = -m; i <= m; ++i) {
+                    const Vec3 rel(dp * Real(i), d + dp / 2 + dp * Real(k), dp * Real(j));
+                    const Real r = rel.norm();
+                    rho += W.value(r);
+                    grad += -W.gradient(rel, r).y();  // towards the wall, as a magnitude
+                }
+        wall_density_[std::size_t(q)] = rho;
+        wall_gradient_[std::size_t(q)] = grad;
+    }
+    if (initial_x_.empty())
+        throw ConfigError(std::string(kName) + ": no particle: the fluids' regions are empty");
+    const double bytes = double(initial_x_.size()) * (40.0 * sizeof(Real) + 64);
+    check_memory_budget(context_, kName, bytes, std::to_string(initial_x_.size()) + " particles");
+}
+
+SphParams SphMao2006::read_params(JsonReader& b) {
+    SphParams p;
+    b.read("spacing", p.spacing, Range::positive(), "initial particle spacing [m]");
+    b.read("support", p.support, Range::closed(1.5, 4), "kernel radius h in spacings [-]");
+    b.read("sound_speed", p.sound_speed, Range::positive(),
+           "numerical sound speed c_0 [m/s]: p = c_0^2 (rho - rho_0); >= 10 x the fastest flow");
+    b.read("cfl", p.cfl, Range{0, 1, true}, "fraction of the acoustic and elastic time bound");
+    b.read("collision", p.collision,
+           "the Mao & Yang collision model between fluids; false lets them pass through");
+    std::set<std::string> names;
+    for (auto& r : b.objects("fluids", "the fluids: each its regions and material")) {
+        SphFluid f;
+        f.name = "fluid" + std::to_string(p.fluids.size() + 1);
+        r.read("name", f.name, "file stem and material name");
+        if (!names.insert(f.name).second) r.fail("name", "'" + f.name + "' is used twice");
+        for (auto& g : r.objects("regions", "boxes, spheres and meshes the fluid starts in")) {
+            f.regions.push_back(read_region(g));
+            g.finish();
+        }
+        if (f.regions.empty()) r.fail("regions", "a fluid needs at least one region");
+        r.read("density", f.density, Range::positive(),
+               "rest density rho_0 [kg/m^3]; a particle's mass is rho_0 spacing^3");
+        r.read("viscosity", f.viscosity, Range::non_negative(), "dynamic viscosity mu [Pa s]");
+        r.read("shear_modulus", f.shear_modulus, Range::non_negative(),
+               "Ms [Pa] of the Maxwell stress: higher is more elastic; 0 = Newtonian");
+        r.read("relaxation_time", f.relaxation_time, Range::positive(),
+               "lambda_r [s]: the elastic stress relaxes in this time");
+        r.finish();
+        p.fluids.push_back(f);
+    }
+    if (p.fluids.empty()) b.fail("fluids", "at least one fluid is needed");
+    return p;
+}
+
+std::vector<std::string> SphMao2006::phase_names() const {
+    std::vector<std::string> n;
+    for (const SphFluid& f : params_.fluids) n.push_back(f.name);
+    return n;
+}
+
+void SphMao2006::init(State& s) const {
+    s = State();
+    s.x = initial_x_;
+    s.v = initial_v_;
+    s.stress.assign(s.x.size(), Mat3::Zero());
+}
+
+Real SphMao2006::max_stable_dt(const State& s) const {
+    // PHYSICS.md §2.9 with s = h/2: acoustic + elastic CFL, force, viscosity, relaxation.
+    const Real sl = h_ / 2;
+    Real vmax = 0;
+    for (const Vec3& v : s.v) vmax = std::max(vmax, v.norm());
+    Real dt = std::numeric_limits<Real>::infinity();
+    for (std::size_t f = 0; f < params_.fluids.size(); ++f) {
+        const SphFluid& fl = params_.fluids[f];
+        const Real c0 = params_.sound_speed;
+        const Real cl = std::sqrt(c0 * c0 + Real(4.0 / 3.0) * fl.shear_modulus / rest_[f]);
+        dt = std::min(dt, params_.cfl * sl / (cl + vmax));
+        if (fl.viscosity > 0) dt = std::min(dt, Real(0.125) * sl * sl * rest_[f] / fl.viscosity);
+        if (fl.shear_modulus > 0) dt = std::min(dt, Real(0.1) * fl.relaxation_time);
+    }
+    if (s.max_acceleration > 0) dt = std::min(dt, Real(0.25) * std::sqrt(sl / s.max_acceleration));
+    return dt;
+}
+
+void SphMao2006::build_neighbors(const State& s) const { grid_->build(s.x, h_); }
+
+Real SphMao2006::wall_table(const std::vector<Real>& table, Real d) const {
+    const Real u = std::clamp(d / h_, Real(0), Real(1)) * Real(kWallSamples - 1);
+    const int i = std::min(int(u), kWallSamples - 2);
+    const Real f = u - Real(i);
+    return table[std::size_t(i)] * (1 - f) + table[std::size_t(i) + 1] * f;
+}
+
+int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal) const {
+    int n = 0;
+    if (context_.obstacles && !context_.obstacles->empty()) {
+        const ObstacleHit hit = context_.obstacles->closest(x);
+        if (hit.index >= 0 && hit.distance < h_) {
+            distance[n] = hit.distance;
+            normal[n++] = hit.normal;
+        }
+    }
+    const Aabb& d = context_.domain;
+    for (int a = 0; a < 3 && n < 4; ++a) {
+        if (x[a] - d.min[a] < h_ && n < 4)
+            distance[n] = x[a] - d.min[a], normal[n++] = Vec3::Unit(a);
+        if (d.max[a] - x[a] < h_ && n < 4)
+            distance[n] = d.max[a] - x[a], normal[n++] = -Vec3::Unit(a);
+    }
+    return n;
+}
+
+void SphMao2006::step(State& s, Real dt) {
+    const std::size_t n = s.x.size();
+    const CubicKernel W(h_);
+    std::vector<Real> rho(n), p(n);
+    std::vector<Vec3> a(n);
+    std::vector<Mat3> stress_rate(n);
+    {
+        auto t = timers_.time("neighbors");
+        build_neighbors(s);
+    }
+    {
+        auto t = timers_.time("forces");
+        // §2.1: density from the particle's own fluid only; §2.2: p = c0^2 (rho - rho0),
+        // clamped at 0: a free surface's density deficit would otherwise pull it in at tens
+        // of m/s and the negative pressure clump particles (tensile instability).
+        const Real c2 = params_.sound_speed * params_.sound_speed;
+        parallel_for(
+            0, n,
+            [&](std::size_t i) {
+                Real sum = 0;
+                grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real d2) {
+                    if (fluid_[j] == fluid_[i]) sum += mass_[j] * W.value(std::sqrt(d2));
+                });
+                Real wd[4];
+                Vec3 wn[4];
+                const int walls = walls_near(s.x[i], wd, wn);
+                for (int w = 0; w < walls; ++w) sum += mass_[i] * wall_table(wall_density_, wd[w]);
+                rho[i] = sum;
+                p[i] = std::max(Real(0), c2 * (sum - rest_[fluid_[i]]));
+            },
+            512);
+        // Velocity gradient, stress rate (§2.3) and the accelerations (§2.2).
+        parallel_for(
+            0, n,
+            [&](std::size_t i) {
+                const SphFluid& fl = params_.fluids[fluid_[i]];
+                Mat3 L = Mat3::Zero();
+                Vec3 acc = context_.gravity;
+                grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real d2) {
+                    if (j == i || fluid_[j] != fluid_[i]) return;
+                    const Vec3 d = s.x[i] - s.x[j];
+                    const Real r = std::sqrt(d2);
+                    const Vec3 g = W.gradient(d, r);
+                    L += (mass_[j] / rho[j]) * (s.v[j] - s.v[i]) * g.transpose();
+                    acc -= mass_[j] * (p[i] / (rho[i] * rho[i]) + p[j] / (rho[j] * rho[j])) * g;
+                    acc += mass_[j] *
+                           (s.stress[i] / (rho[i] * rho[i]) + s.stress[j] / (rho[j] * rho[j])) * g;
+                    // Morris 1997 with mu_i = mu_j = mu.
+                    acc += mass_[j] * 2 * fl.viscosity * d.dot(g) /
+                           (rho[i] * rho[j] * (d2 + Real(0.01) * h_ * h_)) * (s.v[i] - s.v[j]);
+                });
+                // The walls push back with the particle's own pressure (a mirror particle).
+                Real wd[4];
+                Vec3 wn[4];
+                const int walls = walls_near(s.x[i], wd, wn);
+                for (int w = 0; w < walls; ++w)
+                    acc += mass_[i] * 2 * p[i] / (rho[i] * rho[i]) *
+                           wall_table(wall_gradient_, wd[w]) * wn[w];
+                a[i] = acc;
+                if (fl.shear_modulus > 0) {
+                    const Mat3 D = (L + L.transpose()) / 2, Wr = (L - L.transpose()) / 2;
+                    const Mat3 Dd = D - D.trace() / 3 * Mat3::Identity();
+                    const Mat3& T = s.stress[i];
+                    stress_rate[i] =
+                        2 * fl.shear_modulus * Dd - T / fl.relaxation_time + Wr * T - T * Wr;
+                } else {
+                    stress_rate[i] = Mat3::Zero();
+                }
+            },
+            256);
+    }
+    Real amax = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        // Symplectic Euler: velocity, stress, then position with the new velocity.
+        s.v[i] += dt * a[i];
+        s.stress[i] += dt * stress_rate[i];
+        s.x[i] += dt * s.v[i];
+        amax = std::max(amax, a[i].norm());
+    }
+    s.max_acceleration = amax;
+    boundaries(s);
+    if (params_.collision && params_.fluids.size() > 1) {
+        auto t = timers_.time("collision");
+        handle_collisions(s);
+    }
+    s.time += dt;
+    ++s.steps;
+    for (std::size_t i = 0; i < n; ++i)
+        if (!s.x[i].allFinite() || !(s.v[i].norm() <= context_.max_speed))
+            throw NumericalError(
+                std::string(kName) + ": particle " + std::to_string(i) + " of " +
+                params_.fluids[fluid_[i]].name + " is " +
+                (s.v[i].allFinite() ? "faster than limits.max_speed" : "non-finite") +
+                " at t = " + std::to_string(double(s.time)) + " s; lower cfl or raise sound_speed");
+}
+
+void SphMao2006::boundaries(State& s) const {
+    // Obstacles and the domain walls: a particle closer than half a spacing goes back to
+    // that distance; its velocity into the wall is removed (no bounce), the tangential one
+    // loses the obstacle's friction share.
+    const Real r = params_.spacing / 2;
+    const ObstacleSet* obstacles = context_.obstacles;
+    const Aabb& d = context_.domain;
+    parallel_for(
+        0, s.x.size(),
+        [&](std::size_t i) {
+            auto push = [&](Real depth, const Vec3& normal, Real friction) {
+                s.x[i] += depth * normal;
+                const Real vn = s.v[i].dot(normal);
+                if (vn >= 0) return;
+                Vec3 vt = s.v[i] - vn * normal;
+                const Real t = vt.norm();
+                vt *= t > 0 ? std::max(Real(0), t + friction * vn) / t : Real(0);
+                s.v[i] = vt;
+            };
+            if (obstacles && !obstacles->empty()) {
+                const ObstacleHit hit = obstacles->closest(s.x[i]);
+                if (hit.index >= 0 && hit.distance < r)
+                    push(r - hit.distance, hit.normal,
+                         (*obstacles)[std::size_t(hit.index)].contact.friction);
+            }
+            for (int a = 0; a < 3; ++a) {
+                if (s.x[i][a] < d.min[a] + r) push(d.min[a] + r - s.x[i][a], Vec3::Unit(a), 0);
+                if (s.x[i][a] > d.max[a] - r) push(s.x[i][a] - (d.max[a] - r), -Vec3::Unit(a), 0);
+            }
+        },
+        1024);
+}
+
+int SphMao2006::other_neighbors(const State& s, const Vec3& x, std::uint32_t fluid,
+                                std::uint32_t* out, int capacity) const {
+    int count = 0;
+    grid_->for_each_neighbor(x, h_, [&](std::uint32_t j, Real d2) {
+        if (fluid_[j] == fluid && d2 < h_ * h_ && count < capacity) out[count++] = j;
+    });
+    return count;
+}
+
+bool SphMao2006::collide(State& s, std::size_t i, std::uint32_t other) const {
+    // §2.4 detection, §2.5 response with Shepard weights (so the redistribution returns
+    // exactly the virtual particle's momentum change).
+    std::uint32_t nb[SmallHull::kMaxPoints];
+    const int count = other_neighbors(s, s.x[i], other, nb, SmallHull::kMaxPoints);
+    if (count < 4) return false;
+    Vec3 pts[SmallHull::kMaxPoints];
+    for (int k = 0; k < count; ++k) pts[k] = s.x[nb[k]];
+    SmallHull hull;
+    if (!hull.build(pts, count) || !hull.contains(s.x[i], Real(1e-9) * h_)) return false;
+    const CubicKernel W(h_);
+    Real w[SmallHull::kMaxPoints], total = 0;
+    for (int k = 0; k < count; ++k) {
+        // The other fluid's density at its particle is not kept; its rest density stands in.
+        w[k] = mass_[nb[k]] / rest_[other] * W.value((s.x[i] - s.x[nb[k]]).norm());
+        total += w[k];
+    }
+    if (!(total > 0)) return false;
+    Real mj = 0;
+    Vec3 momentum = Vec3::Zero();
+    for (int k = 0; k < count; ++k) {
+        w[k] /= total;
+        mj += w[k] * mass_[nb[k]];
+        momentum += w[k] * mass_[nb[k]] * s.v[nb[k]];
+    }
+    const Vec3 vj = momentum / mj;
+    const Real mi = mass_[i];
+    const Vec3 vi = s.v[i];
+    // Elastic collision: dM_j = 2 m_i m_j (v_i - v_j) / (m_i + m_j) = -dM_i.
+    const Vec3 dM = 2 * mi * mj / (mi + mj) * (vi - vj);
+    s.v[i] = vi - dM / mi;
+    for (int k = 0; k < count; ++k) s.v[nb[k]] += w[k] * dM / mass_[nb[k]];
+    return true;
+}
+
+bool SphMao2006::project(State& s, std::size_t i, std::uint32_t other) const {
+    std::uint32_t nb[SmallHull::kMaxPoints];
+    const int count = other_neighbors(s, s.x[i], other, nb, SmallHull::kMaxPoints);
+    if (count < 4) return false;
+    Vec3 pts[SmallHull::kMaxPoints];
+    for (int k = 0; k < count; ++k) pts[k] = s.x[nb[k]];
+    SmallHull hull;
+    if (!hull.build(pts, count) || !hull.contains(s.x[i], Real(1e-9) * h_)) return false;
+    // Interface normal from B towards A: the colour-field gradients, grad c_A - grad c_B.
+    const CubicKernel W(h_);
+    const std::uint32_t mine = fluid_[i];
+    Vec3 n = Vec3::Zero();
+    grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real d2) {
+        if (j == i) return;
+        const Vec3 g = W.gradient(s.x[i] - s.x[j], std::sqrt(d2)) * (mass_[j] / rest_[fluid_[j]]);
+        // grad_i W_ij points from i towards j (the kernel falls with distance): grad c_A
+        // points towards A's particles, -grad c_B away from B's.
+        if (fluid_[j] == mine) n += g;
+        if (fluid_[j] == other) n -= g;
+    });
+    if (n.norm() < Real(1e-6) / h_) {
+        Vec3 c = Vec3::Zero();
+        for (int k = 0; k < count; ++k) c += pts[k];
+        n = s.x[i] - c / Real(count);
+        if (n.norm() < Real(1e-6) * h_) n = hull.nearest_face_normal(s.x[i]);
+    }
+    n.normalize();
+    const Real t = hull.exit_distance(s.x[i], n);
+    if (!std::isfinite(t)) return false;
+    s.x[i] += (t + Real(1e-3) * h_) * n;
+    return true;
+}
+
+void SphMao2006::handle_collisions(State& s) {
+    // §2.7: detect every particle of each fluid against every other fluid, respond in index
+    // order, then move the immersed particles out, one fluid after the other, the order
+    // alternating with the step parity (re-detecting the second after the first moved).
+    stats_ = CollisionStats();
+    build_neighbors(s);
+    const std::size_t n = s.x.size();
+    const std::uint32_t fluids = std::uint32_t(params_.fluids.size());
+    // Candidates: particles with a neighbour of another fluid, and which one (the nearest
+    // other fluid for three or more fluids).
+    std::vector<std::int32_t> other(n, -1);
+    parallel_for(
+        0, n,
+        [&](std::size_t i) {
+            grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real) {
+                if (other[i] < 0 && fluid_[j] != fluid_[i]) other[i] = std::int32_t(fluid_[j]);
+            });
+        },
+        1024);
+    for (std::size_t i = 0; i < n; ++i) {
+        if (other[i] < 0) continue;
+        ++stats_.candidates;
+        stats_.detected += collide(s, i, std::uint32_t(other[i]));
+    }
+    const bool odd = s.steps % 2 == 1;
+    for (std::uint32_t k = 0; k < fluids; ++k) {
+        const std::uint32_t f = odd ? fluids - 1 - k : k;
+        if (k > 0) build_neighbors(s);  // re-detect with the positions the first fluid took
+        for (std::size_t i = 0; i < n; ++i)
+            if (fluid_[i] == f && other[i] >= 0) project(s, i, std::uint32_t(other[i]));
+    }
+    build_neighbors(s);
+    stats_.still_inside = count_inside(s);
+}
+
+std::size_t SphMao2006::count_inside(const State& s) const {
+    build_neighbors(s);
+    std::vector<std::uint8_t> inside(s.x.size(), 0);
+    parallel_for(
+        0, s.x.size(),
+        [&](std::size_t i) {
+            for (std::uint32_t f = 0; f < params_.fluids.size(); ++f) {
+                if (f == fluid_[i]) continue;
+                std::uint32_t nb[SmallHull::kMaxPoints];
+                const int count = other_neighbors(s, s.x[i], f, nb, SmallHull::kMaxPoints);
+                if (count < 4) continue;
+                Vec3 pts[SmallHull::kMaxPoints];
+                for (int k = 0; k < count; ++k) pts[k] = s.x[nb[k]];
+                SmallHull hull;
+                if (hull.build(pts, count) && hull.contains(s.x[i], Real(1e-9) * h_)) inside[i] = 1;
+            }
+        },
+        256);
+    std::size_t total = 0;
+    for (auto b : inside) total += b;
+    return total;
+}
+
+ParticleSet SphMao2006::frame(const State& s) const {
+    ParticleSet out;
+    out.position = s.x;
+    out.add_vector("v") = s.v;
+    auto& phase = out.add_scalar("phase");
+    for (std::size_t i = 0; i < s.x.size(); ++i) phase[i] = Real(fluid_[i]);
+    out.add_scalar("radius").assign(s.x.size(), params_.spacing / 2);
+    return out;
+}
+
+void SphMao2006::save(const State& s, std::ostream& out) const {
+    CheckpointWriter w(out);
+    w.string(kName);
+    w.pod(s.time);
+    w.pod(s.steps);
+    w.pod(s.max_acceleration);
+    w.array(s.x);
+    w.array(s.v);
+    w.array(s.stress);
+}
+
+SphMao2006::State SphMao2006::load(std::istream& in) const {
+    CheckpointReader r(in);
+    if (r.string() != kName) throw IoError(std::string("checkpoint is not a ") + kName + " state");
+    State s;
+    s.time = r.pod<Real>();
+    s.steps = r.pod<std::uint64_t>();
+    s.max_acceleration = r.pod<Real>();
+    s.x = r.array<Vec3>();
+    s.v = r.array<Vec3>();
+    s.stress = r.array<Mat3>();
+    if (s.x.size() != fluid_.size() || s.v.size() != s.x.size() || s.stress.size() != s.x.size())
+        throw IoError(std::string(kName) + " checkpoint has another particle count than the scene");
+    return s;
+}
+
+}  // namespace tide::solvers

@@ -1,0 +1,119 @@
+#pragma once
+/// SPH non-Newtonian fluids that collide without mixing, Mao & Yang 2006 (PHYSICS.md §2):
+/// each fluid has its own density sum (the fluids never see each other's pressure), a linear
+/// equation of state, Morris viscosity and a Maxwell viscoelastic stress of shear modulus Ms
+/// with the Jaumann rate (§2.3). Fluids meet only through the collision model: a particle
+/// strictly inside the convex hull of the other fluid's neighbours is detected (§2.4), hit
+/// by a virtual particle of that fluid in an elastic collision whose momentum change goes back
+/// to the neighbours with normalised weights (§2.5), and moved out of the hull along the
+/// interface normal, the two fluids' order alternating every step (§2.6).
+///
+/// @see X. Mao, Z. Yang, Simulation of immiscible fluids collision, ... 2006
+/// @see J. P. Morris et al., Modeling low Reynolds number incompressible flows using SPH, JCP 1997
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/neighbors.h"
+#include "core/region.h"
+#include "solvers/simulation.h"
+
+namespace tide::solvers {
+
+struct SphFluid {
+    std::string name = "fluid";
+    std::vector<Region> regions;  ///< where its particles start, with their velocity
+    Real density = 1000;          ///< rho_0 [kg/m^3]; particle mass = rho_0 spacing^3
+    Real viscosity = 0.5;         ///< mu [Pa s]
+    Real shear_modulus = 0;       ///< Ms [Pa]; 0 = Newtonian
+    Real relaxation_time = 0.5;   ///< lambda_r [s] of the Maxwell stress
+};
+
+struct SphParams {
+    Real spacing = 0.01;    ///< initial particle spacing [m]
+    Real support = 2.5;     ///< h = support x spacing (kernel radius)
+    Real sound_speed = 20;  ///< c_0 [m/s]: p = max(0, c_0^2 (rho - rho_0))
+    Real cfl = 0.3;         ///< of the acoustic/elastic bound (PHYSICS §2.9)
+    bool collision = true;  ///< the Mao & Yang model; off: fluids pass through each other
+    std::vector<SphFluid> fluids;
+};
+
+class SphMao2006 {
+  public:
+    struct State {
+        std::vector<Vec3> x, v;
+        std::vector<Eigen::Matrix<Real, 3, 3>> stress;  ///< T, symmetric traceless [Pa]
+        Real time = 0;
+        std::uint64_t steps = 0;    ///< alternates the collision order
+        Real max_acceleration = 0;  ///< of the last step, for the force bound
+    };
+    /// Of the last step's collision handling.
+    struct CollisionStats {
+        std::size_t candidates = 0;    ///< particles with a neighbour of another fluid
+        std::size_t detected = 0;      ///< inside the other fluid's hull, before the response
+        std::size_t still_inside = 0;  ///< after the projection
+    };
+
+    SphMao2006(SphParams params, const SceneContext& context);
+    static SphParams read_params(JsonReader& block);
+
+    void init(State& s) const;
+    Real max_stable_dt(const State& s) const;
+    void step(State& s, Real dt);
+    ParticleSet frame(const State& s) const;
+    std::vector<std::string> phase_names() const;
+    void save(const State& s, std::ostream& out) const;
+    State load(std::istream& in) const;
+    const StageTimers& timers() const { return timers_; }
+
+    const std::vector<std::uint32_t>& fluid_of() const { return fluid_; }
+    const std::vector<Real>& masses() const { return mass_; }
+    Real support() const { return h_; }
+    /// Rest density of fluid f as the kernel sum of its initial lattice (so a lattice at
+    /// rest is at zero pressure).
+    Real rest_density(std::size_t f) const { return rest_[f]; }
+    const CollisionStats& last_collisions() const { return stats_; }
+    /// Particles of each fluid strictly inside the hull of another fluid's neighbours.
+    std::size_t count_inside(const State& s) const;
+
+    /// The response of §2.5 for particle i inside fluid `other`: returns false when i has
+    /// fewer than 4 neighbours of `other` or is not inside their hull.
+    bool collide(State& s, std::size_t i, std::uint32_t other) const;
+    /// The projection of §2.6: moves i out of the hull of its `other` neighbours.
+    bool project(State& s, std::size_t i, std::uint32_t other) const;
+
+    /// Indexes the positions of s for the neighbour queries of collide(), project() and
+    /// count_inside() (step() does it itself).
+    void build_neighbors(const State& s) const;
+
+  private:
+    void handle_collisions(State& s);
+    void boundaries(State& s) const;
+    /// Neighbours of x of fluid `fluid` (within h), at most `capacity`.
+    int other_neighbors(const State& s, const Vec3& x, std::uint32_t fluid, std::uint32_t* out,
+                        int capacity) const;
+
+    SphParams params_;
+    SceneContext context_;
+    Real h_ = 0;
+    std::vector<std::uint32_t> fluid_;  ///< per particle
+    std::vector<Real> mass_;            ///< per particle
+    std::vector<Real> rest_;            ///< per fluid
+    std::vector<Vec3> initial_x_, initial_v_;
+    /// Walls as a continuation of the lattice: per unit particle mass, the density and the
+    /// (inward) kernel-gradient sum of the lattice rows beyond a plane at distance d, sampled
+    /// at kWallSamples distances over [0, h].
+    static constexpr int kWallSamples = 64;
+    std::vector<Real> wall_density_, wall_gradient_;
+    /// Distance and inward normal of the walls within h of x (the nearest obstacle and the
+    /// domain box's faces), at most 4.
+    int walls_near(const Vec3& x, Real* distance, Vec3* normal) const;
+    Real wall_table(const std::vector<Real>& table, Real d) const;
+    /// Neighbour grid of the current positions (rebuilt by build_neighbors; shared so that
+    /// const queries can use it and copies of the solver stay cheap).
+    std::shared_ptr<NeighborGrid> grid_ = std::make_shared<NeighborGrid>();
+    CollisionStats stats_;
+    StageTimers timers_;
+};
+
+}  // namespace tide::solvers

@@ -1,0 +1,275 @@
+// SPH fluids of Mao & Yang 2006: the kernel (PHYSICS T15), the small convex hull (T19), the
+// virtual-particle response (T11), immiscibility (T12), mass and density (T13), Maxwell
+// relaxation (T14) and exact resume.
+#include <gtest/gtest.h>
+
+#include <random>
+#include <sstream>
+
+#include "solvers/sph/hull.h"
+#include "solvers/sph/kernel.h"
+#include "solvers/sph/sph_mao2006.h"
+
+namespace tide::solvers {
+namespace {
+
+constexpr double kEps = std::numeric_limits<Real>::epsilon();
+
+TEST(SphKernel, IntegratesToOneWithACompactOddGradient) {
+    const Real h = 1;
+    const CubicKernel W(h);
+    const int n = 60;
+    const Real d = 2 * h / n;
+    double sum = 0;
+    for (int k = -n; k <= n; ++k)
+        for (int j = -n; j <= n; ++j)
+            for (int i = -n; i <= n; ++i) sum += W.value(d * Vec3(i, j, k).norm()) * d * d * d;
+    EXPECT_NEAR(sum, 1, 1e-3);
+    EXPECT_EQ(W.value(h), 0);
+    EXPECT_EQ(W.value(1.01 * h), 0);
+    // The gradient is odd, points towards the other particle, and is the derivative.
+    const Vec3 x(0.21, -0.13, 0.3);
+    const Real r = x.norm();
+    EXPECT_LT((W.gradient(x, r) + W.gradient(-x, r)).norm(), 10 * kEps);
+    EXPECT_LT(W.gradient(x, r).dot(x), 0);
+    const Real e = Real(1e-6);
+    const Real numeric = (W.value(r + e) - W.value(r - e)) / (2 * e);
+    EXPECT_NEAR(W.gradient(x, r).norm(), std::abs(numeric), 1e-4 * std::abs(numeric));
+}
+
+std::vector<Vec3> random_points(int n, std::uint32_t seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<Real> u(-1, 1);
+    std::vector<Vec3> p;
+    while (int(p.size()) < n) {
+        const Vec3 x(u(rng), u(rng), u(rng));
+        if (x.norm() <= 1) p.push_back(x);
+    }
+    return p;
+}
+
+/// Brute force: a point is strictly inside the hull iff it is strictly below every plane
+/// through three points that has all points on its other side or on it.
+bool inside_brute_force(const std::vector<Vec3>& p, const Vec3& x) {
+    const int n = int(p.size());
+    bool any = false;
+    for (int a = 0; a < n; ++a)
+        for (int b = a + 1; b < n; ++b)
+            for (int c = b + 1; c < n; ++c) {
+                Vec3 nrm = (p[b] - p[a]).cross(p[c] - p[a]);
+                if (nrm.norm() < 1e-12) continue;
+                nrm.normalize();
+                int above = 0, below = 0;
+                for (const Vec3& q : p) {
+                    const Real s = nrm.dot(q - p[a]);
+                    above += s > 1e-9;
+                    below += s < -1e-9;
+                }
+                if (above && below) continue;  // not a supporting plane
+                any = true;
+                const Real s = nrm.dot(x - p[a]) * (above ? -1 : 1);
+                if (s >= -1e-9) return false;
+            }
+    return any;
+}
+
+TEST(SmallHull, ContainsEveryPointAndAgreesWithABruteForceHull) {
+    for (int n : {4, 10, 30, 64}) {
+        const auto p = random_points(n, 7 + n);
+        SmallHull hull;
+        ASSERT_TRUE(hull.build(p.data(), n)) << n;
+        // Every input point is inside or on every face; every face holds its 3 vertices.
+        for (int f = 0; f < hull.face_count(); ++f) {
+            const auto& face = hull.face(f);
+            for (const Vec3& q : p) EXPECT_LE(face.normal.dot(q) - face.offset, 1e-9);
+            for (auto v : face.v) EXPECT_NEAR(face.normal.dot(p[v]) - face.offset, 0, 1e-12);
+        }
+        // Euler: a closed triangulated hull with V vertices has 2V - 4 faces.
+        std::vector<int> used(std::size_t(n), 0);
+        for (int f = 0; f < hull.face_count(); ++f)
+            for (auto v : hull.face(f).v) used[v] = 1;
+        int vertices = 0;
+        for (int u : used) vertices += u;
+        EXPECT_EQ(hull.face_count(), 2 * vertices - 4) << n;
+        if (n <= 30) {
+            const auto queries = random_points(200, 99);
+            for (const Vec3& q : queries)
+                ASSERT_EQ(hull.contains(q, Real(1e-9)), inside_brute_force(p, q)) << n;
+        }
+    }
+    // Degenerate sets give no hull.
+    std::vector<Vec3> flat = {Vec3(0, 0, 0), Vec3(1, 0, 0), Vec3(0, 1, 0), Vec3(1, 1, 0),
+                              Vec3(0.5, 0.2, 0)};
+    SmallHull hull;
+    EXPECT_FALSE(hull.build(flat.data(), int(flat.size())));
+    EXPECT_FALSE(hull.build(flat.data(), 3));
+    // The exit along a direction from the centre of a unit cube's hull is 0.5.
+    std::vector<Vec3> cube;
+    for (int i = 0; i < 8; ++i) cube.emplace_back(i & 1, (i >> 1) & 1, (i >> 2) & 1);
+    ASSERT_TRUE(hull.build(cube.data(), 8));
+    EXPECT_NEAR(hull.exit_distance(Vec3::Constant(0.5), Vec3::UnitX()), 0.5, 1e-12);
+    EXPECT_TRUE(hull.contains(Vec3::Constant(0.5), 1e-9));
+    EXPECT_FALSE(hull.contains(Vec3(1.1, 0.5, 0.5), 1e-9));
+}
+
+SceneContext open_space() {
+    SceneContext c;
+    c.domain = {Vec3::Constant(-2), Vec3::Constant(2)};
+    c.gravity = Vec3::Zero();
+    return c;
+}
+
+Region sphere(Vec3 c, Real r, Vec3 v = Vec3::Zero()) {
+    Region g;
+    g.shape = "sphere";
+    g.center = c;
+    g.radius = r;
+    g.velocity = v;
+    return g;
+}
+
+SphFluid fluid(std::string name, Region r, Real density = 1000) {
+    SphFluid f;
+    f.name = std::move(name);
+    f.regions = {r};
+    f.density = density;
+    return f;
+}
+
+TEST(Sph, VirtualParticleCollisionConservesMomentum) {
+    // PHYSICS T11: one particle of A moving inside a block of B at rest.
+    SphParams p;
+    p.fluids = {fluid("a", sphere(Vec3::Zero(), 0.004)),
+                fluid("b", sphere(Vec3::Zero(), 0.06), 3000)};
+    SphMao2006 sph(p, open_space());
+    SphMao2006::State s;
+    sph.init(s);
+    const auto& fluid_of = sph.fluid_of();
+    std::size_t i = 0;
+    while (fluid_of[i] != 0) ++i;
+    // Shift it off the lattice so it is strictly inside B's neighbour hull.
+    s.x[i] = Vec3(0.0013, 0.0021, -0.0007);
+    s.v[i] = Vec3(1, 0.5, 0);
+    Vec3 before = Vec3::Zero();
+    for (std::size_t k = 0; k < s.x.size(); ++k) before += sph.masses()[k] * s.v[k];
+    sph.build_neighbors(s);
+    ASSERT_TRUE(sph.collide(s, i, 1));
+    Vec3 after = Vec3::Zero();
+    for (std::size_t k = 0; k < s.x.size(); ++k) after += sph.masses()[k] * s.v[k];
+    EXPECT_LT((after - before).norm(), 1e3 * kEps * before.norm());
+    // The virtual particle of B (3x heavier, at rest) throws A back: v_i = (m_i - m_j)/(m_i + m_j)
+    // v_i.
+    const Real mi = sph.masses()[i], mj = 3 * mi;
+    EXPECT_LT((s.v[i] - (mi - mj) / (mi + mj) * Vec3(1, 0.5, 0)).norm(), 1e-9);
+}
+
+/// Two blobs of 1000 kg/m^3, 5 cm radius, meeting head-on at 1 m/s each.
+SphParams two_blobs(bool collision, Real ms = 0) {
+    SphParams p;
+    p.fluids = {fluid("left", sphere(Vec3(-0.055, 0, 0), 0.05, Vec3(1, 0, 0))),
+                fluid("right", sphere(Vec3(0.055, 0.01, 0), 0.05, Vec3(-1, 0, 0)))};
+    for (auto& f : p.fluids) f.shear_modulus = ms;
+    p.collision = collision;
+    return p;
+}
+
+TEST(Sph, CollidingFluidsDoNotMix) {
+    // PHYSICS T12: with the model at most 0.5 % of the particles end a step inside the other
+    // fluid's hull; without it the blobs pass into each other.
+    auto run = [](bool collision) {
+        SphMao2006 sph(two_blobs(collision), open_space());
+        SphMao2006::State s;
+        sph.init(s);
+        double worst = 0;
+        while (s.time < 0.06) {
+            sph.step(s, sph.max_stable_dt(s));
+            worst = std::max(worst, double(sph.count_inside(s)) / double(s.x.size()));
+        }
+        return worst;
+    };
+    const double with = run(true), without = run(false);
+    EXPECT_LE(with, 0.005);
+    EXPECT_GT(without, 0.05);
+    std::printf(
+        "[ info ] two blobs: at most %.2f %% inside the other fluid (without the model: "
+        "%.1f %%)\n",
+        100 * with, 100 * without);
+}
+
+TEST(Sph, ColumnInATankSettlesToRest) {
+    // PHYSICS T1/T13 for SPH: a 10 cm column of water in a narrow tank under gravity comes to
+    // rest. Its weak compressibility g H / c0^2 is 0.25 %, but the walls (the nearest obstacle
+    // surface, mirrored) miss the second wall in corners and edges, so the column settles
+    // about 5 % lower: bounded here at 7 % (a known limit, docs/solvers/sph_mao2006.md).
+    ObstacleSet floor;
+    floor.add(std::make_unique<BoxContainerObstacle>("tank", Vec3(-0.04, 0, -0.04),
+                                                     Vec3(0.04, 0.2, 0.04), Real(0.01), true));
+    SceneContext c = open_space();
+    c.gravity = Vec3(0, -9.81, 0);
+    c.obstacles = &floor;
+    Region column;
+    column.min = Vec3(-0.04, 0, -0.04);
+    column.max = Vec3(0.04, 0.1, 0.04);
+    SphParams p;
+    p.fluids = {fluid("water", column)};
+    p.fluids[0].viscosity = 5;
+    SphMao2006 sph(p, c);
+    SphMao2006::State s;
+    sph.init(s);
+    auto mean_height = [](const SphMao2006::State& st) {
+        double y = 0;
+        for (const Vec3& x : st.x) y += x.y();
+        return y / double(st.x.size());
+    };
+    const double y0 = mean_height(s);
+    while (s.time < 0.6) sph.step(s, sph.max_stable_dt(s));
+    double vmax = 0, lowest = 1;
+    for (const Vec3& v : s.v) vmax = std::max(vmax, double(v.norm()));
+    for (const Vec3& x : s.x) lowest = std::min(lowest, double(x.y()));
+    EXPECT_NEAR(mean_height(s) / y0, 1, 0.07);
+    EXPECT_LT(vmax, 0.1);
+    EXPECT_GE(lowest, 0.0);
+    std::printf("[ info ] SPH column after 0.6 s: mean height x %.4f, |v|max %.3g m/s\n",
+                mean_height(s) / y0, vmax);
+}
+
+TEST(Sph, MaxwellStressRelaxes) {
+    // PHYSICS T14: a stress at rest decays as exp(-t / lambda_r) (the interior, where the
+    // velocity gradient stays zero).
+    SphParams p;
+    p.fluids = {fluid("gel", sphere(Vec3::Zero(), 0.05))};
+    p.fluids[0].shear_modulus = 1;
+    p.fluids[0].relaxation_time = 0.05;
+    SphMao2006 sph(p, open_space());
+    SphMao2006::State s;
+    sph.init(s);
+    Eigen::Matrix<Real, 3, 3> t0;
+    t0 << 10, 2, 0, 2, -4, 1, 0, 1, -6;
+    for (auto& t : s.stress) t = t0;
+    std::size_t centre = 0;
+    for (std::size_t i = 0; i < s.x.size(); ++i)
+        if (s.x[i].norm() < s.x[centre].norm()) centre = i;
+    for (int n = 0; n < 500; ++n) sph.step(s, Real(1e-4));
+    const double ratio = double(s.stress[centre](0, 0) / t0(0, 0));
+    EXPECT_NEAR(ratio, std::exp(-1.0), 0.02 * std::exp(-1.0));
+}
+
+TEST(Sph, ResumeFromACheckpointIsBitIdentical) {
+    SphMao2006 sph(two_blobs(true, 1e3), open_space());
+    SphMao2006::State a;
+    sph.init(a);
+    for (int n = 0; n < 30; ++n) sph.step(a, sph.max_stable_dt(a));
+    std::stringstream buffer;
+    sph.save(a, buffer);
+    SphMao2006 other(two_blobs(true, 1e3), open_space());
+    SphMao2006::State b = other.load(buffer);
+    for (int n = 0; n < 20; ++n) {
+        sph.step(a, sph.max_stable_dt(a));
+        other.step(b, other.max_stable_dt(b));
+    }
+    EXPECT_EQ(a.x, b.x);
+    EXPECT_EQ(a.v, b.v);
+}
+
+}  // namespace
+}  // namespace tide::solvers
