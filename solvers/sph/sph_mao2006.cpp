@@ -293,25 +293,28 @@ void SphMao2006::boundaries(State& s) const {
         1024);
 }
 
-int SphMao2006::other_neighbors(const State& s, const Vec3& x, std::uint32_t fluid,
-                                std::uint32_t* out, int capacity) const {
-    int count = 0;
+bool SphMao2006::immersed(const State& s, const Vec3& x, std::uint32_t other,
+                          Immersion& out) const {
+    // §2.4: x is inside `other` when it lies strictly inside the convex hull of its
+    // neighbours of that fluid (at least 4, not flat).
+    out.count = 0;
     grid_->for_each_neighbor(x, h_, [&](std::uint32_t j, Real d2) {
-        if (fluid_[j] == fluid && d2 < h_ * h_ && count < capacity) out[count++] = j;
+        if (fluid_[j] == other && d2 < h_ * h_ && out.count < SmallHull::kMaxPoints)
+            out.neighbors[std::size_t(out.count++)] = j;
     });
-    return count;
+    if (out.count < 4) return false;
+    Vec3 points[SmallHull::kMaxPoints];
+    for (int k = 0; k < out.count; ++k) points[k] = s.x[out.neighbors[std::size_t(k)]];
+    return out.hull.build(points, out.count) && out.hull.contains(x, Real(1e-9) * h_);
 }
 
 bool SphMao2006::collide(State& s, std::size_t i, std::uint32_t other) const {
     // §2.4 detection, §2.5 response with Shepard weights (so the redistribution returns
     // exactly the virtual particle's momentum change).
-    std::uint32_t nb[SmallHull::kMaxPoints];
-    const int count = other_neighbors(s, s.x[i], other, nb, SmallHull::kMaxPoints);
-    if (count < 4) return false;
-    Vec3 pts[SmallHull::kMaxPoints];
-    for (int k = 0; k < count; ++k) pts[k] = s.x[nb[k]];
-    SmallHull hull;
-    if (!hull.build(pts, count) || !hull.contains(s.x[i], Real(1e-9) * h_)) return false;
+    Immersion im;
+    if (!immersed(s, s.x[i], other, im)) return false;
+    const int count = im.count;
+    const auto& nb = im.neighbors;
     const CubicKernel W(h_);
     Real w[SmallHull::kMaxPoints], total = 0;
     for (int k = 0; k < count; ++k) {
@@ -338,13 +341,9 @@ bool SphMao2006::collide(State& s, std::size_t i, std::uint32_t other) const {
 }
 
 bool SphMao2006::project(State& s, std::size_t i, std::uint32_t other) const {
-    std::uint32_t nb[SmallHull::kMaxPoints];
-    const int count = other_neighbors(s, s.x[i], other, nb, SmallHull::kMaxPoints);
-    if (count < 4) return false;
-    Vec3 pts[SmallHull::kMaxPoints];
-    for (int k = 0; k < count; ++k) pts[k] = s.x[nb[k]];
-    SmallHull hull;
-    if (!hull.build(pts, count) || !hull.contains(s.x[i], Real(1e-9) * h_)) return false;
+    Immersion im;
+    if (!immersed(s, s.x[i], other, im)) return false;
+    const SmallHull& hull = im.hull;
     // Interface normal from B towards A: the colour-field gradients, grad c_A - grad c_B.
     const CubicKernel W(h_);
     const std::uint32_t mine = fluid_[i];
@@ -359,8 +358,8 @@ bool SphMao2006::project(State& s, std::size_t i, std::uint32_t other) const {
     });
     if (n.norm() < Real(1e-6) / h_) {
         Vec3 c = Vec3::Zero();
-        for (int k = 0; k < count; ++k) c += pts[k];
-        n = s.x[i] - c / Real(count);
+        for (int k = 0; k < im.count; ++k) c += s.x[im.neighbors[std::size_t(k)]];
+        n = s.x[i] - c / Real(im.count);
         if (n.norm() < Real(1e-6) * h_) n = hull.nearest_face_normal(s.x[i]);
     }
     n.normalize();
@@ -412,14 +411,8 @@ std::size_t SphMao2006::count_inside(const State& s) const {
         0, s.x.size(),
         [&](std::size_t i) {
             for (std::uint32_t f = 0; f < params_.fluids.size(); ++f) {
-                if (f == fluid_[i]) continue;
-                std::uint32_t nb[SmallHull::kMaxPoints];
-                const int count = other_neighbors(s, s.x[i], f, nb, SmallHull::kMaxPoints);
-                if (count < 4) continue;
-                Vec3 pts[SmallHull::kMaxPoints];
-                for (int k = 0; k < count; ++k) pts[k] = s.x[nb[k]];
-                SmallHull hull;
-                if (hull.build(pts, count) && hull.contains(s.x[i], Real(1e-9) * h_)) inside[i] = 1;
+                Immersion im;
+                if (f != fluid_[i] && immersed(s, s.x[i], f, im)) inside[i] = 1;
             }
         },
         256);

@@ -17,6 +17,7 @@
 #include "core/neighbors.h"
 #include "core/region.h"
 #include "solvers/simulation.h"
+#include "solvers/sph/hull.h"
 
 namespace tide::solvers {
 
@@ -89,9 +90,14 @@ class SphMao2006 {
   private:
     void handle_collisions(State& s);
     void boundaries(State& s) const;
-    /// Neighbours of x of fluid `fluid` (within h), at most `capacity`.
-    int other_neighbors(const State& s, const Vec3& x, std::uint32_t fluid, std::uint32_t* out,
-                        int capacity) const;
+    /// The neighbours of x in fluid `other` (within h, at most SmallHull::kMaxPoints) and
+    /// their hull.
+    struct Immersion {
+        std::array<std::uint32_t, SmallHull::kMaxPoints> neighbors;
+        int count = 0;
+        SmallHull hull;
+    };
+    bool immersed(const State& s, const Vec3& x, std::uint32_t other, Immersion& out) const;
 
     SphParams params_;
     SceneContext context_;
