@@ -245,13 +245,17 @@ void SphMao2006::step(State& s, Real dt) {
     }
     s.max_acceleration = amax;
     boundaries(s);
+    check(s);  // before the collision's neighbour search sees a runaway particle
     if (params_.collision && params_.fluids.size() > 1) {
         auto t = timers_.time("collision");
         handle_collisions(s);
     }
     s.time += dt;
     ++s.steps;
-    for (std::size_t i = 0; i < n; ++i)
+}
+
+void SphMao2006::check(const State& s) const {
+    for (std::size_t i = 0; i < s.x.size(); ++i)
         if (!s.x[i].allFinite() || !(s.v[i].norm() <= context_.max_speed))
             throw NumericalError(
                 std::string(kName) + ": particle " + std::to_string(i) + " of " +

@@ -90,6 +90,8 @@ class SphMao2006 {
   private:
     void handle_collisions(State& s);
     void boundaries(State& s) const;
+    /// The watchdog: non-finite or faster than limits.max_speed stops the run.
+    void check(const State& s) const;
     /// The neighbours of x in fluid `other` (within h, at most SmallHull::kMaxPoints) and
     /// their hull.
     struct Immersion {
