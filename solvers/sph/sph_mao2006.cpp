@@ -180,13 +180,24 @@ void SphMao2006::step(State& s, Real dt) {
         // clamped at 0: a free surface's density deficit would otherwise pull it in at tens
         // of m/s and the negative pressure clump particles (tensile instability).
         const Real c2 = params_.sound_speed * params_.sound_speed;
+        // The own-fluid neighbours found here are kept (up to kListed per particle) for the
+        // force pass, which then skips the grid's candidates outside the support.
+        constexpr int kListed = 128;
+        list_.resize(n * kListed);
+        listed_.resize(n);
         parallel_for(
             0, n,
             [&](std::size_t i) {
                 Real sum = 0;
+                int count = 0;
+                std::uint32_t* list = list_.data() + i * kListed;
                 grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real d2) {
-                    if (fluid_[j] == fluid_[i]) sum += mass_[j] * W.value(std::sqrt(d2));
+                    if (fluid_[j] != fluid_[i]) return;
+                    sum += mass_[j] * W.value(std::sqrt(d2));
+                    if (count < kListed) list[count] = j;
+                    ++count;
                 });
+                listed_[i] = count;  // > kListed: the force pass queries the grid again
                 Real wd[4];
                 Vec3 wn[4];
                 const int walls = walls_near(s.x[i], wd, wn);
@@ -200,21 +211,33 @@ void SphMao2006::step(State& s, Real dt) {
             0, n,
             [&](std::size_t i) {
                 const SphFluid& fl = params_.fluids[fluid_[i]];
+                const bool elastic = fl.shear_modulus > 0;  // else T stays 0: skip L and T
+                const Real pi = p[i] / (rho[i] * rho[i]), visc = 2 * fl.viscosity / rho[i];
                 Mat3 L = Mat3::Zero();
                 Vec3 acc = context_.gravity;
-                grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real d2) {
+                auto pair = [&](std::uint32_t j, Real d2) {
                     if (j == i || fluid_[j] != fluid_[i]) return;
                     const Vec3 d = s.x[i] - s.x[j];
-                    const Real r = std::sqrt(d2);
-                    const Vec3 g = W.gradient(d, r);
-                    L += (mass_[j] / rho[j]) * (s.v[j] - s.v[i]) * g.transpose();
-                    acc -= mass_[j] * (p[i] / (rho[i] * rho[i]) + p[j] / (rho[j] * rho[j])) * g;
-                    acc += mass_[j] *
-                           (s.stress[i] / (rho[i] * rho[i]) + s.stress[j] / (rho[j] * rho[j])) * g;
+                    const Vec3 g = W.gradient(d, std::sqrt(d2));
+                    const Real mj = mass_[j];
+                    acc -= mj * (pi + p[j] / (rho[j] * rho[j])) * g;
                     // Morris 1997 with mu_i = mu_j = mu.
-                    acc += mass_[j] * 2 * fl.viscosity * d.dot(g) /
-                           (rho[i] * rho[j] * (d2 + Real(0.01) * h_ * h_)) * (s.v[i] - s.v[j]);
-                });
+                    acc += mj * visc * d.dot(g) / (rho[j] * (d2 + Real(0.01) * h_ * h_)) *
+                           (s.v[i] - s.v[j]);
+                    if (elastic) {
+                        L += (mj / rho[j]) * (s.v[j] - s.v[i]) * g.transpose();
+                        acc += mj *
+                               (s.stress[i] / (rho[i] * rho[i]) + s.stress[j] / (rho[j] * rho[j])) *
+                               g;
+                    }
+                };
+                if (listed_[i] <= kListed) {
+                    const std::uint32_t* list = list_.data() + i * kListed;
+                    for (int k = 0; k < listed_[i]; ++k)
+                        pair(list[k], (s.x[i] - s.x[list[k]]).squaredNorm());
+                } else {
+                    grid_->for_each_neighbor(s.x[i], h_, pair);
+                }
                 // The walls push back with the particle's own pressure (a mirror particle).
                 Real wd[4];
                 Vec3 wn[4];

@@ -122,6 +122,8 @@ class SphMao2006 {
     std::shared_ptr<NeighborGrid> grid_ = std::make_shared<NeighborGrid>();
     CollisionStats stats_;
     StageTimers timers_;
+    std::vector<std::uint32_t> list_;  ///< per particle, its own-fluid neighbours of the step
+    std::vector<int> listed_;
 };
 
 }  // namespace tide::solvers

@@ -30,6 +30,8 @@ Result bench_surface_particles_smooth(const Args& args);  ///< Zhu & Bridson + s
 Result bench_osmesa_frame(const Args& args);
 Result bench_mac_step(const Args& args);      ///< db dam break, 1 s simulated, CFL 5
 Result bench_mac_pressure(const Args& args);  ///< db dam break, one pressure solve at 0.25 s
-Result bench_coupled_step(const Args& args);  ///< ball_in_tank, 0.6 s (--size: ms simulated)
+Result bench_coupled_step(const Args& args);
+Result bench_sph_step(const Args& args);  ///< db64k SPH dam break, 1 s (--size: particles)  ///<
+                                          ///< ball_in_tank, 0.6 s (--size: ms simulated)
 
 }  // namespace tide::bench

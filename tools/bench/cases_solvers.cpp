@@ -7,6 +7,7 @@
 #include "pipelines/scene.h"
 #include "pipelines/shot.h"
 #include "solvers/mac_liquid/mac_liquid.h"
+#include "solvers/sph/sph_mao2006.h"
 #include "tools/bench/bench.h"
 
 namespace tide::bench {
@@ -140,6 +141,57 @@ Result bench_coupled_step(const Args& args) {
              {"solids_share", share("solids")},
              {"pressure_share", share("project_pressure")},
              {"markers_share", share("advect_markers")}}};
+}
+
+}  // namespace tide::bench
+
+namespace tide::bench {
+
+Result bench_sph_step(const Args& args) {
+    // The db64k dam break (BENCHMARKS.md): a closed 4 x 3 x 1.5 m tank, a 1 m^3 block of water
+    // in one corner on a lattice of 2.5 cm (64k particles; --size resamples the block), one
+    // Newtonian fluid of viscosity 0.01 Pa s, 1 s simulated.
+    const double n = args.size > 0 ? double(args.size) : 64000.0;
+    solvers::SceneContext context;
+    context.domain = {Vec3::Zero(), Vec3(4, 3, 1.5)};
+    solvers::SphParams p;
+    p.spacing = Real(1 / std::cbrt(n));
+    p.sound_speed = 45;  // 10 x the front speed sqrt(2 g H)
+    solvers::SphFluid water;
+    water.name = "water";
+    water.viscosity = 0.01;
+    Region block;
+    block.min = Vec3::Zero();
+    block.max = Vec3(1, 1, 1);
+    water.regions = {block};
+    p.fluids = {water};
+    solvers::SphMao2006 sph(p, context);
+    solvers::SphMao2006::State s;
+    sph.init(s);
+    const double particles = double(s.x.size());
+    long steps = 0;
+    Timer timer;
+    while (s.time < 1) {
+        sph.step(s, std::min(sph.max_stable_dt(s), Real(1) - s.time + Real(1e-9)));
+        ++steps;
+    }
+    const double wall = timer.seconds();
+    const auto& t = sph.timers();
+    auto seconds = [&](const char* name) {
+        auto it = t.entries().find(name);
+        return it == t.entries().end() ? 0.0 : it->second.seconds;
+    };
+    return {"sph_step",
+            long(particles),
+            wall,
+            particles * double(steps) / wall,
+            "particle-steps/s",
+            {{"particles", particles},
+             {"steps", double(steps)},
+             {"mean_dt", 1.0 / double(steps)},
+             {"wall_s_per_simulated_s", wall},
+             {"neighbors_share", seconds("neighbors") / wall},
+             {"collision_share", seconds("collision") / wall}}};
 }
 
 }  // namespace tide::bench

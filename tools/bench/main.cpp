@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
         {"mac_step", bench_mac_step},
         {"mac_pressure", bench_mac_pressure},
         {"coupled_step", bench_coupled_step},
+        {"sph_step", bench_sph_step},
     };
     std::vector<std::string> names;
     for (const auto& [name, c] : cases) names.push_back(name);
@@ -38,7 +39,8 @@ int main(int argc, char** argv) {
         "smoothing), osmesa_frame (1920x1080, 1M triangles), mac_step and mac_pressure (the db dam "
         "break: "
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
-        "0.6 s through the impact; --size = ms simulated)\n"
+        "0.6 s through the impact; --size = ms simulated), sph_step (the db64k SPH dam break, "
+        "1 s; --size = particles)\n"
         "Examples:\n  tide-bench\n  tide-bench neighbors --size 100000 -j 1\n");
     CLI11_PARSE(app, argc, argv);
     if (selected.empty()) selected = names;
