@@ -67,7 +67,8 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
     }
     if (initial_x_.empty())
         throw ConfigError(std::string(kName) + ": no particle: the fluids' regions are empty");
-    const double bytes = double(initial_x_.size()) * (40.0 * sizeof(Real) + 64);
+    // State, forces, stress and its rate, and the per-step neighbour lists.
+    const double bytes = double(initial_x_.size()) * (40.0 * sizeof(Real) + 64 + kListed * 4.0);
     check_memory_budget(context_, kName, bytes, std::to_string(initial_x_.size()) + " particles");
 }
 
@@ -182,7 +183,6 @@ void SphMao2006::step(State& s, Real dt) {
         const Real c2 = params_.sound_speed * params_.sound_speed;
         // The own-fluid neighbours found here are kept (up to kListed per particle) for the
         // force pass, which then skips the grid's candidates outside the support.
-        constexpr int kListed = 128;
         list_.resize(n * kListed);
         listed_.resize(n);
         parallel_for(

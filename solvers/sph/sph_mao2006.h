@@ -122,7 +122,8 @@ class SphMao2006 {
     std::shared_ptr<NeighborGrid> grid_ = std::make_shared<NeighborGrid>();
     CollisionStats stats_;
     StageTimers timers_;
-    std::vector<std::uint32_t> list_;  ///< per particle, its own-fluid neighbours of the step
+    static constexpr int kListed = 128;  ///< own-fluid neighbours kept per particle and step
+    std::vector<std::uint32_t> list_;    ///< per particle, its own-fluid neighbours of the step
     std::vector<int> listed_;
 };
 
