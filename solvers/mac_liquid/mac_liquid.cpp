@@ -300,10 +300,7 @@ Real MacLiquid::max_stable_dt(const State& s) const {
     Vec3 umax = Vec3::Zero();
     for (int a = 0; a < 3; ++a)
         for (Real v : s.grid.face(a).values()) umax[a] = std::max(umax[a], std::abs(v));
-    Real amax = 0;
-    for (int a = 0; a < 3; ++a)
-        for (Real v : external_.face(a).values()) amax = std::max(amax, std::abs(v));
-    const Real g = context_.gravity.norm() + amax +
+    const Real g = context_.gravity.norm() + s.external_max +
                    (s.time < params_.shake.duration ? params_.shake.acceleration.norm() : Real(0));
     const Real speed = umax.norm() + std::sqrt(g * params_.cell_size);
     if (!(speed > 0)) return std::numeric_limits<Real>::infinity();
@@ -579,6 +576,10 @@ void MacLiquid::advect_velocity(State& s, Real dt) const {
 }
 
 void MacLiquid::add_forces(State& s, Real dt) const {
+    s.external_max = 0;
+    for (int a = 0; a < 3; ++a)
+        for (Real v : external_.face(a).values())
+            s.external_max = std::max(s.external_max, std::abs(v));
     const Vec3 g = context_.gravity + params_.shake.at(s.time + dt / 2);
     for (int a = 0; a < 3; ++a) {
         ScalarGrid<Real>& f = s.grid.face(a);
@@ -949,6 +950,7 @@ void MacLiquid::save(const State& s, std::ostream& out) const {
     w.string(kName);
     w.pod(s.time);
     w.pod(s.steps);
+    w.pod(s.external_max);
     for (int a = 0; a < 3; ++a) w.pod(std::int32_t(cells_[a]));
     for (int a = 0; a < 3; ++a) w.array(s.grid.face(a).values());
     w.array(s.labels);
@@ -962,6 +964,7 @@ MacLiquid::State MacLiquid::load(std::istream& in) const {
     State s;
     s.time = r.pod<Real>();
     s.steps = r.pod<std::uint64_t>();
+    s.external_max = r.pod<Real>();
     Vec3i cells;
     for (int a = 0; a < 3; ++a) cells[a] = r.pod<std::int32_t>();
     if (cells != cells_)

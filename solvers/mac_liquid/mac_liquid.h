@@ -76,6 +76,9 @@ class MacLiquid {
         std::vector<std::uint16_t> counts;
         Real time = 0;
         std::uint64_t steps = 0;  ///< substeps taken; seeds the emitted markers' jitter
+        /// max |external_acceleration()| of the last step [m/s^2]: the step bound's share of
+        /// the coupling field, kept here so a resumed run takes the same steps.
+        Real external_max = 0;
     };
 
     MacLiquid(MacLiquidParams params, const SceneContext& context);

@@ -70,17 +70,21 @@ void mic0(const PoissonSystem& A, std::vector<Real>& precon) {
         for (std::size_t r = A.slab[std::size_t(z0)]; r < A.slab[std::size_t(z1)]; ++r) {
             const std::uint32_t c = A.rows[r];
             const bool below = int(c / sz) > z0;  // the -z neighbour is in the block
+            // -x and -y neighbours inside the grid (never a wrapped index, which may lie in
+            // the other block while its thread writes it).
+            const bool left = c % sy >= sx, front = c % sz >= sy;
             Real e = A.diag[c];
-            // Neighbours outside the grid or off the unknowns have zero couplings and factors.
-            const Real pi = c >= sx ? precon[c - sx] : 0, ax = c >= sx ? A.plus_x[c - sx] : 0;
-            const Real pj = c >= sy ? precon[c - sy] : 0, ay = c >= sy ? A.plus_y[c - sy] : 0;
+            // Neighbours off the unknowns have zero couplings and factors.
+            const Real pi = left ? precon[c - sx] : 0, ax = left ? A.plus_x[c - sx] : 0;
+            const Real pj = front ? precon[c - sy] : 0, ay = front ? A.plus_y[c - sy] : 0;
             const Real pk = below ? precon[c - sz] : 0, az = below ? A.plus_z[c - sz] : 0;
             e -= sq(ax * pi) + sq(ay * pj) + sq(az * pk);
-            if (c >= sx) e -= tau * ax * (A.plus_y[c - sx] + up(c - sx)) * pi * pi;
-            if (c >= sy) e -= tau * ay * (A.plus_x[c - sy] + up(c - sy)) * pj * pj;
+            if (left) e -= tau * ax * (A.plus_y[c - sx] + up(c - sx)) * pi * pi;
+            if (front) e -= tau * ay * (A.plus_x[c - sy] + up(c - sy)) * pj * pj;
             if (below) e -= tau * az * (A.plus_x[c - sz] + A.plus_y[c - sz]) * pk * pk;
-            if (e < sigma * A.diag[c]) e = A.diag[c];
-            precon[c] = 1 / std::sqrt(e);
+            if (!(e >= sigma * A.diag[c])) e = A.diag[c];
+            // A cell walled in on all six sides has a zero row: leave it out (0, not inf).
+            precon[c] = e > 0 ? 1 / std::sqrt(e) : Real(0);
         }
     });
 }
@@ -91,22 +95,21 @@ void apply_mic0(const PoissonSystem& A, const std::vector<Real>& precon, const s
                 std::vector<Real>& q, std::vector<Real>& z) {
     const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
                       sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y());
-    const std::size_t n = A.cells();
     for_blocks(A, [&](int z0, int z1) {
         const std::size_t first = A.slab[std::size_t(z0)], last = A.slab[std::size_t(z1)];
         for (std::size_t i = first; i < last; ++i) {
             const std::uint32_t c = A.rows[i];
             Real t = r[c];
-            if (c >= sx) t -= A.plus_x[c - sx] * precon[c - sx] * q[c - sx];
-            if (c >= sy) t -= A.plus_y[c - sy] * precon[c - sy] * q[c - sy];
+            if (c % sy >= sx) t -= A.plus_x[c - sx] * precon[c - sx] * q[c - sx];
+            if (c % sz >= sy) t -= A.plus_y[c - sy] * precon[c - sy] * q[c - sy];
             if (int(c / sz) > z0) t -= A.plus_z[c - sz] * precon[c - sz] * q[c - sz];
             q[c] = t * precon[c];
         }
         for (std::size_t i = last; i-- > first;) {
             const std::uint32_t c = A.rows[i];
             Real t = q[c];
-            if (c + sx < n) t -= A.plus_x[c] * precon[c] * z[c + sx];
-            if (c + sy < n) t -= A.plus_y[c] * precon[c] * z[c + sy];
+            if (c % sy + sx < sy) t -= A.plus_x[c] * precon[c] * z[c + sx];
+            if (c % sz + sy < sz) t -= A.plus_y[c] * precon[c] * z[c + sy];
             if (int(c / sz) + 1 < z1) t -= A.plus_z[c] * precon[c] * z[c + sz];
             z[c] = t * precon[c];
         }

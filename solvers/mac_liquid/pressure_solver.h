@@ -45,7 +45,7 @@ struct PcgStats {
 /// Solves A p = b (full per-cell arrays) with MIC(0)-preconditioned CG from p = 0. Stops at
 /// max|r| <= tolerance * max|b| or after max_iterations. The dot products are summed per z
 /// slab and then over slabs in order, so the result is the same for any thread count; the
-/// MIC(0) preconditioner works on 8 fixed z blocks in parallel (couplings between blocks are
+/// MIC(0) preconditioner works on 2 fixed z blocks in parallel (couplings between blocks are
 /// left out of it, not out of A).
 PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& p,
                    Real tolerance, int max_iterations, PcgWorkspace& work);

@@ -37,7 +37,10 @@ bool SmallHull::build(const Vec3* points, int count, Real eps) {
     const Vec3 size = box.max - box.min;
     const Real extent = size.maxCoeff();
     if (!(extent > 0)) return false;
-    const Real tol = eps * extent;
+    // Relative to the set, but never below the round-off of its coordinates (PHYSICS.md
+    // §2.10: 3 (|x| + |y| + |z|) epsilon), which matters in float builds.
+    const Real reach = box.min.cwiseAbs().cwiseMax(box.max.cwiseAbs()).sum();
+    const Real tol = std::max(eps * extent, 3 * reach * std::numeric_limits<Real>::epsilon());
     int axis = 0;
     size.maxCoeff(&axis);
     int i0 = 0, i1 = 0;

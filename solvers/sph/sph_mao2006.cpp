@@ -323,12 +323,21 @@ void SphMao2006::boundaries(State& s) const {
 bool SphMao2006::immersed(const State& s, const Vec3& x, std::uint32_t other,
                           Immersion& out) const {
     // §2.4: x is inside `other` when it lies strictly inside the convex hull of its
-    // neighbours of that fluid (at least 4, not flat).
-    out.count = 0;
-    grid_->for_each_neighbor(x, h_, [&](std::uint32_t j, Real d2) {
-        if (fluid_[j] == other && d2 < h_ * h_ && out.count < SmallHull::kMaxPoints)
-            out.neighbors[std::size_t(out.count++)] = j;
+    // neighbours of that fluid (at least 4, not flat). A crowded neighbourhood keeps its 64
+    // nearest (ties by index), not the first ones in grid order, which would all lie on one
+    // side.
+    std::array<std::pair<Real, std::uint32_t>, 512> found;
+    std::size_t n = 0;
+    grid_->for_each_neighbor(x, h_, [&](std::uint32_t j, Real) {
+        const Real d2 = (s.x[j] - x).squaredNorm();  // current positions, not the grid's
+        if (fluid_[j] == other && d2 < h_ * h_ && n < found.size()) found[n++] = {d2, j};
     });
+    const std::size_t keep = std::min<std::size_t>(n, SmallHull::kMaxPoints);
+    if (n > keep)
+        std::nth_element(found.begin(), found.begin() + std::ptrdiff_t(keep),
+                         found.begin() + std::ptrdiff_t(n));
+    out.count = int(keep);
+    for (std::size_t k = 0; k < keep; ++k) out.neighbors[k] = found[k].second;
     if (out.count < 4) return false;
     Vec3 points[SmallHull::kMaxPoints];
     for (int k = 0; k < out.count; ++k) points[k] = s.x[out.neighbors[std::size_t(k)]];
@@ -375,9 +384,10 @@ bool SphMao2006::project(State& s, std::size_t i, std::uint32_t other) const {
     const CubicKernel W(h_);
     const std::uint32_t mine = fluid_[i];
     Vec3 n = Vec3::Zero();
-    grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real d2) {
+    grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real) {
         if (j == i) return;
-        const Vec3 g = W.gradient(s.x[i] - s.x[j], std::sqrt(d2)) * (mass_[j] / rest_[fluid_[j]]);
+        const Vec3 d = s.x[i] - s.x[j];  // current positions: some moved in this pass
+        const Vec3 g = W.gradient(d, d.norm()) * (mass_[j] / rest_[fluid_[j]]);
         // grad_i W_ij points from i towards j (the kernel falls with distance): grad c_A
         // points towards A's particles, -grad c_B away from B's.
         if (fluid_[j] == mine) n += g;
@@ -404,8 +414,8 @@ void SphMao2006::handle_collisions(State& s) {
     build_neighbors(s);
     const std::size_t n = s.x.size();
     const std::uint32_t fluids = std::uint32_t(params_.fluids.size());
-    // Candidates: particles with a neighbour of another fluid, and which one (the nearest
-    // other fluid for three or more fluids).
+    // Candidates: particles with a neighbour of another fluid, and which one (the first
+    // found, for three or more fluids).
     std::vector<std::int32_t> other(n, -1);
     parallel_for(
         0, n,

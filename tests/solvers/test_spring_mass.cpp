@@ -262,14 +262,19 @@ TEST(Coupling, ResumeFromACheckpointIsBitIdentical) {
     Genevaux2003 g(pool(500, 0.45), tank.context);
     Genevaux2003::State a;
     g.init(a);
-    for (int n = 0; n < 30; ++n) g.step(a, Real(1) / 240);
+    // Adaptive steps, as the shot takes them: the step bound must come back from the
+    // checkpoint too (it depends on the last coupling field).
+    auto dt = [](const Genevaux2003& solver, const Genevaux2003::State& st) {
+        return std::min(solver.max_stable_dt(st), Real(1) / 240);
+    };
+    for (int n = 0; n < 30; ++n) g.step(a, dt(g, a));
     std::stringstream buffer;
     g.save(a, buffer);
     Genevaux2003 g2(pool(500, 0.45), tank.context);
     Genevaux2003::State b = g2.load(buffer);
     for (int n = 0; n < 20; ++n) {
-        g.step(a, Real(1) / 240);
-        g2.step(b, Real(1) / 240);
+        g.step(a, dt(g, a));
+        g2.step(b, dt(g2, b));
     }
     EXPECT_EQ(a.solid.x, b.solid.x);
     EXPECT_EQ(a.solid.v, b.solid.v);
