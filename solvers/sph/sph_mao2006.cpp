@@ -410,7 +410,6 @@ void SphMao2006::handle_collisions(State& s) {
     // §2.7: detect every particle of each fluid against every other fluid, respond in index
     // order, then move the immersed particles out, one fluid after the other, the order
     // alternating with the step parity (re-detecting the second after the first moved).
-    stats_ = CollisionStats();
     build_neighbors(s);
     const std::size_t n = s.x.size();
     const std::uint32_t fluids = std::uint32_t(params_.fluids.size());
@@ -425,11 +424,8 @@ void SphMao2006::handle_collisions(State& s) {
             });
         },
         1024);
-    for (std::size_t i = 0; i < n; ++i) {
-        if (other[i] < 0) continue;
-        ++stats_.candidates;
-        stats_.detected += collide(s, i, std::uint32_t(other[i]));
-    }
+    for (std::size_t i = 0; i < n; ++i)
+        if (other[i] >= 0) collide(s, i, std::uint32_t(other[i]));
     const bool odd = s.steps % 2 == 1;
     for (std::uint32_t k = 0; k < fluids; ++k) {
         const std::uint32_t f = odd ? fluids - 1 - k : k;
@@ -437,8 +433,6 @@ void SphMao2006::handle_collisions(State& s) {
         for (std::size_t i = 0; i < n; ++i)
             if (fluid_[i] == f && other[i] >= 0) project(s, i, std::uint32_t(other[i]));
     }
-    build_neighbors(s);
-    stats_.still_inside = count_inside(s);
 }
 
 std::size_t SphMao2006::count_inside(const State& s) const {

@@ -48,12 +48,6 @@ class SphMao2006 {
         std::uint64_t steps = 0;    ///< alternates the collision order
         Real max_acceleration = 0;  ///< of the last step, for the force bound
     };
-    /// Of the last step's collision handling.
-    struct CollisionStats {
-        std::size_t candidates = 0;    ///< particles with a neighbour of another fluid
-        std::size_t detected = 0;      ///< inside the other fluid's hull, before the response
-        std::size_t still_inside = 0;  ///< after the projection
-    };
 
     SphMao2006(SphParams params, const SceneContext& context);
     static SphParams read_params(JsonReader& block);
@@ -73,7 +67,6 @@ class SphMao2006 {
     /// Rest density of fluid f as the kernel sum of its initial lattice (so a lattice at
     /// rest is at zero pressure).
     Real rest_density(std::size_t f) const { return rest_[f]; }
-    const CollisionStats& last_collisions() const { return stats_; }
     /// Particles of each fluid strictly inside the hull of another fluid's neighbours.
     std::size_t count_inside(const State& s) const;
 
@@ -120,7 +113,6 @@ class SphMao2006 {
     /// Neighbour grid of the current positions (rebuilt by build_neighbors; shared so that
     /// const queries can use it and copies of the solver stay cheap).
     std::shared_ptr<NeighborGrid> grid_ = std::make_shared<NeighborGrid>();
-    CollisionStats stats_;
     StageTimers timers_;
     static constexpr int kListed = 128;  ///< own-fluid neighbours kept per particle and step
     std::vector<std::uint32_t> list_;    ///< per particle, its own-fluid neighbours of the step
