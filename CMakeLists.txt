@@ -12,6 +12,7 @@ endif()
 option(TIDE_REAL_DOUBLE "Real = double (OFF: Real = float)" ON)
 option(TIDE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(TIDE_WITH_OSMESA "Build the OSMesa (llvmpipe) preview render backend" ON)
+option(TIDE_WITH_EMBREE "Build the Embree path-tracing render backend" ON)
 option(TIDE_BUILD_TESTS "Build the test suite" ON)
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/tools/cmake)

@@ -63,4 +63,71 @@ ImageDifference compare_images(const Image& a, const Image& b, int threshold) {
     return d;
 }
 
+namespace {
+
+/// Little-endian scalar appended to an OpenEXR byte stream.
+template <class T>
+void put(std::string& out, T value) {
+    out.append(reinterpret_cast<const char*>(&value), sizeof value);
+}
+
+void put_attribute(std::string& out, const char* name, const char* type, const std::string& v) {
+    out += name;
+    out += '\0';
+    out += type;
+    out += '\0';
+    put(out, std::int32_t(v.size()));
+    out += v;
+}
+
+}  // namespace
+
+void write_exr(const std::filesystem::path& path, int width, int height, const float* rgb) {
+    if (width <= 0 || height <= 0) throw IoError(path.string() + ": cannot write an empty image");
+    // OpenEXR 2 single-part scanline file, uncompressed, 32-bit float channels B, G, R
+    // (channels are listed and stored in alphabetical order).
+    std::string out;
+    put(out, std::int32_t(20000630));  // magic
+    put(out, std::int32_t(2));         // version 2, no flags
+    std::string channels;
+    for (const char* c : {"B", "G", "R"}) {
+        channels += c;
+        channels += '\0';
+        put(channels, std::int32_t(2));  // FLOAT
+        put(channels, std::uint8_t(0));  // pLinear
+        channels.append(3, '\0');        // reserved
+        put(channels, std::int32_t(1));  // x sampling
+        put(channels, std::int32_t(1));  // y sampling
+    }
+    channels += '\0';
+    put_attribute(out, "channels", "chlist", channels);
+    put_attribute(out, "compression", "compression", std::string(1, '\0'));
+    std::string window;
+    for (std::int32_t v : {0, 0, width - 1, height - 1}) put(window, v);
+    put_attribute(out, "dataWindow", "box2i", window);
+    put_attribute(out, "displayWindow", "box2i", window);
+    put_attribute(out, "lineOrder", "lineOrder", std::string(1, '\0'));  // increasing y
+    std::string one;
+    put(one, 1.0f);
+    put_attribute(out, "pixelAspectRatio", "float", one);
+    std::string center;
+    put(center, 0.0f);
+    put(center, 0.0f);
+    put_attribute(out, "screenWindowCenter", "v2f", center);
+    put_attribute(out, "screenWindowWidth", "float", one);
+    out += '\0';  // end of header
+    const std::size_t line_bytes = std::size_t(width) * 3 * sizeof(float);
+    const std::size_t table_end = out.size() + std::size_t(height) * sizeof(std::uint64_t);
+    for (int y = 0; y < height; ++y)
+        put(out, std::uint64_t(table_end + std::size_t(y) * (8 + line_bytes)));
+    for (int y = 0; y < height; ++y) {
+        put(out, std::int32_t(y));
+        put(out, std::int32_t(line_bytes));
+        for (int c : {2, 1, 0})  // B, G, R
+            for (int x = 0; x < width; ++x) put(out, rgb[(std::size_t(y) * width + x) * 3 + c]);
+    }
+    write_file_atomic(path,
+                      [&](std::ostream& s) { s.write(out.data(), std::streamsize(out.size())); });
+}
+
 }  // namespace tide

@@ -23,6 +23,10 @@ void write_png(const std::filesystem::path& path, const Image& image);
 /// Reads any PNG as RGBA8; IoError on failure.
 Image read_png(const std::filesystem::path& path);
 
+/// Writes linear RGB floats (rows top to bottom, width * height * 3) as an uncompressed
+/// OpenEXR file, atomically; IoError on failure.
+void write_exr(const std::filesystem::path& path, int width, int height, const float* rgb);
+
 /// Image comparison for regression tests: the share of pixels whose largest channel
 /// difference exceeds `threshold` (0-255), and the largest difference seen.
 struct ImageDifference {

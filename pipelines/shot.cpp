@@ -161,7 +161,11 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
                        {"obstacles", resolved_.value("obstacles", Json())},
                        {"simulate", resolved_["simulate"]}};
     sim_key_ = hash_string(sim_inputs.dump());
-    surface_key_ = hash_string(resolved_["surface"].dump());
+    // The surface is cut by the obstacles and the domain, so they are inputs too.
+    Json surface_inputs = {{"surface", resolved_["surface"]},
+                           {"domain", top.value("domain", Json())},
+                           {"obstacles", resolved_.value("obstacles", Json())}};
+    surface_key_ = hash_string(surface_inputs.dump());
     Json render_inputs = {{"render", resolved_["render"]},
                           {"domain", top.value("domain", Json())},
                           {"obstacles", resolved_.value("obstacles", Json())}};
@@ -349,10 +353,20 @@ void Shot::surface(const StageOptions& o) {
         }
         Timer timer;
         ParticleSet particles = read_particles_ply(in);
+        // Where liquid cannot be: inside an obstacle as drawn, or outside the domain.
+        const surfacing::SolidDistance solid_distance = [&](const Vec3& x) {
+            const Aabb& box = scene_.domain;
+            const Vec3 q = (x - box.center()).cwiseAbs() - box.size() / 2;
+            const Real inside_box = std::min(q.maxCoeff(), Real(0)) + q.cwiseMax(0).norm();
+            Real d = -inside_box;
+            for (std::size_t i = 0; i < obstacles_.size(); ++i)
+                d = std::min(d, obstacles_[i].display_distance(x));
+            return d;
+        };
         std::string output;
         for (std::size_t p = 0; p < names.size(); ++p) {
             TriangleMesh mesh = surfacing::surface_particles(fluid_particles(particles, p), Real(0),
-                                                             surface_params_);
+                                                             surface_params_, solid_distance);
             const auto file = frame_path(out_dir, names[p], f, "ply");
             write_mesh_ply(file, mesh);
             output += hash_file(file);
@@ -421,6 +435,7 @@ void Shot::render(const StageOptions& o) {
         rs.ground_height = rp.ground_height;
         rs.ground_color = rp.ground_color;
         rs.background = rp.background;
+        rs.environment_intensity = rp.environment_intensity;
         rs.ambient = rp.ambient;
         // Liquids (marching cubes meshes are closed), then the solids' closed surfaces.
         for (std::size_t p = 0; p < names.size(); ++p)
@@ -435,10 +450,19 @@ void Shot::render(const StageOptions& o) {
                                       rp.material_for(obstacles_[i].name(), true),
                                       /*closed=*/true});
         std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
-        write_png(png, backend->render(rs, rp.settings));
+        const Image image = backend->render(rs, rp.settings);
+        if (rp.exr) {
+            const render::LinearImage* linear = backend->linear();
+            if (!linear)
+                throw ConfigError(scene_.file.string() + ": /render/exr: backend '" + rp.backend +
+                                  "' has no linear film; use backend embree");
+            write_exr(frame_path(out_dir, "frame", f, "exr"), linear->width, linear->height,
+                      linear->rgb.data());
+        }
+        write_png(png, image);
         manifest_.set_frame(kRender, f, {inputs, hash_file(png), timer.seconds()});
         manifest_.save();
-        progress.frame(f - o.first + 1, "");
+        progress.frame(f - o.first + 1, backend->summary());
     }
     progress.end();
 }

@@ -8,6 +8,9 @@
 #ifdef TIDE_WITH_OSMESA
 #include "render/osmesa/osmesa_backend.h"
 #endif
+#ifdef TIDE_WITH_EMBREE
+#include "render/embree/embree_backend.h"
+#endif
 
 namespace tide::render {
 namespace {
@@ -21,6 +24,9 @@ const std::vector<Entry>& registry() {
     static const std::vector<Entry> entries = {
 #ifdef TIDE_WITH_OSMESA
         {"osmesa", [] { return std::unique_ptr<Backend>(std::make_unique<OsmesaBackend>()); }},
+#endif
+#ifdef TIDE_WITH_EMBREE
+        {"embree", [] { return std::unique_ptr<Backend>(std::make_unique<EmbreeBackend>()); }},
 #endif
     };
     return entries;
@@ -41,7 +47,9 @@ std::unique_ptr<Backend> make_backend(const std::string& name) {
     for (const Entry& e : registry())
         valid += (valid.empty() ? "'" : ", '") + std::string(e.name) + "'";
     if (valid.empty())
-        valid = "none (this build has no render backend; configure with -DTIDE_WITH_OSMESA=ON)";
+        valid =
+            "none (this build has no render backend; configure with -DTIDE_WITH_OSMESA=ON or "
+            "-DTIDE_WITH_EMBREE=ON)";
     throw ConfigError("unknown render backend '" + name + "'; valid backends: " + valid);
 }
 

@@ -16,22 +16,53 @@ struct Camera {
     Vec3 eye{2.0, 1.5, 2.5};
     Vec3 look_at{0.5, 0.3, 0.5};
     Vec3 up{0, 1, 0};
-    Real fov_deg = 40;  ///< vertical field of view
+    Real fov_deg = 40;        ///< vertical field of view
+    Real aperture = 0;        ///< lens radius [m]; 0 is a pinhole (everything sharp)
+    Real focus_distance = 0;  ///< [m]; 0 focuses on look_at
 };
+
+/// Point lights are what the preview draws; the path tracer also has soft lights. Every type
+/// casts shadows in the path tracer; the preview shadows the first light only.
+enum class LightType { point, area, directional };
 
 struct Light {
-    Vec3 position{2, 4, 3};  ///< a point light (the shadow caster)
+    LightType type = LightType::point;
+    Vec3 position{2, 4, 3};  ///< point: the light; area: the rectangle's centre [m]
     Vec3 color{1, 1, 1};
+    /// point: radiant intensity [W/sr] per colour channel; area: emitted power [W];
+    /// directional: irradiance on a surface facing the light [W/m^2].
     Real intensity = 1;
+    Vec3 direction{0, -1, 0};    ///< area and directional: the way the light travels
+    Real width = 1, height = 1;  ///< area: the rectangle [m]
+    Real angle_deg = 0.5;        ///< directional: the sun's angular diameter (soft shadows)
 };
 
+enum class MaterialType { diffuse, glossy, dielectric };
+
+/// One material serves both backends: the preview reads colour, specular, shininess and
+/// opacity; the path tracer reads the type and its physical parameters.
 struct Material {
+    MaterialType type = MaterialType::glossy;
     Vec3 color{0.2, 0.45, 0.85};  ///< diffuse albedo, linear RGB in [0, 1]
-    Real specular = 0.3;          ///< strength of the Blinn-Phong highlight
-    Real shininess = 64;
-    Real opacity = 1;     ///< < 1 blends (a preview of transparency only)
+    Real specular = 0.3;          ///< preview highlight; glossy: coat reflectance is specular/10
+    Real shininess = 64;          ///< preview Blinn-Phong exponent
+    Real opacity = 1;             ///< preview only: < 1 blends
+    Real roughness = 0.15;        ///< glossy coat roughness (0 mirror, 1 matte)
+    Real ior = 1.5;               ///< dielectric index of refraction (water 1.33, glass 1.5)
+    /// Dielectric Beer-Lambert absorption: the colour white light takes after travelling
+    /// `absorption_depth` metres inside (1, 1, 1 is clear).
+    Vec3 absorption_color{1, 1, 1};
+    Real absorption_depth = 1;
+    /// Where dielectrics overlap (water pressed into a glass wall), the higher priority owns
+    /// the overlap (Schmidt & Budge 2002 nested dielectrics).
+    int priority = 0;
     bool visible = true;  ///< false leaves the object out of the image (a solids-only view)
 };
+
+/// Named materials an artist can use instead of a block ("liquid": "water").
+/// Throws ConfigError listing the names for an unknown one.
+Material named_material(const std::string& name);
+std::vector<std::string> material_names();
 
 struct Object {
     std::string name;
@@ -49,15 +80,31 @@ struct RenderScene {
     bool ground = true;
     Real ground_height = 0;
     Vec3 ground_color{0.75, 0.75, 0.72};
-    Vec3 background{0.82, 0.87, 0.93};
-    Real ambient = 0.25;
+    Vec3 background{0.82, 0.87, 0.93};  ///< the preview's sky; the path tracer's environment
+    Real environment_intensity = 1;     ///< path tracer: sky radiance = background * this
+    Real ambient = 0.25;                ///< preview only
 };
+
+enum class ToneMap { filmic, linear };
 
 struct RenderSettings {
     int width = 640;
     int height = 360;
-    int samples = 4;  ///< anti-aliasing samples per pixel
+    int samples = 4;  ///< samples per pixel (anti-aliasing; the path tracer's noise level)
     int threads = 0;  ///< 0: backend default
+    /// Path tracer: reflections and refractions at dielectrics per path. Water in a glass tank
+    /// takes 6 to cross; internal reflections take more, and a path cut short renders black.
+    int max_specular_bounces = 24;
+    int max_diffuse_bounces = 3;  ///< path tracer: diffuse or glossy scattering per path
+    std::uint64_t seed = 1;       ///< path tracer: the same seed renders the same image
+    Real exposure = 0;            ///< path tracer: stops (EV) before the tone map
+    ToneMap tone_map = ToneMap::filmic;
+};
+
+/// Linear RGB radiance, rows top to bottom (the path tracer's film before tone mapping).
+struct LinearImage {
+    int width = 0, height = 0;
+    std::vector<float> rgb;  ///< width * height * 3
 };
 
 /// Top-to-bottom rows of RGBA8 pixels (core/image.h, which also writes PNG).
@@ -67,6 +114,10 @@ class Backend {
   public:
     virtual ~Backend() = default;
     virtual Image render(const RenderScene& scene, const RenderSettings& settings) = 0;
+    /// The last frame's linear radiance, for backends that have it (EXR output).
+    virtual const LinearImage* linear() const { return nullptr; }
+    /// One line about the last frame (rays per second, build time), or empty.
+    virtual std::string summary() const { return {}; }
 };
 
 /// Names of the backends this build has (e.g. "osmesa").

@@ -1,29 +1,67 @@
 #include "render/render_params.h"
 
+#include <cmath>
+
 namespace tide::render {
 namespace {
 
+const std::vector<std::string> kMaterialTypes = {"diffuse", "glossy", "dielectric"};
+const std::vector<std::string> kLightTypes = {"point", "area", "directional"};
+
+/// A material block: optionally `base` (a named material) and then any key overriding it.
 Material read_material(JsonReader& m) {
-    Material mat;
+    std::string base;
+    m.read_choice("base", base, material_names(), "start from a named material");
+    Material mat = base.empty() ? Material{} : named_material(base);
+    std::string type = kMaterialTypes[std::size_t(mat.type)];
+    m.read_choice("type", type, kMaterialTypes,
+                  "path tracer: diffuse, glossy (coated) or dielectric");
+    mat.type = MaterialType(std::find(kMaterialTypes.begin(), kMaterialTypes.end(), type) -
+                            kMaterialTypes.begin());
     m.read("color", mat.color, Range::closed(0, 1), "diffuse albedo, linear RGB [0-1]");
-    m.read("specular", mat.specular, Range::closed(0, 1), "highlight strength [0-1]");
-    m.read("shininess", mat.shininess, Range::closed(1, 4096), "Blinn-Phong exponent [-]");
-    m.read("opacity", mat.opacity, Range::closed(0, 1), "1 opaque, < 1 blended [0-1]");
+    m.read("specular", mat.specular, Range::closed(0, 1),
+           "highlight strength [0-1]; glossy coat reflectance is specular/10");
+    m.read("shininess", mat.shininess, Range::closed(1, 4096), "preview Blinn-Phong exponent [-]");
+    m.read("opacity", mat.opacity, Range::closed(0, 1), "preview: 1 opaque, < 1 blended [0-1]");
+    m.read("roughness", mat.roughness, Range::closed(0, 1), "glossy coat roughness [0-1]");
+    m.read("ior", mat.ior, Range::closed(1, 4), "dielectric index of refraction [-]");
+    m.read("absorption_color", mat.absorption_color, Range::closed(1e-4, 1),
+           "dielectric: colour of white light after absorption_depth inside, linear RGB");
+    m.read("absorption_depth", mat.absorption_depth, Range::positive(),
+           "dielectric: depth at which absorption_color is reached [m]");
+    m.read("priority", mat.priority, Range::closed(-100, 100),
+           "dielectric overlaps: the higher priority owns the overlap");
     m.read("visible", mat.visible, "false leaves the object out of the image");
     m.finish();
     return mat;
+}
+
+Light read_light(JsonReader& l) {
+    Light light;
+    std::string type = "point";
+    l.read_choice("type", type, kLightTypes, "point, area (a rectangle) or directional (the sun)");
+    light.type =
+        LightType(std::find(kLightTypes.begin(), kLightTypes.end(), type) - kLightTypes.begin());
+    l.read("position", light.position, Range{}, "point: position; area: centre [m]");
+    l.read("color", light.color, Range::closed(0, 1), "light colour, linear RGB [0-1]");
+    l.read("intensity", light.intensity, Range::non_negative(),
+           "point: radiant intensity [W/sr]; area: power [W]; directional: irradiance [W/m^2]");
+    l.read("direction", light.direction, Range{}, "area, directional: the way light travels");
+    l.read("width", light.width, Range::positive(), "area: rectangle width [m]");
+    l.read("height", light.height, Range::positive(), "area: rectangle height [m]");
+    l.read("angle_deg", light.angle_deg, Range::closed(0, 20),
+           "directional: angular diameter of the source [deg] (0.53 for the sun)");
+    l.finish();
+    if (light.direction.norm() < 1e-9) l.fail("direction", "must not be zero");
+    light.direction.normalize();
+    return light;
 }
 
 }  // namespace
 
 Material RenderParams::material_for(const std::string& name, bool obstacle) const {
     if (auto it = materials.find(name); it != materials.end()) return it->second;
-    Material m;
-    if (obstacle) {
-        m.color = Vec3(0.6, 0.62, 0.65);
-        m.opacity = 0.35;
-    }
-    return m;
+    return obstacle ? named_material("glass") : Material{};
 }
 
 RenderParams read_render_params(JsonReader& b) {
@@ -33,33 +71,55 @@ RenderParams read_render_params(JsonReader& b) {
     b.read("resolution", resolution, Range::closed(16, 16384), "image width and height [pixels]");
     p.settings.width = resolution[0];
     p.settings.height = resolution[1];
-    b.read("samples", p.settings.samples, Range::closed(1, 64), "anti-aliasing samples per pixel");
+    b.read("samples", p.settings.samples, Range::closed(1, 4096),
+           "samples per pixel (the preview caps them at 64)");
+    b.read("max_specular_bounces", p.settings.max_specular_bounces, Range::closed(0, 256),
+           "path tracer: reflections and refractions at dielectrics per path");
+    b.read("max_diffuse_bounces", p.settings.max_diffuse_bounces, Range::closed(0, 64),
+           "path tracer: diffuse or glossy scattering events per path");
+    int seed = int(p.settings.seed);
+    b.read("seed", seed, Range::closed(0, 2147483647), "path tracer: random seed");
+    p.settings.seed = std::uint64_t(seed);
+    b.read("exposure", p.settings.exposure, Range::closed(-20, 20),
+           "path tracer: exposure before the tone map [EV]");
+    std::string tone = p.settings.tone_map == ToneMap::filmic ? "filmic" : "linear";
+    b.read_choice("tone_map", tone, {"filmic", "linear"},
+                  "path tracer: filmic (ACES fit) or linear (clipped)");
+    p.settings.tone_map = tone == "filmic" ? ToneMap::filmic : ToneMap::linear;
+    b.read("exr", p.exr, "path tracer: also write linear render/frame_NNNN.exr");
     JsonReader cam = b.object("camera", "pinhole camera");
     cam.read("eye", p.camera.eye, Range{}, "camera position [m]");
     cam.read("look_at", p.camera.look_at, Range{}, "point the camera looks at [m]");
     cam.read("up", p.camera.up, Range{}, "up direction");
     cam.read("fov_deg", p.camera.fov_deg, Range::closed(1, 170), "vertical field of view [deg]");
+    cam.read("aperture", p.camera.aperture, Range::non_negative(),
+             "path tracer: lens radius [m]; 0 is a pinhole");
+    cam.read("focus_distance", p.camera.focus_distance, Range::non_negative(),
+             "path tracer: distance in focus [m]; 0 focuses on look_at");
     cam.finish();
     if ((p.camera.eye - p.camera.look_at).norm() < 1e-9) cam.fail("look_at", "equals eye");
     if (b.has("lights")) p.lights.clear();
-    for (auto& l : b.objects("lights", "point lights; the first casts shadows")) {
-        Light light;
-        l.read("position", light.position, Range{}, "light position [m]");
-        l.read("color", light.color, Range::closed(0, 1), "light colour, linear RGB [0-1]");
-        l.read("intensity", light.intensity, Range::non_negative(), "relative intensity [-]");
-        l.finish();
-        p.lights.push_back(light);
-    }
+    for (auto& l : b.objects("lights", "lights; the preview shadows the first one"))
+        p.lights.push_back(read_light(l));
     JsonReader g = b.object("ground", "ground plane");
     g.read("enabled", p.ground, "draw the ground plane");
     g.read("height", p.ground_height, Range{}, "height of the ground plane [m]");
     g.read("color", p.ground_color, Range::closed(0, 1), "ground albedo, linear RGB [0-1]");
     g.finish();
-    b.read("background", p.background, Range::closed(0, 1), "background colour, linear RGB");
-    b.read("ambient", p.ambient, Range::closed(0, 1), "ambient light level [0-1]");
+    b.read("background", p.background, Range::closed(0, 1), "sky colour, linear RGB");
+    b.read("environment_intensity", p.environment_intensity, Range::non_negative(),
+           "path tracer: sky radiance is background times this [W/(m^2 sr)]");
+    b.read("ambient", p.ambient, Range::closed(0, 1), "preview: ambient light level [0-1]");
     b.read("draw_obstacles", p.draw_obstacles, "draw the scene's obstacles");
-    JsonReader mats = b.object("materials", "material per object name (fluid or obstacle)");
+    JsonReader mats =
+        b.object("materials", "material per object name: a named material or a block");
     for (const auto& [name, value] : mats.node().items()) {
+        if (value.is_string()) {
+            std::string named;
+            mats.read_choice(name, named, material_names(), "named material");
+            p.materials[name] = named_material(named);
+            continue;
+        }
         JsonReader m = mats.object(name);
         p.materials[name] = read_material(m);
     }

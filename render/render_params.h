@@ -18,11 +18,13 @@ struct RenderParams {
     Real ground_height = 0;
     Vec3 ground_color{0.75, 0.75, 0.72};
     Vec3 background{0.82, 0.87, 0.93};
+    Real environment_intensity = 1;
     Real ambient = 0.25;
+    bool exr = false;
     std::map<std::string, Material> materials;
     bool draw_obstacles = true;
 
-    /// The material of `name`, or a default: fluids water-blue, obstacles grey glass.
+    /// The material of `name`, or a default: fluids blue plastic, obstacles glass.
     Material material_for(const std::string& name, bool obstacle) const;
 };
 

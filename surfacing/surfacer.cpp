@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "core/error.h"
+#include "core/parallel.h"
 #include "surfacing/marching_cubes.h"
 #include "surfacing/particle_field.h"
 
@@ -27,6 +28,9 @@ SurfaceParams read_surface_params(JsonReader& block) {
     block.read("iso", p.iso, Range::positive(),
                "surface radius of an isolated particle as a multiple of its radius [-]; "
                "must be < kernel_scale");
+    block.read("clip_depth_voxels", p.clip_depth_voxels, Range::closed(-1, 10),
+               "liquid deeper than this inside an obstacle or outside the domain is cut away "
+               "[voxels]; < 0 keeps it");
     block.read("smoothing_passes", p.smoothing_passes, Range::closed(0, 100),
                "Laplacian smoothing passes of the zhu_bridson2005 and marker_field fields [-]; "
                "each moves a "
@@ -37,8 +41,77 @@ SurfaceParams read_surface_params(JsonReader& block) {
     return p;
 }
 
+namespace {
+
+/// v <- min(v, iso + a (d + depth) / h): the field is unchanged away from solids and falls
+/// below iso where the solid distance d < -depth, with a linear ramp one voxel wide so that
+/// marching cubes puts the cut face at d = -depth (a flat face, not a staircase).
+void clip_field(ParticleField& field, const SolidDistance& solids, Real depth_voxels) {
+    ScalarGrid<float>& g = field.grid;
+    const Vec3i n = g.dims();
+    const Real h = g.spacing();
+    float top = field.iso;
+    for (std::size_t i = 0; i < g.size(); ++i) top = std::max(top, g.data()[i]);
+    const float a = std::max(top - field.iso, 1e-6f);
+    parallel_for(
+        0, std::size_t(n.z()),
+        [&](std::size_t k) {
+            for (int j = 0; j < n.y(); ++j)
+                for (int i = 0; i < n.x(); ++i) {
+                    float& v = g(i, j, int(k));
+                    const Real d = solids(g.position(i, j, int(k)));
+                    if (d > h) continue;
+                    v = std::min(v, field.iso + a * float((d + depth_voxels * h) / h));
+                }
+        },
+        1);
+}
+
+/// Removes the parts of the liquid that hold no particle: what kernels reaching through a
+/// wall left on its far side, now cut off from the body by clip_field. A 6-connected flood
+/// fill of the inside (> iso) from the grid points nearest each particle.
+void drop_empty_components(ParticleField& field, const ParticleSet& particles) {
+    ScalarGrid<float>& g = field.grid;
+    const Vec3i n = g.dims();
+    const Real h = g.spacing();
+    const Vec3 origin = g.position(0, 0, 0);
+    std::vector<std::uint8_t> reached(g.size(), 0);
+    std::vector<std::size_t> stack;
+    auto visit = [&](int i, int j, int k) {
+        if (i < 0 || j < 0 || k < 0 || i >= n.x() || j >= n.y() || k >= n.z()) return;
+        const std::size_t c = g.index(i, j, k);
+        if (reached[c] || g.data()[c] <= field.iso) return;
+        reached[c] = 1;
+        stack.push_back(c);
+    };
+    for (const Vec3& p : particles.position) {
+        const Vec3i c = ((p - origin) / h).array().round().cast<int>();
+        visit(c.x(), c.y(), c.z());
+    }
+    while (!stack.empty()) {
+        const std::size_t c = stack.back();
+        stack.pop_back();
+        const int i = int(c % std::size_t(n.x())),
+                  j = int(c / std::size_t(n.x()) % std::size_t(n.y())),
+                  k = int(c / (std::size_t(n.x()) * std::size_t(n.y())));
+        visit(i - 1, j, k);
+        visit(i + 1, j, k);
+        visit(i, j - 1, k);
+        visit(i, j + 1, k);
+        visit(i, j, k - 1);
+        visit(i, j, k + 1);
+    }
+    // Unreached inside points drop to just below iso: their faces vanish, their neighbours'
+    // crossings stay near where they were.
+    for (std::size_t c = 0; c < g.size(); ++c)
+        if (!reached[c] && g.data()[c] > field.iso)
+            g.data()[c] = field.iso - 1e-3f * std::abs(field.iso) - 1e-6f;
+}
+
+}  // namespace
+
 TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius,
-                               const SurfaceParams& params) {
+                               const SurfaceParams& params, const SolidDistance& solids) {
     const auto names = surfacer_names();
     if (std::find(names.begin(), names.end(), params.method) == names.end())
         throw ConfigError("surface: unknown method '" + params.method + "'");
@@ -60,6 +133,10 @@ TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius
         params.method == "metaball"          ? metaball_field(particles, default_radius, fp)
         : params.method == "zhu_bridson2005" ? zhu_bridson_field(particles, default_radius, fp)
                                              : marker_count_field(particles, default_radius, fp);
+    if (solids && params.clip_depth_voxels >= 0) {
+        clip_field(field, solids, params.clip_depth_voxels);
+        drop_empty_components(field, particles);
+    }
     return marching_cubes(field.grid, field.iso);
 }
 

@@ -1,6 +1,7 @@
 #pragma once
 /// Particle surfacing by method name: the entry point pipelines call. A method rasterises the
 /// particles to a field (particle_field.h) and extracts its iso-surface with marching cubes.
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -19,7 +20,15 @@ struct SurfaceParams {
     Real kernel_scale = 2.5;
     int smoothing_passes = 1;  ///< Laplacian smoothing passes (zhu_bridson2005 only)
     Real iso = 1;              ///< surface radius of an isolated particle / its radius [-]
+    /// Liquid is cut away where it lies deeper than this many voxels inside a solid (or
+    /// outside the domain): kernels reach through walls, and a surface outside a glass tank
+    /// would render as a skin of water around it. < 0 turns the cut off.
+    Real clip_depth_voxels = 0.5;
 };
+
+/// Signed distance to where liquid cannot be (negative inside a solid or outside the
+/// domain) [m].
+using SolidDistance = std::function<Real(const Vec3&)>;
 
 /// Reads a "surface" block strictly; does not call finish() (the caller does).
 SurfaceParams read_surface_params(JsonReader& block);
@@ -30,7 +39,8 @@ std::vector<std::string> surfacer_names();
 /// Closed, outward-oriented mesh of the particles with vertex normals. Particle radii come
 /// from the scalar attribute "radius" when present, else `default_radius` [m]. An empty
 /// particle set gives an empty mesh.
+/// With `solids`, the liquid is cut at clip_depth_voxels inside them (a flat cut face).
 TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius,
-                               const SurfaceParams& params);
+                               const SurfaceParams& params, const SolidDistance& solids = {});
 
 }  // namespace tide::surfacing

@@ -438,6 +438,14 @@ struct ShadowFrustum {
     float texel_angle = 0;  ///< texel size per metre of depth along the axis
 };
 
+/// Where the preview puts a light: a point light where it is, an area light at its centre,
+/// the sun far away against its direction (50 camera distances from the look-at point).
+V3 preview_light_position(const Light& l, const Camera& cam) {
+    if (l.type != LightType::directional) return to_f(l.position);
+    const Real far = 50 * std::max((cam.eye - cam.look_at).norm(), Real(1));
+    return to_f(cam.look_at - l.direction.normalized() * far);
+}
+
 /// A perspective frustum from the point light that holds every caster and, when the ground
 /// is drawn, the ground area those casters can shadow (box corners projected from the light
 /// onto the plane), so the map's texels are spent only where shadows can appear.
@@ -873,7 +881,8 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
     glClearDepth(1.0);
     glClear(GL_DEPTH_BUFFER_BIT);
     if (shadows) {
-        sf = fit_shadow_frustum(to_f(scene.lights[0].position), bounds, scene.ground, ground_y);
+        sf = fit_shadow_frustum(preview_light_position(scene.lights[0], scene.camera), bounds,
+                                scene.ground, ground_y);
         glUseProgram(gl.depth_program.get());
         glUniformMatrix4fv(gl.depth_view_proj, 1, GL_FALSE, sf.view_proj.data());
         // Slope-scaled depth bias against acne on surfaces lit at grazing angles; casters
@@ -913,7 +922,10 @@ Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& sett
 
     std::vector<float> lpos, lrad;
     for (const Light& l : scene.lights) {
-        V3 p = to_f(l.position), r = to_f(l.color * l.intensity);
+        // The path tracer's lights have physical units; the preview keeps their colour and
+        // place (a point light's intensity stays a relative weight, as before).
+        V3 p = preview_light_position(l, scene.camera);
+        V3 r = to_f(l.type == LightType::point ? Vec3(l.color * l.intensity) : l.color);
         lpos.insert(lpos.end(), p.data(), p.data() + 3);
         lrad.insert(lrad.end(), r.data(), r.data() + 3);
     }

@@ -75,7 +75,7 @@ const TriangleMesh& sphere_mesh() {
 
 RenderScene test_scene(const TriangleMesh& mesh) {
     RenderScene s;  // default camera: eye (2, 1.5, 2.5) looking at (0.5, 0.3, 0.5)
-    s.lights.push_back(Light{Vec3(-1.9, 2.5, 2.3), Vec3(1, 1, 1), 1});
+    s.lights.push_back(Light{LightType::point, Vec3(-1.9, 2.5, 2.3), Vec3(1, 1, 1), 1});
     Object o;
     o.name = "sphere";
     o.mesh = &mesh;

@@ -30,6 +30,14 @@ if(TIDE_WITH_OSMESA)
     endif()
 endif()
 
+if(TIDE_WITH_EMBREE)
+    find_package(embree 3 QUIET)
+    if(NOT embree_FOUND)
+        message(FATAL_ERROR "tide: Embree 3 not found. Install it with: apt-get install libembree-dev "
+                            "(or configure with -DTIDE_WITH_EMBREE=OFF)")
+    endif()
+endif()
+
 if(TIDE_BUILD_TESTS)
     tide_require(GTest "libgtest-dev libgmock-dev")
 endif()

@@ -1,0 +1,24 @@
+#pragma once
+/// The production backend: the path tracer (path_tracer.h) over tiles in parallel, a
+/// stratified film with a fixed seed (the same frame renders bit for bit the same), and a
+/// filmic tone map.
+#include "render/render.h"
+
+namespace tide::render {
+
+class EmbreeBackend : public Backend {
+  public:
+    Image render(const RenderScene& scene, const RenderSettings& settings) override;
+    const LinearImage* linear() const override { return &linear_; }
+    std::string summary() const override { return summary_; }
+
+  private:
+    LinearImage linear_;
+    std::string summary_;
+};
+
+/// The film's tone curve: exposure, then the ACES filmic fit (Narkowicz 2015) or a clip,
+/// then the sRGB transfer function; one linear channel to an 8-bit value.
+std::uint8_t tone_map(float linear, const RenderSettings& settings);
+
+}  // namespace tide::render

@@ -1,0 +1,192 @@
+#include "render/embree/embree_scene.h"
+
+#include <embree3/rtcore.h>
+
+#include <cstring>
+#include <mutex>
+#include <string>
+
+#include "core/error.h"
+#include "core/log.h"
+#include "core/parallel.h"
+
+namespace tide::render::embree {
+namespace {
+
+/// Embree reports errors through this callback (on any of its threads), which must not throw
+/// across the C API: the message is kept and raised by check() after the call that failed.
+std::mutex g_error_mutex;
+std::string g_error;
+
+void on_error(void*, RTCError code, const char* message) {
+    std::lock_guard lock(g_error_mutex);
+    if (g_error.empty())
+        g_error = "Embree error " + std::to_string(int(code)) + ": " + (message ? message : "");
+}
+
+void check(const char* what) {
+    std::lock_guard lock(g_error_mutex);
+    if (g_error.empty()) return;
+    std::string e = std::move(g_error);
+    g_error.clear();
+    throw Error(std::string(what) + ": " + e);
+}
+
+/// One device per process: it owns Embree's worker threads, sized to tide's thread limit
+/// when the first scene is made.
+RTCDevice device() {
+    static RTCDevice dev = [] {
+        const int threads = ThreadLimit::active();
+        const std::string config = "threads=" + std::to_string(threads) + ",start_threads=1";
+        RTCDevice d = rtcNewDevice(config.c_str());
+        if (!d)
+            throw Error("Embree: cannot create a device (error " +
+                        std::to_string(int(rtcGetDeviceError(nullptr))) + ")");
+        rtcSetDeviceErrorFunction(d, on_error, nullptr);
+        return d;
+    }();
+    return dev;
+}
+
+RTCBuildQuality rtc_quality(BuildQuality q) {
+    switch (q) {
+        case BuildQuality::low:
+            return RTC_BUILD_QUALITY_LOW;
+        case BuildQuality::medium:
+            return RTC_BUILD_QUALITY_MEDIUM;
+        case BuildQuality::high:
+            return RTC_BUILD_QUALITY_HIGH;
+    }
+    return RTC_BUILD_QUALITY_MEDIUM;
+}
+
+void to_rtc(const Ray& r, RTCRayHit& rh) {
+    rh.ray.org_x = r.origin.x();
+    rh.ray.org_y = r.origin.y();
+    rh.ray.org_z = r.origin.z();
+    rh.ray.dir_x = r.direction.x();
+    rh.ray.dir_y = r.direction.y();
+    rh.ray.dir_z = r.direction.z();
+    rh.ray.tnear = r.t_near;
+    rh.ray.tfar = r.t_far;
+    rh.ray.time = 0;
+    rh.ray.mask = 0xFFFFFFFFu;  // Debian builds Embree with ray masks on: set it or miss all
+    rh.ray.id = 0;
+    rh.ray.flags = 0;
+    rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+}
+
+}  // namespace
+
+struct Scene::Handles {
+    RTCScene scene = nullptr;
+};
+
+Scene::Scene(BuildQuality quality) : h_(new Handles), quality_(quality) {
+    h_->scene = rtcNewScene(device());
+    check("rtcNewScene");
+    rtcSetSceneBuildQuality(h_->scene, rtc_quality(quality));
+    // Robust traversal: no ray slips between two triangles that share an edge, which a
+    // refracting path would turn into a light leak.
+    rtcSetSceneFlags(h_->scene, RTC_SCENE_FLAG_ROBUST);
+}
+
+Scene::~Scene() {
+    if (h_->scene) rtcReleaseScene(h_->scene);
+    delete h_;
+}
+
+unsigned Scene::add(const TriangleMesh& mesh) {
+    RTCGeometry g = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
+        g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), mesh.positions.size()));
+    auto* t = static_cast<std::uint32_t*>(
+        rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                3 * sizeof(std::uint32_t), mesh.triangles.size()));
+    check("rtcSetNewGeometryBuffer");
+    static_assert(sizeof(Vec3f) == 3 * sizeof(float) && sizeof(Tri) == 3 * sizeof(std::int32_t));
+    std::memcpy(v, mesh.positions.data(), mesh.positions.size() * sizeof(Vec3f));
+    std::memcpy(t, mesh.triangles.data(), mesh.triangles.size() * sizeof(Tri));
+    rtcSetGeometryBuildQuality(g, rtc_quality(quality_));
+    rtcSetGeometryMask(g, 0xFFFFFFFFu);  // explicit: Embree 4's default is 1
+    rtcCommitGeometry(g);
+    const unsigned id = rtcAttachGeometry(h_->scene, g);
+    rtcReleaseGeometry(g);
+    check("adding a triangle mesh");
+    if (id != count_) throw Error("Embree: geometry ids are not sequential");
+    return count_++;
+}
+
+void Scene::commit() {
+    rtcCommitScene(h_->scene);
+    check("building the BVH");
+}
+
+Hit Scene::intersect(const Ray& ray) const {
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    RTCRayHit rh;
+    to_rtc(ray, rh);
+    rtcIntersect1(h_->scene, &ctx, &rh);
+    Hit hit;
+    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return hit;
+    hit.t = rh.ray.tfar;
+    hit.geometry = rh.hit.geomID;
+    hit.primitive = rh.hit.primID;
+    hit.u = rh.hit.u;
+    hit.v = rh.hit.v;
+    hit.normal = {rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z};
+    return hit;
+}
+
+bool Scene::occluded(const Ray& ray) const {
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    RTCRayHit rh;
+    to_rtc(ray, rh);
+    rtcOccluded1(h_->scene, &ctx, &rh.ray);
+    return rh.ray.tfar < 0;  // Embree marks an occluded ray with tfar = -inf
+}
+
+void Scene::intersect8(const Ray* rays, const bool* active, Hit* hits) const {
+    alignas(32) int valid[8];
+    alignas(32) RTCRayHit8 rh;
+    for (int i = 0; i < 8; ++i) {
+        valid[i] = active[i] ? -1 : 0;
+        const Ray& r = rays[i];
+        rh.ray.org_x[i] = r.origin.x();
+        rh.ray.org_y[i] = r.origin.y();
+        rh.ray.org_z[i] = r.origin.z();
+        rh.ray.dir_x[i] = r.direction.x();
+        rh.ray.dir_y[i] = r.direction.y();
+        rh.ray.dir_z[i] = r.direction.z();
+        rh.ray.tnear[i] = r.t_near;
+        rh.ray.tfar[i] = r.t_far;
+        rh.ray.time[i] = 0;
+        rh.ray.mask[i] = 0xFFFFFFFFu;
+        rh.ray.id[i] = unsigned(i);
+        rh.ray.flags[i] = 0;
+        rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    }
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    rtcIntersect8(valid, h_->scene, &ctx, &rh);
+    for (int i = 0; i < 8; ++i) {
+        Hit& hit = hits[i];
+        hit = Hit{};
+        if (!active[i] || rh.hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
+        hit.t = rh.ray.tfar[i];
+        hit.geometry = rh.hit.geomID[i];
+        hit.primitive = rh.hit.primID[i];
+        hit.u = rh.hit.u[i];
+        hit.v = rh.hit.v[i];
+        hit.normal = {rh.hit.Ng_x[i], rh.hit.Ng_y[i], rh.hit.Ng_z[i]};
+    }
+}
+
+const char* version() { return RTC_VERSION_STRING; }
+
+}  // namespace tide::render::embree

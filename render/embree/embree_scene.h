@@ -1,0 +1,60 @@
+#pragma once
+/// The one place tide talks to Embree (3.13 here): a process-wide device with its error
+/// callback, and a scene of triangle meshes owned in RAII. Everything else in the path tracer
+/// sees only Ray and Hit, so a move to Embree 4 changes this adapter alone.
+#include <cstdint>
+#include <limits>
+
+#include "core/mesh.h"
+#include "core/types.h"
+
+namespace tide::render::embree {
+
+struct Ray {
+    Vec3f origin;
+    Vec3f direction;  ///< need not be unit; t is in units of its length
+    float t_near = 0;
+    float t_far = std::numeric_limits<float>::infinity();
+};
+
+struct Hit {
+    static constexpr unsigned kNone = ~0u;
+    float t = std::numeric_limits<float>::infinity();
+    unsigned geometry = kNone;  ///< index of the mesh in the order added
+    unsigned primitive = 0;     ///< triangle index
+    float u = 0, v = 0;         ///< barycentrics of vertices 1 and 2
+    Vec3f normal{0, 0, 0};      ///< geometric normal, unnormalised, outward for CCW triangles
+    bool hit() const { return geometry != kNone; }
+};
+
+/// How much build time to spend for faster traversal: meshes rebuilt every frame want less.
+enum class BuildQuality { low, medium, high };
+
+class Scene {
+  public:
+    explicit Scene(BuildQuality quality = BuildQuality::medium);
+    ~Scene();
+    Scene(const Scene&) = delete;
+    Scene& operator=(const Scene&) = delete;
+
+    /// Adds a copy of the mesh; returns its geometry index (0, 1, ... in call order).
+    unsigned add(const TriangleMesh& mesh);
+    /// Builds the BVH; call once after the last add(). Throws Error on an Embree failure.
+    void commit();
+
+    Hit intersect(const Ray& ray) const;
+    bool occluded(const Ray& ray) const;
+    /// Traces 8 coherent rays (camera rays) as one packet; `active[i]` false skips lane i.
+    void intersect8(const Ray* rays, const bool* active, Hit* hits) const;
+
+  private:
+    struct Handles;
+    Handles* h_;
+    unsigned count_ = 0;
+    BuildQuality quality_;
+};
+
+/// Embree's version and the ISA it dispatches to, for logs and the benchmark.
+const char* version();
+
+}  // namespace tide::render::embree

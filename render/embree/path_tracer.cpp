@@ -1,0 +1,510 @@
+#include "render/embree/path_tracer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "core/error.h"
+#include "core/timer.h"
+
+namespace tide::render::embree {
+namespace {
+
+constexpr float kPi = 3.14159265358979f;
+
+Vec3f to_f(const Vec3& v) { return v.cast<float>(); }
+
+/// An orthonormal basis around unit n (Duff et al. 2017, branchless).
+void basis(const Vec3f& n, Vec3f& t, Vec3f& b) {
+    const float s = std::copysign(1.0f, n.z());
+    const float a = -1.0f / (s + n.z());
+    const float c = n.x() * n.y() * a;
+    t = Vec3f(1 + s * n.x() * n.x() * a, s * c, -s * n.x());
+    b = Vec3f(c, s + n.y() * n.y() * a, -n.y());
+}
+
+/// Cosine-weighted direction around unit n (Malley's method).
+Vec3f cosine_sample(const Vec3f& n, float u, float v) {
+    Vec3f t, b;
+    basis(n, t, b);
+    const float r = std::sqrt(u), phi = 2 * kPi * v;
+    return (t * (r * std::cos(phi)) + b * (r * std::sin(phi)) +
+            n * std::sqrt(std::max(0.0f, 1 - u)))
+        .normalized();
+}
+
+/// A direction within angle acos(cos_max) of unit axis a, uniform in solid angle.
+Vec3f cone_sample(const Vec3f& a, float cos_max, float u, float v) {
+    Vec3f t, b;
+    basis(a, t, b);
+    const float c = 1 - u * (1 - cos_max), s = std::sqrt(std::max(0.0f, 1 - c * c));
+    const float phi = 2 * kPi * v;
+    return (t * (s * std::cos(phi)) + b * (s * std::sin(phi)) + a * c).normalized();
+}
+
+/// Unpolarised Fresnel reflectance of a smooth dielectric interface (n1 -> n2), with cos_i
+/// the cosine on the incident side; 1 under total internal reflection. cos_t is returned.
+float fresnel(float cos_i, float n1, float n2, float& cos_t) {
+    const float eta = n1 / n2;
+    const float k = 1 - eta * eta * (1 - cos_i * cos_i);
+    if (k <= 0) {
+        cos_t = 0;
+        return 1;
+    }
+    cos_t = std::sqrt(k);
+    const float rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t);
+    const float rp = (n1 * cos_t - n2 * cos_i) / (n1 * cos_t + n2 * cos_i);
+    return 0.5f * (rs * rs + rp * rp);
+}
+
+float schlick(float f0, float cos) {
+    const float m = std::clamp(1 - cos, 0.0f, 1.0f);
+    return f0 + (1 - f0) * m * m * m * m * m;
+}
+
+float max_component(const Vec3f& v) { return v.maxCoeff(); }
+
+Vec3f exp_neg(const Vec3f& sigma, float d) {
+    return Vec3f(std::exp(-sigma.x() * d), std::exp(-sigma.y() * d), std::exp(-sigma.z() * d));
+}
+
+bool contains(const MediumStack& m, int o) {
+    for (int i = 0; i < m.size; ++i)
+        if (m.object[std::size_t(i)] == o) return true;
+    return false;
+}
+void push(MediumStack& m, int o) {
+    if (m.size < int(m.object.size())) m.object[std::size_t(m.size++)] = o;
+}
+void remove(MediumStack& m, int o) {
+    for (int i = 0; i < m.size; ++i)
+        if (m.object[std::size_t(i)] == o) {
+            for (int j = i + 1; j < m.size; ++j)
+                m.object[std::size_t(j - 1)] = m.object[std::size_t(j)];
+            --m.size;
+            return;
+        }
+}
+
+/// A ray origin just off the surface at p on the side of n, by a few ulps of p's coordinates
+/// (Wächter & Binder 2019, Ray Tracing Gems ch. 6): no self-intersection at any scale,
+/// and no measurable shortening of paths (Beer-Lambert stays exact).
+Vec3f offset(const Vec3f& p, const Vec3f& n) {
+    constexpr float kOrigin = 1.0f / 32.0f, kFloatScale = 1.0f / 65536.0f, kIntScale = 256.0f;
+    Vec3f out;
+    for (int c = 0; c < 3; ++c) {
+        const int of = int(kIntScale * n[c]);
+        std::int32_t bits;
+        std::memcpy(&bits, &p[c], 4);
+        bits += (p[c] < 0) ? -of : of;
+        float moved;
+        std::memcpy(&moved, &bits, 4);
+        out[c] = std::abs(p[c]) < kOrigin ? p[c] + kFloatScale * n[c] : moved;
+    }
+    return out;
+}
+
+/// 1, 2 or 5 times a power of ten, at most x (a checker cell a person reads as a scale).
+float nice_floor(float x) {
+    const float p = std::pow(10.0f, std::floor(std::log10(x)));
+    const float m = x / p;
+    return p * (m >= 5 ? 5 : m >= 2 ? 2 : 1);
+}
+
+}  // namespace
+
+struct PathTracer::Intersection {
+    enum class Kind { none, mesh, ground, light } kind = Kind::none;
+    float t = 0;
+    Vec3f p{0, 0, 0};
+    Vec3f ng{0, 1, 0};  ///< unit geometric normal, outward
+    Vec3f ns{0, 1, 0};  ///< unit shading normal, outward
+    int index = -1;     ///< object (mesh) or light (light)
+};
+
+PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
+    : scene_(scene), settings_(settings) {
+    Timer timer;
+    Aabb extent;
+    for (std::size_t i = 0; i < scene.objects.size(); ++i) {
+        const auto& o = scene.objects[i];
+        if (!o.mesh || o.mesh->empty()) continue;
+        bvh_.add(*o.mesh);
+        object_of_geometry_.push_back(unsigned(i));
+        const Aabb b = o.mesh->bounds();
+        extent.extend(b.min);
+        extent.extend(b.max);
+    }
+    bvh_.commit();
+    build_seconds_ = timer.seconds();
+    for (const auto& o : scene.objects) {
+        Vec3f sigma = Vec3f::Zero();
+        const Material& m = o.material;
+        if (m.type == MaterialType::dielectric)
+            for (int c = 0; c < 3; ++c)
+                sigma[c] =
+                    float(-std::log(std::max(m.absorption_color[c], 1e-4)) / m.absorption_depth);
+        objects_.push_back({m, o.mesh, sigma});
+    }
+    const Camera& cam = scene.camera;
+    eye_ = to_f(cam.eye);
+    forward_ = to_f(cam.look_at - cam.eye).normalized();
+    right_ = forward_.cross(to_f(cam.up)).normalized();
+    up_ = right_.cross(forward_);
+    tan_half_fov_ = float(std::tan(cam.fov_deg * M_PI / 360));
+    const float look = float((cam.look_at - cam.eye).norm());
+    focus_distance_ = cam.focus_distance > 0 ? float(cam.focus_distance) : look;
+    aperture_ = float(cam.aperture);
+    checker_cell_ = nice_floor(look / 20);
+}
+
+Ray PathTracer::camera_ray(float x, float y, float lens_u, float lens_v) const {
+    const float aspect = float(settings_.width) / float(settings_.height);
+    const float sx = (2 * x / float(settings_.width) - 1) * tan_half_fov_ * aspect;
+    const float sy = (1 - 2 * y / float(settings_.height)) * tan_half_fov_;
+    Vec3f dir = (forward_ + right_ * sx + up_ * sy).normalized();
+    Ray ray{eye_, dir};
+    if (aperture_ > 0) {
+        const Vec3f focus = eye_ + dir * (focus_distance_ / dir.dot(forward_));
+        const float r = aperture_ * std::sqrt(lens_u), phi = 2 * kPi * lens_v;
+        ray.origin = eye_ + right_ * (r * std::cos(phi)) + up_ * (r * std::sin(phi));
+        ray.direction = (focus - ray.origin).normalized();
+    }
+    return ray;
+}
+
+PathTracer::Intersection PathTracer::intersect(const Ray& ray, TraceStats& stats) const {
+    ++stats.rays;
+    Intersection x;
+    const Hit h = bvh_.intersect(ray);
+    float best = h.hit() ? h.t : ray.t_far;
+    if (h.hit()) {
+        x.kind = Intersection::Kind::mesh;
+        x.t = h.t;
+        x.index = int(object_of_geometry_[h.geometry]);
+        const TriangleMesh& mesh = *objects_[std::size_t(x.index)].mesh;
+        const Tri& tri = mesh.triangles[h.primitive];
+        const Vec3f& a = mesh.positions[std::size_t(tri[0])];
+        const Vec3f& b = mesh.positions[std::size_t(tri[1])];
+        const Vec3f& c = mesh.positions[std::size_t(tri[2])];
+        x.ng = (b - a).cross(c - a).normalized();
+        x.p = a + (b - a) * h.u + (c - a) * h.v;  // on the plane: no drift along the ray
+        x.ns = x.ng;
+        if (!mesh.normals.empty()) {
+            Vec3f n = mesh.normals[std::size_t(tri[0])] * (1 - h.u - h.v) +
+                      mesh.normals[std::size_t(tri[1])] * h.u +
+                      mesh.normals[std::size_t(tri[2])] * h.v;
+            const float len = n.norm();
+            if (len > 1e-12f) x.ns = n / len;
+            if (x.ns.dot(x.ng) < 0) x.ns = x.ng;  // a flipped normal: trust the geometry
+        }
+    }
+    if (scene_.ground && ray.direction.y() < 0) {
+        const float h0 = float(scene_.ground_height);
+        const float t = (h0 - ray.origin.y()) / ray.direction.y();
+        if (ray.origin.y() > h0 && t > ray.t_near && t < best) {
+            best = t;
+            x.kind = Intersection::Kind::ground;
+            x.t = t;
+            x.p = ray.origin + ray.direction * t;
+            x.p.y() = h0;
+            x.ng = x.ns = Vec3f(0, 1, 0);
+            x.index = -1;
+        }
+    }
+    for (std::size_t k = 0; k < scene_.lights.size(); ++k) {
+        const Light& l = scene_.lights[k];
+        if (l.type != LightType::area) continue;
+        const Vec3f n = to_f(l.direction);
+        const float denom = ray.direction.dot(n);
+        if (denom >= 0) continue;  // only the emitting face is seen
+        const float t = (to_f(l.position) - ray.origin).dot(n) / denom;
+        if (t <= ray.t_near || t >= best) continue;
+        Vec3f u, v;
+        basis(n, u, v);
+        const Vec3f q = ray.origin + ray.direction * t - to_f(l.position);
+        if (std::abs(q.dot(u)) > 0.5f * float(l.width) ||
+            std::abs(q.dot(v)) > 0.5f * float(l.height))
+            continue;
+        best = t;
+        x.kind = Intersection::Kind::light;
+        x.t = t;
+        x.index = int(k);
+    }
+    return x;
+}
+
+Vec3f PathTracer::sky(const Vec3f&) const {
+    return to_f(scene_.background) * float(scene_.environment_intensity);
+}
+
+Vec3f PathTracer::ground_albedo(const Vec3f& p) const {
+    const long cx = long(std::floor(p.x() / checker_cell_));
+    const long cz = long(std::floor(p.z() / checker_cell_));
+    const float checker = float((cx + cz) & 1);
+    return to_f(scene_.ground_color) * (1 - 0.12f * checker);
+}
+
+int PathTracer::top_medium(const MediumStack& media) const {
+    int top = -1;
+    for (int i = 0; i < media.size; ++i) {
+        const int o = media.object[std::size_t(i)];
+        if (top < 0 || objects_[std::size_t(o)].material.priority >=
+                           objects_[std::size_t(top)].material.priority)
+            top = o;
+    }
+    return top;
+}
+
+float PathTracer::medium_ior(const MediumStack& media) const {
+    const int top = top_medium(media);
+    return top < 0 ? 1.0f : float(objects_[std::size_t(top)].material.ior);
+}
+
+/// Light from every source reaching p, times the cosine at p (the BRDF is the caller's).
+Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, const MediumStack& media, Rng& rng,
+                               TraceStats& stats) const {
+    Vec3f sum = Vec3f::Zero();
+    for (const Light& l : scene_.lights) {
+        const Vec3f color = to_f(l.color) * float(l.intensity);
+        const float u = rng.uniform(), v = rng.uniform();
+        if (l.type == LightType::directional) {
+            const float half = float(l.angle_deg * M_PI / 360);
+            const Vec3f wi = half > 0 ? cone_sample(-to_f(l.direction), std::cos(half), u, v)
+                                      : Vec3f(-to_f(l.direction));
+            const float cos = n.dot(wi);
+            if (cos <= 0) continue;
+            sum += color.cwiseProduct(transmittance(p, p + wi, true, media, stats)) * cos;
+            continue;
+        }
+        Vec3f q = to_f(l.position);
+        float geometry = 1;  // point: 1/d^2 below; area: cos_l * A / (pi A) / d^2
+        if (l.type == LightType::area) {
+            Vec3f a, b;
+            const Vec3f ln = to_f(l.direction);
+            basis(ln, a, b);
+            q += a * ((u - 0.5f) * float(l.width)) + b * ((v - 0.5f) * float(l.height));
+            const Vec3f d = (q - p).normalized();
+            const float cos_l = -d.dot(ln);
+            if (cos_l <= 0) continue;
+            geometry = cos_l / kPi;  // radiance P / (pi A) times the area A of the sample
+        }
+        const Vec3f wi = q - p;
+        const float d2 = wi.squaredNorm();
+        const float cos = n.dot(wi) / std::sqrt(d2);
+        if (cos <= 0) continue;
+        sum += color.cwiseProduct(transmittance(p, q, false, media, stats)) * (cos * geometry / d2);
+    }
+    return sum;
+}
+
+/// The fraction of light that travels the straight segment origin -> target: zero behind an
+/// opaque surface, Fresnel transmission and Beer-Lambert absorption through dielectrics.
+Vec3f PathTracer::transmittance(Vec3f origin, const Vec3f& target, bool to_infinity,
+                                MediumStack media, TraceStats& stats) const {
+    Vec3f dir = target - origin;
+    float remaining = to_infinity ? std::numeric_limits<float>::infinity() : dir.norm();
+    dir.normalize();
+    Vec3f T = Vec3f::Ones();
+    for (int surfaces = 0; surfaces < 16; ++surfaces) {
+        Ray r{origin, dir, 0, remaining * (1 - 1e-4f)};
+        const Intersection x = intersect(r, stats);
+        const int top = top_medium(media);
+        if (x.kind == Intersection::Kind::none || x.kind == Intersection::Kind::light) {
+            if (top >= 0 && !to_infinity)
+                T = T.cwiseProduct(exp_neg(objects_[std::size_t(top)].sigma_a, remaining));
+            return T;
+        }
+        if (x.kind == Intersection::Kind::ground) return Vec3f::Zero();
+        const Object& obj = objects_[std::size_t(x.index)];
+        if (obj.material.type != MaterialType::dielectric) return Vec3f::Zero();
+        if (top >= 0) T = T.cwiseProduct(exp_neg(objects_[std::size_t(top)].sigma_a, x.t));
+        const bool entering = dir.dot(x.ng) < 0;
+        const Crossing c = crossing(x.index, entering, media);
+        if (c.real) {
+            float cos_t;
+            T *= 1 - fresnel(std::abs(dir.dot(x.ns)), c.n1, c.n2, cos_t);
+        }
+        if (max_component(T) < 1e-4f) return Vec3f::Zero();
+        media = c.after;
+        origin = offset(x.p, entering ? Vec3f(-x.ng) : x.ng);
+        remaining -= x.t;
+        if (remaining <= 0) return T;
+    }
+    return T;
+}
+
+/// Nested dielectrics (Schmidt & Budge 2002): a surface met inside a medium of higher
+/// priority is not there (a false hit: only the stack changes). A real one separates the
+/// current medium from the one beyond.
+PathTracer::Crossing PathTracer::crossing(int object, bool entering,
+                                          const MediumStack& media) const {
+    Crossing c;
+    c.after = media;
+    const int top = top_medium(media);
+    const Material& m = objects_[std::size_t(object)].material;
+    if (entering) {
+        push(c.after, object);
+        c.real = top < 0 || m.priority >= objects_[std::size_t(top)].material.priority;
+        c.n1 = medium_ior(media);
+        c.n2 = float(m.ior);
+    } else {
+        remove(c.after, object);
+        // Leaving what we were not known to be in (an open mesh, a camera inside): real.
+        c.real = object == top || !contains(media, object);
+        c.n1 = float(m.ior);
+        c.n2 = medium_ior(c.after);
+    }
+    return c;
+}
+
+Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats) const {
+    Vec3f L = Vec3f::Zero(), beta = Vec3f::Ones();
+    Ray ray = primary;
+    MediumStack media;           // the camera is in air
+    bool count_emission = true;  // false after a vertex whose lights were sampled directly
+    int specular_events = 0, diffuse_events = 0, passes = 0;
+    const int max_passes = settings_.max_specular_bounces + settings_.max_diffuse_bounces + 16;
+    while (passes < max_passes) {
+        ++passes;
+        const Intersection x = intersect(ray, stats);
+        const int top = top_medium(media);
+        if (top >= 0 && x.kind != Intersection::Kind::none)
+            beta = beta.cwiseProduct(exp_neg(objects_[std::size_t(top)].sigma_a, x.t));
+        if (x.kind == Intersection::Kind::none) {
+            L += beta.cwiseProduct(sky(ray.direction));
+            break;
+        }
+        if (x.kind == Intersection::Kind::light) {
+            if (count_emission) {
+                const Light& l = scene_.lights[std::size_t(x.index)];
+                const float area = float(l.width * l.height);
+                L += beta.cwiseProduct(to_f(l.color) * float(l.intensity / (M_PI * area)));
+            }
+            break;
+        }
+        const Vec3f d = ray.direction;
+        const bool front = d.dot(x.ng) < 0;
+        const Vec3f ng = front ? x.ng : Vec3f(-x.ng);  // both facing the incoming ray
+        const Vec3f ns = front ? x.ns : Vec3f(-x.ns);
+        const Material* mat = x.index >= 0 ? &objects_[std::size_t(x.index)].material : nullptr;
+
+        if (mat && mat->type == MaterialType::dielectric) {
+            const Crossing c = crossing(x.index, front, media);
+            if (!c.real) {  // a surface inside a higher-priority medium is not there
+                media = c.after;
+                ray = Ray{offset(x.p, -ng), d};
+                continue;
+            }
+            if (++specular_events > settings_.max_specular_bounces) break;
+            const float n1 = c.n1, n2 = c.n2;
+            Vec3f n = ns;
+            float cos_i = -d.dot(n);
+            if (cos_i <= 0) {  // the shading normal faces away: use the true surface
+                n = ng;
+                cos_i = -d.dot(n);
+            }
+            float cos_t;
+            const float F = fresnel(cos_i, n1, n2, cos_t);
+            Vec3f next;
+            bool through = rng.uniform() >= F;
+            if (through) {
+                const float eta = n1 / n2;
+                next = (d * eta + n * (eta * cos_i - cos_t)).normalized();
+                if (next.dot(ng) >= 0) through = false;  // shading normal bent it back out
+            }
+            if (!through) {
+                next = (d + n * (2 * cos_i)).normalized();
+                if (next.dot(ng) <= 0) next = (d + ng * (-2 * d.dot(ng))).normalized();
+                ray = Ray{offset(x.p, ng), next};
+            } else {
+                media = c.after;
+                ray = Ray{offset(x.p, -ng), next};
+            }
+            continue;
+        }
+
+        // Diffuse or coated surface (the ground is diffuse).
+        if (diffuse_events >= settings_.max_diffuse_bounces) break;
+        ++diffuse_events;
+        const Vec3f albedo = mat ? to_f(mat->color) : ground_albedo(x.p);
+        const bool coated = mat && mat->type == MaterialType::glossy;
+        const float cos_o = std::max(0.0f, -d.dot(ns));
+        const float coat = coated ? schlick(float(mat->specular) / 10, cos_o) : 0.0f;
+        const Vec3f origin = offset(x.p, ng);
+        // The diffuse lobe takes its light by sampling the lights (next-event estimation).
+        L += beta.cwiseProduct(albedo).cwiseProduct(direct_light(origin, ns, media, rng, stats)) *
+             ((1 - coat) / kPi);
+        Vec3f next;
+        if (coated && rng.uniform() < coat) {
+            // The coat: a Phong lobe about the mirror direction, found by path sampling alone
+            // (so lights it reflects count on hit).
+            const float r = std::max(float(mat->roughness), 0.01f);
+            const float exponent = 2 / (r * r) - 2;
+            const Vec3f mirror = d + ns * (2 * cos_o);
+            const float c = std::pow(rng.uniform(), 1 / (exponent + 1));
+            Vec3f t, b;
+            basis(mirror.normalized(), t, b);
+            const float s = std::sqrt(std::max(0.0f, 1 - c * c)), phi = 2 * kPi * rng.uniform();
+            next = (t * (s * std::cos(phi)) + b * (s * std::sin(phi)) + mirror.normalized() * c)
+                       .normalized();
+            if (next.dot(ng) <= 0) break;  // scattered into the surface: absorbed
+            count_emission = true;
+        } else {
+            next = cosine_sample(ns, rng.uniform(), rng.uniform());
+            if (next.dot(ng) <= 0) next = cosine_sample(ng, rng.uniform(), rng.uniform());
+            beta = beta.cwiseProduct(albedo);
+            count_emission = false;
+        }
+        ray = Ray{origin, next};
+        if (diffuse_events >= 3) {  // Russian roulette keeps long paths unbiased and cheap
+            const float q = std::min(0.95f, max_component(beta));
+            if (rng.uniform() >= q) break;
+            beta /= q;
+        }
+    }
+    return L;
+}
+
+PathTracer::SurfacePoint PathTracer::first_hit(const Ray& ray) const {
+    TraceStats stats;
+    const Intersection x = intersect(ray, stats);
+    SurfacePoint s;
+    s.hit = x.kind != Intersection::Kind::none;
+    s.t = x.t;
+    s.position = x.p;
+    s.object = x.kind == Intersection::Kind::mesh     ? x.index
+               : x.kind == Intersection::Kind::ground ? -1
+                                                      : -2;
+    return s;
+}
+
+std::vector<Vec3f> PathTracer::refraction_chain(Ray ray, int events) const {
+    std::vector<Vec3f> points;
+    MediumStack media;
+    TraceStats stats;
+    for (int pass = 0; pass < events + 16 && int(points.size()) < events; ++pass) {
+        const Intersection x = intersect(ray, stats);
+        if (x.kind != Intersection::Kind::mesh) break;
+        const Object& obj = objects_[std::size_t(x.index)];
+        if (obj.material.type != MaterialType::dielectric) break;
+        const Vec3f d = ray.direction;
+        const bool entering = d.dot(x.ng) < 0;
+        const Vec3f n = entering ? x.ng : Vec3f(-x.ng);
+        const Crossing c = crossing(x.index, entering, media);
+        media = c.after;
+        if (!c.real) {
+            ray = Ray{offset(x.p, -n), d};
+            continue;
+        }
+        points.push_back(x.p);
+        const float cos_i = -d.dot(n);
+        float cos_t;
+        if (fresnel(cos_i, c.n1, c.n2, cos_t) >= 1) break;  // total internal reflection
+        const float eta = c.n1 / c.n2;
+        ray = Ray{offset(x.p, -n), (d * eta + n * (eta * cos_i - cos_t)).normalized()};
+    }
+    return points;
+}
+
+}  // namespace tide::render::embree

@@ -1,0 +1,114 @@
+#pragma once
+/// A unidirectional path tracer over an Embree scene: diffuse, coated (glossy) and dielectric
+/// materials with Beer-Lambert absorption and nested-dielectric priorities; point, area and
+/// directional lights sampled at every diffuse vertex; a constant sky; an analytic ground.
+///
+/// Shadow rays pass through dielectrics, attenuated by Fresnel transmission and absorption,
+/// so a floor under water is lit; the caustics those surfaces would focus are not traced (as
+/// with "caustics off" in production renderers). docs/render.md has the equations.
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "render/embree/embree_scene.h"
+#include "render/render.h"
+
+namespace tide::render::embree {
+
+/// PCG32 (O'Neill 2014): small, fast, and seeded per pixel so frames are reproducible
+/// whatever the thread schedule.
+class Rng {
+  public:
+    Rng(std::uint64_t seed, std::uint64_t stream) : inc_((stream << 1u) | 1u) {
+        next();
+        state_ += seed;
+        next();
+    }
+    std::uint32_t next() {
+        std::uint64_t old = state_;
+        state_ = old * 6364136223846793005ULL + inc_;
+        auto xorshifted = std::uint32_t(((old >> 18u) ^ old) >> 27u);
+        auto rot = std::uint32_t(old >> 59u);
+        return (xorshifted >> rot) | (xorshifted << ((-rot) & 31));
+    }
+    /// Uniform in [0, 1).
+    float uniform() { return float(next() >> 8) * 0x1p-24f; }
+
+  private:
+    std::uint64_t state_ = 0, inc_;
+};
+
+/// The dielectrics a path is inside, for nested dielectrics (Schmidt & Budge 2002).
+struct MediumStack {
+    std::array<int, 4> object{};
+    int size = 0;
+};
+
+/// Counters of one render, summed over threads.
+struct TraceStats {
+    std::uint64_t rays = 0;         ///< every Embree query: camera, bounce and shadow rays
+    std::uint64_t bad_samples = 0;  ///< non-finite radiance, dropped
+};
+
+class PathTracer {
+  public:
+    /// Builds the BVH over every object's mesh. The scene must outlive the tracer.
+    PathTracer(const RenderScene& scene, const RenderSettings& settings);
+
+    /// The radiance arriving at the camera along one primary ray (a path from the eye).
+    Vec3f radiance(const Ray& primary, Rng& rng, TraceStats& stats) const;
+    /// The camera ray through film position (x, y) in pixels (top-left origin), with a lens
+    /// sample in [0, 1)^2 for depth of field.
+    Ray camera_ray(float x, float y, float lens_u, float lens_v) const;
+
+    /// First hit of a ray against meshes and ground, as the integrator sees it (for tests).
+    struct SurfacePoint {
+        bool hit = false;
+        float t = 0;
+        Vec3f position{0, 0, 0};
+        int object = -1;  ///< index into RenderScene::objects; -1 ground, -2 an area light
+    };
+    SurfacePoint first_hit(const Ray& ray) const;
+    /// Follows a ray through dielectrics always choosing refraction (never reflection), for
+    /// up to `events` surfaces; returns each surface point it passes (for tests).
+    std::vector<Vec3f> refraction_chain(Ray ray, int events) const;
+
+    double build_seconds() const { return build_seconds_; }
+
+  private:
+    struct Object {
+        Material material;
+        const TriangleMesh* mesh;
+        Vec3f sigma_a;  ///< absorption coefficient [1/m] (Beer-Lambert)
+    };
+    struct Intersection;
+    struct Crossing {
+        bool real = true;
+        float n1 = 1, n2 = 1;  ///< indices of refraction before and beyond the surface
+        MediumStack after;     ///< the media once through
+    };
+    Crossing crossing(int object, bool entering, const MediumStack& media) const;
+
+    Intersection intersect(const Ray& ray, TraceStats& stats) const;
+    Vec3f sky(const Vec3f& direction) const;
+    Vec3f ground_albedo(const Vec3f& p) const;
+    Vec3f direct_light(const Vec3f& p, const Vec3f& n, const MediumStack& media, Rng& rng,
+                       TraceStats& stats) const;
+    Vec3f transmittance(Vec3f origin, const Vec3f& target, bool to_infinity, MediumStack media,
+                        TraceStats& stats) const;
+    int top_medium(const MediumStack& media) const;
+    float medium_ior(const MediumStack& media) const;
+
+    const RenderScene& scene_;
+    RenderSettings settings_;
+    Scene bvh_;
+    std::vector<Object> objects_;
+    std::vector<unsigned> object_of_geometry_;
+    // Camera frame
+    Vec3f eye_, forward_, right_, up_;
+    float tan_half_fov_ = 0, focus_distance_ = 1, aperture_ = 0;
+    float checker_cell_ = 0.1f;
+    double build_seconds_ = 0;
+};
+
+}  // namespace tide::render::embree

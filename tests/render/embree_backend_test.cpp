@@ -1,0 +1,402 @@
+/// The path tracer against answers known in closed form: a furnace, a point and a sun over a
+/// diffuse plane, Beer-Lambert absorption, the lateral shift of a glass slab and a sphere's
+/// silhouette; then reproducibility and a reference image with a stated tolerance.
+#include "render/embree/embree_backend.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+
+#include "core/image.h"
+#include "core/mesh.h"
+#include "render/embree/path_tracer.h"
+#include "render/render.h"
+
+namespace tide::render {
+namespace {
+
+constexpr double kPi = 3.14159265358979;
+
+bool have_embree() {
+    const auto names = backend_names();
+    return std::find(names.begin(), names.end(), "embree") != names.end();
+}
+
+#define REQUIRE_EMBREE() \
+    if (!have_embree()) GTEST_SKIP() << "this build has no Embree backend"
+
+RenderSettings small(int w = 64, int h = 48, int samples = 4) {
+    RenderSettings s;
+    s.width = w;
+    s.height = h;
+    s.samples = samples;
+    s.tone_map = ToneMap::linear;
+    return s;
+}
+
+Material diffuse(Vec3 albedo) {
+    Material m;
+    m.type = MaterialType::diffuse;
+    m.color = albedo;
+    return m;
+}
+
+Material clear_dielectric(Real ior) {
+    Material m;
+    m.type = MaterialType::dielectric;
+    m.ior = ior;
+    return m;
+}
+
+/// A scene of one object seen from +z, no ground, a uniform grey sky and no lights.
+RenderScene one_object(const TriangleMesh& mesh, const Material& m, Real sky = 0.5) {
+    RenderScene s;
+    s.camera.eye = Vec3(0, 0, 4);
+    s.camera.look_at = Vec3(0, 0, 0);
+    s.camera.fov_deg = 30;
+    s.ground = false;
+    s.background = Vec3::Constant(sky);
+    s.objects.push_back({"object", &mesh, m, true});
+    return s;
+}
+
+/// Mean linear radiance (channel c) over the pixels whose camera ray hits object 0.
+double mean_over_object(const RenderScene& scene, const RenderSettings& settings, int c = 0) {
+    EmbreeBackend backend;
+    backend.render(scene, settings);
+    const LinearImage& img = *backend.linear();
+    const embree::PathTracer tracer(scene, settings);
+    double sum = 0;
+    int n = 0;
+    for (int y = 0; y < img.height; ++y)
+        for (int x = 0; x < img.width; ++x) {
+            // Only pixels whose whole footprint is on the object (no partial coverage).
+            bool inside = true;
+            for (float dy : {0.0f, 1.0f})
+                for (float dx : {0.0f, 1.0f})
+                    inside &=
+                        tracer.first_hit(tracer.camera_ray(float(x) + dx, float(y) + dy, 0, 0))
+                            .object == 0;
+            if (!inside) continue;
+            sum += img.rgb[(std::size_t(y) * img.width + x) * 3 + std::size_t(c)];
+            ++n;
+        }
+    EXPECT_GT(n, 50);
+    return sum / n;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Furnace: inside a sky of uniform radiance, a closed object that absorbs nothing reflects
+// exactly that radiance; one that absorbs a fraction reflects the rest.
+
+TEST(EmbreeFurnace, WhiteDiffuseSphereRendersTheSkyRadiance) {
+    REQUIRE_EMBREE();
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+    const double L = mean_over_object(one_object(sphere, diffuse(Vec3::Ones())), small());
+    EXPECT_NEAR(L, 0.5, 0.005);
+}
+
+TEST(EmbreeFurnace, GreyDiffuseSphereReflectsItsAlbedo) {
+    REQUIRE_EMBREE();
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+    const double L = mean_over_object(one_object(sphere, diffuse(Vec3::Constant(0.4))), small());
+    EXPECT_NEAR(L, 0.4 * 0.5, 0.002);  // convex: one bounce, then the sky
+}
+
+TEST(EmbreeFurnace, ClearGlassSphereConservesRadiance) {
+    REQUIRE_EMBREE();
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+    // Fresnel picks reflection or refraction at random; the estimate converges to the sky.
+    const double L = mean_over_object(one_object(sphere, clear_dielectric(1.5)), small(64, 48, 64));
+    EXPECT_NEAR(L, 0.5, 0.005);
+}
+
+TEST(EmbreeFurnace, CoatedSphereNeverGainsEnergy) {
+    REQUIRE_EMBREE();
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+    Material m;
+    m.type = MaterialType::glossy;
+    m.color = Vec3::Ones();
+    m.specular = 1;
+    const double L = mean_over_object(one_object(sphere, m), small(64, 48, 16));
+    EXPECT_LE(L, 0.5 * 1.005);
+    EXPECT_GT(L, 0.5 * 0.95);  // the coat loses only what it scatters into the surface
+}
+
+// ---------------------------------------------------------------------------------------------
+// Direct light on a diffuse plane facing the camera: radiance = albedo E / pi.
+
+RenderScene lit_plane(const TriangleMesh& plane, Light light) {
+    RenderScene s = one_object(plane, diffuse(Vec3::Constant(0.6)), 0);
+    s.lights.push_back(light);
+    return s;
+}
+
+TEST(EmbreeLights, PointLightGivesInverseSquareIrradiance) {
+    REQUIRE_EMBREE();
+    const TriangleMesh plane = box_mesh(Vec3f(-2, -2, -1), Vec3f(2, 2, 0));
+    Light l;
+    l.position = Vec3(0, 0, 2);
+    l.intensity = 8;  // W/sr
+    RenderSettings st = small(9, 9, 1);
+    st.width = st.height = 9;
+    RenderScene s = lit_plane(plane, l);
+    s.camera.fov_deg = 1;  // the centre pixel sees the foot of the light, cos = 1
+    EmbreeBackend backend;
+    backend.render(s, st);
+    const float L = backend.linear()->rgb[(4 * 9 + 4) * 3];
+    EXPECT_NEAR(L, 0.6 * 8 / (2 * 2) / kPi, 1e-3);
+}
+
+TEST(EmbreeLights, SunGivesItsIrradianceTimesTheCosine) {
+    REQUIRE_EMBREE();
+    const TriangleMesh plane = box_mesh(Vec3f(-2, -2, -1), Vec3f(2, 2, 0));
+    Light l;
+    l.type = LightType::directional;
+    l.direction = Vec3(0, -std::sin(0.5), -std::cos(0.5));  // 0.5 rad from the plane normal
+    l.intensity = 3;
+    l.angle_deg = 0;
+    const double L = mean_over_object(lit_plane(plane, l), small());
+    EXPECT_NEAR(L, 0.6 * 3 * std::cos(0.5) / kPi, 1e-4);
+}
+
+TEST(EmbreeLights, SmallAreaLightMatchesAPointLightOfEqualIntensity) {
+    REQUIRE_EMBREE();
+    const TriangleMesh plane = box_mesh(Vec3f(-2, -2, -1), Vec3f(2, 2, 0));
+    Light area;
+    area.type = LightType::area;
+    area.position = Vec3(0, 0, 2);
+    area.direction = Vec3(0, 0, -1);
+    area.width = area.height = 0.02;
+    area.intensity = 8 * kPi;  // a Lambertian emitter of power P has I = P / pi on its axis
+    RenderSettings st = small(9, 9, 64);
+    RenderScene s = lit_plane(plane, area);
+    s.camera.fov_deg = 1;
+    EmbreeBackend backend;
+    backend.render(s, st);
+    const float L = backend.linear()->rgb[(4 * 9 + 4) * 3];
+    EXPECT_NEAR(L, 0.6 * 8 / (2 * 2) / kPi, 2e-3);
+}
+
+TEST(EmbreeLights, AnOpaqueBlockerCastsAShadowAndGlassOnlyDimsIt) {
+    REQUIRE_EMBREE();
+    TriangleMesh scene_mesh = box_mesh(Vec3f(-2, -2, -1), Vec3f(2, 2, 0));
+    const TriangleMesh blocker = box_mesh(Vec3f(-0.5f, -0.5f, 0.9f), Vec3f(0.5f, 0.5f, 1.0f));
+    Light l;
+    l.position = Vec3(0, 0, 2);
+    l.intensity = 8;
+    RenderSettings st = small(9, 9, 1);
+    auto centre = [&](const Material& m) {
+        RenderScene s = lit_plane(scene_mesh, l);
+        s.objects.push_back({"blocker", &blocker, m, true});
+        s.camera.eye = Vec3(3, 0, 0.5);  // from the side, under the blocker, at the light's foot
+        s.camera.look_at = Vec3(0, 0, 0);
+        s.camera.fov_deg = 0.5;
+        EmbreeBackend backend;
+        backend.render(s, st);
+        return backend.linear()->rgb[(4 * 9 + 4) * 3];
+    };
+    const double unshadowed = 0.6 * 8 / 4 / kPi;
+    EXPECT_EQ(centre(diffuse(Vec3::Ones())), 0.0f);
+    // Glass n = 1.5 at normal incidence transmits (1 - 0.04) at each of its two faces.
+    const float through_glass = centre(clear_dielectric(1.5));
+    EXPECT_NEAR(through_glass / unshadowed, 0.96 * 0.96, 0.01);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Dielectrics
+
+TEST(EmbreeDielectric, BeerLambertAbsorptionOverTheSlabThickness) {
+    REQUIRE_EMBREE();
+    // ior 1 removes Fresnel reflection: only absorption is left. 0.2 m of a medium that
+    // leaves (0.5, 0.8, 1) of white light after 0.1 m transmits those squared.
+    const TriangleMesh slab = box_mesh(Vec3f(-3, -3, -0.1f), Vec3f(3, 3, 0.1f));
+    Material m = clear_dielectric(1.0);
+    m.absorption_color = Vec3(0.5, 0.8, 1.0);
+    m.absorption_depth = 0.1;
+    RenderSettings st = small(5, 5, 1);
+    RenderScene s = one_object(slab, m, 1.0);
+    s.camera.fov_deg = 1;
+    EmbreeBackend backend;
+    backend.render(s, st);
+    const float* c = &backend.linear()->rgb[(2 * 5 + 2) * 3];
+    EXPECT_NEAR(c[0], 0.25, 1e-4);
+    EXPECT_NEAR(c[1], 0.64, 1e-4);
+    EXPECT_NEAR(c[2], 1.0, 1e-4);
+}
+
+TEST(EmbreeDielectric, GlassSlabShiftsARayByTheAnalyticOffset) {
+    REQUIRE_EMBREE();
+    const double d = 0.1, n = 1.5;
+    const TriangleMesh slab = box_mesh(Vec3f(-5, -d, -5), Vec3f(5, 0, 5));
+    RenderScene s = one_object(slab, clear_dielectric(n));
+    const embree::PathTracer tracer(s, small());
+    for (double theta_deg : {0.0, 20.0, 45.0, 70.0}) {
+        const double theta = theta_deg * kPi / 180;
+        const Vec3f dir(float(std::sin(theta)), float(-std::cos(theta)), 0);
+        const Vec3f origin = -dir * 2.0f;  // reaches the top face at the origin
+        const auto points = tracer.refraction_chain({origin, dir}, 2);
+        ASSERT_EQ(points.size(), 2u) << theta_deg;
+        const double theta_t = std::asin(std::sin(theta) / n);
+        const double expected = d * std::sin(theta - theta_t) / std::cos(theta_t);
+        // Distance of the exit point from the undeviated line through the origin.
+        const Vec3f e = points[1];
+        const double shift = (e - dir * e.dot(dir)).norm();
+        EXPECT_NEAR(shift, expected, 1e-5) << theta_deg;
+        EXPECT_NEAR(e.y(), -d, 1e-6);
+    }
+}
+
+TEST(EmbreeDielectric, NestedDielectricsLetTheHigherPriorityOwnTheOverlap) {
+    REQUIRE_EMBREE();
+    // A water block pushed 5 mm into a glass wall: a ray through the wall meets the water
+    // surface inside the glass, which must be skipped (Schmidt & Budge 2002); the
+    // glass-to-water face then refracts with n = 1.52 / 1.333, not as glass-to-air.
+    const TriangleMesh glass = box_mesh(Vec3f(-1, -1, 0), Vec3f(1, 1, 0.02f));
+    const TriangleMesh water = box_mesh(Vec3f(-1, -1, -1), Vec3f(1, 1, 0.015f));
+    Material g = named_material("glass"), w = named_material("water");
+    g.absorption_color = w.absorption_color = Vec3::Ones();
+    RenderScene s = one_object(glass, g);
+    s.objects.push_back({"water", &water, w, true});
+    const embree::PathTracer tracer(s, small());
+    const double theta = 0.6;
+    const Vec3f dir(float(std::sin(theta)), 0, float(-std::cos(theta)));
+    const auto points = tracer.refraction_chain({Vec3f(0, 0, 0.02f) - dir, dir}, 3);
+    ASSERT_GE(points.size(), 2u);
+    EXPECT_NEAR(points[0].z(), 0.02, 1e-6);  // enters the glass
+    EXPECT_NEAR(points[1].z(), 0.0, 1e-6);   // leaves it into water: the 0.015 face skipped
+}
+
+// ---------------------------------------------------------------------------------------------
+// Geometry and film
+
+TEST(EmbreeCamera, SphereSilhouetteMatchesItsProjection) {
+    REQUIRE_EMBREE();
+    const double r = 0.5, D = 4, fov = 30;
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), float(r), 6);
+    RenderScene s = one_object(sphere, diffuse(Vec3::Ones()));
+    RenderSettings st = small(400, 400, 1);
+    const embree::PathTracer tracer(s, st);
+    int covered = 0;
+    for (int y = 0; y < st.height; ++y)
+        for (int x = 0; x < st.width; ++x)
+            covered += tracer.first_hit(tracer.camera_ray(float(x) + 0.5f, float(y) + 0.5f, 0, 0))
+                           .object == 0;
+    const double f = st.height / 2.0 / std::tan(fov * kPi / 360);
+    const double rho = f * std::tan(std::asin(r / D));
+    EXPECT_NEAR(covered / (kPi * rho * rho), 1.0, 0.01);
+}
+
+TEST(EmbreeFilm, TheSameFrameRendersBitForBitAndTheSeedChangesTheNoise) {
+    REQUIRE_EMBREE();
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+    RenderScene s = one_object(sphere, diffuse(Vec3::Constant(0.5)));
+    s.ground = true;
+    s.ground_height = -0.8;
+    s.lights.push_back(Light{LightType::area, Vec3(0, 3, 1), Vec3(1, 1, 1), 40});
+    RenderSettings st = small(96, 64, 4);
+    EmbreeBackend a, b;
+    const Image first = a.render(s, st), second = b.render(s, st);
+    EXPECT_EQ(first.rgba, second.rgba);
+    st.seed = 2;
+    EXPECT_NE(a.render(s, st).rgba, first.rgba);
+}
+
+TEST(EmbreeFilm, FilmicCurveIsMonotoneAndMapsBlackToBlack) {
+    RenderSettings st;
+    EXPECT_EQ(tone_map(0, st), 0);
+    int last = 0;
+    for (float x = 0; x < 20; x += 0.01f) {
+        const int v = tone_map(x, st);
+        EXPECT_GE(v, last);
+        last = v;
+    }
+    EXPECT_GE(last, 254);
+    st.exposure = 1;  // one stop doubles the linear value
+    RenderSettings lin;
+    lin.tone_map = ToneMap::linear;
+    lin.exposure = 1;
+    EXPECT_EQ(tone_map(0.25f, lin), tone_map(0.5f, RenderSettings{.tone_map = ToneMap::linear}));
+}
+
+/// The reference scene: a glass ball, a water-filled glass box and a coated ball on a
+/// checker ground under a sun, a soft area light and the sky.
+RenderScene reference_scene(const TriangleMesh& glass_ball, const TriangleMesh& box,
+                            const TriangleMesh& water, const TriangleMesh& ball) {
+    RenderScene s;
+    s.camera.eye = Vec3(0.6, 0.9, 2.4);
+    s.camera.look_at = Vec3(0, 0.3, 0);
+    s.camera.fov_deg = 40;
+    Light sun;
+    sun.type = LightType::directional;
+    sun.direction = Vec3(0.4, -1, -0.5).normalized();
+    sun.intensity = 2.5;
+    sun.angle_deg = 2;
+    Light area{LightType::area, Vec3(-1, 2, 1), Vec3(1, 0.9, 0.8), 30};
+    area.direction = Vec3(0.4, -1, -0.4).normalized();
+    s.lights = {sun, area};
+    Material yolk = named_material("yolk");
+    s.objects.push_back({"glass_ball", &glass_ball, named_material("glass"), true});
+    s.objects.push_back({"tank", &box, named_material("glass"), true});
+    s.objects.push_back({"water", &water, named_material("water"), true});
+    s.objects.push_back({"ball", &ball, yolk, true});
+    return s;
+}
+
+TEST(EmbreeFilm, ReferenceFrameMatchesWithinTolerance) {
+    REQUIRE_EMBREE();
+    const TriangleMesh glass_ball = icosphere_mesh(Vec3f(-0.45f, 0.25f, 0.2f), 0.25f, 4);
+    TriangleMesh box = box_mesh(Vec3f(0.05f, 0, -0.4f), Vec3f(0.65f, 0.5f, 0.2f));
+    const TriangleMesh water = box_mesh(Vec3f(0.07f, 0.02f, -0.38f), Vec3f(0.63f, 0.35f, 0.18f));
+    const TriangleMesh ball = icosphere_mesh(Vec3f(0.35f, 0.15f, -0.1f), 0.12f, 4);
+    RenderSettings st;
+    st.width = 192;
+    st.height = 128;
+    st.samples = 32;
+    EmbreeBackend backend;
+    const Image img = backend.render(reference_scene(glass_ball, box, water, ball), st);
+    const std::filesystem::path ref = std::string(TIDE_TEST_DATA) + "/embree_reference.png";
+    if (std::getenv("TIDE_UPDATE_REFERENCES")) {
+        write_png(ref, img);
+        GTEST_SKIP() << "reference rewritten: " << ref;
+    }
+    // Tolerance: the path is the same on every machine, but Embree's ISA (AVX2 or AVX-512)
+    // can move a hit by an ulp and send a few paths elsewhere: at most 2 % of the pixels may
+    // differ by more than 24/255, none by noise alone on this machine.
+    const ImageDifference diff = compare_images(img, read_png(ref), 24);
+    if (diff.fraction_above > 0.02)
+        write_png(std::filesystem::path(::testing::TempDir()) / "embree_actual.png", img);
+    EXPECT_LE(diff.fraction_above, 0.02)
+        << "max difference " << diff.max_difference << "; wrote " << ::testing::TempDir()
+        << "embree_actual.png; rerun with TIDE_UPDATE_REFERENCES=1 after a deliberate change";
+}
+
+TEST(EmbreeFilm, ExrHoldsTheLinearValues) {
+    REQUIRE_EMBREE();
+    if (std::system("ffmpeg -version > /dev/null 2>&1") != 0)
+        GTEST_SKIP() << "no ffmpeg to read EXR";
+    const int w = 7, h = 3;
+    std::vector<float> rgb(std::size_t(w) * h * 3);
+    for (std::size_t i = 0; i < rgb.size(); ++i) rgb[i] = 0.01f * float(i) + 0.5f;
+    const auto dir = std::filesystem::path(::testing::TempDir());
+    write_exr(dir / "t.exr", w, h, rgb.data());
+    const std::string cmd = "ffmpeg -loglevel error -y -i " + (dir / "t.exr").string() +
+                            " -f rawvideo -pix_fmt gbrpf32le " + (dir / "t.raw").string();
+    ASSERT_EQ(std::system(cmd.c_str()), 0);
+    std::ifstream in(dir / "t.raw", std::ios::binary);
+    std::vector<float> planes(rgb.size());
+    in.read(reinterpret_cast<char*>(planes.data()), std::streamsize(planes.size() * 4));
+    ASSERT_TRUE(in);
+    // gbrp: the G plane, then B, then R.
+    const int plane_of[3] = {2, 0, 1};
+    for (int c = 0; c < 3; ++c)
+        for (int p = 0; p < w * h; ++p)
+            EXPECT_FLOAT_EQ(planes[std::size_t(plane_of[c] * w * h + p)],
+                            rgb[std::size_t(p) * 3 + std::size_t(c)]);
+}
+
+}  // namespace
+}  // namespace tide::render
