@@ -99,6 +99,9 @@ struct RenderSettings {
     std::uint64_t seed = 1;       ///< path tracer: the same seed renders the same image
     Real exposure = 0;            ///< path tracer: stops (EV) before the tone map
     ToneMap tone_map = ToneMap::filmic;
+    /// Path tracer: false renders the clay preview (camera rays only, shaded by how each
+    /// surface faces the eye), for framing and layout at a fraction of the cost.
+    bool path_trace = true;
 };
 
 /// Linear RGB radiance, rows top to bottom (the path tracer's film before tone mapping).

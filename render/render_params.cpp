@@ -86,6 +86,10 @@ RenderParams read_render_params(JsonReader& b) {
     b.read_choice("tone_map", tone, {"filmic", "linear"},
                   "path tracer: filmic (ACES fit) or linear (clipped)");
     p.settings.tone_map = tone == "filmic" ? ToneMap::filmic : ToneMap::linear;
+    std::string view = p.settings.path_trace ? "path" : "clay";
+    b.read_choice("view", view, {"path", "clay"},
+                  "path tracer: path (the final image) or clay (camera rays only, for layout)");
+    p.settings.path_trace = view == "path";
     b.read("exr", p.exr, "path tracer: also write linear render/frame_NNNN.exr");
     JsonReader cam = b.object("camera", "pinhole camera");
     cam.read("eye", p.camera.eye, Range{}, "camera position [m]");

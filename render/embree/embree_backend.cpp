@@ -6,6 +6,7 @@
 #include <xmmintrin.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 
@@ -31,23 +32,110 @@ float srgb_encode(float c) {
 
 }  // namespace
 
+namespace {
+
+/// The sRGB encoding of [0, 1] in 65536 steps: a step moves the output by at most 0.05/255,
+/// and the table replaces a pow per channel (a tenth of a clay frame).
+const std::array<std::uint8_t, 65536>& srgb_table() {
+    static const auto table = [] {
+        std::array<std::uint8_t, 65536> t{};
+        for (std::size_t i = 0; i < t.size(); ++i)
+            t[i] = std::uint8_t(std::lround(255 * srgb_encode(float(i) / 65535.0f)));
+        return t;
+    }();
+    return table;
+}
+
+}  // namespace
+
 std::uint8_t tone_map(float linear, const RenderSettings& settings) {
     float x = std::max(0.0f, linear) * std::exp2(float(settings.exposure));
     if (settings.tone_map == ToneMap::filmic)
         x = (x * (2.51f * x + 0.03f)) / (x * (2.43f * x + 0.59f) + 0.14f);
     x = std::clamp(x, 0.0f, 1.0f);
-    return std::uint8_t(std::lround(255 * srgb_encode(x)));
+    return srgb_table()[std::size_t(x * 65535.0f + 0.5f)];
 }
+
+namespace {
+
+/// Renders one tile into the linear film: eight pixels of a row at a time, a coherent packet
+/// for the clay view; the path tracer follows each path on its own. Every pixel has its own
+/// random stream, so the image does not depend on how tiles are scheduled.
+void render_tile(const embree::PathTracer& tracer, const RenderSettings& settings,
+                 std::uint64_t seed, const tbb::blocked_range2d<int>& tile, LinearImage& film,
+                 embree::TraceStats& stats) {
+    const int n = settings.samples;
+    const int sx = int(std::ceil(std::sqrt(double(n))));
+    const int sy = (n + sx - 1) / sx;
+    for (int y = tile.rows().begin(); y != tile.rows().end(); ++y)
+        for (int x0 = tile.cols().begin(); x0 < tile.cols().end(); x0 += 8) {
+            std::array<embree::Rng, 8> rng;
+            bool active[8];
+            Vec3f sum[8];
+            for (int i = 0; i < 8; ++i) {
+                active[i] = x0 + i < tile.cols().end();
+                rng[std::size_t(i)] = embree::Rng(
+                    seed, std::size_t(y) * std::size_t(film.width) + std::size_t(x0 + i));
+                sum[i] = Vec3f::Zero();
+            }
+            for (int s = 0; s < n; ++s) {
+                embree::Ray rays[8];
+                for (int i = 0; i < 8; ++i) {
+                    if (!active[i]) continue;
+                    // Stratified: one jittered sample in each cell of an sx * sy grid.
+                    embree::Rng& r = rng[std::size_t(i)];
+                    const float fx = (float(s % sx) + r.uniform()) / float(sx);
+                    const float fy = (float(s / sx) + r.uniform()) / float(sy);
+                    const float lu = r.uniform(), lv = r.uniform();
+                    rays[i] = tracer.camera_ray(float(x0 + i) + fx, float(y) + fy, lu, lv);
+                }
+                Vec3f L[8];
+                if (settings.path_trace) {
+                    for (int i = 0; i < 8; ++i)
+                        if (active[i]) L[i] = tracer.radiance(rays[i], rng[std::size_t(i)], stats);
+                } else {
+                    tracer.preview8(rays, active, L, stats);
+                }
+                for (int i = 0; i < 8; ++i) {
+                    if (!active[i]) continue;
+                    if (L[i].allFinite())
+                        sum[i] += L[i];
+                    else
+                        ++stats.bad_samples;
+                }
+            }
+            for (int i = 0; i < 8; ++i) {
+                if (!active[i]) continue;
+                const std::size_t pixel =
+                    std::size_t(y) * std::size_t(film.width) + std::size_t(x0 + i);
+                for (int c = 0; c < 3; ++c)
+                    film.rgb[pixel * 3 + std::size_t(c)] = sum[i][c] / float(n);
+            }
+        }
+}
+
+/// The film's tile through the tone curve into the 8-bit image.
+void tone_map_tile(const RenderSettings& settings, const tbb::blocked_range2d<int>& tile,
+                   const LinearImage& film, Image& image) {
+    for (int y = tile.rows().begin(); y != tile.rows().end(); ++y)
+        for (int x = tile.cols().begin(); x != tile.cols().end(); ++x) {
+            const std::size_t p = std::size_t(y) * std::size_t(film.width) + std::size_t(x);
+            for (std::size_t c = 0; c < 3; ++c)
+                image.rgba[p * 4 + c] = tone_map(film.rgb[p * 3 + c], settings);
+            image.rgba[p * 4 + 3] = 255;
+        }
+}
+
+}  // namespace
 
 Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& settings) {
     Timer timer;
     const embree::PathTracer tracer(scene, settings);
-    const int W = settings.width, H = settings.height, n = settings.samples;
+    const int W = settings.width, H = settings.height;
     linear_.width = W;
     linear_.height = H;
-    linear_.rgb.assign(std::size_t(W) * H * 3, 0.0f);
-    const int sx = int(std::ceil(std::sqrt(double(n))));
-    const int sy = (n + sx - 1) / sx;
+    linear_.rgb.resize(std::size_t(W) * H * 3);  // every pixel is written below
+    Image image(W, H);
     std::atomic<std::uint64_t> rays{0}, bad{0};
     const std::uint64_t seed = mix(settings.seed);
     tbb::parallel_for(tbb::blocked_range2d<int>(0, H, kTile, 0, W, kTile),
@@ -56,40 +144,13 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
                           _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
                           _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
                           embree::TraceStats stats;
-                          for (int y = tile.rows().begin(); y != tile.rows().end(); ++y)
-                              for (int x = tile.cols().begin(); x != tile.cols().end(); ++x) {
-                                  const std::size_t pixel = std::size_t(y) * W + x;
-                                  embree::Rng rng(seed, pixel);
-                                  Vec3f sum = Vec3f::Zero();
-                                  for (int s = 0; s < n; ++s) {
-                                      // Stratified: one jittered sample in each cell of an sx * sy
-                                      // grid.
-                                      const float fx = (float(s % sx) + rng.uniform()) / float(sx);
-                                      const float fy = (float(s / sx) + rng.uniform()) / float(sy);
-                                      const float lu = rng.uniform(), lv = rng.uniform();
-                                      const embree::Ray ray =
-                                          tracer.camera_ray(float(x) + fx, float(y) + fy, lu, lv);
-                                      const Vec3f L = tracer.radiance(ray, rng, stats);
-                                      if (L.allFinite())
-                                          sum += L;
-                                      else
-                                          ++stats.bad_samples;
-                                  }
-                                  sum /= float(n);
-                                  for (int c = 0; c < 3; ++c)
-                                      linear_.rgb[pixel * 3 + std::size_t(c)] = sum[c];
-                              }
+                          render_tile(tracer, settings, seed, tile, linear_, stats);
+                          tone_map_tile(settings, tile, linear_, image);
                           rays += stats.rays;
                           bad += stats.bad_samples;
                       });
-    Image image(W, H);
-    for (std::size_t p = 0; p < std::size_t(W) * H; ++p) {
-        for (int c = 0; c < 3; ++c)
-            image.rgba[p * 4 + std::size_t(c)] =
-                tone_map(linear_.rgb[p * 3 + std::size_t(c)], settings);
-        image.rgba[p * 4 + 3] = 255;
-    }
     const double seconds = timer.seconds();
+    stats_ = {seconds, tracer.build_seconds(), rays.load()};
     char buf[160];
     std::snprintf(buf, sizeof buf, "%.1f s, %.2f M rays/s, BVH %.2f s%s", seconds,
                   double(rays.load()) / seconds * 1e-6, tracer.build_seconds(),

@@ -12,9 +12,17 @@ class EmbreeBackend : public Backend {
     const LinearImage* linear() const override { return &linear_; }
     std::string summary() const override { return summary_; }
 
+    /// The last frame's figures: wall time, the BVH build within it, rays traced.
+    struct Stats {
+        double seconds = 0, build_seconds = 0;
+        std::uint64_t rays = 0;
+    };
+    const Stats& stats() const { return stats_; }
+
   private:
     LinearImage linear_;
     std::string summary_;
+    Stats stats_;
 };
 
 /// The film's tone curve: exposure, then the ACES filmic fit (Narkowicz 2015) or a clip,

@@ -173,32 +173,34 @@ Ray PathTracer::camera_ray(float x, float y, float lens_u, float lens_v) const {
     return ray;
 }
 
+PathTracer::Intersection PathTracer::mesh_hit(const Ray& ray, const Hit& h) const {
+    Intersection x;
+    if (!h.hit()) return x;
+    x.kind = Intersection::Kind::mesh;
+    x.t = h.t;
+    x.index = int(object_of_geometry_[h.geometry]);
+    // Embree's normal and distance: the triangle's vertices stay out of the cache.
+    x.ng = h.normal.normalized();
+    x.p = ray.origin + ray.direction * h.t;
+    x.ns = x.ng;
+    const TriangleMesh& mesh = *objects_[std::size_t(x.index)].mesh;
+    if (!mesh.normals.empty()) {
+        const Tri& tri = mesh.triangles[h.primitive];
+        const Vec3f n = mesh.normals[std::size_t(tri[0])] * (1 - h.u - h.v) +
+                        mesh.normals[std::size_t(tri[1])] * h.u +
+                        mesh.normals[std::size_t(tri[2])] * h.v;
+        const float len = n.norm();
+        if (len > 1e-12f) x.ns = n / len;
+        if (x.ns.dot(x.ng) < 0) x.ns = x.ng;  // a flipped normal: trust the geometry
+    }
+    return x;
+}
+
 PathTracer::Intersection PathTracer::intersect(const Ray& ray, TraceStats& stats) const {
     ++stats.rays;
-    Intersection x;
     const Hit h = bvh_.intersect(ray);
+    Intersection x = mesh_hit(ray, h);
     float best = h.hit() ? h.t : ray.t_far;
-    if (h.hit()) {
-        x.kind = Intersection::Kind::mesh;
-        x.t = h.t;
-        x.index = int(object_of_geometry_[h.geometry]);
-        const TriangleMesh& mesh = *objects_[std::size_t(x.index)].mesh;
-        const Tri& tri = mesh.triangles[h.primitive];
-        const Vec3f& a = mesh.positions[std::size_t(tri[0])];
-        const Vec3f& b = mesh.positions[std::size_t(tri[1])];
-        const Vec3f& c = mesh.positions[std::size_t(tri[2])];
-        x.ng = (b - a).cross(c - a).normalized();
-        x.p = a + (b - a) * h.u + (c - a) * h.v;  // on the plane: no drift along the ray
-        x.ns = x.ng;
-        if (!mesh.normals.empty()) {
-            Vec3f n = mesh.normals[std::size_t(tri[0])] * (1 - h.u - h.v) +
-                      mesh.normals[std::size_t(tri[1])] * h.u +
-                      mesh.normals[std::size_t(tri[2])] * h.v;
-            const float len = n.norm();
-            if (len > 1e-12f) x.ns = n / len;
-            if (x.ns.dot(x.ng) < 0) x.ns = x.ng;  // a flipped normal: trust the geometry
-        }
-    }
     if (scene_.ground && ray.direction.y() < 0) {
         const float h0 = float(scene_.ground_height);
         const float t = (h0 - ray.origin.y()) / ray.direction.y();
@@ -464,6 +466,30 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats) cons
         }
     }
     return L;
+}
+
+void PathTracer::preview8(const Ray* rays, const bool* active, Vec3f* out,
+                          TraceStats& stats) const {
+    Hit hits[8];
+    bvh_.intersect8(rays, active, hits);
+    for (int i = 0; i < 8; ++i) {
+        if (!active[i]) continue;
+        ++stats.rays;
+        const Ray& r = rays[i];
+        const Intersection x = mesh_hit(r, hits[i]);
+        float t_ground = std::numeric_limits<float>::infinity();
+        if (scene_.ground && r.direction.y() < 0 && r.origin.y() > float(scene_.ground_height))
+            t_ground = (float(scene_.ground_height) - r.origin.y()) / r.direction.y();
+        if (x.kind == Intersection::Kind::mesh && x.t < t_ground) {
+            // Clay shading: albedo lit from the eye, so shape reads without any light rays.
+            const float facing = std::abs(x.ns.dot(r.direction));
+            out[i] = to_f(objects_[std::size_t(x.index)].material.color) * (0.15f + 0.85f * facing);
+        } else if (t_ground < std::numeric_limits<float>::infinity()) {
+            out[i] = ground_albedo(r.origin + r.direction * t_ground) * 0.8f;
+        } else {
+            out[i] = sky(r.direction);
+        }
+    }
 }
 
 PathTracer::SurfacePoint PathTracer::first_hit(const Ray& ray) const {

@@ -19,6 +19,7 @@ namespace tide::render::embree {
 /// whatever the thread schedule.
 class Rng {
   public:
+    Rng() : Rng(0, 0) {}
     Rng(std::uint64_t seed, std::uint64_t stream) : inc_((stream << 1u) | 1u) {
         next();
         state_ += seed;
@@ -61,6 +62,10 @@ class PathTracer {
     /// sample in [0, 1)^2 for depth of field.
     Ray camera_ray(float x, float y, float lens_u, float lens_v) const;
 
+    /// The preview view: 8 coherent camera rays traced as one packet and clay-shaded (albedo
+    /// by the facing ratio), no light or secondary rays. Lanes with active[i] false are left.
+    void preview8(const Ray* rays, const bool* active, Vec3f* out, TraceStats& stats) const;
+
     /// First hit of a ray against meshes and ground, as the integrator sees it (for tests).
     struct SurfacePoint {
         bool hit = false;
@@ -90,6 +95,7 @@ class PathTracer {
     Crossing crossing(int object, bool entering, const MediumStack& media) const;
 
     Intersection intersect(const Ray& ray, TraceStats& stats) const;
+    Intersection mesh_hit(const Ray& ray, const Hit& hit) const;
     Vec3f sky(const Vec3f& direction) const;
     Vec3f ground_albedo(const Vec3f& p) const;
     Vec3f direct_light(const Vec3f& p, const Vec3f& n, const MediumStack& media, Rng& rng,

@@ -28,10 +28,12 @@ Result bench_marching_cubes(const Args& args);
 Result bench_surface_particles(const Args& args);         ///< metaball field
 Result bench_surface_particles_smooth(const Args& args);  ///< Zhu & Bridson + smoothing
 Result bench_osmesa_frame(const Args& args);
-Result bench_mac_step(const Args& args);      ///< db dam break, 1 s simulated, CFL 5
-Result bench_mac_pressure(const Args& args);  ///< db dam break, one pressure solve at 0.25 s
-Result bench_coupled_step(const Args& args);
-Result bench_sph_step(const Args& args);  ///< db64k SPH dam break, 1 s (--size: particles)  ///<
-                                          ///< ball_in_tank, 0.6 s (--size: ms simulated)
+Result bench_mac_step(const Args& args);        ///< db dam break, 1 s simulated, CFL 5
+Result bench_mac_pressure(const Args& args);    ///< db dam break, one pressure solve at 0.25 s
+Result bench_coupled_step(const Args& args);    ///< ball_in_tank, 0.6 s (--size: ms simulated)
+Result bench_sph_step(const Args& args);        ///< db64k SPH dam break, 1 s (--size: particles)
+Result bench_embree_primary(const Args& args);  ///< clay camera rays, 1920x1080, 1M triangles
+Result bench_embree_frame(const Args& args);    ///< ball_in_tank_final frame (--size: samples)
+Result bench_bvh_build(const Args& args);       ///< one BVH over 1M triangles
 
 }  // namespace tide::bench

@@ -5,8 +5,18 @@
 #include <chrono>
 #include <cmath>
 
+#include "core/obstacles.h"
+#include "core/parallel.h"
+#include "core/timer.h"
+#include "pipelines/scene.h"
 #include "render/render.h"
+#include "render/render_params.h"
+#include "surfacing/marching_cubes.h"
 #include "tools/bench/bench.h"
+#ifdef TIDE_WITH_EMBREE
+#include "render/embree/embree_backend.h"
+#include "render/embree/embree_scene.h"
+#endif
 
 namespace tide::bench {
 namespace {
@@ -114,3 +124,165 @@ Result bench_osmesa_frame(const Args& args) {
 }
 
 }  // namespace tide::bench
+
+#ifdef TIDE_WITH_EMBREE
+namespace tide::bench {
+namespace {
+
+/// A ball_in_tank-like frame without a simulation: the preset's glass tank (its obstacle
+/// meshed as the render stage does), water with a rippled top and the half-sunk ball.
+struct TankFrame {
+    TriangleMesh tank, water, ball;
+};
+
+TriangleMesh mesh_field(const Aabb& box, Real voxel, const std::function<Real(const Vec3&)>& sdf) {
+    const Vec3i dims = (box.size() / voxel).array().ceil().cast<int>() + 1;
+    ScalarGrid<float> field(dims, box.min, voxel);
+    parallel_for(
+        0, std::size_t(dims.z()),
+        [&](std::size_t k) {
+            for (int j = 0; j < dims.y(); ++j)
+                for (int i = 0; i < dims.x(); ++i)
+                    field(i, j, int(k)) = float(-sdf(field.position(i, j, int(k))));
+        },
+        1);
+    TriangleMesh m = surfacing::marching_cubes(field, 0.0f);
+    return m;
+}
+
+TankFrame tank_frame() {
+    TankFrame f;
+    const BoxContainerObstacle tank("tank", Vec3(0, 0, 0), Vec3(1, 0.8, 1), 0.02, true);
+    f.tank = mesh_field(Aabb{Vec3::Constant(-0.05), Vec3(1.05, 0.85, 1.05)}, 1.0 / 96,
+                        [&](const Vec3& p) { return tank.display_distance(p); });
+    f.water =
+        mesh_field(Aabb{Vec3::Constant(-0.02), Vec3(1.02, 0.6, 1.02)}, 0.01, [](const Vec3& p) {
+            const Vec3 q = (p - Vec3(0.5, 0.25, 0.5)).cwiseAbs() - Vec3(0.505, 0.25, 0.505);
+            const Real box = std::min(q.maxCoeff(), Real(0)) + q.cwiseMax(0).norm();
+            const Real r = (Vec3(p.x(), 0, p.z()) - Vec3(0.5, 0, 0.5)).norm();
+            const Real top = p.y() - (0.45 + 0.015 * std::cos(40 * r) * std::exp(-2 * r));
+            return std::max(box, top);
+        });
+    compute_vertex_normals(f.water);
+    f.ball = icosphere_mesh(Vec3f(0.5f, 0.45f, 0.5f), 0.1f, 4);
+    return f;
+}
+
+/// The render block of a preset, read exactly as the render stage reads it.
+render::RenderParams preset_render(const std::string& preset) {
+    pipelines::Scene scene = pipelines::load_scene(preset);
+    JsonReader r(scene.doc.at("render"), scene.file.string(), "/render");
+    return render::read_render_params(r);
+}
+
+render::RenderScene to_render_scene(const render::RenderParams& p) {
+    render::RenderScene s;
+    s.camera = p.camera;
+    s.lights = p.lights;
+    s.ground = p.ground;
+    s.ground_height = p.ground_height;
+    s.ground_color = p.ground_color;
+    s.background = p.background;
+    s.environment_intensity = p.environment_intensity;
+    return s;
+}
+
+}  // namespace
+
+Result bench_embree_primary(const Args& args) {
+    const long target = args.size > 0 ? args.size : 1'000'000;
+    const TriangleMesh mesh = blob(target);
+    render::RenderScene scene;
+    // Close enough that the blob fills about 85 % of the frame.
+    scene.camera.eye = Vec3(0.5, 0.45, 1.12);
+    scene.camera.look_at = Vec3(0.5, 0.4, 0.5);
+    scene.camera.fov_deg = 40;
+    scene.objects.push_back(render::Object{"blob", &mesh, render::Material{}, true});
+    render::RenderSettings settings;
+    settings.width = 1920;
+    settings.height = 1080;
+    settings.samples = 1;
+    settings.path_trace = false;  // the clay view: shaded camera rays only
+    render::EmbreeBackend backend;
+    backend.render(scene, settings);  // warm-up: device, threads, page faults
+    double trace = 0, build = 0;
+    std::uint64_t rays = 0;
+    int frames = 0;
+    while (frames < 3 || trace < 2.0) {
+        backend.render(scene, settings);
+        const auto& st = backend.stats();
+        trace += st.seconds - st.build_seconds;
+        build += st.build_seconds;
+        rays += st.rays;
+        ++frames;
+    }
+    const Image& img = backend.render(scene, settings);
+    long hits = 0;  // pixels not showing the sky
+    const Vec3 sky = scene.background * scene.environment_intensity;
+    for (std::size_t p = 0; p < img.rgba.size() / 4; ++p)
+        hits += std::abs(img.rgba[p * 4 + 2] - render::tone_map(float(sky.z()), settings)) > 1;
+    Result r;
+    r.name = "embree_primary";
+    r.size = long(mesh.triangles.size());
+    r.wall_s = trace / frames;
+    r.throughput = double(rays) / trace;
+    r.unit = "rays/s";
+    r.extra["hit_fraction"] = double(hits) / double(img.rgba.size() / 4);
+    r.extra["bvh_build_s"] = build / frames;
+    r.extra["frames"] = frames;
+    return r;
+}
+
+Result bench_embree_frame(const Args& args) {
+    const TankFrame f = tank_frame();
+    render::RenderParams p = preset_render("ball_in_tank_final");
+    render::RenderScene scene = to_render_scene(p);
+    scene.objects.push_back({"liquid", &f.water, p.material_for("liquid", false), true});
+    scene.objects.push_back({"ball", &f.ball, p.material_for("ball", false), true});
+    scene.objects.push_back({"tank", &f.tank, p.material_for("tank", true), true});
+    render::RenderSettings settings = p.settings;
+    settings.samples = args.size > 0 ? int(args.size) : 16;
+    render::EmbreeBackend backend;
+    backend.render(scene, settings);
+    const auto& st = backend.stats();
+    Result r;
+    r.name = "embree_frame";
+    r.size = settings.samples;
+    r.wall_s = st.seconds;
+    r.throughput = double(st.rays) / st.seconds;
+    r.unit = "rays/s";
+    r.extra["width"] = settings.width;
+    r.extra["height"] = settings.height;
+    r.extra["samples"] = settings.samples;
+    r.extra["max_specular_bounces"] = settings.max_specular_bounces;
+    r.extra["triangles"] =
+        double(f.water.triangles.size() + f.ball.triangles.size() + f.tank.triangles.size());
+    r.extra["bvh_build_s"] = st.build_seconds;
+    return r;
+}
+
+Result bench_bvh_build(const Args& args) {
+    const long target = args.size > 0 ? args.size : 1'000'000;
+    const TriangleMesh mesh = blob(target);
+    double total = 0;
+    int builds = 0;
+    while (builds < 3 || total < 2.0) {
+        Timer t;
+        render::embree::Scene bvh;
+        bvh.add(mesh);
+        bvh.commit();
+        total += t.seconds();
+        ++builds;
+    }
+    Result r;
+    r.name = "bvh_build";
+    r.size = long(mesh.triangles.size());
+    r.wall_s = total / builds;
+    r.throughput = double(mesh.triangles.size()) * builds / total;
+    r.unit = "triangles/s";
+    r.extra["s_per_1M_triangles"] = total / builds / (double(mesh.triangles.size()) * 1e-6);
+    return r;
+}
+
+}  // namespace tide::bench
+#endif

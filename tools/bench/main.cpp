@@ -22,6 +22,11 @@ int main(int argc, char** argv) {
         {"mac_pressure", bench_mac_pressure},
         {"coupled_step", bench_coupled_step},
         {"sph_step", bench_sph_step},
+#ifdef TIDE_WITH_EMBREE
+        {"embree_primary", bench_embree_primary},
+        {"embree_frame", bench_embree_frame},
+        {"bvh_build", bench_bvh_build},
+#endif
     };
     std::vector<std::string> names;
     for (const auto& [name, c] : cases) names.push_back(name);
@@ -40,7 +45,9 @@ int main(int argc, char** argv) {
         "break: "
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
         "0.6 s through the impact; --size = ms simulated), sph_step (the db64k SPH dam break, "
-        "1 s; --size = particles)\n"
+        "1 s; --size = particles), embree_primary (clay camera rays at 1920x1080 on 1M "
+        "triangles filling the frame), embree_frame (a ball_in_tank_final frame at 1920x1080, "
+        "16 samples; --size = samples), bvh_build (1M triangles)\n"
         "Examples:\n  tide-bench\n  tide-bench neighbors --size 100000 -j 1\n");
     CLI11_PARSE(app, argc, argv);
     if (selected.empty()) selected = names;
