@@ -48,10 +48,12 @@ const std::array<std::uint8_t, 65536>& srgb_table() {
 
 }  // namespace
 
-std::uint8_t tone_map(float linear, const RenderSettings& settings) {
-    float x = std::max(0.0f, linear) * std::exp2(float(settings.exposure));
-    if (settings.tone_map == ToneMap::filmic)
-        x = (x * (2.51f * x + 0.03f)) / (x * (2.43f * x + 0.59f) + 0.14f);
+ToneCurve::ToneCurve(const RenderSettings& settings)
+    : filmic_(settings.tone_map == ToneMap::filmic), scale_(std::exp2(float(settings.exposure))) {}
+
+std::uint8_t ToneCurve::operator()(float linear) const {
+    float x = std::max(0.0f, linear) * scale_;
+    if (filmic_) x = (x * (2.51f * x + 0.03f)) / (x * (2.43f * x + 0.59f) + 0.14f);
     x = std::clamp(x, 0.0f, 1.0f);
     return srgb_table()[std::size_t(x * 65535.0f + 0.5f)];
 }
@@ -115,13 +117,12 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
 }
 
 /// The film's tile through the tone curve into the 8-bit image.
-void tone_map_tile(const RenderSettings& settings, const tbb::blocked_range2d<int>& tile,
+void tone_map_tile(const ToneCurve& curve, const tbb::blocked_range2d<int>& tile,
                    const LinearImage& film, Image& image) {
     for (int y = tile.rows().begin(); y != tile.rows().end(); ++y)
         for (int x = tile.cols().begin(); x != tile.cols().end(); ++x) {
             const std::size_t p = std::size_t(y) * std::size_t(film.width) + std::size_t(x);
-            for (std::size_t c = 0; c < 3; ++c)
-                image.rgba[p * 4 + c] = tone_map(film.rgb[p * 3 + c], settings);
+            for (std::size_t c = 0; c < 3; ++c) image.rgba[p * 4 + c] = curve(film.rgb[p * 3 + c]);
             image.rgba[p * 4 + 3] = 255;
         }
 }
@@ -138,6 +139,7 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
     Image image(W, H);
     std::atomic<std::uint64_t> rays{0}, bad{0};
     const std::uint64_t seed = mix(settings.seed);
+    const ToneCurve curve(settings);
     tbb::parallel_for(tbb::blocked_range2d<int>(0, H, kTile, 0, W, kTile),
                       [&](const tbb::blocked_range2d<int>& tile) {
                           // Denormals flushed on every worker, as Embree recommends.
@@ -145,7 +147,7 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
                           _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
                           embree::TraceStats stats;
                           render_tile(tracer, settings, seed, tile, linear_, stats);
-                          tone_map_tile(settings, tile, linear_, image);
+                          tone_map_tile(curve, tile, linear_, image);
                           rays += stats.rays;
                           bad += stats.bad_samples;
                       });

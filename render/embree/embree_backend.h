@@ -27,6 +27,14 @@ class EmbreeBackend : public Backend {
 
 /// The film's tone curve: exposure, then the ACES filmic fit (Narkowicz 2015) or a clip,
 /// then the sRGB transfer function; one linear channel to an 8-bit value.
-std::uint8_t tone_map(float linear, const RenderSettings& settings);
+class ToneCurve {
+  public:
+    explicit ToneCurve(const RenderSettings& settings);
+    std::uint8_t operator()(float linear) const;
+
+  private:
+    bool filmic_;
+    float scale_;
+};
 
 }  // namespace tide::render

@@ -307,10 +307,10 @@ TEST(EmbreeFilm, TheSameFrameRendersBitForBitAndTheSeedChangesTheNoise) {
 
 TEST(EmbreeFilm, FilmicCurveIsMonotoneAndMapsBlackToBlack) {
     RenderSettings st;
-    EXPECT_EQ(tone_map(0, st), 0);
+    EXPECT_EQ(ToneCurve(st)(0), 0);
     int last = 0;
     for (float x = 0; x < 20; x += 0.01f) {
-        const int v = tone_map(x, st);
+        const int v = ToneCurve(st)(x);
         EXPECT_GE(v, last);
         last = v;
     }
@@ -319,7 +319,7 @@ TEST(EmbreeFilm, FilmicCurveIsMonotoneAndMapsBlackToBlack) {
     RenderSettings lin;
     lin.tone_map = ToneMap::linear;
     lin.exposure = 1;
-    EXPECT_EQ(tone_map(0.25f, lin), tone_map(0.5f, RenderSettings{.tone_map = ToneMap::linear}));
+    EXPECT_EQ(ToneCurve(lin)(0.25f), ToneCurve(RenderSettings{.tone_map = ToneMap::linear})(0.5f));
 }
 
 /// The reference scene: a glass ball, a water-filled glass box and a coated ball on a

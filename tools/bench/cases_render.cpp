@@ -220,7 +220,7 @@ Result bench_embree_primary(const Args& args) {
     long hits = 0;  // pixels not showing the sky
     const Vec3 sky = scene.background * scene.environment_intensity;
     for (std::size_t p = 0; p < img.rgba.size() / 4; ++p)
-        hits += std::abs(img.rgba[p * 4 + 2] - render::tone_map(float(sky.z()), settings)) > 1;
+        hits += std::abs(img.rgba[p * 4 + 2] - render::ToneCurve(settings)(float(sky.z()))) > 1;
     Result r;
     r.name = "embree_primary";
     r.size = long(mesh.triangles.size());
