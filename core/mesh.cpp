@@ -91,6 +91,41 @@ TriangleMesh box_mesh(const Vec3f& min, const Vec3f& max) {
     return m;
 }
 
+TriangleMesh tank_mesh(const Vec3f& inner_min, const Vec3f& inner_max, float wall, bool open_top) {
+    Vec3f outer_max = inner_max + Vec3f::Constant(wall);
+    if (open_top) outer_max.y() = inner_max.y();
+    TriangleMesh m = box_mesh(inner_min - Vec3f::Constant(wall), outer_max);
+    const TriangleMesh inner = box_mesh(inner_min, inner_max);
+    constexpr int kTopQuad = 3;  // box_mesh's face {2, 6, 7, 3}: y = max
+    auto keep = [&](std::size_t t) { return !open_top || t / 2 != kTopQuad; };
+    std::vector<Tri> tris;
+    for (std::size_t t = 0; t < m.triangles.size(); ++t)
+        if (keep(t)) tris.push_back(m.triangles[t]);
+    // The cavity: the inner box turned inside out (its faces look into the tank).
+    for (std::size_t t = 0; t < inner.triangles.size(); ++t)
+        if (keep(t)) {
+            const Tri& f = inner.triangles[t];
+            tris.emplace_back(f[0] + 8, f[2] + 8, f[1] + 8);
+        }
+    m.positions.insert(m.positions.end(), inner.positions.begin(), inner.positions.end());
+    if (open_top) {
+        // The rim between the outer and inner top edges, facing up.
+        const int ring[4] = {2, 6, 7, 3};
+        for (int k = 0; k < 4; ++k) {
+            const int o0 = ring[k], o1 = ring[(k + 1) % 4], i0 = o0 + 8, i1 = o1 + 8;
+            for (Tri t : {Tri(o0, o1, i1), Tri(o0, i1, i0)}) {
+                const Vec3f n =
+                    (m.positions[std::size_t(t[1])] - m.positions[std::size_t(t[0])])
+                        .cross(m.positions[std::size_t(t[2])] - m.positions[std::size_t(t[0])]);
+                if (n.y() < 0) std::swap(t[1], t[2]);
+                tris.push_back(t);
+            }
+        }
+    }
+    m.triangles = std::move(tris);
+    return m;
+}
+
 TriangleMesh icosphere_mesh(const Vec3f& center, float radius, int levels) {
     const float g = (1.0f + std::sqrt(5.0f)) / 2.0f;
     std::vector<Vec3f> p = {{-1, g, 0}, {1, g, 0}, {-1, -g, 0}, {1, -g, 0},

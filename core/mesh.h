@@ -23,6 +23,9 @@ struct TriangleMesh {
 
 /// Axis-aligned box as 12 outward triangles (no normals: faces are flat).
 TriangleMesh box_mesh(const Vec3f& min, const Vec3f& max);
+/// A tank's walls of thickness `wall` around the cavity [inner_min, inner_max], closed and
+/// outward-oriented (the cavity's faces look into it); with `open_top` the top is a rim.
+TriangleMesh tank_mesh(const Vec3f& inner_min, const Vec3f& inner_max, float wall, bool open_top);
 /// Icosahedron subdivided `levels` times onto the sphere (20 * 4^levels triangles), with
 /// exact unit normals.
 TriangleMesh icosphere_mesh(const Vec3f& center, float radius, int levels);

@@ -34,13 +34,37 @@ std::string checkpoint_name(int frame) {
     return buf;
 }
 
-/// Obstacles drawn by the renderer: each one's displayed zero level set, meshed by marching
-/// cubes over its display bounds clipped to the domain (so a plane becomes a finite slab).
+/// The exact surface of an obstacle whose shape has one (tank, box, sphere, mesh asset),
+/// so glass renders with flat walls and sharp edges; empty for the others.
+TriangleMesh exact_obstacle_mesh(const Obstacle& o) {
+    const Aabb b = o.bounds();
+    if (const auto* tank = dynamic_cast<const BoxContainerObstacle*>(&o))
+        return tank_mesh(tank->inner_min().cast<float>(), tank->inner_max().cast<float>(),
+                         float(tank->wall()), tank->open_top());
+    if (dynamic_cast<const BoxObstacle*>(&o))
+        return box_mesh(b.min.cast<float>(), b.max.cast<float>());
+    if (dynamic_cast<const SphereObstacle*>(&o))
+        return icosphere_mesh(b.center().cast<float>(), float(b.size().x() / 2), 5);
+    if (const auto* mesh = dynamic_cast<const MeshObstacle*>(&o)) {
+        TriangleMesh m = mesh->triangle_mesh();
+        m.normals.clear();  // assets are drawn faceted, as modelled
+        return m;
+    }
+    return {};
+}
+
+/// Obstacles drawn by the renderer: the exact surface where the shape has one, else the
+/// displayed zero level set meshed by marching cubes over its display bounds clipped to the
+/// domain (so a plane becomes a finite slab).
 std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aabb& domain) {
     std::vector<TriangleMesh> meshes;
     const Real voxel = domain.size().maxCoeff() / 96;  // a preview: walls of 2+ voxels
     for (std::size_t i = 0; i < obstacles.size(); ++i) {
         const Obstacle& o = obstacles[i];
+        if (TriangleMesh exact = exact_obstacle_mesh(o); !exact.empty()) {
+            meshes.push_back(std::move(exact));
+            continue;
+        }
         Aabb b = o.display_bounds();
         Aabb clip = domain.padded(2 * voxel);
         b.min = b.min.cwiseMax(clip.min);

@@ -33,5 +33,17 @@ TEST(MeshMeasures, DetectsOpenAndFlippedTriangles) {
     EXPECT_LT(mesh_volume(flipped), 1.0);
 }
 
+TEST(MeshMeasures, TankWallsAreClosedWithTheWallVolume) {
+    const Vec3f lo(0, 0, 0), hi(1, 0.8f, 1);
+    const float w = 0.02f;
+    for (bool open : {false, true}) {
+        const TriangleMesh m = tank_mesh(lo, hi, w, open);
+        EXPECT_EQ(mesh_open_or_inconsistent_edges(m), 0u) << open;
+        const double outer_h = open ? 0.8 + w : 0.8 + 2 * w;
+        const double expected = (1 + 2 * w) * outer_h * (1 + 2 * w) - 1 * 0.8 * 1;
+        EXPECT_NEAR(mesh_volume(m), expected, 1e-5) << open;
+    }
+}
+
 }  // namespace
 }  // namespace tide
