@@ -6,10 +6,13 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <fstream>
 #include <map>
 #include <thread>
 
 #include "core/files.h"
+#include "core/image.h"
+#include "render/render.h"
 
 namespace tide {
 namespace {
@@ -104,6 +107,31 @@ TEST(EndToEnd, ChangedParametersRecomputeExactlyTheStagesTheyAffect) {
         auto png = frame_path("", "frame", f, "png").string();
         EXPECT_NE(surf2[mesh], surf0[mesh]) << mesh;
         EXPECT_NE(ren2[png], ren1[png]) << png;
+    }
+}
+
+TEST(EndToEnd, PathTracedShotWritesPngAndLinearExr) {
+    const auto names = render::backend_names();
+    if (std::find(names.begin(), names.end(), "embree") == names.end())
+        GTEST_SKIP() << "this build has no Embree backend";
+    auto shot = temp_dir("embree");
+    const std::string args = "run " + kTiny + " --out " + shot.string() +
+                             " --set time.frames=2 render.backend=embree render.exr=true "
+                             "render.samples=4 'render.materials.liquid=\"water\"'";
+    Result r = run("tide", args);
+    ASSERT_EQ(r.code, 0) << r.err;
+    for (int f = 1; f <= 2; ++f) {
+        const auto png = frame_path(shot / "render", "frame", f, "png");
+        const auto exr = frame_path(shot / "render", "frame", f, "exr");
+        ASSERT_TRUE(fs::exists(png) && fs::exists(exr)) << f;
+        const Image img = read_png(png);
+        EXPECT_EQ(img.width, 96);
+        // 3 float channels per pixel plus the header and line offsets.
+        EXPECT_GT(fs::file_size(exr), std::uintmax_t(96 * 64 * 12));
+        std::ifstream in(exr, std::ios::binary);
+        std::int32_t magic = 0;
+        in.read(reinterpret_cast<char*>(&magic), 4);
+        EXPECT_EQ(magic, 20000630);
     }
 }
 
