@@ -90,6 +90,19 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
     return meshes;
 }
 
+/// An equirectangular sky from an 8-bit sRGB PNG, decoded to linear RGB.
+render::LinearImage read_environment(const std::filesystem::path& file) {
+    const Image png = read_png(file);
+    render::LinearImage env{png.width, png.height, {}};
+    env.rgb.resize(std::size_t(png.width) * std::size_t(png.height) * 3);
+    for (std::size_t p = 0; p < env.rgb.size() / 3; ++p)
+        for (std::size_t c = 0; c < 3; ++c) {
+            const float v = float(png.rgba[p * 4 + c]) / 255.0f;
+            env.rgb[p * 3 + c] = v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f);
+        }
+    return env;
+}
+
 /// The particles of one fluid (phase index) with their radii, as the surfacer takes them.
 ParticleSet fluid_particles(const ParticleSet& all, std::size_t phase_index) {
     const auto& phase = all.scalar("phase");
@@ -413,15 +426,33 @@ void Shot::render(const StageOptions& o) {
     rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
 
     std::vector<TriangleMesh> obstacle_meshes;  // made once, on the first frame that needs them
+    render::LinearImage environment;
+    std::string environment_hash;  // the sky image is an input of every frame
+    if (!rp.environment_image.empty()) {
+        const auto file = scene_.dir / rp.environment_image;
+        if (!std::filesystem::exists(file))
+            throw IoError(scene_.file.string() + ": /render/environment_image: " + file.string() +
+                          " does not exist");
+        environment_hash = hash_file(file);
+    }
     std::unique_ptr<render::Backend> backend;
     Progress silent;
     Progress& progress = o.progress ? *o.progress : silent;
     progress.begin("render", last - o.first + 1);
     for (int f = o.first; f <= last; ++f) {
         check_interrupt(progress, "render", f - o.first);
-        std::string inputs = render_key_;
+        std::string inputs = render_key_ + environment_hash;
         std::vector<std::filesystem::path> mesh_files;
+        // The liquids: their surfaces, or in the particle view the simulation's particles.
+        const auto particle_file = frame_path(dir_ / "sim", "particles", f, "ply");
+        if (rp.particles) {
+            if (!std::filesystem::exists(particle_file))
+                throw IoError(particle_file.string() + ": missing; run `tide-sim` for frame " +
+                              std::to_string(f) + " first");
+            inputs += hash_file(particle_file);
+        }
         for (const auto& n : names) {
+            if (rp.particles) break;
             auto file = frame_path(dir_ / "surface", n, f, "ply");
             if (!std::filesystem::exists(file))
                 throw IoError(file.string() + ": missing; run `tide-surface` for frame " +
@@ -449,6 +480,8 @@ void Shot::render(const StageOptions& o) {
         if (!backend) {
             backend = render::make_backend(rp.backend);
             if (rp.draw_obstacles) obstacle_meshes = mesh_obstacles(obstacles_, scene_.domain);
+            if (!rp.environment_image.empty())
+                environment = read_environment(scene_.dir / rp.environment_image);
         }
         std::vector<TriangleMesh> meshes;
         for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
@@ -460,13 +493,30 @@ void Shot::render(const StageOptions& o) {
         rs.ground_color = rp.ground_color;
         rs.background = rp.background;
         rs.environment_intensity = rp.environment_intensity;
+        rs.environment = environment.rgb.empty() ? nullptr : &environment;
+        rs.environment_rotation_deg = rp.environment_rotation_deg;
         rs.ambient = rp.ambient;
-        // Liquids (marching cubes meshes are closed), then the solids' closed surfaces.
-        for (std::size_t p = 0; p < names.size(); ++p)
+        // Liquids (marching cubes meshes are closed) or their particles, then the solids'
+        // closed surfaces.
+        const std::size_t liquid_meshes = rp.particles ? 0 : names.size();
+        if (rp.particles) {
+            const ParticleSet all = read_particles_ply(particle_file);
+            for (std::size_t p = 0; p < names.size(); ++p) {
+                const ParticleSet fluid = fluid_particles(all, p);
+                render::SphereSet set{names[p], {}, {}, rp.material_for(names[p], false)};
+                const auto& radius = fluid.scalar("radius");
+                for (std::size_t i = 0; i < fluid.size(); ++i) {
+                    set.centers.push_back(fluid.position[i].cast<float>());
+                    set.radii.push_back(float(radius[i]));
+                }
+                rs.spheres.push_back(std::move(set));
+            }
+        }
+        for (std::size_t p = 0; p < liquid_meshes; ++p)
             rs.objects.push_back({names[p], &meshes[p], rp.material_for(names[p], false),
                                   /*closed=*/true});
         for (std::size_t q = 0; q < solid_names.size(); ++q)
-            rs.objects.push_back({solid_names[q], &meshes[names.size() + q],
+            rs.objects.push_back({solid_names[q], &meshes[liquid_meshes + q],
                                   rp.material_for(solid_names[q], false), /*closed=*/true});
         for (std::size_t i = 0; i < obstacle_meshes.size(); ++i)
             if (!obstacle_meshes[i].empty())
@@ -474,6 +524,7 @@ void Shot::render(const StageOptions& o) {
                                       rp.material_for(obstacles_[i].name(), true),
                                       /*closed=*/true});
         std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
+        std::erase_if(rs.spheres, [](const render::SphereSet& s) { return !s.material.visible; });
         const Image image = backend->render(rs, rp.settings);
         if (rp.exr) {
             const render::LinearImage* linear = backend->linear();

@@ -73,15 +73,34 @@ struct Object {
     bool closed = false;
 };
 
+/// Linear RGB radiance, rows top to bottom (the path tracer's film before tone mapping).
+struct LinearImage {
+    int width = 0, height = 0;
+    std::vector<float> rgb;  ///< width * height * 3
+};
+
+/// Particles drawn as spheres (a debug view of a simulation, no surfacing).
+struct SphereSet {
+    std::string name;
+    std::vector<Vec3f> centers;
+    std::vector<float> radii;  ///< one per center
+    Material material;
+};
+
 struct RenderScene {
     Camera camera;
     std::vector<Light> lights;
     std::vector<Object> objects;
+    std::vector<SphereSet> spheres;
     bool ground = true;
     Real ground_height = 0;
     Vec3 ground_color{0.75, 0.75, 0.72};
     Vec3 background{0.82, 0.87, 0.93};  ///< the preview's sky; the path tracer's environment
     Real environment_intensity = 1;     ///< path tracer: sky radiance = background * this
+    /// Path tracer: an equirectangular sky (linear RGB, +y up, the image centre looking
+    /// towards -z) in place of `background`, times environment_intensity; not owned.
+    const LinearImage* environment = nullptr;
+    Real environment_rotation_deg = 0;  ///< turns the sky image about +y
     Real ambient = 0.25;                ///< preview only
 };
 
@@ -102,12 +121,6 @@ struct RenderSettings {
     /// Path tracer: false renders the clay preview (camera rays only, shaded by how each
     /// surface faces the eye), for framing and layout at a fraction of the cost.
     bool path_trace = true;
-};
-
-/// Linear RGB radiance, rows top to bottom (the path tracer's film before tone mapping).
-struct LinearImage {
-    int width = 0, height = 0;
-    std::vector<float> rgb;  ///< width * height * 3
 };
 
 /// Top-to-bottom rows of RGBA8 pixels (core/image.h, which also writes PNG).

@@ -113,6 +113,12 @@ RenderParams read_render_params(JsonReader& b) {
     b.read("background", p.background, Range::closed(0, 1), "sky colour, linear RGB");
     b.read("environment_intensity", p.environment_intensity, Range::non_negative(),
            "path tracer: sky radiance is background times this [W/(m^2 sr)]");
+    b.read("environment_image", p.environment_image,
+           "path tracer: equirectangular sky image (PNG, sRGB), relative to the scene file");
+    b.read("environment_rotation_deg", p.environment_rotation_deg, Range::closed(-360, 360),
+           "path tracer: turns the sky image about +y [deg]");
+    b.read("particles", p.particles,
+           "draw the simulation's particles as spheres instead of the surfaces (a debug view)");
     b.read("ambient", p.ambient, Range::closed(0, 1), "preview: ambient light level [0-1]");
     b.read("draw_obstacles", p.draw_obstacles, "draw the scene's obstacles");
     JsonReader mats =

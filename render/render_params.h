@@ -21,6 +21,9 @@ struct RenderParams {
     Real environment_intensity = 1;
     Real ambient = 0.25;
     bool exr = false;
+    std::string environment_image;  ///< PNG path as written (relative: to the scene file)
+    Real environment_rotation_deg = 0;
+    bool particles = false;  ///< draw the simulation's particles as spheres, not surfaces
     std::map<std::string, Material> materials;
     bool draw_obstacles = true;
 

@@ -118,6 +118,27 @@ unsigned Scene::add(const TriangleMesh& mesh) {
     return count_++;
 }
 
+unsigned Scene::add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii) {
+    RTCGeometry g = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_SPHERE_POINT);
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
+        g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT4, 4 * sizeof(float), centers.size()));
+    check("rtcSetNewGeometryBuffer");
+    for (std::size_t i = 0; i < centers.size(); ++i) {
+        v[4 * i + 0] = centers[i].x();
+        v[4 * i + 1] = centers[i].y();
+        v[4 * i + 2] = centers[i].z();
+        v[4 * i + 3] = radii[i];
+    }
+    rtcSetGeometryBuildQuality(g, rtc_quality(quality_));
+    rtcSetGeometryMask(g, 0xFFFFFFFFu);
+    rtcCommitGeometry(g);
+    const unsigned id = rtcAttachGeometry(h_->scene, g);
+    rtcReleaseGeometry(g);
+    check("adding spheres");
+    if (id != count_) throw Error("Embree: geometry ids are not sequential");
+    return count_++;
+}
+
 void Scene::commit() {
     rtcCommitScene(h_->scene);
     check("building the BVH");

@@ -4,6 +4,7 @@
 /// sees only Ray and Hit, so a move to Embree 4 changes this adapter alone.
 #include <cstdint>
 #include <limits>
+#include <vector>
 
 #include "core/mesh.h"
 #include "core/types.h"
@@ -39,6 +40,8 @@ class Scene {
 
     /// Adds a copy of the mesh; returns its geometry index (0, 1, ... in call order).
     unsigned add(const TriangleMesh& mesh);
+    /// Adds spheres (Embree's sphere points); a hit's primitive is the sphere's index.
+    unsigned add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii);
     /// Builds the BVH; call once after the last add(). Throws Error on an Embree failure.
     void commit();
 

@@ -135,16 +135,25 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
         extent.extend(b.min);
         extent.extend(b.max);
     }
+    for (std::size_t i = 0; i < scene.spheres.size(); ++i) {
+        const SphereSet& set = scene.spheres[i];
+        if (set.centers.empty()) continue;
+        bvh_.add_spheres(set.centers, set.radii);
+        object_of_geometry_.push_back(unsigned(scene.objects.size() + i));
+    }
     bvh_.commit();
     build_seconds_ = timer.seconds();
-    for (const auto& o : scene.objects) {
+    std::vector<std::pair<const Material*, const TriangleMesh*>> all;
+    for (const auto& o : scene.objects) all.emplace_back(&o.material, o.mesh);
+    for (const auto& set : scene.spheres) all.emplace_back(&set.material, nullptr);
+    for (const auto& [material, mesh] : all) {
         Vec3f sigma = Vec3f::Zero();
-        const Material& m = o.material;
+        const Material& m = *material;
         if (m.type == MaterialType::dielectric)
             for (int c = 0; c < 3; ++c)
                 sigma[c] =
                     float(-std::log(std::max(m.absorption_color[c], 1e-4)) / m.absorption_depth);
-        objects_.push_back({m, o.mesh, sigma});
+        objects_.push_back({m, mesh, sigma});
     }
     const Camera& cam = scene.camera;
     eye_ = to_f(cam.eye);
@@ -156,6 +165,7 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
     focus_distance_ = cam.focus_distance > 0 ? float(cam.focus_distance) : look;
     aperture_ = float(cam.aperture);
     checker_cell_ = nice_floor(look / 20);
+    sky_rotation_ = float(scene.environment_rotation_deg * M_PI / 180);
 }
 
 Ray PathTracer::camera_ray(float x, float y, float lens_u, float lens_v) const {
@@ -183,12 +193,12 @@ PathTracer::Intersection PathTracer::mesh_hit(const Ray& ray, const Hit& h) cons
     x.ng = h.normal.normalized();
     x.p = ray.origin + ray.direction * h.t;
     x.ns = x.ng;
-    const TriangleMesh& mesh = *objects_[std::size_t(x.index)].mesh;
-    if (!mesh.normals.empty()) {
-        const Tri& tri = mesh.triangles[h.primitive];
-        const Vec3f n = mesh.normals[std::size_t(tri[0])] * (1 - h.u - h.v) +
-                        mesh.normals[std::size_t(tri[1])] * h.u +
-                        mesh.normals[std::size_t(tri[2])] * h.v;
+    const TriangleMesh* mesh = objects_[std::size_t(x.index)].mesh;  // null: spheres
+    if (mesh && !mesh->normals.empty()) {
+        const Tri& tri = mesh->triangles[h.primitive];
+        const Vec3f n = mesh->normals[std::size_t(tri[0])] * (1 - h.u - h.v) +
+                        mesh->normals[std::size_t(tri[1])] * h.u +
+                        mesh->normals[std::size_t(tri[2])] * h.v;
         const float len = n.norm();
         if (len > 1e-12f) x.ns = n / len;
         if (x.ns.dot(x.ng) < 0) x.ns = x.ng;  // a flipped normal: trust the geometry
@@ -236,8 +246,27 @@ PathTracer::Intersection PathTracer::intersect(const Ray& ray, TraceStats& stats
     return x;
 }
 
-Vec3f PathTracer::sky(const Vec3f&) const {
-    return to_f(scene_.background) * float(scene_.environment_intensity);
+Vec3f PathTracer::sky(const Vec3f& d) const {
+    const float k = float(scene_.environment_intensity);
+    const LinearImage* env = scene_.environment;
+    if (!env) return to_f(scene_.background) * k;
+    // Equirectangular: longitude 0 (the image centre) looks towards -z, +y is the top row.
+    float u = (std::atan2(d.x(), -d.z()) + sky_rotation_) / (2 * kPi) + 0.5f;
+    u -= std::floor(u);
+    const float v = std::acos(std::clamp(d.y(), -1.0f, 1.0f)) / kPi;
+    const float fx = u * float(env->width) - 0.5f,
+                fy = std::clamp(v * float(env->height) - 0.5f, 0.0f, float(env->height - 1));
+    const int x0 = int(std::floor(fx)), y0 = int(fy);
+    const float ax = fx - float(x0), ay = fy - float(y0);
+    auto texel = [&](int x, int y) {
+        x = (x % env->width + env->width) % env->width;  // wraps around in longitude
+        y = std::min(y, env->height - 1);
+        const float* p = &env->rgb[(std::size_t(y) * std::size_t(env->width) + std::size_t(x)) * 3];
+        return Vec3f(p[0], p[1], p[2]);
+    };
+    const Vec3f top = texel(x0, y0) * (1 - ax) + texel(x0 + 1, y0) * ax;
+    const Vec3f bottom = texel(x0, y0 + 1) * (1 - ax) + texel(x0 + 1, y0 + 1) * ax;
+    return (top * (1 - ay) + bottom * ay) * k;
 }
 
 Vec3f PathTracer::ground_albedo(const Vec3f& p) const {

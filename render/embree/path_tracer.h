@@ -83,8 +83,8 @@ class PathTracer {
   private:
     struct Object {
         Material material;
-        const TriangleMesh* mesh;
-        Vec3f sigma_a;  ///< absorption coefficient [1/m] (Beer-Lambert)
+        const TriangleMesh* mesh;  ///< null for a sphere set
+        Vec3f sigma_a;             ///< absorption coefficient [1/m] (Beer-Lambert)
     };
     struct Intersection;
     struct Crossing {
@@ -113,7 +113,7 @@ class PathTracer {
     // Camera frame
     Vec3f eye_, forward_, right_, up_;
     float tan_half_fov_ = 0, focus_distance_ = 1, aperture_ = 0;
-    float checker_cell_ = 0.1f;
+    float checker_cell_ = 0.1f, sky_rotation_ = 0;
     double build_seconds_ = 0;
 };
 

@@ -793,7 +793,42 @@ void ensure_targets(GlState& gl, int w, int h, int samples) {
 
 }  // namespace
 
-Image OsmesaBackend::render(const RenderScene& scene, const RenderSettings& settings) {
+/// Spheres as meshes for the rasteriser: one icosphere of 80 triangles per particle, merged
+/// per set (a debug view; the path tracer intersects true spheres).
+std::vector<TriangleMesh> sphere_meshes(const RenderScene& scene) {
+    const TriangleMesh unit = icosphere_mesh(Vec3f::Zero(), 1.0f, 1);
+    std::vector<TriangleMesh> meshes;
+    for (const SphereSet& set : scene.spheres) {
+        TriangleMesh m;
+        m.positions.reserve(set.centers.size() * unit.positions.size());
+        m.normals.reserve(m.positions.capacity());
+        m.triangles.reserve(set.centers.size() * unit.triangles.size());
+        for (std::size_t i = 0; i < set.centers.size(); ++i) {
+            const int base = int(m.positions.size());
+            for (std::size_t v = 0; v < unit.positions.size(); ++v) {
+                m.positions.push_back(set.centers[i] + unit.positions[v] * set.radii[i]);
+                m.normals.push_back(unit.normals[v]);
+            }
+            for (const Tri& t : unit.triangles)
+                m.triangles.emplace_back(t[0] + base, t[1] + base, t[2] + base);
+        }
+        meshes.push_back(std::move(m));
+    }
+    return meshes;
+}
+
+Image OsmesaBackend::render(const RenderScene& input, const RenderSettings& settings) {
+    std::vector<TriangleMesh> sphere_mesh_storage;
+    RenderScene with_spheres;
+    if (!input.spheres.empty()) {
+        sphere_mesh_storage = sphere_meshes(input);
+        with_spheres = input;
+        with_spheres.spheres.clear();
+        for (std::size_t i = 0; i < input.spheres.size(); ++i)
+            with_spheres.objects.push_back(
+                {input.spheres[i].name, &sphere_mesh_storage[i], input.spheres[i].material, true});
+    }
+    const RenderScene& scene = input.spheres.empty() ? input : with_spheres;
     validate(scene, settings);
     if (!context_) {
         auto c = std::make_unique<OsmesaRenderContext>();

@@ -117,7 +117,7 @@ TEST(EndToEnd, PathTracedShotWritesPngAndLinearExr) {
     auto shot = temp_dir("embree");
     const std::string args = "run " + kTiny + " --out " + shot.string() +
                              " --set time.frames=2 render.backend=embree render.exr=true "
-                             "render.samples=4 'render.materials.liquid=\"water\"'";
+                             "render.samples=16 'render.materials.liquid=\"honey\"'";
     Result r = run("tide", args);
     ASSERT_EQ(r.code, 0) << r.err;
     for (int f = 1; f <= 2; ++f) {
@@ -133,6 +133,16 @@ TEST(EndToEnd, PathTracedShotWritesPngAndLinearExr) {
         in.read(reinterpret_cast<char*>(&magic), 4);
         EXPECT_EQ(magic, 20000630);
     }
+    // A preset frame against its committed reference: same tolerance as the render tests
+    // (at most 2 % of pixels off by more than 24/255).
+    const fs::path ref = std::string(TIDE_TEST_DATA) + "/embree_tiny_reference.png";
+    const Image frame = read_png(frame_path(shot / "render", "frame", 2, "png"));
+    if (std::getenv("TIDE_UPDATE_REFERENCES")) {
+        write_png(ref, frame);
+        GTEST_SKIP() << "reference rewritten: " << ref;
+    }
+    const ImageDifference diff = compare_images(frame, read_png(ref), 24);
+    EXPECT_LE(diff.fraction_above, 0.02) << "max difference " << diff.max_difference;
 }
 
 TEST(EndToEnd, StagesRunAloneGiveTheDriversFiles) {

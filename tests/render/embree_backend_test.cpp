@@ -270,6 +270,73 @@ TEST(EmbreeDielectric, NestedDielectricsLetTheHigherPriorityOwnTheOverlap) {
     EXPECT_NEAR(points[1].z(), 0.0, 1e-6);   // leaves it into water: the 0.015 face skipped
 }
 
+TEST(EmbreeEnvironment, SkyImageIsLookedUpByDirection) {
+    REQUIRE_EMBREE();
+    // Top half red, bottom half blue: looking up sees red, down blue, whatever the rotation.
+    LinearImage sky{8, 4, std::vector<float>(8 * 4 * 3, 0.0f)};
+    for (int y = 0; y < 4; ++y)
+        for (int x = 0; x < 8; ++x) sky.rgb[std::size_t((y * 8 + x) * 3 + (y < 2 ? 0 : 2))] = 1;
+    RenderScene s;
+    s.ground = false;
+    s.environment = &sky;
+    s.environment_intensity = 0.5;
+    s.environment_rotation_deg = 90;
+    RenderSettings st = small(5, 5, 1);
+    s.camera.fov_deg = 1;
+    auto centre = [&](Vec3 look) {
+        s.camera.eye = Vec3::Zero();
+        s.camera.look_at = look;
+        s.camera.up = std::abs(look.y()) > 0.5 ? Vec3(0, 0, 1) : Vec3(0, 1, 0);
+        EmbreeBackend backend;
+        backend.render(s, st);
+        const float* c = &backend.linear()->rgb[(2 * 5 + 2) * 3];
+        return Vec3(c[0], c[1], c[2]);
+    };
+    EXPECT_TRUE(centre(Vec3(0, 1, 0)).isApprox(Vec3(0.5, 0, 0), 1e-5));
+    EXPECT_TRUE(centre(Vec3(0, -1, 0)).isApprox(Vec3(0, 0, 0.5), 1e-5));
+}
+
+TEST(EmbreeEnvironment, ImageLongitudeFollowsTheRotation) {
+    REQUIRE_EMBREE();
+    // One bright column at the image centre (longitude 0, towards -z).
+    LinearImage sky{16, 4, std::vector<float>(16 * 4 * 3, 0.0f)};
+    for (int y = 0; y < 4; ++y)
+        for (int x = 7; x <= 8; ++x)
+            for (int c = 0; c < 3; ++c) sky.rgb[std::size_t((y * 16 + x) * 3 + c)] = 1;
+    RenderScene s;
+    s.ground = false;
+    s.environment = &sky;
+    s.camera.eye = Vec3::Zero();
+    s.camera.fov_deg = 1;
+    RenderSettings st = small(5, 5, 1);
+    auto centre = [&](Vec3 look, double rotation) {
+        s.camera.look_at = look;
+        s.environment_rotation_deg = rotation;
+        EmbreeBackend backend;
+        backend.render(s, st);
+        return backend.linear()->rgb[(2 * 5 + 2) * 3];
+    };
+    EXPECT_NEAR(centre(Vec3(0, 0, -1), 0), 1.0, 1e-5);
+    EXPECT_NEAR(centre(Vec3(1, 0, 0), 0), 0.0, 1e-5);
+    // Turning the sky by -90 degrees brings longitude 0 to where +x was.
+    EXPECT_NEAR(centre(Vec3(1, 0, 0), -90), 1.0, 1e-5);
+}
+
+TEST(EmbreeSpheres, ParticleSpheresHitAtTheirRadius) {
+    REQUIRE_EMBREE();
+    RenderScene s;
+    s.ground = false;
+    s.spheres.push_back(
+        {"particles", {Vec3f(0, 0, 0), Vec3f(1, 0, 0)}, {0.25f, 0.1f}, diffuse(Vec3::Ones())});
+    const embree::PathTracer tracer(s, small());
+    const auto hit = tracer.first_hit({Vec3f(0, 0, 3), Vec3f(0, 0, -1)});
+    ASSERT_TRUE(hit.hit);
+    EXPECT_EQ(hit.object, 0);  // the first sphere set (after the zero meshes)
+    EXPECT_NEAR(hit.t, 3 - 0.25, 1e-5);
+    EXPECT_NEAR(tracer.first_hit({Vec3f(1, 0, 3), Vec3f(0, 0, -1)}).t, 3 - 0.1, 1e-5);
+    EXPECT_FALSE(tracer.first_hit({Vec3f(0.5f, 0, 3), Vec3f(0, 0, -1)}).hit);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Geometry and film
 
