@@ -370,6 +370,12 @@ void Shot::surface(const StageOptions& o) {
     const auto out_dir = dir_ / "surface";
     ensure_directory(out_dir);
     manifest_.begin_stage(kSurface, surface_key_);
+    if (implicit_surface()) {
+        log::info(
+            "surface: implicit_kim2000 has no meshes; the render stage ray traces the "
+            "particles' implicit field");
+        return;
+    }
     Progress silent;
     Progress& progress = o.progress ? *o.progress : silent;
     progress.begin("surface", last - o.first + 1);
@@ -441,18 +447,20 @@ void Shot::render(const StageOptions& o) {
     progress.begin("render", last - o.first + 1);
     for (int f = o.first; f <= last; ++f) {
         check_interrupt(progress, "render", f - o.first);
-        std::string inputs = render_key_ + environment_hash;
+        std::string inputs =
+            render_key_ + environment_hash + (implicit_surface() ? surface_key_ : "");
         std::vector<std::filesystem::path> mesh_files;
         // The liquids: their surfaces, or in the particle view the simulation's particles.
         const auto particle_file = frame_path(dir_ / "sim", "particles", f, "ply");
-        if (rp.particles) {
+        const bool from_particles = rp.particles || implicit_surface();
+        if (from_particles) {
             if (!std::filesystem::exists(particle_file))
                 throw IoError(particle_file.string() + ": missing; run `tide-sim` for frame " +
                               std::to_string(f) + " first");
             inputs += hash_file(particle_file);
         }
         for (const auto& n : names) {
-            if (rp.particles) break;
+            if (from_particles) break;
             auto file = frame_path(dir_ / "surface", n, f, "ply");
             if (!std::filesystem::exists(file))
                 throw IoError(file.string() + ": missing; run `tide-surface` for frame " +
@@ -498,8 +506,26 @@ void Shot::render(const StageOptions& o) {
         rs.ambient = rp.ambient;
         // Liquids (marching cubes meshes are closed) or their particles, then the solids'
         // closed surfaces.
-        const std::size_t liquid_meshes = rp.particles ? 0 : names.size();
-        if (rp.particles) {
+        const std::size_t liquid_meshes = from_particles ? 0 : names.size();
+        std::vector<std::unique_ptr<ImplicitLiquid>> fields;
+        if (from_particles && !rp.particles) {
+            // Kim 2000's implicit layer over each fluid's particles, clipped by the obstacles.
+            const ParticleSet all = read_particles_ply(particle_file);
+            for (std::size_t p = 0; p < names.size(); ++p) {
+                const ParticleSet fluid = fluid_particles(all, p);
+                const auto& radius = fluid.scalar("radius");
+                Real r = 0;
+                for (Real x : radius) r += x / Real(radius.size());
+                render::ImplicitObject imp{names[p], nullptr, {}, rp.material_for(names[p], false)};
+                for (const Vec3& x : fluid.position) imp.particles.push_back(x.cast<float>());
+                if (fluid.size() > 0) {
+                    fields.push_back(std::make_unique<ImplicitLiquid>(
+                        fluid.position, r, surface_params_.implicit, &obstacles_));
+                    imp.field = fields.back().get();
+                }
+                rs.implicits.push_back(std::move(imp));
+            }
+        } else if (rp.particles) {
             const ParticleSet all = read_particles_ply(particle_file);
             for (std::size_t p = 0; p < names.size(); ++p) {
                 const ParticleSet fluid = fluid_particles(all, p);
@@ -525,6 +551,8 @@ void Shot::render(const StageOptions& o) {
                                       /*closed=*/true});
         std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
         std::erase_if(rs.spheres, [](const render::SphereSet& s) { return !s.material.visible; });
+        std::erase_if(rs.implicits,
+                      [](const render::ImplicitObject& s) { return !s.material.visible; });
         const Image image = backend->render(rs, rp.settings);
         if (rp.exr) {
             const render::LinearImage* linear = backend->linear();

@@ -75,6 +75,8 @@ class Shot {
     ObstacleSet obstacles_;
     solvers::SceneContext context_;
     surfacing::SurfaceParams surface_params_;
+    /// Kim 2000's implicit layer: no meshes, the renderer ray traces the particles' field.
+    bool implicit_surface() const { return surface_params_.method == "implicit_kim2000"; }
     render::RenderParams render_params_;
     Json resolved_;
     std::vector<ParamDoc> params_;

@@ -31,8 +31,8 @@ const std::map<std::string, Material>& table() {
         // Soda-lime glass n = 1.52, a slight green over 10 cm (the edge colour of a pane).
         // Priority 1: a wall owns any liquid the surfacer pushed into it.
         m["glass"] = dielectric(1.52, {0.7, 0.75, 0.8}, 0.25, {0.92, 0.97, 0.94}, 0.1, 1);
-        // Honey: n = 1.49 (about 18 % water), amber absorption over a centimetre.
-        m["honey"] = dielectric(1.49, {0.85, 0.55, 0.1}, 0.9, {0.9, 0.55, 0.1}, 0.01, 0);
+        // Honey: n = 1.49 (about 18 % water), amber over a few centimetres.
+        m["honey"] = dielectric(1.49, {0.85, 0.55, 0.1}, 0.9, {0.9, 0.6, 0.2}, 0.04, 0);
         // Egg white: n = 1.36, nearly clear, faint yellow.
         m["egg_white"] = dielectric(1.36, {0.9, 0.9, 0.8}, 0.5, {0.95, 0.93, 0.8}, 0.02, 0);
         Material yolk;

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/image.h"
+#include "core/implicit_field.h"
 #include "core/mesh.h"
 #include "core/types.h"
 
@@ -87,11 +88,21 @@ struct SphereSet {
     Material material;
 };
 
+/// A liquid given as an implicit field (Kim 2000's layer over its particles), ray traced by
+/// the path tracer; the preview draws its particles as spheres of the layer's thickness.
+struct ImplicitObject {
+    std::string name;
+    const ImplicitLiquid* field = nullptr;  ///< not owned
+    std::vector<Vec3f> particles;           ///< for the preview
+    Material material;
+};
+
 struct RenderScene {
     Camera camera;
     std::vector<Light> lights;
     std::vector<Object> objects;
     std::vector<SphereSet> spheres;
+    std::vector<ImplicitObject> implicits;
     bool ground = true;
     Real ground_height = 0;
     Vec3 ground_color{0.75, 0.75, 0.72};

@@ -5,6 +5,7 @@
 #include "solvers/mac_liquid/mac_liquid.h"
 #include "solvers/simulation.h"
 #include "solvers/sph/sph_mao2006.h"
+#include "solvers/viscous/viscous_kim2000.h"
 #include "solvers/spring_mass/spring_mass.h"
 
 namespace tide::solvers {
@@ -43,6 +44,10 @@ const std::vector<SolverInfo>& solver_registry() {
         entry<SphMao2006>("sph_mao2006",
                           "SPH viscoelastic fluids that collide without mixing (Mao & Yang "
                           "2006): convex-hull detection, virtual-particle response, projection"),
+        entry<ViscousKim2000>("viscous_kim2000",
+                              "highly viscous, sticky liquid as a particle system (Kim 2000): "
+                              "attraction-repulsion, density-dependent friction, stickiness with "
+                              "a collision history; an implicit surface ray traced at render"),
     };
     return registry;
 }

@@ -10,7 +10,7 @@
 namespace tide::surfacing {
 
 std::vector<std::string> surfacer_names() {
-    return {"metaball", "zhu_bridson2005", "marker_field"};
+    return {"metaball", "zhu_bridson2005", "marker_field", "implicit_kim2000"};
 }
 
 SurfaceParams read_surface_params(JsonReader& block) {
@@ -19,7 +19,8 @@ SurfaceParams read_surface_params(JsonReader& block) {
                       "surface reconstruction: metaball = sum of (1 - r^2/R^2)^3 kernels "
                       "(Blinn 1982); zhu_bridson2005 = averaged-centre level set, smoothed "
                       "(Zhu & Bridson 2005); marker_field = smoothed marker count per voxel "
-                      "(Genevaux et al. 2003)");
+                      "(Genevaux et al. 2003); implicit_kim2000 = Kim 2000's implicit layer, "
+                      "ray traced at render time (no mesh)");
     block.read("voxel_size", p.voxel_size, Range::non_negative(),
                "marching-cubes voxel edge [m]; 0 = the mean particle radius (marker_field: "
                "the marker spacing, twice the radius)");
@@ -35,6 +36,26 @@ SurfaceParams read_surface_params(JsonReader& block) {
                "Laplacian smoothing passes of the zhu_bridson2005 and marker_field fields [-]; "
                "each moves a "
                "surface of curvature radius rho in by voxel^2/(6 rho)");
+    if (p.method == "implicit_kim2000") {
+        ImplicitParams& q = p.implicit;
+        block.read("thickness_scale", q.thickness_scale, Range::positive(),
+                   "implicit: layer thickness e, skeleton to rest surface [particle radii]");
+        block.read("scope_scale", q.scope_scale, Range::positive(),
+                   "implicit: field support R [particle radii]; > thickness_scale");
+        block.read("stiffness", q.stiffness, Range::non_negative(),
+                   "implicit: field slope k at the rest surface [1/m]; 0 = 2 / (R - e)");
+        block.read("nonlinear", q.nonlinear, Range::non_negative(),
+                   "implicit: quadratic stiffness term a_nl inside the layer [1/m^2]");
+        block.read("bulge_width_scale", q.bulge_width_scale, Range::closed(0, 4),
+                   "implicit: width w of the bulge beside obstacles [particle radii]; 0 = none");
+        block.read("attenuation", q.attenuation, Range::closed(0, 2),
+                   "implicit: bulge peak over the deepest compression [-]");
+        if (!(q.thickness_scale < q.scope_scale))
+            block.fail("scope_scale", "must exceed thickness_scale");
+        FieldProfile f{q.thickness_scale, q.scope_scale, q.stiffness, q.nonlinear, 1};
+        if (q.stiffness > 0 && !f.admissible())
+            block.fail("stiffness", "k (R - e) must be at most 3 (a field that rises again)");
+    }
     if (!(p.iso < p.kernel_scale))
         block.fail("iso", "value " + std::to_string(p.iso) + " must be < kernel_scale (" +
                               std::to_string(p.kernel_scale) + ")");
@@ -115,6 +136,8 @@ TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius
     const auto names = surfacer_names();
     if (std::find(names.begin(), names.end(), params.method) == names.end())
         throw ConfigError("surface: unknown method '" + params.method + "'");
+    if (params.method == "implicit_kim2000")
+        throw ConfigError("surface: implicit_kim2000 is not meshed; it is ray traced at render");
     if (particles.size() == 0) return {};
 
     FieldParams fp;

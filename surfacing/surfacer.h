@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "core/implicit_field.h"
 #include "core/json_reader.h"
 #include "core/mesh.h"
 #include "core/particles.h"
@@ -24,6 +25,8 @@ struct SurfaceParams {
     /// outside the domain): kernels reach through walls, and a surface outside a glass tank
     /// would render as a skin of water around it. < 0 turns the cut off.
     Real clip_depth_voxels = 0.5;
+    /// implicit_kim2000: no mesh; the renderer ray traces this field over the particles.
+    ImplicitParams implicit;
 };
 
 /// Signed distance to where liquid cannot be (negative inside a solid or outside the
@@ -33,7 +36,8 @@ using SolidDistance = std::function<Real(const Vec3&)>;
 /// Reads a "surface" block strictly; does not call finish() (the caller does).
 SurfaceParams read_surface_params(JsonReader& block);
 
-/// "metaball" (Blinn 1982 blobby sum), "zhu_bridson2005" (averaged-centre level set).
+/// "metaball" (Blinn 1982 blobby sum), "zhu_bridson2005" (averaged-centre level set),
+/// "marker_field", and "implicit_kim2000" (not meshed: ray traced at render time).
 std::vector<std::string> surfacer_names();
 
 /// Closed, outward-oriented mesh of the particles with vertex normals. Particle radii come

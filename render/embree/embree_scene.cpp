@@ -77,6 +77,64 @@ void to_rtc(const Ray& r, RTCRayHit& rh) {
     rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
 }
 
+void user_bounds(const RTCBoundsFunctionArguments* args) {
+    const auto* g = static_cast<const UserGeometry*>(args->geometryUserPtr);
+    Vec3f lo, hi;
+    g->bounds(args->primID, lo, hi);
+    args->bounds_o->lower_x = lo.x();
+    args->bounds_o->lower_y = lo.y();
+    args->bounds_o->lower_z = lo.z();
+    args->bounds_o->upper_x = hi.x();
+    args->bounds_o->upper_y = hi.y();
+    args->bounds_o->upper_z = hi.z();
+}
+
+/// The N-wide callback of Embree 3, written once for single rays and packets alike.
+void user_intersect(const RTCIntersectFunctionNArguments* args) {
+    const auto* g = static_cast<const UserGeometry*>(args->geometryUserPtr);
+    RTCRayHitN* rayhit = args->rayhit;
+    RTCRayN* rays = RTCRayHitN_RayN(rayhit, args->N);
+    RTCHitN* hits = RTCRayHitN_HitN(rayhit, args->N);
+    for (unsigned i = 0; i < args->N; ++i) {
+        if (args->valid[i] != -1) continue;
+        Ray r{{RTCRayN_org_x(rays, args->N, i), RTCRayN_org_y(rays, args->N, i),
+               RTCRayN_org_z(rays, args->N, i)},
+              {RTCRayN_dir_x(rays, args->N, i), RTCRayN_dir_y(rays, args->N, i),
+               RTCRayN_dir_z(rays, args->N, i)},
+              RTCRayN_tnear(rays, args->N, i),
+              RTCRayN_tfar(rays, args->N, i)};
+        float t;
+        Vec3f n;
+        if (!g->intersect(args->primID, r, t, n)) continue;
+        RTCRayN_tfar(rays, args->N, i) = t;
+        RTCHitN_Ng_x(hits, args->N, i) = n.x();
+        RTCHitN_Ng_y(hits, args->N, i) = n.y();
+        RTCHitN_Ng_z(hits, args->N, i) = n.z();
+        RTCHitN_u(hits, args->N, i) = 0;
+        RTCHitN_v(hits, args->N, i) = 0;
+        RTCHitN_primID(hits, args->N, i) = args->primID;
+        RTCHitN_geomID(hits, args->N, i) = args->geomID;
+        RTCHitN_instID(hits, args->N, i, 0) = args->context->instID[0];
+    }
+}
+
+void user_occluded(const RTCOccludedFunctionNArguments* args) {
+    const auto* g = static_cast<const UserGeometry*>(args->geometryUserPtr);
+    for (unsigned i = 0; i < args->N; ++i) {
+        if (args->valid[i] != -1) continue;
+        Ray r{{RTCRayN_org_x(args->ray, args->N, i), RTCRayN_org_y(args->ray, args->N, i),
+               RTCRayN_org_z(args->ray, args->N, i)},
+              {RTCRayN_dir_x(args->ray, args->N, i), RTCRayN_dir_y(args->ray, args->N, i),
+               RTCRayN_dir_z(args->ray, args->N, i)},
+              RTCRayN_tnear(args->ray, args->N, i),
+              RTCRayN_tfar(args->ray, args->N, i)};
+        float t;
+        Vec3f n;
+        if (g->intersect(args->primID, r, t, n))
+            RTCRayN_tfar(args->ray, args->N, i) = -std::numeric_limits<float>::infinity();
+    }
+}
+
 }  // namespace
 
 struct Scene::Handles {
@@ -135,6 +193,23 @@ unsigned Scene::add_spheres(const std::vector<Vec3f>& centers, const std::vector
     const unsigned id = rtcAttachGeometry(h_->scene, g);
     rtcReleaseGeometry(g);
     check("adding spheres");
+    if (id != count_) throw Error("Embree: geometry ids are not sequential");
+    return count_++;
+}
+
+unsigned Scene::add_user(const UserGeometry& geometry) {
+    RTCGeometry g = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_USER);
+    rtcSetGeometryUserPrimitiveCount(g, unsigned(geometry.size()));
+    rtcSetGeometryUserData(g, const_cast<UserGeometry*>(&geometry));
+    rtcSetGeometryBoundsFunction(g, user_bounds, nullptr);
+    rtcSetGeometryIntersectFunction(g, user_intersect);
+    rtcSetGeometryOccludedFunction(g, user_occluded);
+    rtcSetGeometryBuildQuality(g, rtc_quality(quality_));
+    rtcSetGeometryMask(g, 0xFFFFFFFFu);
+    rtcCommitGeometry(g);
+    const unsigned id = rtcAttachGeometry(h_->scene, g);
+    rtcReleaseGeometry(g);
+    check("adding user geometry");
     if (id != count_) throw Error("Embree: geometry ids are not sequential");
     return count_++;
 }

@@ -28,6 +28,19 @@ struct Hit {
     bool hit() const { return geometry != kNone; }
 };
 
+/// Primitives Embree knows only by their bounds and a ray query (user geometry): an implicit
+/// field cut into bricks. Queries run concurrently.
+class UserGeometry {
+  public:
+    virtual ~UserGeometry() = default;
+    virtual std::size_t size() const = 0;
+    virtual void bounds(std::size_t primitive, Vec3f& lo, Vec3f& hi) const = 0;
+    /// The nearest surface crossing of the ray within (t_near, t_far) inside the primitive:
+    /// its t and outward geometric normal; false when there is none.
+    virtual bool intersect(std::size_t primitive, const Ray& ray, float& t,
+                           Vec3f& normal) const = 0;
+};
+
 /// How much build time to spend for faster traversal: meshes rebuilt every frame want less.
 enum class BuildQuality { low, medium, high };
 
@@ -42,6 +55,8 @@ class Scene {
     unsigned add(const TriangleMesh& mesh);
     /// Adds spheres (Embree's sphere points); a hit's primitive is the sphere's index.
     unsigned add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii);
+    /// Adds user geometry (kept by reference: it must outlive the scene).
+    unsigned add_user(const UserGeometry& geometry);
     /// Builds the BVH; call once after the last add(). Throws Error on an Embree failure.
     void commit();
 

@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "core/timer.h"
+#include "render/embree/implicit_geometry.h"
 
 namespace tide::render::embree {
 namespace {
@@ -120,7 +121,13 @@ struct PathTracer::Intersection {
     Vec3f ng{0, 1, 0};  ///< unit geometric normal, outward
     Vec3f ns{0, 1, 0};  ///< unit shading normal, outward
     int index = -1;     ///< object (mesh) or light (light)
+    float slack = 0;    ///< how far a path must leave the point to be off the surface
 };
+
+/// A path's next origin off the surface point x on the side of n.
+Vec3f PathTracer::leave(const Intersection& x, const Vec3f& n) {
+    return offset(x.slack > 0 ? Vec3f(x.p + n * x.slack) : x.p, n);
+}
 
 PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
     : scene_(scene), settings_(settings) {
@@ -141,19 +148,34 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
         bvh_.add_spheres(set.centers, set.radii);
         object_of_geometry_.push_back(unsigned(scene.objects.size() + i));
     }
+    for (std::size_t i = 0; i < scene.implicits.size(); ++i) {
+        const ImplicitObject& imp = scene.implicits[i];
+        if (!imp.field || imp.field->bricks().empty()) continue;
+        bricks_.push_back(std::make_unique<ImplicitBricks>(*imp.field));
+        bvh_.add_user(*bricks_.back());
+        object_of_geometry_.push_back(unsigned(scene.objects.size() + scene.spheres.size() + i));
+    }
     bvh_.commit();
     build_seconds_ = timer.seconds();
-    std::vector<std::pair<const Material*, const TriangleMesh*>> all;
-    for (const auto& o : scene.objects) all.emplace_back(&o.material, o.mesh);
-    for (const auto& set : scene.spheres) all.emplace_back(&set.material, nullptr);
-    for (const auto& [material, mesh] : all) {
+    struct Source {
+        const Material* material;
+        const TriangleMesh* mesh;
+        float slack;
+    };
+    std::vector<Source> all;
+    for (const auto& o : scene.objects) all.push_back({&o.material, o.mesh, 0});
+    for (const auto& set : scene.spheres) all.push_back({&set.material, nullptr, 0});
+    // An implicit hit is only known to the bisection tolerance: paths leave it by twice that.
+    for (const auto& imp : scene.implicits)
+        all.push_back({&imp.material, nullptr, imp.field ? float(2 * imp.field->tolerance()) : 0});
+    for (const auto& [material, mesh, slack] : all) {
         Vec3f sigma = Vec3f::Zero();
         const Material& m = *material;
         if (m.type == MaterialType::dielectric)
             for (int c = 0; c < 3; ++c)
                 sigma[c] =
                     float(-std::log(std::max(m.absorption_color[c], 1e-4)) / m.absorption_depth);
-        objects_.push_back({m, mesh, sigma});
+        objects_.push_back({m, mesh, sigma, slack});
     }
     const Camera& cam = scene.camera;
     eye_ = to_f(cam.eye);
@@ -193,6 +215,7 @@ PathTracer::Intersection PathTracer::mesh_hit(const Ray& ray, const Hit& h) cons
     x.ng = h.normal.normalized();
     x.p = ray.origin + ray.direction * h.t;
     x.ns = x.ng;
+    x.slack = objects_[std::size_t(x.index)].slack;
     const TriangleMesh* mesh = objects_[std::size_t(x.index)].mesh;  // null: spheres
     if (mesh && !mesh->normals.empty()) {
         const Tri& tri = mesh->triangles[h.primitive];
@@ -358,7 +381,7 @@ Vec3f PathTracer::transmittance(Vec3f origin, const Vec3f& target, bool to_infin
         }
         if (max_component(T) < 1e-4f) return Vec3f::Zero();
         media = c.after;
-        origin = offset(x.p, entering ? Vec3f(-x.ng) : x.ng);
+        origin = leave(x, entering ? Vec3f(-x.ng) : x.ng);
         remaining -= x.t;
         if (remaining <= 0) return T;
     }
@@ -424,7 +447,7 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats) cons
             const Crossing c = crossing(x.index, front, media);
             if (!c.real) {  // a surface inside a higher-priority medium is not there
                 media = c.after;
-                ray = Ray{offset(x.p, -ng), d};
+                ray = Ray{leave(x, -ng), d};
                 continue;
             }
             if (++specular_events > settings_.max_specular_bounces) break;
@@ -447,10 +470,10 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats) cons
             if (!through) {
                 next = (d + n * (2 * cos_i)).normalized();
                 if (next.dot(ng) <= 0) next = (d + ng * (-2 * d.dot(ng))).normalized();
-                ray = Ray{offset(x.p, ng), next};
+                ray = Ray{leave(x, ng), next};
             } else {
                 media = c.after;
-                ray = Ray{offset(x.p, -ng), next};
+                ray = Ray{leave(x, -ng), next};
             }
             continue;
         }
@@ -462,7 +485,7 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats) cons
         const bool coated = mat && mat->type == MaterialType::glossy;
         const float cos_o = std::max(0.0f, -d.dot(ns));
         const float coat = coated ? schlick(float(mat->specular) / 10, cos_o) : 0.0f;
-        const Vec3f origin = offset(x.p, ng);
+        const Vec3f origin = leave(x, ng);
         // The diffuse lobe takes its light by sampling the lights (next-event estimation).
         L += beta.cwiseProduct(albedo).cwiseProduct(direct_light(origin, ns, media, rng, stats)) *
              ((1 - coat) / kPi);
@@ -549,7 +572,7 @@ std::vector<Vec3f> PathTracer::refraction_chain(Ray ray, int events) const {
         const Crossing c = crossing(x.index, entering, media);
         media = c.after;
         if (!c.real) {
-            ray = Ray{offset(x.p, -n), d};
+            ray = Ray{leave(x, -n), d};
             continue;
         }
         points.push_back(x.p);
@@ -557,7 +580,7 @@ std::vector<Vec3f> PathTracer::refraction_chain(Ray ray, int events) const {
         float cos_t;
         if (fresnel(cos_i, c.n1, c.n2, cos_t) >= 1) break;  // total internal reflection
         const float eta = c.n1 / c.n2;
-        ray = Ray{offset(x.p, -n), (d * eta + n * (eta * cos_i - cos_t)).normalized()};
+        ray = Ray{leave(x, -n), (d * eta + n * (eta * cos_i - cos_t)).normalized()};
     }
     return points;
 }

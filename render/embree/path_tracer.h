@@ -8,6 +8,7 @@
 /// with "caustics off" in production renderers). docs/render.md has the equations.
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "render/embree/embree_scene.h"
@@ -83,8 +84,9 @@ class PathTracer {
   private:
     struct Object {
         Material material;
-        const TriangleMesh* mesh;  ///< null for a sphere set
+        const TriangleMesh* mesh;  ///< null for spheres and implicit surfaces
         Vec3f sigma_a;             ///< absorption coefficient [1/m] (Beer-Lambert)
+        float slack;               ///< implicit surfaces: twice the bisection tolerance [m]
     };
     struct Intersection;
     struct Crossing {
@@ -96,6 +98,7 @@ class PathTracer {
 
     Intersection intersect(const Ray& ray, TraceStats& stats) const;
     Intersection mesh_hit(const Ray& ray, const Hit& hit) const;
+    static Vec3f leave(const Intersection& x, const Vec3f& n);
     Vec3f sky(const Vec3f& direction) const;
     Vec3f ground_albedo(const Vec3f& p) const;
     Vec3f direct_light(const Vec3f& p, const Vec3f& n, const MediumStack& media, Rng& rng,
@@ -107,6 +110,7 @@ class PathTracer {
 
     const RenderScene& scene_;
     RenderSettings settings_;
+    std::vector<std::unique_ptr<UserGeometry>> bricks_;  ///< before bvh_: it must outlive it
     Scene bvh_;
     std::vector<Object> objects_;
     std::vector<unsigned> object_of_geometry_;

@@ -794,11 +794,22 @@ void ensure_targets(GlState& gl, int w, int h, int samples) {
 }  // namespace
 
 /// Spheres as meshes for the rasteriser: one icosphere of 80 triangles per particle, merged
-/// per set (a debug view; the path tracer intersects true spheres).
-std::vector<TriangleMesh> sphere_meshes(const RenderScene& scene) {
+/// per set (a debug view; the path tracer intersects true spheres). Implicit liquids are
+/// previewed the same way, each particle a sphere of the layer's thickness (Kim 2000 §6).
+std::vector<SphereSet> preview_spheres(const RenderScene& scene) {
+    std::vector<SphereSet> sets = scene.spheres;
+    for (const ImplicitObject& imp : scene.implicits) {
+        const float r = imp.field ? float(imp.field->profile().thickness) : 0.0f;
+        sets.push_back(
+            {imp.name, imp.particles, std::vector<float>(imp.particles.size(), r), imp.material});
+    }
+    return sets;
+}
+
+std::vector<TriangleMesh> sphere_meshes(const std::vector<SphereSet>& sets) {
     const TriangleMesh unit = icosphere_mesh(Vec3f::Zero(), 1.0f, 1);
     std::vector<TriangleMesh> meshes;
-    for (const SphereSet& set : scene.spheres) {
+    for (const SphereSet& set : sets) {
         TriangleMesh m;
         m.positions.reserve(set.centers.size() * unit.positions.size());
         m.normals.reserve(m.positions.capacity());
@@ -820,15 +831,18 @@ std::vector<TriangleMesh> sphere_meshes(const RenderScene& scene) {
 Image OsmesaBackend::render(const RenderScene& input, const RenderSettings& settings) {
     std::vector<TriangleMesh> sphere_mesh_storage;
     RenderScene with_spheres;
-    if (!input.spheres.empty()) {
-        sphere_mesh_storage = sphere_meshes(input);
+    const bool spheres = !input.spheres.empty() || !input.implicits.empty();
+    if (spheres) {
+        const std::vector<SphereSet> sets = preview_spheres(input);
+        sphere_mesh_storage = sphere_meshes(sets);
         with_spheres = input;
         with_spheres.spheres.clear();
-        for (std::size_t i = 0; i < input.spheres.size(); ++i)
+        with_spheres.implicits.clear();
+        for (std::size_t i = 0; i < sets.size(); ++i)
             with_spheres.objects.push_back(
-                {input.spheres[i].name, &sphere_mesh_storage[i], input.spheres[i].material, true});
+                {sets[i].name, &sphere_mesh_storage[i], sets[i].material, true});
     }
-    const RenderScene& scene = input.spheres.empty() ? input : with_spheres;
+    const RenderScene& scene = spheres ? with_spheres : input;
     validate(scene, settings);
     if (!context_) {
         auto c = std::make_unique<OsmesaRenderContext>();
