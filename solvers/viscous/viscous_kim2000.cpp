@@ -9,13 +9,26 @@ namespace tide::solvers {
 
 ViscousKim2000::ViscousKim2000(ViscousParams params, const SceneContext& context)
     : params_(std::move(params)), context_(context) {
-    const Real d0 = params_.spacing;
-    mass_ = params_.density * d0 * d0 * d0;
-    // m = 4, n = 2; B = kappa d0^3 / 2 and A = B d0^2 give phi'(d0) = -kappa (§3.1).
-    B_ = params_.pair_stiffness * d0 * d0 * d0 / 2;
-    A_ = B_ * d0 * d0;
-    dc_ = params_.cutoff * d0;
-    shift_ = A_ / std::pow(dc_, 4) - B_ / (dc_ * dc_);
+    const Real spacing = params_.spacing;
+    mass_ = params_.density * spacing * spacing * spacing;
+    // m = 4, n = 2; B = kappa d0^3 / 2 and A = B d0^2 give phi'(d0) = -kappa (§3.1). The
+    // shift that makes phi(d_c) = 0 moves the rest distance out to d_rest > d0; the lattice
+    // starts at rest, so d0 is chosen to put d_rest at `spacing` (else the blob would burst
+    // from its first step).
+    auto set_potential = [&](Real d0) {
+        B_ = params_.pair_stiffness * d0 * d0 * d0 / 2;
+        A_ = B_ * d0 * d0;
+        dc_ = params_.cutoff * d0;
+        shift_ = A_ / std::pow(dc_, 4) - B_ / (dc_ * dc_);
+    };
+    set_potential(1);
+    Real lo = 1, hi = params_.cutoff * (1 - 1e-9);  // phi(lo) > 0 > phi(hi)
+    for (int i = 0; i < 100; ++i) {
+        const Real mid = 0.5 * (lo + hi);
+        (A_ / std::pow(mid, 4) - B_ / (mid * mid) - shift_ > 0 ? lo : hi) = mid;
+    }
+    rest_ratio_ = 0.5 * (lo + hi);
+    set_potential(spacing / rest_ratio_);
     for (const auto& src : params_.sources) {
         auto it = std::find(phases_.begin(), phases_.end(), src.fluid);
         if (it == phases_.end()) {
@@ -23,22 +36,23 @@ ViscousKim2000::ViscousKim2000(ViscousParams params, const SceneContext& context
             stickiness_.push_back(src.stickiness >= 0 ? src.stickiness : params_.stickiness);
         }
     }
-    // rho_ref: the density weight sum of the rest packing (a cubic lattice of spacing d0).
+    // rho_ref: the density weight sum of the rest packing (the start lattice).
     rho_ref_ = 0;
     const int n = int(std::ceil(params_.cutoff));
     for (int i = -n; i <= n; ++i)
         for (int j = -n; j <= n; ++j)
             for (int k = -n; k <= n; ++k)
-                if (i || j || k) rho_ref_ += weight(d0 * std::sqrt(Real(i * i + j * j + k * k)));
+                if (i || j || k) rho_ref_ += weight(spacing * std::sqrt(Real(i * i + j * j + k * k)));
 }
 
 ViscousParams ViscousKim2000::read_params(JsonReader& b) {
     ViscousParams p;
-    b.read("spacing", p.spacing, Range::positive(), "rest distance d0 and start lattice [m]");
+    b.read("spacing", p.spacing, Range::positive(),
+           "rest distance of the particle network and its start lattice [m]");
     b.read("density", p.density, Range::positive(), "liquid density; mass = density d0^3 [kg/m^3]");
     b.read("pair_stiffness", p.pair_stiffness, Range::positive(),
-           "kappa: slope of the attraction-repulsion force at d0 [N/m]");
-    b.read("cutoff", p.cutoff, Range::closed(1.2, 3), "interaction radius d_c / d0 [-]");
+           "kappa: stiffness of the attraction-repulsion force, its slope at d0 [N/m]");
+    b.read("cutoff", p.cutoff, Range::closed(1.5, 3), "interaction radius d_c / d0 [-]");
     b.read("friction", p.friction, Range::non_negative(),
            "alpha_0: density-dependent pair friction, the viscosity [N s/m]");
     b.read("contact_stiffness", p.contact_stiffness, Range::positive(),
@@ -85,7 +99,8 @@ void ViscousKim2000::init(State& s) const {
         const Aabb box = src.region.bounds();
         const Real id =
             Real(std::find(phases_.begin(), phases_.end(), src.fluid) - phases_.begin());
-        const Vec3i n = ((box.size() / d0).array().floor()).cast<int>().cwiseMax(1);
+        // A hair over the division: 0.08 / 0.01 must give 8 cells, not 7.99999 -> 7.
+        const Vec3i n = ((box.size() / d0).array() + 1e-6).floor().cast<int>().cwiseMax(1);
         for (int k = 0; k < n.z(); ++k)
             for (int j = 0; j < n.y(); ++j)
                 for (int i = 0; i < n.x(); ++i) {

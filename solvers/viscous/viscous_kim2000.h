@@ -74,6 +74,8 @@ class ViscousKim2000 {
     /// w(d) = (1 - d^2/d_c^2)^3, the density and friction weight.
     Real weight(Real d) const;
     Real reference_density() const { return rho_ref_; }
+    /// d_rest / d0 of the shifted potential (1.155 at d_c = 2 d0).
+    Real rest_ratio() const { return rest_ratio_; }
 
   private:
     void forces(const State& s);
@@ -83,7 +85,7 @@ class ViscousKim2000 {
     SceneContext context_;
     std::vector<std::string> phases_;
     std::vector<Real> stickiness_;  ///< per phase
-    Real mass_ = 0, A_ = 0, B_ = 0, shift_ = 0, dc_ = 0, rho_ref_ = 1;
+    Real mass_ = 0, A_ = 0, B_ = 0, shift_ = 0, dc_ = 0, rho_ref_ = 1, rest_ratio_ = 1;
     NeighborGrid grid_;
     std::vector<Real> density_;
     std::vector<Vec3> pull_;  ///< every force but contact and glue, per particle [N]

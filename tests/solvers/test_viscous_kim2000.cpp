@@ -40,20 +40,22 @@ ViscousSource single(Vec3 at) {
     return s;
 }
 
-TEST(ViscousKim2000, PairForceVanishesAtTheCutoffAndHasSlopeKappaAtRest) {
+TEST(ViscousKim2000, PairForceRestsAtTheSpacingHasSlopeKappaAtD0AndVanishesAtTheCutoff) {
     World w(Vec3::Zero());
     ViscousParams p;
     p.sources = {single(Vec3::Zero())};
     const ViscousKim2000 solver(p, w.context);
-    const Real d0 = p.spacing, h = 1e-6;
-    EXPECT_NEAR(solver.pair_force(p.cutoff * d0), 0, 1e-12);
+    const Real d0 = p.spacing / solver.rest_ratio(), h = 1e-7;
+    EXPECT_NEAR(solver.rest_ratio(), 2 / std::sqrt(Real(3)), 1e-9);  // u^2 - u + 3/16 = 0
+    EXPECT_NEAR(solver.pair_force(p.spacing), 0, 1e-9);               // the lattice is at rest
+    EXPECT_NEAR(solver.pair_force(p.cutoff * d0), 0, 1e-9);
     EXPECT_EQ(solver.pair_force(1.01 * p.cutoff * d0), 0);
     const Real slope = (solver.pair_force(d0 + h) - solver.pair_force(d0 - h)) / (2 * h);
     EXPECT_NEAR(slope, -p.pair_stiffness, 1e-3 * p.pair_stiffness);
-    EXPECT_GT(solver.pair_force(0.8 * d0), 0);  // repulsive inside
-    EXPECT_LT(solver.pair_force(1.5 * d0), 0);  // attractive outside
-    // Clamped below d0 / 2: finite however close two particles come.
-    EXPECT_EQ(solver.pair_force(0.1 * d0), solver.pair_force(0.5 * d0));
+    EXPECT_GT(solver.pair_force(0.9 * p.spacing), 0);  // repulsive inside the rest distance
+    EXPECT_LT(solver.pair_force(1.3 * p.spacing), 0);  // attractive outside
+    // Clamped below spacing / 2: finite however close two particles come.
+    EXPECT_EQ(solver.pair_force(0.1 * p.spacing), solver.pair_force(0.5 * p.spacing));
 }
 
 TEST(ViscousKim2000, FreeParticleSystemConservesMomentum) {
