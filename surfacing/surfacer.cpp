@@ -10,12 +10,14 @@
 namespace tide::surfacing {
 
 std::vector<std::string> surfacer_names() {
-    return {"metaball", "zhu_bridson2005", "marker_field", "implicit_kim2000"};
+    return {"metaball", "zhu_bridson2005", "marker_field"};
 }
 
 SurfaceParams read_surface_params(JsonReader& block) {
     SurfaceParams p;
-    block.read_choice("method", p.method, surfacer_names(),
+    std::vector<std::string> methods = surfacer_names();
+    methods.push_back("implicit_kim2000");  // not meshed: the renderer ray traces it
+    block.read_choice("method", p.method, methods,
                       "surface reconstruction: metaball = sum of (1 - r^2/R^2)^3 kernels "
                       "(Blinn 1982); zhu_bridson2005 = averaged-centre level set, smoothed "
                       "(Zhu & Bridson 2005); marker_field = smoothed marker count per voxel "

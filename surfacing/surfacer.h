@@ -36,8 +36,9 @@ using SolidDistance = std::function<Real(const Vec3&)>;
 /// Reads a "surface" block strictly; does not call finish() (the caller does).
 SurfaceParams read_surface_params(JsonReader& block);
 
-/// "metaball" (Blinn 1982 blobby sum), "zhu_bridson2005" (averaged-centre level set),
-/// "marker_field", and "implicit_kim2000" (not meshed: ray traced at render time).
+/// The meshing methods: "metaball" (Blinn 1982 blobby sum), "zhu_bridson2005" (averaged-
+/// centre level set), "marker_field". The surface block also takes "implicit_kim2000", which
+/// is not meshed (the renderer ray traces it).
 std::vector<std::string> surfacer_names();
 
 /// Closed, outward-oriented mesh of the particles with vertex normals. Particle radii come

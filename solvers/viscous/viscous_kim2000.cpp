@@ -42,7 +42,8 @@ ViscousKim2000::ViscousKim2000(ViscousParams params, const SceneContext& context
     for (int i = -n; i <= n; ++i)
         for (int j = -n; j <= n; ++j)
             for (int k = -n; k <= n; ++k)
-                if (i || j || k) rho_ref_ += weight(spacing * std::sqrt(Real(i * i + j * j + k * k)));
+                if (i || j || k)
+                    rho_ref_ += weight(spacing * std::sqrt(Real(i * i + j * j + k * k)));
 }
 
 ViscousParams ViscousKim2000::read_params(JsonReader& b) {
@@ -77,15 +78,20 @@ ViscousParams ViscousKim2000::read_params(JsonReader& b) {
     return p;
 }
 
-Real ViscousKim2000::pair_force(Real d) const {
-    if (d >= dc_) return 0;
-    d = std::max(d, params_.spacing / 2);  // clamped: no blow-up when two come too close
-    return A_ / std::pow(d, 4) - B_ / (d * d) - shift_;
+Real ViscousKim2000::pair_force(Real d) const { return pair_force_squared(d * d); }
+
+Real ViscousKim2000::pair_force_squared(Real d2) const {
+    if (d2 >= dc_ * dc_) return 0;
+    // Clamped below spacing / 2: no blow-up when two particles come too close.
+    d2 = std::max(d2, params_.spacing * params_.spacing / 4);
+    return A_ / (d2 * d2) - B_ / d2 - shift_;
 }
 
-Real ViscousKim2000::weight(Real d) const {
-    if (d >= dc_) return 0;
-    const Real q = 1 - d * d / (dc_ * dc_);
+Real ViscousKim2000::weight(Real d) const { return weight_squared(d * d); }
+
+Real ViscousKim2000::weight_squared(Real d2) const {
+    if (d2 >= dc_ * dc_) return 0;
+    const Real q = 1 - d2 / (dc_ * dc_);
     return q * q * q;
 }
 
@@ -148,7 +154,7 @@ void ViscousKim2000::forces(const State& s) {
         [&](std::size_t i) {
             Real rho = 0;
             grid_.for_each_neighbor(x[i], dc_, [&](std::uint32_t j, Real d2) {
-                if (j != i) rho += weight(std::sqrt(d2));
+                if (j != i) rho += weight_squared(d2);
             });
             density_[i] = rho;
         },

@@ -78,6 +78,8 @@ class ViscousKim2000 {
     Real rest_ratio() const { return rest_ratio_; }
 
   private:
+    Real pair_force_squared(Real d2) const;  ///< phi of the distance squared (no root)
+    Real weight_squared(Real d2) const;
     void forces(const State& s);
     void contacts(State& s);
 

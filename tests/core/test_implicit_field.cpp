@@ -127,7 +127,7 @@ TEST(ImplicitLiquid, NoLiquidInsideARigidObstacleAndTheContactLiesInItsSurface) 
     const ImplicitLiquid liquid(blob, d0 / 2, ImplicitParams{}, &floor);
     for (Real x = -0.03; x <= 0.03; x += 0.005) {
         EXPECT_TRUE(std::isinf(liquid.field(Vec3(x, -1e-4, 0))));  // below the plane
-        EXPECT_GT(liquid.field(Vec3(x * 0.5, 1e-4, 0)), 0);         // liquid right above it
+        EXPECT_GT(liquid.field(Vec3(x * 0.5, 1e-4, 0)), 0);        // liquid right above it
         // A ray straight down meets the top surface, and no liquid surface at the floor: the
         // boundary there is the floor's own.
         Real t;

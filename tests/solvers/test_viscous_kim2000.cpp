@@ -47,7 +47,7 @@ TEST(ViscousKim2000, PairForceRestsAtTheSpacingHasSlopeKappaAtD0AndVanishesAtThe
     const ViscousKim2000 solver(p, w.context);
     const Real d0 = p.spacing / solver.rest_ratio(), h = 1e-7;
     EXPECT_NEAR(solver.rest_ratio(), 2 / std::sqrt(Real(3)), 1e-9);  // u^2 - u + 3/16 = 0
-    EXPECT_NEAR(solver.pair_force(p.spacing), 0, 1e-9);               // the lattice is at rest
+    EXPECT_NEAR(solver.pair_force(p.spacing), 0, 1e-9);              // the lattice is at rest
     EXPECT_NEAR(solver.pair_force(p.cutoff * d0), 0, 1e-9);
     EXPECT_EQ(solver.pair_force(1.01 * p.cutoff * d0), 0);
     const Real slope = (solver.pair_force(d0 + h) - solver.pair_force(d0 - h)) / (2 * h);
@@ -61,7 +61,8 @@ TEST(ViscousKim2000, PairForceRestsAtTheSpacingHasSlopeKappaAtD0AndVanishesAtThe
 TEST(ViscousKim2000, FreeParticleSystemConservesMomentum) {
     World w(Vec3::Zero());
     ViscousParams p;
-    p.sources = {blob(Vec3::Zero(), 0.04, Vec3(0.1, 0, 0)), blob(Vec3(0.07, 0.01, 0), 0.03, Vec3(-0.3, 0, 0.05))};
+    p.sources = {blob(Vec3::Zero(), 0.04, Vec3(0.1, 0, 0)),
+                 blob(Vec3(0.07, 0.01, 0), 0.03, Vec3(-0.3, 0, 0.05))};
     ViscousKim2000 solver(p, w.context);
     ViscousKim2000::State s;
     solver.init(s);
@@ -77,7 +78,8 @@ TEST(ViscousKim2000, FreeParticleSystemConservesMomentum) {
     EXPECT_LE((momentum() - before).norm(), 1e4 * kEps * scale);
     // The blobs met: pair forces and friction did act.
     Real spread = 0;
-    for (const auto& v : s.particles.vector("v")) spread = std::max(spread, (v - Vec3(0.1, 0, 0)).norm());
+    for (const auto& v : s.particles.vector("v"))
+        spread = std::max(spread, (v - Vec3(0.1, 0, 0)).norm());
     EXPECT_GT(spread, 0.01);
 }
 
@@ -138,7 +140,8 @@ TEST(ViscousKim2000, BlobIsStableAtTheAdvertisedStep) {
     for (std::size_t i = 0; i < s.particles.size(); ++i) {
         v_max = std::max(v_max, s.particles.vector("v")[i].norm());
         y_min = std::min(y_min, s.particles.position[i].y());
-        r_max = std::max(r_max, Vec3(s.particles.position[i].x(), 0, s.particles.position[i].z()).norm());
+        r_max = std::max(r_max,
+                         Vec3(s.particles.position[i].x(), 0, s.particles.position[i].z()).norm());
     }
     EXPECT_LT(v_max, 0.05);
     EXPECT_GT(y_min, 0);

@@ -35,5 +35,7 @@ Result bench_sph_step(const Args& args);        ///< db64k SPH dam break, 1 s (-
 Result bench_embree_primary(const Args& args);  ///< clay camera rays, 1920x1080, 1M triangles
 Result bench_embree_frame(const Args& args);    ///< ball_in_tank_final frame (--size: samples)
 Result bench_bvh_build(const Args& args);       ///< one BVH over 1M triangles
+Result bench_implicit_frame(const Args& args);  ///< a viscous_drip frame, implicit surface
+Result bench_viscous_step(const Args& args);    ///< honey blob on a floor (--size: particles)
 
 }  // namespace tide::bench

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 
+#include "core/implicit_field.h"
 #include "core/obstacles.h"
 #include "core/parallel.h"
 #include "core/timer.h"
@@ -258,6 +259,50 @@ Result bench_embree_frame(const Args& args) {
     r.extra["triangles"] =
         double(f.water.triangles.size() + f.ball.triangles.size() + f.tank.triangles.size());
     r.extra["bvh_build_s"] = st.build_seconds;
+    return r;
+}
+
+Result bench_implicit_frame(const Args& args) {
+    // A viscous_drip frame without its simulation: honey spread on the shelf, a thread over
+    // the edge and a pile on the floor, on viscous_drip's lattice; the preset's camera and
+    // lights, path traced at 1920x1080 with 16 samples (--size: samples).
+    const Real d0 = 0.01;
+    std::vector<Vec3> honey;
+    for (Real x = 0.22; x <= 0.36; x += d0)  // the puddle, its lip over the edge
+        for (Real z = 0.22; z <= 0.38; z += d0)
+            for (Real y = 0.345; y <= 0.37; y += d0) honey.emplace_back(x, y, z);
+    for (Real y = 0.05; y <= 0.34; y += d0) honey.emplace_back(0.365, y, 0.3);  // the thread
+    for (Real x = 0.32; x <= 0.41; x += d0)                                     // the pile
+        for (Real z = 0.26; z <= 0.34; z += d0)
+            for (Real y = 0.006; y <= 0.05 - 0.4 * std::hypot(x - 0.365, z - 0.3); y += d0)
+                honey.emplace_back(x, y, z);
+    pipelines::Scene preset = pipelines::load_scene("viscous_drip");
+    JsonReader ob(preset.doc, preset.file.string());
+    const ObstacleSet obstacles(read_obstacles(ob, preset.dir));
+    const ImplicitLiquid field(honey, d0 / 2, ImplicitParams{}, &obstacles);
+    render::RenderParams p = preset_render("viscous_drip");
+    render::RenderScene scene = to_render_scene(p);
+    std::vector<Vec3f> points;
+    for (const Vec3& x : honey) points.push_back(x.cast<float>());
+    scene.implicits.push_back({"honey", &field, points, p.material_for("honey", false)});
+    const TriangleMesh shelf = box_mesh(Vec3f(0.05f, 0.3f, 0.1f), Vec3f(0.35f, 0.34f, 0.5f));
+    scene.objects.push_back({"shelf", &shelf, p.material_for("shelf", true), true});
+    render::RenderSettings settings = p.settings;
+    settings.width = 1920;
+    settings.height = 1080;
+    settings.samples = args.size > 0 ? int(args.size) : 16;
+    render::EmbreeBackend backend;
+    backend.render(scene, settings);
+    const auto& st = backend.stats();
+    Result r;
+    r.name = "implicit_frame";
+    r.size = long(honey.size());
+    r.wall_s = st.seconds;
+    r.throughput = double(st.rays) / st.seconds;
+    r.unit = "rays/s";
+    r.extra["particles"] = double(honey.size());
+    r.extra["bricks"] = double(field.bricks().size());
+    r.extra["samples"] = settings.samples;
     return r;
 }
 

@@ -8,6 +8,7 @@
 #include "pipelines/shot.h"
 #include "solvers/mac_liquid/mac_liquid.h"
 #include "solvers/sph/sph_mao2006.h"
+#include "solvers/viscous/viscous_kim2000.h"
 #include "tools/bench/bench.h"
 
 namespace tide::bench {
@@ -192,6 +193,53 @@ Result bench_sph_step(const Args& args) {
              {"wall_s_per_simulated_s", wall},
              {"neighbors_share", seconds("neighbors") / wall},
              {"collision_share", seconds("collision") / wall}}};
+}
+
+Result bench_viscous_step(const Args& args) {
+    // A blob of honey (viscous_drip's parameters) dropped 5 cm onto a floor, 0.25 s through
+    // the impact; --size sets the particle count (1000, 10000, 100000).
+    const double n = args.size > 0 ? double(args.size) : 10000.0;
+    ObstacleSet floor;
+    floor.add(std::make_unique<PlaneObstacle>("floor", Vec3::Zero(), Vec3::UnitY()));
+    solvers::SceneContext context;
+    context.domain = {Vec3(-2, -0.1, -2), Vec3(2, 2, 2)};
+    context.obstacles = &floor;
+    solvers::ViscousParams p;
+    p.pair_stiffness = 60;
+    p.friction = 0.2;
+    p.stickiness = 6;
+    const Real radius = Real(std::cbrt(3 * n / (4 * M_PI))) * p.spacing;  // n lattice points
+    solvers::ViscousSource blob;
+    blob.region.shape = "sphere";
+    blob.region.center = Vec3(0, radius + 0.05, 0);
+    blob.region.radius = radius;
+    p.sources = {blob};
+    solvers::ViscousKim2000 solver(p, context);
+    solvers::ViscousKim2000::State s;
+    solver.init(s);
+    const double particles = double(s.particles.size());
+    long steps = 0;
+    Timer timer;
+    while (s.time < 0.25) {
+        solver.step(s, solver.max_stable_dt(s));
+        ++steps;
+    }
+    const double wall = timer.seconds();
+    const auto& t = solver.timers();
+    auto seconds = [&](const char* name) {
+        auto it = t.entries().find(name);
+        return it == t.entries().end() ? 0.0 : it->second.seconds;
+    };
+    return {"viscous_step",
+            long(particles),
+            wall,
+            particles * double(steps) / wall,
+            "particle-steps/s",
+            {{"particles", particles},
+             {"steps", double(steps)},
+             {"mean_dt", 0.25 / double(steps)},
+             {"neighbors_share", seconds("neighbors") / wall},
+             {"contacts_share", seconds("contacts") / wall}}};
 }
 
 }  // namespace tide::bench

@@ -22,10 +22,12 @@ int main(int argc, char** argv) {
         {"mac_pressure", bench_mac_pressure},
         {"coupled_step", bench_coupled_step},
         {"sph_step", bench_sph_step},
+        {"viscous_step", bench_viscous_step},
 #ifdef TIDE_WITH_EMBREE
         {"embree_primary", bench_embree_primary},
         {"embree_frame", bench_embree_frame},
         {"bvh_build", bench_bvh_build},
+        {"implicit_frame", bench_implicit_frame},
 #endif
     };
     std::vector<std::string> names;
@@ -47,7 +49,9 @@ int main(int argc, char** argv) {
         "0.6 s through the impact; --size = ms simulated), sph_step (the db64k SPH dam break, "
         "1 s; --size = particles), embree_primary (clay camera rays at 1920x1080 on 1M "
         "triangles filling the frame), embree_frame (a ball_in_tank_final frame at 1920x1080, "
-        "16 samples; --size = samples), bvh_build (1M triangles)\n"
+        "16 samples; --size = samples), bvh_build (1M triangles), viscous_step (a honey blob "
+        "dropped on a floor, 0.25 s; --size = particles), implicit_frame (a viscous_drip "
+        "frame's implicit surface at 1920x1080, 16 samples)\n"
         "Examples:\n  tide-bench\n  tide-bench neighbors --size 100000 -j 1\n");
     CLI11_PARSE(app, argc, argv);
     if (selected.empty()) selected = names;
