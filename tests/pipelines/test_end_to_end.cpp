@@ -12,6 +12,7 @@
 
 #include "core/files.h"
 #include "core/image.h"
+#include "core/ply.h"
 #include "render/render.h"
 
 namespace tide {
@@ -145,6 +146,25 @@ TEST(EndToEnd, PathTracedShotWritesPngAndLinearExr) {
     EXPECT_LE(diff.fraction_above, 0.02) << "max difference " << diff.max_difference;
 }
 
+TEST(EndToEnd, ImplicitSurfaceIsRayTracedFromTheParticles) {
+    const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_viscous.json";
+    auto shot = temp_dir("implicit");
+    // The preview draws the particles as spheres; the path tracer ray traces the field.
+    for (const char* backend : {"osmesa", "embree"}) {
+        const auto names = render::backend_names();
+        if (std::find(names.begin(), names.end(), backend) == names.end()) continue;
+        Result r = run(
+            "tide", "run " + tiny + " --out " + shot.string() + " --set render.backend=" + backend);
+        ASSERT_EQ(r.code, 0) << backend << ": " << r.err;
+        for (int f = 1; f <= 8; ++f)
+            EXPECT_TRUE(fs::exists(frame_path(shot / "render", "frame", f, "png"))) << f;
+        EXPECT_FALSE(fs::exists(frame_path(shot / "surface", "honey", 1, "ply")));
+    }
+    // The frames carry the collision history.
+    const ParticleSet last = read_particles_ply(frame_path(shot / "sim", "particles", 8, "ply"));
+    EXPECT_TRUE(last.has_scalar("contact_time") && last.has_scalar("stuck"));
+}
+
 TEST(EndToEnd, StagesRunAloneGiveTheDriversFiles) {
     auto a = temp_dir("driver"), b = temp_dir("stages");
     const std::string opts = kTiny + " --set time.frames=3 --out ";
@@ -208,6 +228,24 @@ TEST(EndToEnd, MacLiquidShotResumesToIdenticalFiles) {
     auto expected = shot_files(reference);
     auto shot = temp_dir("mac_killed");
     kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, kTinyMac);
+    auto got = shot_files(shot);
+    for (auto& [name, hash] : expected) {
+        if (name.find("checkpoint") != std::string::npos) continue;
+        ASSERT_TRUE(got.count(name)) << name << " missing after the kill";
+        EXPECT_EQ(got[name], hash) << name << " differs after the kill";
+    }
+}
+
+TEST(EndToEnd, ViscousShotResumesToIdenticalFiles) {
+    // Kim 2000's particles, their glue states and collision history come back from the
+    // checkpoint: the frames after a SIGKILL equal an uninterrupted run's, bit for bit.
+    const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_viscous.json";
+    auto reference = temp_dir("viscous_reference");
+    Result r = run("tide", "run " + tiny + " --out " + reference.string());
+    ASSERT_EQ(r.code, 0) << r.err;
+    auto expected = shot_files(reference);
+    auto shot = temp_dir("viscous_killed");
+    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, tiny);
     auto got = shot_files(shot);
     for (auto& [name, hash] : expected) {
         if (name.find("checkpoint") != std::string::npos) continue;
