@@ -173,8 +173,8 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
         const Material& m = *material;
         if (m.type == MaterialType::dielectric)
             for (int c = 0; c < 3; ++c)
-                sigma[c] =
-                    float(-std::log(std::max(m.absorption_color[c], 1e-4)) / m.absorption_depth);
+                sigma[c] = float(-std::log(std::max(m.absorption_color[c], Real(1e-4))) /
+                                 m.absorption_depth);
         objects_.push_back({m, mesh, sigma, slack});
     }
     const Camera& cam = scene.camera;

@@ -131,8 +131,8 @@ Real ViscousKim2000::max_stable_dt(const State& s) const {
     const Real omega = std::sqrt(12 * params_.pair_stiffness / mass_);
     Real dt = 0.5 / omega;
     if (params_.friction > 0)
-        dt = std::min(dt, 0.5 * mass_ / (params_.friction * 2 * rho_ref_ * 2));
-    dt = std::min(dt, 0.25 * std::sqrt(mass_ / params_.contact_stiffness));
+        dt = std::min(dt, Real(0.5) * mass_ / (params_.friction * 2 * rho_ref_ * 2));
+    dt = std::min(dt, Real(0.25) * std::sqrt(mass_ / params_.contact_stiffness));
     Real v_max = 0;
     for (const auto& v : s.particles.vector("v")) v_max = std::max(v_max, v.norm());
     if (v_max > 0) dt = std::min(dt, params_.cfl * params_.spacing / v_max);

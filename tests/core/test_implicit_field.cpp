@@ -60,17 +60,17 @@ TEST(Attenuation, RisesWithSlopeKToItsPeakAndVanishesSmoothlyAtW) {
     for (Real peak : {0.05, 0.2, 5.0}) {  // the last is capped at k w / 4
         const Attenuation h{2.0, 0.5, peak};
         const Real a0 = std::min(peak, h.k * h.width / 4);
-        EXPECT_NEAR(h.value(0), 0, 1e-12);
-        EXPECT_NEAR(h.derivative(0), h.k, 1e-12);
-        EXPECT_NEAR(h.value(h.width), 0, 1e-12);
-        EXPECT_NEAR(h.derivative(h.width - 1e-12), 0, 1e-9);
+        EXPECT_NEAR(h.value(0), 0, 100 * kEps);
+        EXPECT_NEAR(h.derivative(0), h.k, 100 * kEps);
+        EXPECT_NEAR(h.value(h.width), 0, 100 * kEps);
+        EXPECT_NEAR(h.derivative(h.width - 100 * kEps), 0, 1e4 * kEps);
         Real top = 0;
         for (Real x = 0; x <= h.width; x += 1e-4) {
-            EXPECT_GE(h.value(x), -1e-12);
+            EXPECT_GE(h.value(x), -100 * kEps);
             top = std::max(top, h.value(x));
         }
-        EXPECT_NEAR(top, a0, 1e-6) << peak;
-        EXPECT_NEAR(h.value(h.rise_end()), a0, 1e-12);
+        EXPECT_NEAR(top, a0, 1e-6 + 1e3 * kEps) << peak;
+        EXPECT_NEAR(h.value(h.rise_end()), a0, 100 * kEps);
     }
 }
 
@@ -149,7 +149,7 @@ TEST(ImplicitLiquid, BulgesBesideTheObstacleItPressesInto) {
     const ImplicitLiquid plain(one, d0 / 2, flat, &floor);
     // Beside the contact, the bulged field is larger (the liquid widens there) and equal far up.
     EXPECT_GT(bulged.field(Vec3(0.006, 0.001, 0)), plain.field(Vec3(0.006, 0.001, 0)));
-    EXPECT_NEAR(bulged.field(Vec3(0, 0.02, 0)), plain.field(Vec3(0, 0.02, 0)), 1e-12);
+    EXPECT_NEAR(bulged.field(Vec3(0, 0.02, 0)), plain.field(Vec3(0, 0.02, 0)), 100 * kEps);
 }
 
 }  // namespace

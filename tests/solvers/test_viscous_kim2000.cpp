@@ -45,13 +45,15 @@ TEST(ViscousKim2000, PairForceRestsAtTheSpacingHasSlopeKappaAtD0AndVanishesAtThe
     ViscousParams p;
     p.sources = {single(Vec3::Zero())};
     const ViscousKim2000 solver(p, w.context);
-    const Real d0 = p.spacing / solver.rest_ratio(), h = 1e-7;
-    EXPECT_NEAR(solver.rest_ratio(), 2 / std::sqrt(Real(3)), 1e-9);  // u^2 - u + 3/16 = 0
-    EXPECT_NEAR(solver.pair_force(p.spacing), 0, 1e-9);              // the lattice is at rest
-    EXPECT_NEAR(solver.pair_force(p.cutoff * d0), 0, 1e-9);
+    // Forces here are ~0.05 N: round-off allows a few thousand ulps of that.
+    const Real d0 = p.spacing / solver.rest_ratio(), h = d0 * Real(std::cbrt(kEps));
+    const double tol = 0.05 * 1e3 * kEps;
+    EXPECT_NEAR(solver.rest_ratio(), 2 / std::sqrt(Real(3)), 1e2 * kEps);  // u^2 - u + 3/16 = 0
+    EXPECT_NEAR(solver.pair_force(p.spacing), 0, tol);                     // the lattice is at rest
+    EXPECT_NEAR(solver.pair_force(p.cutoff * d0), 0, tol);
     EXPECT_EQ(solver.pair_force(1.01 * p.cutoff * d0), 0);
     const Real slope = (solver.pair_force(d0 + h) - solver.pair_force(d0 - h)) / (2 * h);
-    EXPECT_NEAR(slope, -p.pair_stiffness, 1e-3 * p.pair_stiffness);
+    EXPECT_NEAR(slope, -p.pair_stiffness, 2e-3 * p.pair_stiffness);
     EXPECT_GT(solver.pair_force(0.9 * p.spacing), 0);  // repulsive inside the rest distance
     EXPECT_LT(solver.pair_force(1.3 * p.spacing), 0);  // attractive outside
     // Clamped below spacing / 2: finite however close two particles come.
