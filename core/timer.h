@@ -45,6 +45,11 @@ class StageTimers {
         ++e.calls;
     }
     const std::map<std::string, Entry>& entries() const { return entries_; }
+    /// Seconds spent in stage `name` (0 if it never ran).
+    double seconds(const std::string& name) const {
+        auto it = entries_.find(name);
+        return it == entries_.end() ? 0.0 : it->second.seconds;
+    }
     double total() const {
         double t = 0;
         for (const auto& [name, e] : entries_) t += e.seconds;

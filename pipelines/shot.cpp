@@ -493,17 +493,8 @@ void Shot::render(const StageOptions& o) {
         }
         std::vector<TriangleMesh> meshes;
         for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
-        render::RenderScene rs;
-        rs.camera = rp.camera;
-        rs.lights = rp.lights;
-        rs.ground = rp.ground;
-        rs.ground_height = rp.ground_height;
-        rs.ground_color = rp.ground_color;
-        rs.background = rp.background;
-        rs.environment_intensity = rp.environment_intensity;
+        render::RenderScene rs = rp.scene();
         rs.environment = environment.rgb.empty() ? nullptr : &environment;
-        rs.environment_rotation_deg = rp.environment_rotation_deg;
-        rs.ambient = rp.ambient;
         // Liquids (marching cubes meshes are closed) or their particles, then the solids'
         // closed surfaces.
         const std::size_t liquid_meshes = from_particles ? 0 : names.size();

@@ -59,6 +59,20 @@ Light read_light(JsonReader& l) {
 
 }  // namespace
 
+RenderScene RenderParams::scene() const {
+    RenderScene s;
+    s.camera = camera;
+    s.lights = lights;
+    s.ground = ground;
+    s.ground_height = ground_height;
+    s.ground_color = ground_color;
+    s.background = background;
+    s.environment_intensity = environment_intensity;
+    s.environment_rotation_deg = environment_rotation_deg;
+    s.ambient = ambient;
+    return s;
+}
+
 Material RenderParams::material_for(const std::string& name, bool obstacle) const {
     if (auto it = materials.find(name); it != materials.end()) return it->second;
     return obstacle ? named_material("glass") : Material{};

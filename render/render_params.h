@@ -27,6 +27,8 @@ struct RenderParams {
     std::map<std::string, Material> materials;
     bool draw_obstacles = true;
 
+    /// A scene with this block's camera, lights, ground and sky and no objects yet.
+    RenderScene scene() const;
     /// The material of `name`, or a default: fluids blue plastic, obstacles glass.
     Material material_for(const std::string& name, bool obstacle) const;
 };

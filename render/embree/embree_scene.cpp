@@ -155,6 +155,18 @@ Scene::~Scene() {
     delete h_;
 }
 
+/// Commits a filled geometry into the scene (its index is the next in call order).
+unsigned Scene::attach(RTCGeometry g, const char* what) {
+    rtcSetGeometryBuildQuality(g, rtc_quality(quality_));
+    rtcSetGeometryMask(g, 0xFFFFFFFFu);  // explicit: Embree 4's default is 1
+    rtcCommitGeometry(g);
+    const unsigned id = rtcAttachGeometry(h_->scene, g);
+    rtcReleaseGeometry(g);
+    check(what);
+    if (id != count_) throw Error("Embree: geometry ids are not sequential");
+    return count_++;
+}
+
 unsigned Scene::add(const TriangleMesh& mesh) {
     RTCGeometry g = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
     auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
@@ -166,14 +178,7 @@ unsigned Scene::add(const TriangleMesh& mesh) {
     static_assert(sizeof(Vec3f) == 3 * sizeof(float) && sizeof(Tri) == 3 * sizeof(std::int32_t));
     std::memcpy(v, mesh.positions.data(), mesh.positions.size() * sizeof(Vec3f));
     std::memcpy(t, mesh.triangles.data(), mesh.triangles.size() * sizeof(Tri));
-    rtcSetGeometryBuildQuality(g, rtc_quality(quality_));
-    rtcSetGeometryMask(g, 0xFFFFFFFFu);  // explicit: Embree 4's default is 1
-    rtcCommitGeometry(g);
-    const unsigned id = rtcAttachGeometry(h_->scene, g);
-    rtcReleaseGeometry(g);
-    check("adding a triangle mesh");
-    if (id != count_) throw Error("Embree: geometry ids are not sequential");
-    return count_++;
+    return attach(g, "adding a triangle mesh");
 }
 
 unsigned Scene::add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii) {
@@ -187,14 +192,7 @@ unsigned Scene::add_spheres(const std::vector<Vec3f>& centers, const std::vector
         v[4 * i + 2] = centers[i].z();
         v[4 * i + 3] = radii[i];
     }
-    rtcSetGeometryBuildQuality(g, rtc_quality(quality_));
-    rtcSetGeometryMask(g, 0xFFFFFFFFu);
-    rtcCommitGeometry(g);
-    const unsigned id = rtcAttachGeometry(h_->scene, g);
-    rtcReleaseGeometry(g);
-    check("adding spheres");
-    if (id != count_) throw Error("Embree: geometry ids are not sequential");
-    return count_++;
+    return attach(g, "adding spheres");
 }
 
 unsigned Scene::add_user(const UserGeometry& geometry) {
@@ -204,14 +202,7 @@ unsigned Scene::add_user(const UserGeometry& geometry) {
     rtcSetGeometryBoundsFunction(g, user_bounds, nullptr);
     rtcSetGeometryIntersectFunction(g, user_intersect);
     rtcSetGeometryOccludedFunction(g, user_occluded);
-    rtcSetGeometryBuildQuality(g, rtc_quality(quality_));
-    rtcSetGeometryMask(g, 0xFFFFFFFFu);
-    rtcCommitGeometry(g);
-    const unsigned id = rtcAttachGeometry(h_->scene, g);
-    rtcReleaseGeometry(g);
-    check("adding user geometry");
-    if (id != count_) throw Error("Embree: geometry ids are not sequential");
-    return count_++;
+    return attach(g, "adding user geometry");
 }
 
 void Scene::commit() {

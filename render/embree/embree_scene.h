@@ -9,6 +9,8 @@
 #include "core/mesh.h"
 #include "core/types.h"
 
+struct RTCGeometryTy;  // Embree's geometry handle, without its header
+
 namespace tide::render::embree {
 
 struct Ray {
@@ -66,6 +68,7 @@ class Scene {
     void intersect8(const Ray* rays, const bool* active, Hit* hits) const;
 
   private:
+    unsigned attach(::RTCGeometryTy* geometry, const char* what);
     struct Handles;
     Handles* h_;
     unsigned count_ = 0;

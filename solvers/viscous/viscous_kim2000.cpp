@@ -233,7 +233,6 @@ void ViscousKim2000::contacts(State& s) {
             s.history.push_back(events[i]);
             count[i] += 1;
         }
-    (void)phase;
 }
 
 void ViscousKim2000::step(State& s, Real dt) {

@@ -176,18 +176,6 @@ render::RenderParams preset_render(const std::string& preset) {
     return render::read_render_params(r);
 }
 
-render::RenderScene to_render_scene(const render::RenderParams& p) {
-    render::RenderScene s;
-    s.camera = p.camera;
-    s.lights = p.lights;
-    s.ground = p.ground;
-    s.ground_height = p.ground_height;
-    s.ground_color = p.ground_color;
-    s.background = p.background;
-    s.environment_intensity = p.environment_intensity;
-    return s;
-}
-
 }  // namespace
 
 Result bench_embree_primary(const Args& args) {
@@ -237,7 +225,7 @@ Result bench_embree_primary(const Args& args) {
 Result bench_embree_frame(const Args& args) {
     const TankFrame f = tank_frame();
     render::RenderParams p = preset_render("ball_in_tank_final");
-    render::RenderScene scene = to_render_scene(p);
+    render::RenderScene scene = p.scene();
     scene.objects.push_back({"liquid", &f.water, p.material_for("liquid", false), true});
     scene.objects.push_back({"ball", &f.ball, p.material_for("ball", false), true});
     scene.objects.push_back({"tank", &f.tank, p.material_for("tank", true), true});
@@ -281,7 +269,7 @@ Result bench_implicit_frame(const Args& args) {
     const ObstacleSet obstacles(read_obstacles(ob, preset.dir));
     const ImplicitLiquid field(honey, d0 / 2, ImplicitParams{}, &obstacles);
     render::RenderParams p = preset_render("viscous_drip");
-    render::RenderScene scene = to_render_scene(p);
+    render::RenderScene scene = p.scene();
     std::vector<Vec3f> points;
     for (const Vec3& x : honey) points.push_back(x.cast<float>());
     scene.implicits.push_back({"honey", &field, points, p.material_for("honey", false)});

@@ -126,10 +126,7 @@ Result bench_coupled_step(const Args& args) {
     const double wall = timer.seconds();
     const auto& t = sim->timers();
     const double total = t.total();
-    auto share = [&](const char* name) {
-        auto it = t.entries().find(name);
-        return it == t.entries().end() ? 0.0 : it->second.seconds / total;
-    };
+    auto share = [&](const char* name) { return t.seconds(name) / total; };
     return {"coupled_step",
             long(simulated * 1000),
             wall,
@@ -178,10 +175,7 @@ Result bench_sph_step(const Args& args) {
     }
     const double wall = timer.seconds();
     const auto& t = sph.timers();
-    auto seconds = [&](const char* name) {
-        auto it = t.entries().find(name);
-        return it == t.entries().end() ? 0.0 : it->second.seconds;
-    };
+    auto seconds = [&](const char* name) { return t.seconds(name); };
     return {"sph_step",
             long(particles),
             wall,
@@ -226,10 +220,7 @@ Result bench_viscous_step(const Args& args) {
     }
     const double wall = timer.seconds();
     const auto& t = solver.timers();
-    auto seconds = [&](const char* name) {
-        auto it = t.entries().find(name);
-        return it == t.entries().end() ? 0.0 : it->second.seconds;
-    };
+    auto seconds = [&](const char* name) { return t.seconds(name); };
     return {"viscous_step",
             long(particles),
             wall,
