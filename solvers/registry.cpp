@@ -5,8 +5,8 @@
 #include "solvers/mac_liquid/mac_liquid.h"
 #include "solvers/simulation.h"
 #include "solvers/sph/sph_mao2006.h"
-#include "solvers/viscous/viscous_kim2000.h"
 #include "solvers/spring_mass/spring_mass.h"
+#include "solvers/viscous/viscous_kim2000.h"
 
 namespace tide::solvers {
 
