@@ -267,6 +267,32 @@ TEST(EndToEnd, SigtermStopsAfterTheFrameAndResumesExactly) {
         if (name.find("checkpoint") == std::string::npos) EXPECT_EQ(got[name], hash) << name;
 }
 
+TEST(EndToEnd, DiskFullStopsWithOneLineAndKeepsEveryEarlierFrame) {
+    // A 300 kB tmpfs fills during surfacing (the whole shot takes about 650 kB).
+    auto mount_point = temp_dir("full");
+    const std::string mount_cmd =
+        "mount -t tmpfs -o size=300k tmpfs " + mount_point.string() + " 2>/dev/null";
+    if (geteuid() != 0 || std::system(mount_cmd.c_str()) != 0)
+        GTEST_SKIP() << "mounting a small tmpfs needs root";
+    const fs::path shot = mount_point / "shot";
+    Result r = run("tide", "run " + kTiny + " --out " + shot.string());
+    EXPECT_EQ(r.code, 3) << r.err;
+    EXPECT_NE(r.err.find("disk full"), std::string::npos) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    // Every frame written before is whole, and no temporary file is left behind.
+    int frames = 0;
+    for (auto& e : fs::recursive_directory_iterator(shot)) {
+        EXPECT_NE(e.path().extension(), ".tmp") << e.path();
+        if (e.path().parent_path().filename() == "checkpoint") continue;
+        if (e.path().extension() == ".ply") {
+            EXPECT_NO_THROW(read_particles_ply(e.path())) << e.path();
+            ++frames;
+        }
+    }
+    EXPECT_GE(frames, 10);  // the simulation's frames at least
+    std::system(("umount " + mount_point.string()).c_str());
+}
+
 TEST(EndToEnd, ASecondWriterOfAShotIsRefused) {
     auto shot = temp_dir("locked");
     fs::create_directories(shot);
