@@ -5,9 +5,13 @@
 namespace tide::render::embree {
 
 void ImplicitBricks::bounds(std::size_t primitive, Vec3f& lo, Vec3f& hi) const {
+    // Padded a hair: a ray lying exactly in a face between two bricks (an axis-aligned ray at
+    // a multiple of R) would otherwise miss both in Embree's box test. intersect() clips the
+    // ray to the unpadded brick, so neighbours still never report the same crossing.
     const Aabb& b = field_.bricks()[primitive];
-    lo = b.min.cast<float>();
-    hi = b.max.cast<float>();
+    const float pad = 1e-4f * float(b.size().maxCoeff());
+    lo = b.min.cast<float>() - Vec3f::Constant(pad);
+    hi = b.max.cast<float>() + Vec3f::Constant(pad);
 }
 
 bool ImplicitBricks::intersect(std::size_t primitive, const Ray& ray, float& t,

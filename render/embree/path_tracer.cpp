@@ -132,15 +132,11 @@ Vec3f PathTracer::leave(const Intersection& x, const Vec3f& n) {
 PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
     : scene_(scene), settings_(settings) {
     Timer timer;
-    Aabb extent;
     for (std::size_t i = 0; i < scene.objects.size(); ++i) {
         const auto& o = scene.objects[i];
         if (!o.mesh || o.mesh->empty()) continue;
         bvh_.add(*o.mesh);
         object_of_geometry_.push_back(unsigned(i));
-        const Aabb b = o.mesh->bounds();
-        extent.extend(b.min);
-        extent.extend(b.max);
     }
     for (std::size_t i = 0; i < scene.spheres.size(); ++i) {
         const SphereSet& set = scene.spheres[i];

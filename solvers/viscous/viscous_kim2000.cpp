@@ -190,8 +190,8 @@ void ViscousKim2000::contacts(State& s) {
     const ObstacleSet* obstacles = context_.obstacles;
     const Real r_p = 0.6 * params_.spacing;    // the contact radius: the layer's thickness e
     const Real reach = 0.1 * params_.spacing;  // "in contact" a little before touching
-    std::vector<ContactEvent> events(x.size());
-    std::vector<std::uint8_t> new_contact(x.size(), 0);
+    events_.resize(x.size());
+    new_contact_.assign(x.size(), 0);
     parallel_for(
         0, x.size(),
         [&](std::size_t i) {
@@ -214,9 +214,9 @@ void ViscousKim2000::contacts(State& s) {
                     } else if (glue > 0) {
                         if (stuck[i] == 0) {
                             stuck[i] = 1;
-                            new_contact[i] = 1;
-                            events[i] = {s.time, std::uint32_t(i), hit.index,
-                                         x[i] - hit.distance * N};
+                            new_contact_[i] = 1;
+                            events_[i] = {s.time, std::uint32_t(i), hit.index,
+                                          x[i] - hit.distance * N};
                         }
                         f -= glue * N;
                     }
@@ -229,8 +229,8 @@ void ViscousKim2000::contacts(State& s) {
         },
         512);
     for (std::size_t i = 0; i < x.size(); ++i)
-        if (new_contact[i]) {
-            s.history.push_back(events[i]);
+        if (new_contact_[i]) {
+            s.history.push_back(events_[i]);
             count[i] += 1;
         }
 }

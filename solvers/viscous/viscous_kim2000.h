@@ -90,7 +90,9 @@ class ViscousKim2000 {
     Real mass_ = 0, A_ = 0, B_ = 0, shift_ = 0, dc_ = 0, rho_ref_ = 1, rest_ratio_ = 1;
     NeighborGrid grid_;
     std::vector<Real> density_;
-    std::vector<Vec3> pull_;  ///< every force but contact and glue, per particle [N]
+    std::vector<Vec3> pull_;                 ///< every force but contact and glue, per particle [N]
+    std::vector<ContactEvent> events_;       ///< this step's first contacts, by particle
+    std::vector<std::uint8_t> new_contact_;  ///< 1 where events_ holds one
     StageTimers timers_;
 };
 

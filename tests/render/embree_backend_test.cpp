@@ -11,7 +11,9 @@
 #include <fstream>
 
 #include "core/image.h"
+#include "core/implicit_field.h"
 #include "core/mesh.h"
+#include "render/embree/implicit_geometry.h"
 #include "render/embree/path_tracer.h"
 #include "render/render.h"
 
@@ -337,6 +339,30 @@ TEST(EmbreeSpheres, ParticleSpheresHitAtTheirRadius) {
     EXPECT_FALSE(tracer.first_hit({Vec3f(0.5f, 0, 3), Vec3f(0, 0, -1)}).hit);
 }
 
+TEST(EmbreeImplicit, UserGeometryHitsAParticleAtItsThicknessAndOccludes) {
+    REQUIRE_EMBREE();
+    // One particle's implicit sphere through Embree's user-geometry callbacks (intersect for
+    // the path tracer, occluded for shadow queries), hit at D - e from outside.
+    const ImplicitLiquid field({Vec3(0.1, 0.2, 0.3)}, 0.005, ImplicitParams{}, nullptr);
+    const float e = float(field.profile().thickness), D = 0.05f;
+    const embree::ImplicitBricks bricks(field);
+    embree::Scene scene;
+    scene.add_user(bricks);
+    scene.commit();
+    const embree::Ray towards{Vec3f(0.1f + D, 0.2f, 0.3f), Vec3f(-1, 0, 0)};
+    const embree::Hit hit = scene.intersect(towards);
+    ASSERT_TRUE(hit.hit());
+    EXPECT_NEAR(hit.t, D - e, field.tolerance() + 1e-6);
+    EXPECT_GT(hit.normal.normalized().x(), 0.99f);  // outward, towards the ray's origin
+    EXPECT_TRUE(scene.occluded(towards));
+    EXPECT_FALSE(scene.occluded({towards.origin, towards.direction, 0, D - 2 * e}));
+    EXPECT_FALSE(scene.occluded({towards.origin, Vec3f(1, 0, 0)}));
+    // From inside (a refracted ray), the exit at the far side.
+    const embree::Hit out = scene.intersect({Vec3f(0.1f, 0.2f, 0.3f), Vec3f(0, 1, 0)});
+    ASSERT_TRUE(out.hit());
+    EXPECT_NEAR(out.t, e, field.tolerance() + 1e-6);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Geometry and film
 
@@ -382,7 +408,7 @@ TEST(EmbreeFilm, FilmicCurveIsMonotoneAndMapsBlackToBlack) {
         last = v;
     }
     EXPECT_GE(last, 254);
-    st.exposure = 1;  // one stop doubles the linear value
+    // One stop of exposure doubles the linear value.
     RenderSettings lin;
     lin.tone_map = ToneMap::linear;
     lin.exposure = 1;
