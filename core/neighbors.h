@@ -18,10 +18,20 @@ class NeighborGrid {
     /// Point indices in cell order; points of one cell are contiguous and ascending.
     const std::vector<std::uint32_t>& sorted() const { return sorted_; }
 
+    /// Positions in sorted order: points_sorted()[s] is the point sorted()[s].
+    const std::vector<Vec3>& points_sorted() const { return points_; }
+
     /// Calls f(j, distance_squared) for every point j with |x_j - p| <= radius (p itself
     /// included if it is one of the points). `radius` must not exceed cell_size().
     template <class F>
     void for_each_neighbor(const Vec3& p, Real radius, F&& f) const {
+        for_each_neighbor_slot(p, radius, [&](std::uint32_t s, Real d2) { f(sorted_[s], d2); });
+    }
+
+    /// As for_each_neighbor, but passes the neighbour's slot in the sorted order (for callers
+    /// that keep their per-point data in that order, for locality).
+    template <class F>
+    void for_each_neighbor_slot(const Vec3& p, Real radius, F&& f) const {
         if (sorted_.empty()) return;
         const Real r2 = radius * radius;
         Vec3i c = cell_of(p);
@@ -32,9 +42,8 @@ class NeighborGrid {
                 // Cells of one row are contiguous in the sorted order: one range per row.
                 std::size_t row = (std::size_t(z) * dims_.y() + y) * dims_.x();
                 for (std::uint32_t s = cell_start_[row + x0]; s < cell_start_[row + x1 + 1]; ++s) {
-                    const std::uint32_t j = sorted_[s];
                     const Real d2 = (points_[s] - p).squaredNorm();
-                    if (d2 <= r2) f(j, d2);
+                    if (d2 <= r2) f(s, d2);
                 }
             }
     }

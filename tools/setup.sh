@@ -20,7 +20,7 @@ jobs=${JOBS:-2}
 packages=(
   g++ cmake ninja-build pkg-config
   libeigen3-dev libtbb-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
-  libpng-dev libassimp-dev libosmesa6-dev libembree-dev
+  libpng-dev libassimp-dev libosmesa6-dev libembree-dev libcgal-dev
   libgtest-dev libgmock-dev
   ffmpeg
 )

@@ -85,22 +85,23 @@ bool SmallHull::build(const Vec3* points, int count, Real eps) {
             visible += seen[std::size_t(f)];
         }
         if (visible == 0) continue;  // inside or on the hull
+        // Every hull edge appears once in each direction, so a seen face's edge (u, w) is on
+        // the horizon when its twin (w, u) is not an edge of a seen face: mark the seen
+        // edges in a bit table, then keep those whose twin is unmarked.
+        std::array<std::uint64_t, kMaxPoints> marked{};
+        for (int f = 0; f < faces_; ++f) {
+            if (!seen[std::size_t(f)]) continue;
+            const auto& v = face_[std::size_t(f)].v;
+            for (int e = 0; e < 3; ++e) marked[v[std::size_t(e)]] |= 1ull << v[std::size_t((e + 1) % 3)];
+        }
         int edges = 0;
         for (int f = 0; f < faces_; ++f) {
             if (!seen[std::size_t(f)]) continue;
+            const auto& v = face_[std::size_t(f)].v;
             for (int e = 0; e < 3; ++e) {
-                const int u = face_[std::size_t(f)].v[std::size_t(e)],
-                          w = face_[std::size_t(f)].v[std::size_t((e + 1) % 3)];
-                // Horizon edge: its twin (w, u) lies on a face that is not seen.
-                bool border = false;
-                for (int g = 0; g < faces_ && !border; ++g) {
-                    if (seen[std::size_t(g)]) continue;
-                    const auto& v = face_[std::size_t(g)].v;
-                    for (int k = 0; k < 3; ++k)
-                        if (v[std::size_t(k)] == w && v[std::size_t((k + 1) % 3)] == u)
-                            border = true;
-                }
-                if (border) horizon[std::size_t(edges++)] = {std::uint8_t(u), std::uint8_t(w)};
+                const int u = v[std::size_t(e)], w = v[std::size_t((e + 1) % 3)];
+                if (!(marked[std::size_t(w)] >> u & 1))
+                    horizon[std::size_t(edges++)] = {std::uint8_t(u), std::uint8_t(w)};
             }
         }
         // Drop the seen faces (compact), then fan the horizon to q.
@@ -111,6 +112,23 @@ bool SmallHull::build(const Vec3* points, int count, Real eps) {
         for (int e = 0; e < edges; ++e)
             if (!add_face(horizon[std::size_t(e)][0], horizon[std::size_t(e)][1], q, centre))
                 return false;
+    }
+    return true;
+}
+
+bool SmallHull::assign(const Vec3* points, int count, const std::array<int, 3>* faces,
+                       int face_count) {
+    faces_ = 0;
+    if (count < 4 || count > kMaxPoints || face_count < 4 || face_count > kMaxFaces) return false;
+    for (int i = 0; i < count; ++i) p_[std::size_t(i)] = points[i];
+    for (int f = 0; f < face_count; ++f) {
+        const auto& t = faces[f];
+        Vec3 n = (points[t[1]] - points[t[0]]).cross(points[t[2]] - points[t[0]]);
+        const Real len = n.norm();
+        if (!(len > 0)) return faces_ = 0, false;
+        n /= len;
+        face_[std::size_t(faces_++)] = {
+            {std::uint8_t(t[0]), std::uint8_t(t[1]), std::uint8_t(t[2])}, n, n.dot(points[t[0]])};
     }
     return true;
 }

@@ -26,6 +26,10 @@ class SmallHull {
     /// set's extent).
     bool build(const Vec3* points, int count, Real eps = Real(1e-9));
 
+    /// Takes a hull built elsewhere: triangles of point indices, counter-clockwise seen from
+    /// outside. Returns false (and holds no hull) for a degenerate face or too many faces.
+    bool assign(const Vec3* points, int count, const std::array<int, 3>* faces, int face_count);
+
     int face_count() const { return faces_; }
     const Face& face(int f) const { return face_[std::size_t(f)]; }
     /// Strictly inside: n_f . x - offset_f < -margin for every face.
@@ -43,5 +47,10 @@ class SmallHull {
     std::array<Face, kMaxFaces> face_{};
     int faces_ = 0;
 };
+
+/// The reference: CGAL's convex_hull_3 (exact predicates) of the first min(count,
+/// SmallHull::kMaxPoints) points, into `hull`. False for fewer than 4 points or a flat set.
+/// About 15 times slower than SmallHull::build; CGAL stays in its own translation unit.
+bool cgal_hull(const Vec3* points, int count, SmallHull& hull);
 
 }  // namespace tide::solvers

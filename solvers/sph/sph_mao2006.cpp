@@ -1,7 +1,10 @@
 #include "solvers/sph/sph_mao2006.h"
 
 #include <cmath>
+#include <numbers>
 #include <set>
+
+#include <Eigen/Eigenvalues>
 
 #include "core/checkpoint.h"
 #include "core/parallel.h"
@@ -17,10 +20,24 @@ using Mat3 = Eigen::Matrix<Real, 3, 3>;
 }  // namespace
 
 SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
-    : params_(std::move(params)), context_(context), h_(params_.support * params_.spacing) {
-    // Particles on a lattice of `spacing` inside each fluid's regions, fluid by fluid.
+    : params_(std::move(params)), context_(context) {
+    params_.spacing /= std::cbrt(params_.particle_scale);
+    h_ = params_.support * params_.spacing;
+    for (const SphFluid& f : params_.fluids) {
+        elastic_ |= f.shear_modulus > 0;
+        cohesive_ |= f.surface_tension > 0;
+    }
+    // Particles on a lattice of `spacing` inside each fluid's regions, fluid by fluid; a
+    // site inside the regions of two fluids belongs to the first (a yolk listed before the
+    // white it sits in).
     const Real dp = params_.spacing;
     const CubicKernel W(h_);
+    auto claimed = [&](const Vec3& x, std::size_t before) {
+        for (std::size_t f = 0; f < before; ++f)
+            for (const Region& r : params_.fluids[f].regions)
+                if (r.contains(x)) return true;
+        return false;
+    };
     for (std::size_t f = 0; f < params_.fluids.size(); ++f) {
         const SphFluid& fluid = params_.fluids[f];
         for (const Region& r : fluid.regions) {
@@ -30,7 +47,8 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
                 for (int j = 0; j < n.y(); ++j)
                     for (int i = 0; i < n.x(); ++i) {
                         const Vec3 x = b.min + dp * (Vec3(i, j, k) + Vec3::Constant(Real(0.5)));
-                        if (!r.contains(x) || !context_.domain.contains(x)) continue;
+                        if (!r.contains(x) || !context_.domain.contains(x) || claimed(x, f))
+                            continue;
                         if (context_.obstacles && context_.obstacles->distance(x) < 0) continue;
                         initial_x_.push_back(x);
                         initial_v_.push_back(r.velocity);
@@ -68,7 +86,8 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
     if (initial_x_.empty())
         throw ConfigError(std::string(kName) + ": no particle: the fluids' regions are empty");
     // State, forces, stress and its rate, and the per-step neighbour lists.
-    const double bytes = double(initial_x_.size()) * (40.0 * sizeof(Real) + 64 + kListed * 4.0);
+    const double bytes =
+        double(initial_x_.size()) * (80.0 * sizeof(Real) + 64 + Work::kListed * 4.0);
     check_memory_budget(context_, kName, bytes, std::to_string(initial_x_.size()) + " particles");
 }
 
@@ -79,8 +98,21 @@ SphParams SphMao2006::read_params(JsonReader& b) {
     b.read("sound_speed", p.sound_speed, Range::positive(),
            "numerical sound speed c_0 [m/s]: p = c_0^2 (rho - rho_0); >= 10 x the fastest flow");
     b.read("cfl", p.cfl, Range{0, 1, true}, "fraction of the acoustic and elastic time bound");
+    b.read("tensile_correction", p.tensile_correction, Range::closed(0, 1),
+           "epsilon of the artificial stress against clumping and fracture of elastic fluids "
+           "(Gray et al. 2001); 0 = off");
+    b.read("particle_scale", p.particle_scale, Range::closed(0.01, 1000),
+           "particle count multiplier: the spacing shrinks by its cube root [-]");
     b.read("collision", p.collision,
            "the Mao & Yang collision model between fluids; false lets them pass through");
+    b.read("alternate_order", p.alternate_order,
+           "alternate which fluid is projected out of the other first (Mao & Yang §2.6); "
+           "false always moves the first fluid first, which biases the deformation");
+    std::string hull = "small";
+    b.read_choice("hull", hull, {"small", "cgal"},
+                  "convex hull of the collision test: small (allocation-free, fast) or cgal "
+                  "(the reference)");
+    p.hull = hull == "cgal" ? HullMethod::cgal : HullMethod::small;
     std::set<std::string> names;
     for (auto& r : b.objects("fluids", "the fluids: each its regions and material")) {
         SphFluid f;
@@ -99,6 +131,9 @@ SphParams SphMao2006::read_params(JsonReader& b) {
                "Ms [Pa] of the Maxwell stress: higher is more elastic; 0 = Newtonian");
         r.read("relaxation_time", f.relaxation_time, Range::positive(),
                "lambda_r [s]: the elastic stress relaxes in this time");
+        r.read("surface_tension", f.surface_tension, Range::non_negative(),
+               "cohesion and surface tension gamma of Akinci et al. 2013 [N m^3/kg^2]: holds "
+               "a blob together; 0 = none");
         r.finish();
         p.fluids.push_back(f);
     }
@@ -165,108 +200,236 @@ int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal) const {
     return n;
 }
 
+void SphMao2006::gather(const State& s) {
+    const std::size_t n = s.x.size();
+    const auto& order = grid_->sorted();
+    Work& w = w_;
+    w.particle.assign(order.begin(), order.end());
+    w.fluid.resize(n), w.mass.resize(n), w.rho.resize(n), w.p.resize(n);
+    w.inv_rho.resize(n), w.p_over_rho2.resize(n);
+    w.v.resize(n), w.a.resize(n), w.normal.resize(n);
+    w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
+    w.list.resize(n * Work::kListed), w.listed.resize(n);
+    parallel_for(
+        0, n,
+        [&](std::size_t k) {
+            const std::uint32_t i = order[k];
+            w.fluid[k] = fluid_[i];
+            w.mass[k] = mass_[i];
+            w.v[k] = s.v[i];
+            w.stress[k] = s.stress[i];
+        },
+        4096);
+}
+
+void SphMao2006::densities() {
+    // §2.1: density from the particle's own fluid only; §2.2: p = c0^2 (rho - rho0), clamped
+    // at 0: a free surface's density deficit would otherwise pull it in at tens of m/s and
+    // the negative pressure clump particles (tensile instability). The own-fluid neighbours
+    // found here are kept for the later passes.
+    Work& w = w_;
+    const auto& x = grid_->points_sorted();
+    const CubicKernel W(h_);
+    const Real c2 = params_.sound_speed * params_.sound_speed;
+    // Gray et al. 2001: the artificial stress is -epsilon sigma / rho^2 along each principal
+    // direction in tension (sigma = -p I + T, positive in tension), scaled per pair by
+    // (W(r) / W(spacing))^4 in the force pass.
+    const Real eps = params_.tensile_correction;
+    parallel_for(
+        0, x.size(),
+        [&](std::size_t i) {
+            Real sum = 0;
+            int count = 0;
+            std::uint32_t* list = w.list.data() + i * Work::kListed;
+            const std::uint32_t mine = w.fluid[i];
+            grid_->for_each_neighbor_slot(x[i], h_, [&](std::uint32_t j, Real d2) {
+                if (w.fluid[j] != mine) return;
+                sum += w.mass[j] * W.value(std::sqrt(d2));
+                if (count < Work::kListed) list[count] = j;
+                ++count;
+            });
+            w.listed[i] = count;
+            Real wd[4];
+            Vec3 wn[4];
+            const int walls = walls_near(x[i], wd, wn);
+            for (int k = 0; k < walls; ++k) sum += w.mass[i] * wall_table(wall_density_, wd[k]);
+            w.rho[i] = sum;
+            w.inv_rho[i] = 1 / sum;
+            w.p[i] = std::max(Real(0), c2 * (sum - rest_[mine]));
+            w.p_over_rho2[i] = w.p[i] / (sum * sum);
+            w.artificial[i].setZero();
+            if (eps > 0 && params_.fluids[mine].shear_modulus > 0) {
+                const Mat3 sigma = w.stress[i] - w.p[i] * Mat3::Identity();
+                Eigen::SelfAdjointEigenSolver<Mat3> eig;
+                eig.computeDirect(sigma);
+                const Vec3 tension = eig.eigenvalues().cwiseMax(0);
+                if (tension.maxCoeff() > 0)
+                    w.artificial[i] = eig.eigenvectors() * (-eps / (sum * sum) * tension).asDiagonal() *
+                                      eig.eigenvectors().transpose();
+            }
+        },
+        512);
+}
+
+/// Calls f(j, d2) for the own-fluid neighbour slots j of slot i (including i).
+template <class F>
+static void for_each_listed(const NeighborGrid& grid, const std::vector<std::uint32_t>& fluid,
+                            const std::uint32_t* list, int listed, int capacity, std::size_t i,
+                            Real h, F&& f) {
+    const auto& x = grid.points_sorted();
+    if (listed <= capacity) {
+        for (int k = 0; k < listed; ++k) f(list[k], (x[i] - x[list[k]]).squaredNorm());
+        return;
+    }
+    grid.for_each_neighbor_slot(x[i], h, [&](std::uint32_t j, Real d2) {
+        if (fluid[j] == fluid[i]) f(j, d2);
+    });
+}
+
+void SphMao2006::surface_normals() {
+    // Akinci et al. 2013, eq. 8: n_i = h sum_j (m_j / rho_j) grad W_ij, large at the surface
+    // and about zero inside.
+    Work& w = w_;
+    const auto& x = grid_->points_sorted();
+    const CubicKernel W(h_);
+    parallel_for(
+        0, x.size(),
+        [&](std::size_t i) {
+            Vec3 n = Vec3::Zero();
+            for_each_listed(*grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i],
+                            Work::kListed, i, h_, [&](std::uint32_t j, Real d2) {
+                                if (j == i) return;
+                                n += (w.mass[j] / w.rho[j]) * W.gradient(x[i] - x[j], std::sqrt(d2));
+                            });
+            w.normal[i] = h_ * n;
+        },
+        512);
+}
+
+void SphMao2006::accelerations() {
+    // §2.2: symmetric pressure and stress terms, Morris viscosity, gravity; the artificial
+    // stress; Akinci cohesion and curvature; the walls. §2.3: velocity gradient and the
+    // Jaumann stress rate.
+    Work& w = w_;
+    const auto& x = grid_->points_sorted();
+    const CubicKernel W(h_);
+    const Real inv_w_dp = 1 / W.value(params_.spacing), eta2 = Real(0.01) * h_ * h_;
+    // Akinci et al. 2013, eq. 2: C(r) = 32/(pi h^9) {(h-r)^3 r^3 for r > h/2; 2 (h-r)^3 r^3 -
+    // h^6/64 for 0 < r <= h/2}.
+    const Real c0 = Real(32 / std::numbers::pi) / std::pow(h_, 9), h6 = std::pow(h_, 6) / 64;
+    auto cohesion = [&](Real r) {
+        const Real t = (h_ - r) * (h_ - r) * (h_ - r) * r * r * r;
+        return c0 * (2 * r > h_ ? t : 2 * t - h6);
+    };
+    parallel_for(
+        0, x.size(),
+        [&](std::size_t i) {
+            const SphFluid& fl = params_.fluids[w.fluid[i]];
+            const bool elastic = fl.shear_modulus > 0;  // else T stays 0
+            const bool cohesive = fl.surface_tension > 0;
+            const Real rho0 = rest_[w.fluid[i]];
+            const Real pi = w.p_over_rho2[i], visc = 2 * fl.viscosity * w.inv_rho[i];
+            Vec3 acc = context_.gravity;
+            for_each_listed(
+                *grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i], Work::kListed, i,
+                h_, [&](std::uint32_t j, Real d2) {
+                    if (j == i) return;
+                    const Vec3 d = x[i] - x[j];
+                    const Real r = std::sqrt(d2);
+                    const Vec3 g = W.gradient(d, r);
+                    const Real mj = w.mass[j];
+                    acc -= mj * (pi + w.p_over_rho2[j]) * g;
+                    // Morris 1997 with mu_i = mu_j = mu.
+                    acc += (mj * visc * w.inv_rho[j] * d.dot(g) / (d2 + eta2)) * (w.v[i] - w.v[j]);
+                    if (elastic) {
+                        const Real f = W.value(r) * inv_w_dp, f4 = (f * f) * (f * f);
+                        acc += mj *
+                               (w.stress[i] / (w.rho[i] * w.rho[i]) +
+                                w.stress[j] / (w.rho[j] * w.rho[j]) +
+                                f4 * (w.artificial[i] + w.artificial[j])) *
+                               g;
+                    }
+                    if (cohesive && r > 0) {
+                        // Akinci 2013 eq. 1, 7, 9 per unit mass, K_ij = 2 rho0 / (rho_i + rho_j).
+                        const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
+                        acc -= fl.surface_tension * k *
+                               (mj * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
+                    }
+                });
+            // The walls push back with the particle's own pressure (a mirror particle).
+            Real wd[4];
+            Vec3 wn[4];
+            const int walls = walls_near(x[i], wd, wn);
+            for (int k = 0; k < walls; ++k)
+                acc += w.mass[i] * 2 * pi * wall_table(wall_gradient_, wd[k]) * wn[k];
+            w.a[i] = acc;
+        },
+        256);
+}
+
+void SphMao2006::advance_stress(Real dt) {
+    // §2.3 from the velocity gradient of the new velocities: with the old ones, velocity and
+    // stress would both step explicitly, an elastic oscillator under forward Euler, which
+    // grows at every Ms (at 10^5 Pa a resting blob blew up within 0.1 s).
+    Work& w = w_;
+    const auto& x = grid_->points_sorted();
+    const CubicKernel W(h_);
+    parallel_for(
+        0, x.size(),
+        [&](std::size_t i) {
+            const SphFluid& fl = params_.fluids[w.fluid[i]];
+            if (!(fl.shear_modulus > 0)) return;
+            Mat3 L = Mat3::Zero();  // L_ab = d v_a / d x_b
+            for_each_listed(*grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i],
+                            Work::kListed, i, h_, [&](std::uint32_t j, Real d2) {
+                                if (j == i) return;
+                                const Vec3 g = W.gradient(x[i] - x[j], std::sqrt(d2));
+                                L += (w.mass[j] * w.inv_rho[j]) * (w.v[j] - w.v[i]) * g.transpose();
+                            });
+            const Mat3 D = (L + L.transpose()) / 2, Wr = (L - L.transpose()) / 2;
+            const Mat3 Dd = D - D.trace() / 3 * Mat3::Identity();
+            const Mat3& T = w.stress[i];
+            w.rate[i] = 2 * fl.shear_modulus * Dd - T / fl.relaxation_time + Wr * T - T * Wr;
+        },
+        256);
+    for (std::size_t i = 0; i < x.size(); ++i)
+        if (params_.fluids[w.fluid[i]].shear_modulus > 0) w.stress[i] += dt * w.rate[i];
+}
+
 void SphMao2006::step(State& s, Real dt) {
     const std::size_t n = s.x.size();
-    const CubicKernel W(h_);
-    std::vector<Real> rho(n), p(n);
-    std::vector<Vec3> a(n);
-    std::vector<Mat3> stress_rate(n);
     {
         auto t = timers_.time("neighbors");
         build_neighbors(s);
+        gather(s);
     }
     {
         auto t = timers_.time("forces");
-        // §2.1: density from the particle's own fluid only; §2.2: p = c0^2 (rho - rho0),
-        // clamped at 0: a free surface's density deficit would otherwise pull it in at tens
-        // of m/s and the negative pressure clump particles (tensile instability).
-        const Real c2 = params_.sound_speed * params_.sound_speed;
-        // The own-fluid neighbours found here are kept (up to kListed per particle) for the
-        // force pass, which then skips the grid's candidates outside the support.
-        list_.resize(n * kListed);
-        listed_.resize(n);
-        parallel_for(
-            0, n,
-            [&](std::size_t i) {
-                Real sum = 0;
-                int count = 0;
-                std::uint32_t* list = list_.data() + i * kListed;
-                grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real d2) {
-                    if (fluid_[j] != fluid_[i]) return;
-                    sum += mass_[j] * W.value(std::sqrt(d2));
-                    if (count < kListed) list[count] = j;
-                    ++count;
-                });
-                listed_[i] = count;  // > kListed: the force pass queries the grid again
-                Real wd[4];
-                Vec3 wn[4];
-                const int walls = walls_near(s.x[i], wd, wn);
-                for (int w = 0; w < walls; ++w) sum += mass_[i] * wall_table(wall_density_, wd[w]);
-                rho[i] = sum;
-                p[i] = std::max(Real(0), c2 * (sum - rest_[fluid_[i]]));
-            },
-            512);
-        // Velocity gradient, stress rate (§2.3) and the accelerations (§2.2).
-        parallel_for(
-            0, n,
-            [&](std::size_t i) {
-                const SphFluid& fl = params_.fluids[fluid_[i]];
-                const bool elastic = fl.shear_modulus > 0;  // else T stays 0: skip L and T
-                const Real pi = p[i] / (rho[i] * rho[i]), visc = 2 * fl.viscosity / rho[i];
-                Mat3 L = Mat3::Zero();
-                Vec3 acc = context_.gravity;
-                auto pair = [&](std::uint32_t j, Real d2) {
-                    if (j == i || fluid_[j] != fluid_[i]) return;
-                    const Vec3 d = s.x[i] - s.x[j];
-                    const Vec3 g = W.gradient(d, std::sqrt(d2));
-                    const Real mj = mass_[j];
-                    acc -= mj * (pi + p[j] / (rho[j] * rho[j])) * g;
-                    // Morris 1997 with mu_i = mu_j = mu.
-                    acc += mj * visc * d.dot(g) / (rho[j] * (d2 + Real(0.01) * h_ * h_)) *
-                           (s.v[i] - s.v[j]);
-                    if (elastic) {
-                        L += (mj / rho[j]) * (s.v[j] - s.v[i]) * g.transpose();
-                        acc += mj *
-                               (s.stress[i] / (rho[i] * rho[i]) + s.stress[j] / (rho[j] * rho[j])) *
-                               g;
-                    }
-                };
-                if (listed_[i] <= kListed) {
-                    const std::uint32_t* list = list_.data() + i * kListed;
-                    for (int k = 0; k < listed_[i]; ++k)
-                        pair(list[k], (s.x[i] - s.x[list[k]]).squaredNorm());
-                } else {
-                    grid_->for_each_neighbor(s.x[i], h_, pair);
-                }
-                // The walls push back with the particle's own pressure (a mirror particle).
-                Real wd[4];
-                Vec3 wn[4];
-                const int walls = walls_near(s.x[i], wd, wn);
-                for (int w = 0; w < walls; ++w)
-                    acc += mass_[i] * 2 * p[i] / (rho[i] * rho[i]) *
-                           wall_table(wall_gradient_, wd[w]) * wn[w];
-                a[i] = acc;
-                if (fl.shear_modulus > 0) {
-                    const Mat3 D = (L + L.transpose()) / 2, Wr = (L - L.transpose()) / 2;
-                    const Mat3 Dd = D - D.trace() / 3 * Mat3::Identity();
-                    const Mat3& T = s.stress[i];
-                    stress_rate[i] =
-                        2 * fl.shear_modulus * Dd - T / fl.relaxation_time + Wr * T - T * Wr;
-                } else {
-                    stress_rate[i] = Mat3::Zero();
-                }
-            },
-            256);
+        densities();
+        if (cohesive_) surface_normals();
+        accelerations();
     }
+    // Symplectic Euler: velocity, then stress and position from the new velocity; back into
+    // the particles' order.
+    Work& w = w_;
+    for (std::size_t k = 0; k < n; ++k) w.v[k] += dt * w.a[k];
+    if (elastic_) {
+        auto t = timers_.time("forces");
+        advance_stress(dt);
+    }
+    const auto& x = grid_->points_sorted();
+    parallel_for(
+        0, n,
+        [&](std::size_t k) {
+            const std::uint32_t i = w.particle[k];
+            s.v[i] = w.v[k];
+            s.stress[i] = w.stress[k];
+            s.x[i] = x[k] + dt * w.v[k];
+        },
+        4096);
     Real amax = 0;
-    for (std::size_t i = 0; i < n; ++i) {
-        // Symplectic Euler: velocity, stress, then position with the new velocity.
-        s.v[i] += dt * a[i];
-        s.stress[i] += dt * stress_rate[i];
-        s.x[i] += dt * s.v[i];
-        amax = std::max(amax, a[i].norm());
-    }
-    s.max_acceleration = amax;
+    for (const Vec3& a : w.a) amax = std::max(amax, a.squaredNorm());
+    s.max_acceleration = std::sqrt(amax);
     boundaries(s);
     check(s);  // before the collision's neighbour search sees a runaway particle
     if (params_.collision && params_.fluids.size() > 1) {
@@ -341,7 +504,12 @@ bool SphMao2006::immersed(const State& s, const Vec3& x, std::uint32_t other,
     if (out.count < 4) return false;
     Vec3 points[SmallHull::kMaxPoints];
     for (int k = 0; k < out.count; ++k) points[k] = s.x[out.neighbors[std::size_t(k)]];
-    return out.hull.build(points, out.count) && out.hull.contains(x, Real(1e-9) * h_);
+    return build_hull(points, out.count, out.hull) && out.hull.contains(x, Real(1e-9) * h_);
+}
+
+bool SphMao2006::build_hull(const Vec3* points, int count, SmallHull& hull) const {
+    if (params_.hull == HullMethod::cgal) return cgal_hull(points, count, hull);
+    return hull.build(points, count);
 }
 
 bool SphMao2006::collide(State& s, std::size_t i, std::uint32_t other) const {
@@ -426,7 +594,7 @@ void SphMao2006::handle_collisions(State& s) {
         1024);
     for (std::size_t i = 0; i < n; ++i)
         if (other[i] >= 0) collide(s, i, std::uint32_t(other[i]));
-    const bool odd = s.steps % 2 == 1;
+    const bool odd = params_.alternate_order && s.steps % 2 == 1;
     for (std::uint32_t k = 0; k < fluids; ++k) {
         const std::uint32_t f = odd ? fluids - 1 - k : k;
         if (k > 0) build_neighbors(s);  // re-detect with the positions the first fluid took

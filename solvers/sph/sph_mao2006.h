@@ -28,14 +28,25 @@ struct SphFluid {
     Real viscosity = 0.5;         ///< mu [Pa s]
     Real shear_modulus = 0;       ///< Ms [Pa]; 0 = Newtonian
     Real relaxation_time = 0.5;   ///< lambda_r [s] of the Maxwell stress
+    Real surface_tension = 0;     ///< gamma of Akinci et al. 2013 [N m^3 / kg^2]; 0 = none
 };
+
+/// Which convex hull the collision test builds: the allocation-free SmallHull, or CGAL's
+/// (the reference, about 15 times slower).
+enum class HullMethod { small, cgal };
 
 struct SphParams {
     Real spacing = 0.01;    ///< initial particle spacing [m]
     Real support = 2.5;     ///< h = support x spacing (kernel radius)
     Real sound_speed = 20;  ///< c_0 [m/s]: p = max(0, c_0^2 (rho - rho_0))
     Real cfl = 0.3;         ///< of the acoustic/elastic bound (PHYSICS §2.9)
-    bool collision = true;  ///< the Mao & Yang model; off: fluids pass through each other
+    /// epsilon of the Monaghan 2000 / Gray et al. 2001 artificial stress against the tensile
+    /// instability of the elastic stress; 0 = off
+    Real tensile_correction = 0.3;
+    Real particle_scale = 1;  ///< particle count multiplier: spacing / cbrt(scale)
+    bool collision = true;    ///< the Mao & Yang model; off: fluids pass through each other
+    bool alternate_order = true;  ///< §2.6: alternate which fluid is projected first
+    HullMethod hull = HullMethod::small;
     std::vector<SphFluid> fluids;
 };
 
@@ -114,9 +125,27 @@ class SphMao2006 {
     /// const queries can use it and copies of the solver stay cheap).
     std::shared_ptr<NeighborGrid> grid_ = std::make_shared<NeighborGrid>();
     StageTimers timers_;
-    static constexpr int kListed = 128;  ///< own-fluid neighbours kept per particle and step
-    std::vector<std::uint32_t> list_;    ///< per particle, its own-fluid neighbours of the step
-    std::vector<int> listed_;
+    bool build_hull(const Vec3* points, int count, SmallHull& hull) const;
+
+    /// The step's working set, in the neighbour grid's sorted order (slots) for locality:
+    /// gathered from the state, updated, scattered back.
+    struct Work {
+        std::vector<std::uint32_t> particle;  ///< slot -> particle index
+        std::vector<std::uint32_t> fluid;
+        std::vector<Real> mass, rho, p, inv_rho, p_over_rho2;
+        std::vector<Vec3> v, a, normal;
+        std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
+        static constexpr int kListed = 96;  ///< own-fluid neighbours kept per slot
+        std::vector<std::uint32_t> list;    ///< per slot, its own-fluid neighbour slots
+        std::vector<int> listed;            ///< their count (> kListed: query the grid again)
+    };
+    void gather(const State& s);
+    void densities();
+    void surface_normals();
+    void accelerations();
+    void advance_stress(Real dt);
+    Work w_;
+    bool elastic_ = false, cohesive_ = false;  ///< any fluid with Ms > 0, gamma > 0
 };
 
 }  // namespace tide::solvers

@@ -115,6 +115,44 @@ TEST(SmallHull, ContainsEveryPointAndAgreesWithABruteForceHull) {
     EXPECT_FALSE(hull.contains(Vec3(1.1, 0.5, 0.5), Real(tol)));
 }
 
+TEST(SmallHull, AgreesWithCgalOnFacesAndInsideTests) {
+    // PHYSICS T19 against the reference: the same hull vertices (Euler count), the same
+    // answer on 1000 inside queries per set, and the same exit distances.
+    const double tol = 1e3 * kEps;
+    for (int n : {4, 10, 20, 40, 64}) {
+        const auto p = random_points(n, 31 + n);
+        SmallHull small, reference;
+        ASSERT_TRUE(small.build(p.data(), n)) << n;
+        ASSERT_TRUE(cgal_hull(p.data(), n, reference)) << n;
+        EXPECT_EQ(small.face_count(), reference.face_count()) << n;
+        const auto queries = random_points(1000, 5 + n);
+        int disagree = 0;
+        for (const Vec3& q : queries) {
+            disagree += small.contains(q, Real(tol)) != reference.contains(q, Real(tol));
+            if (small.contains(q, Real(tol))) {
+                const Vec3 d = (q - Vec3(0.1, 0.2, 0.3)).normalized();
+                EXPECT_NEAR(small.exit_distance(q, d), reference.exit_distance(q, d), 1e2 * tol);
+            }
+        }
+        EXPECT_EQ(disagree, 0) << n;
+    }
+    // A cube with interior points: 12 triangles over its 8 corners.
+    std::vector<Vec3> cube;
+    for (int i = 0; i < 8; ++i) cube.emplace_back(i & 1, (i >> 1) & 1, (i >> 2) & 1);
+    cube.emplace_back(0.5, 0.5, 0.5);
+    cube.emplace_back(0.2, 0.7, 0.4);
+    SmallHull reference;
+    ASSERT_TRUE(cgal_hull(cube.data(), int(cube.size()), reference));
+    EXPECT_EQ(reference.face_count(), 12);
+    for (int f = 0; f < reference.face_count(); ++f)
+        for (auto v : reference.face(f).v) EXPECT_LT(v, 8);
+    // Flat and too small sets give no hull, as with SmallHull.
+    std::vector<Vec3> flat = {Vec3(0, 0, 0), Vec3(1, 0, 0), Vec3(0, 1, 0), Vec3(1, 1, 0),
+                              Vec3(0.5, 0.2, 0)};
+    EXPECT_FALSE(cgal_hull(flat.data(), int(flat.size()), reference));
+    EXPECT_FALSE(cgal_hull(cube.data(), 3, reference));
+}
+
 SceneContext open_space() {
     SceneContext c;
     c.domain = {Vec3::Constant(-2), Vec3::Constant(2)};
@@ -263,6 +301,102 @@ TEST(Sph, MaxwellStressRelaxes) {
     for (int n = 0; n < 500; ++n) sph.step(s, Real(1e-4));
     const double ratio = double(s.stress[centre](0, 0) / t0(0, 0));
     EXPECT_NEAR(ratio, std::exp(-1.0), 0.02 * std::exp(-1.0));
+}
+
+TEST(Sph, MaxwellStressUnderPlanarExtension) {
+    // PHYSICS T14: under the imposed flow v = (e x, -e y, 0) (no rotation), the stress builds
+    // as T_xx = 2 Ms lambda e (1 - exp(-t / lambda)): 400 (1 - 1/e) Pa at t = lambda here.
+    SphParams p;
+    Region block;
+    block.min = Vec3::Constant(-0.08);
+    block.max = Vec3::Constant(0.08);
+    p.fluids = {fluid("gel", block)};
+    p.fluids[0].shear_modulus = 1e3;
+    p.fluids[0].relaxation_time = 0.2;
+    p.fluids[0].viscosity = 0;
+    SphMao2006 sph(p, open_space());
+    SphMao2006::State s;
+    sph.init(s);
+    std::size_t centre = 0;
+    for (std::size_t i = 0; i < s.x.size(); ++i)
+        if (s.x[i].norm() < s.x[centre].norm()) centre = i;
+    const Real rate = 1, dt = Real(2e-4);
+    for (int n = 0; n < 1000; ++n) {
+        for (std::size_t i = 0; i < s.x.size(); ++i)
+            s.v[i] = Vec3(rate * s.x[i].x(), -rate * s.x[i].y(), 0);
+        sph.step(s, dt);
+    }
+    const double expected = 2 * 1e3 * 0.2 * (1 - std::exp(-1.0));
+    // 3 %: the uncorrected SPH velocity gradient reads about 2 % low on this lattice.
+    EXPECT_NEAR(double(s.stress[centre](0, 0)), expected, 0.03 * expected);
+    EXPECT_NEAR(double(s.stress[centre](1, 1)), -expected, 0.03 * expected);
+    std::printf("[ info ] planar extension: T_xx = %.1f Pa (expected %.1f)\n",
+                double(s.stress[centre](0, 0)), expected);
+}
+
+TEST(Sph, StiffElasticBlobStaysAtRest) {
+    // Velocity first, then the stress from the new velocity (symplectic): a resting blob of
+    // Ms = 10^5 Pa with cohesion stays at rest (stepping both from the old velocity grew an
+    // elastic mode and burst it within 0.1 s).
+    SphParams p;
+    p.fluids = {fluid("gel", sphere(Vec3::Zero(), 0.05))};
+    p.fluids[0].shear_modulus = 1e5;
+    p.fluids[0].surface_tension = 1;
+    SphMao2006 sph(p, open_space());
+    SphMao2006::State s;
+    sph.init(s);
+    while (s.time < 0.2) sph.step(s, sph.max_stable_dt(s));
+    double vmax = 0;
+    for (const Vec3& v : s.v) vmax = std::max(vmax, double(v.norm()));
+    EXPECT_LT(vmax, 0.2);
+}
+
+/// Spread along x (standard deviation) of fluid f's particles: robust to a stray particle.
+double extent_x(const SphMao2006& sph, const SphMao2006::State& s, std::uint32_t f) {
+    double sum = 0, sum2 = 0, count = 0;
+    for (std::size_t i = 0; i < s.x.size(); ++i)
+        if (sph.fluid_of()[i] == f) {
+            sum += double(s.x[i].x()), sum2 += double(s.x[i].x()) * double(s.x[i].x());
+            ++count;
+        }
+    return std::sqrt(std::max(0.0, sum2 / count - (sum / count) * (sum / count)));
+}
+
+TEST(Sph, AlternatingOrderRemovesTheDeformationBias) {
+    // PHYSICS T12 and T11: two identical blobs head-on. With the order alternating, both
+    // flatten alike (within 5 %) and the centre of mass stays at rest. The fixed order is
+    // reported: at this resolution and over one impact it shows no larger bias (few
+    // particles are projected per step).
+    auto run = [](bool alternate, double* com_speed) {
+        SphParams p;
+        p.fluids = {fluid("a", sphere(Vec3(-0.06, 0, 0), 0.05, Vec3(2, 0, 0))),
+                    fluid("b", sphere(Vec3(0.06, 0, 0), 0.05, Vec3(-2, 0, 0)))};
+        for (auto& f : p.fluids) f.shear_modulus = 1e3, f.viscosity = 2, f.relaxation_time = 0.05;
+        p.alternate_order = alternate;
+        SphMao2006 sph(p, open_space());
+        SphMao2006::State s;
+        sph.init(s);
+        const double a0 = extent_x(sph, s, 0), b0 = extent_x(sph, s, 1);
+        Vec3 momentum = Vec3::Zero();
+        double total = 0;
+        while (s.time < 0.03) sph.step(s, sph.max_stable_dt(s));
+        const double da = a0 - extent_x(sph, s, 0), db = b0 - extent_x(sph, s, 1);
+        const double worst = std::abs(da - db) / std::max(da, db);
+        for (std::size_t i = 0; i < s.x.size(); ++i) {
+            momentum += sph.masses()[i] * s.v[i];
+            total += double(sph.masses()[i]);
+        }
+        *com_speed = double(momentum.norm()) / total;
+        return worst;
+    };
+    double com = 0, com_fixed = 0;
+    const double alternating = run(true, &com), fixed = run(false, &com_fixed);
+    EXPECT_LE(alternating, 0.05);
+    EXPECT_LT(com, 1e-6);
+    EXPECT_LT(com_fixed, 1e-6);
+    std::printf("[ info ] deformation asymmetry: %.1f %% alternating, %.1f %% first-fluid-first; "
+                "centre of mass %.2g m/s\n",
+                100 * alternating, 100 * fixed, com);
 }
 
 TEST(Sph, ResumeFromACheckpointIsBitIdentical) {

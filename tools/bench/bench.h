@@ -9,6 +9,8 @@ namespace tide::bench {
 struct Args {
     long size = 0;  ///< case-specific size knob; 0 = the case's default
     int threads = 0;
+    int fluids = 1;        ///< sph_step: the block split into this many fluids
+    double seconds = 0;    ///< simulated seconds, where a case runs a simulation; 0 = its default
 };
 
 struct Result {

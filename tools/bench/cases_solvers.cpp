@@ -155,22 +155,29 @@ Result bench_sph_step(const Args& args) {
     solvers::SphParams p;
     p.spacing = Real(1 / std::cbrt(n));
     p.sound_speed = 45;  // 10 x the front speed sqrt(2 g H)
+    p.support = 2;       // 2 spacings, as SPlisHSPlasH (4 particle radii): about 33 neighbours
     solvers::SphFluid water;
     water.name = "water";
     water.viscosity = 0.01;
-    Region block;
-    block.min = Vec3::Zero();
-    block.max = Vec3(1, 1, 1);
-    water.regions = {block};
-    p.fluids = {water};
+    // --fluids k: k slabs side by side along x, each its own fluid (the collision model
+    // between them runs where they touch).
+    for (int f = 0; f < args.fluids; ++f) {
+        Region block;
+        block.min = Vec3(Real(f) / Real(args.fluids), 0, 0);
+        block.max = Vec3(Real(f + 1) / Real(args.fluids), 1, 1);
+        water.name = "water" + std::to_string(f + 1);
+        water.regions = {block};
+        p.fluids.push_back(water);
+    }
     solvers::SphMao2006 sph(p, context);
     solvers::SphMao2006::State s;
     sph.init(s);
     const double particles = double(s.x.size());
     long steps = 0;
     Timer timer;
-    while (s.time < 1) {
-        sph.step(s, std::min(sph.max_stable_dt(s), Real(1) - s.time + Real(1e-9)));
+    const Real duration = args.seconds > 0 ? Real(args.seconds) : Real(1);
+    while (s.time < duration) {
+        sph.step(s, std::min(sph.max_stable_dt(s), duration - s.time + Real(1e-9)));
         ++steps;
     }
     const double wall = timer.seconds();
@@ -183,8 +190,9 @@ Result bench_sph_step(const Args& args) {
             "particle-steps/s",
             {{"particles", particles},
              {"steps", double(steps)},
-             {"mean_dt", 1.0 / double(steps)},
-             {"wall_s_per_simulated_s", wall},
+             {"mean_dt", double(duration) / double(steps)},
+             {"simulated_s", double(duration)},
+             {"wall_s_per_simulated_s", wall / double(duration)},
              {"neighbors_share", seconds("neighbors") / wall},
              {"collision_share", seconds("collision") / wall}}};
 }

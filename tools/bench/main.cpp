@@ -40,6 +40,11 @@ int main(int argc, char** argv) {
     app.add_option("cases", selected, "cases to run (default: all)")->check(CLI::IsMember(names));
     app.add_option("--size", args.size, "size knob of the case (default: the case's own)");
     app.add_option("-j,--threads", args.threads, "worker threads (default: all cores)");
+    app.add_option("--fluids", args.fluids, "sph_step: split the block into this many fluids")
+        ->check(CLI::Range(1, 8));
+    app.add_option("--seconds", args.seconds,
+                   "sph_step: simulated seconds (default 1; shorter for a quick figure)")
+        ->check(CLI::PositiveNumber);
     app.footer(
         "\nCases: neighbors (1M particles), marching_cubes (256^3), surface_particles "
         "(1M particles, metaball), surface_particles_smooth (the same, Zhu & Bridson 2005 with "
@@ -47,7 +52,7 @@ int main(int argc, char** argv) {
         "break: "
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
         "0.6 s through the impact; --size = ms simulated), sph_step (the db64k SPH dam break, "
-        "1 s; --size = particles), embree_primary (clay camera rays at 1920x1080 on 1M "
+        "1 s; --size = particles, --fluids 2 splits the block), embree_primary (clay camera rays at 1920x1080 on 1M "
         "triangles filling the frame), embree_frame (a ball_in_tank_final frame at 1920x1080, "
         "16 samples; --size = samples), bvh_build (1M triangles), viscous_step (a honey blob "
         "dropped on a floor, 0.25 s; --size = particles), implicit_frame (a viscous_drip "
