@@ -254,6 +254,28 @@ TEST(EndToEnd, ViscousShotResumesToIdenticalFiles) {
     }
 }
 
+TEST(EndToEnd, TwoFluidShotHasAMeshPerFluidAndResumesExactly) {
+    // Mao & Yang's two fluids: one surface per fluid; after a SIGKILL the resumed frames
+    // equal an uninterrupted run's, bit for bit.
+    const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
+    auto reference = temp_dir("sph_reference");
+    Result r = run("tide", "run " + tiny + " --out " + reference.string());
+    ASSERT_EQ(r.code, 0) << r.err;
+    for (const char* fluid : {"white", "yolk"}) {
+        const TriangleMesh mesh = read_mesh_ply(frame_path(reference / "surface", fluid, 6, "ply"));
+        EXPECT_GT(mesh.triangles.size(), 100u) << fluid;
+    }
+    auto expected = shot_files(reference);
+    auto shot = temp_dir("sph_killed");
+    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, tiny);
+    auto got = shot_files(shot);
+    for (auto& [name, hash] : expected) {
+        if (name.find("checkpoint") != std::string::npos) continue;
+        ASSERT_TRUE(got.count(name)) << name << " missing after the kill";
+        EXPECT_EQ(got[name], hash) << name << " differs after the kill";
+    }
+}
+
 TEST(EndToEnd, SigtermStopsAfterTheFrameAndResumesExactly) {
     auto reference = temp_dir("reference_term");
     ASSERT_EQ(run("tide", "run " + kTiny + " --out " + reference.string()).code, 0);
