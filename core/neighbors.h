@@ -2,6 +2,7 @@
 /// Fixed-radius neighbour search on a uniform grid: points are sorted by cell (a parallel
 /// sort of (cell, index) keys, so the order is deterministic), and a query visits the 27
 /// cells around it. Exact: it finds every point within the radius, as brute force would.
+#include <cmath>
 #include <cstdint>
 #include <vector>
 
@@ -11,7 +12,7 @@ namespace tide {
 
 class NeighborGrid {
   public:
-    /// Sorts `points` into cells of `cell_size` (>= the largest query radius).
+    /// Sorts `points` into cells of `cell_size` (the query radius, or a fraction of it).
     void build(const std::vector<Vec3>& points, Real cell_size);
 
     Real cell_size() const { return cell_size_; }
@@ -22,7 +23,9 @@ class NeighborGrid {
     const std::vector<Vec3>& points_sorted() const { return points_; }
 
     /// Calls f(j, distance_squared) for every point j with |x_j - p| <= radius (p itself
-    /// included if it is one of the points). `radius` must not exceed cell_size().
+    /// included if it is one of the points). A radius up to cell_size() visits 27 cells; a
+    /// larger one ceil(radius / cell_size()) cells each way (cells of half the radius visit
+    /// 125 smaller cells, 42 % less volume than 27 cells of the radius).
     template <class F>
     void for_each_neighbor(const Vec3& p, Real radius, F&& f) const {
         for_each_neighbor_slot(p, radius, [&](std::uint32_t s, Real d2) { f(sorted_[s], d2); });
@@ -34,10 +37,12 @@ class NeighborGrid {
     void for_each_neighbor_slot(const Vec3& p, Real radius, F&& f) const {
         if (sorted_.empty()) return;
         const Real r2 = radius * radius;
+        const int reach = radius <= cell_size_ ? 1 : int(std::ceil(radius / cell_size_));
         Vec3i c = cell_of(p);
-        for (int z = std::max(c.z() - 1, 0); z <= std::min(c.z() + 1, dims_.z() - 1); ++z)
-            for (int y = std::max(c.y() - 1, 0); y <= std::min(c.y() + 1, dims_.y() - 1); ++y) {
-                int x0 = std::max(c.x() - 1, 0), x1 = std::min(c.x() + 1, dims_.x() - 1);
+        for (int z = std::max(c.z() - reach, 0); z <= std::min(c.z() + reach, dims_.z() - 1); ++z)
+            for (int y = std::max(c.y() - reach, 0); y <= std::min(c.y() + reach, dims_.y() - 1);
+                 ++y) {
+                int x0 = std::max(c.x() - reach, 0), x1 = std::min(c.x() + reach, dims_.x() - 1);
                 if (x0 > x1) continue;
                 // Cells of one row are contiguous in the sorted order: one range per row.
                 std::size_t row = (std::size_t(z) * dims_.y() + y) * dims_.x();

@@ -19,9 +19,9 @@ struct Region {
     Vec3 max{0.6, 0.6, 0.6};
     Vec3 center{0.5, 0.5, 0.5};
     Real radius = 0.1;
-    Vec3 radii{0.1, 0.1, 0.1};  ///< ellipsoid semi-axes along x, y, z
-    Vec3 axis = Vec3::UnitY();  ///< cylinder axis (unit)
-    Real length = 0.1;          ///< cylinder length along its axis
+    Vec3 radii{0.1, 0.1, 0.1};                 ///< ellipsoid semi-axes along x, y, z
+    Vec3 axis = Vec3::UnitY();                 ///< cylinder axis (unit)
+    Real length = 0.1;                         ///< cylinder length along its axis
     std::shared_ptr<const MeshObstacle> mesh;  ///< shape "mesh": inside = its signed distance < 0
     Vec3 velocity = Vec3::Zero();              ///< initial velocity [m/s]
 
@@ -44,7 +44,8 @@ struct Region {
         if (shape == "cylinder") {
             const Vec3 d = p - center;
             const Real along = d.dot(axis);
-            return std::abs(along) <= length / 2 && (d - along * axis).squaredNorm() <= radius * radius;
+            return std::abs(along) <= length / 2 &&
+                   (d - along * axis).squaredNorm() <= radius * radius;
         }
         if (shape == "mesh") return mesh->bounds().contains(p) && mesh->distance(p) < 0;
         return bounds().contains(p);

@@ -92,7 +92,8 @@ bool SmallHull::build(const Vec3* points, int count, Real eps) {
         for (int f = 0; f < faces_; ++f) {
             if (!seen[std::size_t(f)]) continue;
             const auto& v = face_[std::size_t(f)].v;
-            for (int e = 0; e < 3; ++e) marked[v[std::size_t(e)]] |= 1ull << v[std::size_t((e + 1) % 3)];
+            for (int e = 0; e < 3; ++e)
+                marked[v[std::size_t(e)]] |= 1ull << v[std::size_t((e + 1) % 3)];
         }
         int edges = 0;
         for (int f = 0; f < faces_; ++f) {

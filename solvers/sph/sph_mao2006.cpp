@@ -1,10 +1,9 @@
 #include "solvers/sph/sph_mao2006.h"
 
+#include <Eigen/Eigenvalues>
 #include <cmath>
 #include <numbers>
 #include <set>
-
-#include <Eigen/Eigenvalues>
 
 #include "core/checkpoint.h"
 #include "core/parallel.h"
@@ -172,7 +171,10 @@ Real SphMao2006::max_stable_dt(const State& s) const {
     return dt;
 }
 
-void SphMao2006::build_neighbors(const State& s) const { grid_->build(s.x, h_); }
+void SphMao2006::build_neighbors(const State& s) const {
+    // Cells of h/2: a query visits 125 of them, 42 % less volume than 27 cells of h.
+    grid_->build(s.x, h_ / 2);
+}
 
 Real SphMao2006::wall_table(const std::vector<Real>& table, Real d) const {
     const Real u = std::clamp(d / h_, Real(0), Real(1)) * Real(kWallSamples - 1);
@@ -264,7 +266,8 @@ void SphMao2006::densities() {
                 eig.computeDirect(sigma);
                 const Vec3 tension = eig.eigenvalues().cwiseMax(0);
                 if (tension.maxCoeff() > 0)
-                    w.artificial[i] = eig.eigenvectors() * (-eps / (sum * sum) * tension).asDiagonal() *
+                    w.artificial[i] = eig.eigenvectors() *
+                                      (-eps / (sum * sum) * tension).asDiagonal() *
                                       eig.eigenvectors().transpose();
             }
         },
@@ -299,7 +302,8 @@ void SphMao2006::surface_normals() {
             for_each_listed(*grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i],
                             Work::kListed, i, h_, [&](std::uint32_t j, Real d2) {
                                 if (j == i) return;
-                                n += (w.mass[j] / w.rho[j]) * W.gradient(x[i] - x[j], std::sqrt(d2));
+                                n +=
+                                    (w.mass[j] / w.rho[j]) * W.gradient(x[i] - x[j], std::sqrt(d2));
                             });
             w.normal[i] = h_ * n;
         },
@@ -330,32 +334,33 @@ void SphMao2006::accelerations() {
             const Real rho0 = rest_[w.fluid[i]];
             const Real pi = w.p_over_rho2[i], visc = 2 * fl.viscosity * w.inv_rho[i];
             Vec3 acc = context_.gravity;
-            for_each_listed(
-                *grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i], Work::kListed, i,
-                h_, [&](std::uint32_t j, Real d2) {
-                    if (j == i) return;
-                    const Vec3 d = x[i] - x[j];
-                    const Real r = std::sqrt(d2);
-                    const Vec3 g = W.gradient(d, r);
-                    const Real mj = w.mass[j];
-                    acc -= mj * (pi + w.p_over_rho2[j]) * g;
-                    // Morris 1997 with mu_i = mu_j = mu.
-                    acc += (mj * visc * w.inv_rho[j] * d.dot(g) / (d2 + eta2)) * (w.v[i] - w.v[j]);
-                    if (elastic) {
-                        const Real f = W.value(r) * inv_w_dp, f4 = (f * f) * (f * f);
-                        acc += mj *
-                               (w.stress[i] / (w.rho[i] * w.rho[i]) +
-                                w.stress[j] / (w.rho[j] * w.rho[j]) +
-                                f4 * (w.artificial[i] + w.artificial[j])) *
-                               g;
-                    }
-                    if (cohesive && r > 0) {
-                        // Akinci 2013 eq. 1, 7, 9 per unit mass, K_ij = 2 rho0 / (rho_i + rho_j).
-                        const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
-                        acc -= fl.surface_tension * k *
-                               (mj * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
-                    }
-                });
+            for_each_listed(*grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i],
+                            Work::kListed, i, h_, [&](std::uint32_t j, Real d2) {
+                                if (j == i) return;
+                                const Vec3 d = x[i] - x[j];
+                                const Real r = std::sqrt(d2);
+                                const Vec3 g = W.gradient(d, r);
+                                const Real mj = w.mass[j];
+                                acc -= mj * (pi + w.p_over_rho2[j]) * g;
+                                // Morris 1997 with mu_i = mu_j = mu.
+                                acc += (mj * visc * w.inv_rho[j] * d.dot(g) / (d2 + eta2)) *
+                                       (w.v[i] - w.v[j]);
+                                if (elastic) {
+                                    const Real f = W.value(r) * inv_w_dp, f4 = (f * f) * (f * f);
+                                    acc += mj *
+                                           (w.stress[i] / (w.rho[i] * w.rho[i]) +
+                                            w.stress[j] / (w.rho[j] * w.rho[j]) +
+                                            f4 * (w.artificial[i] + w.artificial[j])) *
+                                           g;
+                                }
+                                if (cohesive && r > 0) {
+                                    // Akinci 2013 eq. 1, 7, 9 per unit mass, K_ij = 2 rho0 / (rho_i
+                                    // + rho_j).
+                                    const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
+                                    acc -= fl.surface_tension * k *
+                                           (mj * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
+                                }
+                            });
             // The walls push back with the particle's own pressure (a mirror particle).
             Real wd[4];
             Vec3 wn[4];

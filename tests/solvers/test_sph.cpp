@@ -394,9 +394,10 @@ TEST(Sph, AlternatingOrderRemovesTheDeformationBias) {
     EXPECT_LE(alternating, 0.05);
     EXPECT_LT(com, 1e-6);
     EXPECT_LT(com_fixed, 1e-6);
-    std::printf("[ info ] deformation asymmetry: %.1f %% alternating, %.1f %% first-fluid-first; "
-                "centre of mass %.2g m/s\n",
-                100 * alternating, 100 * fixed, com);
+    std::printf(
+        "[ info ] deformation asymmetry: %.1f %% alternating, %.1f %% first-fluid-first; "
+        "centre of mass %.2g m/s\n",
+        100 * alternating, 100 * fixed, com);
 }
 
 TEST(Sph, ResumeFromACheckpointIsBitIdentical) {

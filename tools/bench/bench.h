@@ -9,8 +9,8 @@ namespace tide::bench {
 struct Args {
     long size = 0;  ///< case-specific size knob; 0 = the case's default
     int threads = 0;
-    int fluids = 1;        ///< sph_step: the block split into this many fluids
-    double seconds = 0;    ///< simulated seconds, where a case runs a simulation; 0 = its default
+    int fluids = 1;      ///< sph_step: the block split into this many fluids
+    double seconds = 0;  ///< simulated seconds, where a case runs a simulation; 0 = its default
 };
 
 struct Result {
@@ -33,6 +33,7 @@ Result bench_osmesa_frame(const Args& args);
 Result bench_mac_step(const Args& args);        ///< db dam break, 1 s simulated, CFL 5
 Result bench_mac_pressure(const Args& args);    ///< db dam break, one pressure solve at 0.25 s
 Result bench_coupled_step(const Args& args);    ///< ball_in_tank, 0.6 s (--size: ms simulated)
+Result bench_hull(const Args& args);            ///< SmallHull vs CGAL, us per hull (--size: points)
 Result bench_sph_step(const Args& args);        ///< db64k SPH dam break, 1 s (--size: particles)
 Result bench_embree_primary(const Args& args);  ///< clay camera rays, 1920x1080, 1M triangles
 Result bench_embree_frame(const Args& args);    ///< ball_in_tank_final frame (--size: samples)

@@ -2,6 +2,7 @@
 // a 1 m^3 block of water in one corner, gravity, 128 x 96 x 48 cells (dx = 3.125 cm) with 8
 // markers per liquid cell; --size 64 is the 64 x 48 x 24 small size.
 #include <filesystem>
+#include <random>
 
 #include "core/timer.h"
 #include "pipelines/scene.h"
@@ -239,6 +240,50 @@ Result bench_viscous_step(const Args& args) {
              {"mean_dt", 0.25 / double(steps)},
              {"neighbors_share", seconds("neighbors") / wall},
              {"contacts_share", seconds("contacts") / wall}}};
+}
+
+}  // namespace tide::bench
+
+namespace tide::bench {
+
+Result bench_hull(const Args& args) {
+    // The collision test's convex hulls (Mao & Yang 2006 §2.4): microseconds per hull of
+    // --size points uniform in a ball (default 20), SmallHull against CGAL, one thread.
+    const int n =
+        args.size > 0 ? int(std::min<long>(args.size, solvers::SmallHull::kMaxPoints)) : 20;
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<Real> u(-1, 1);
+    const int sets = 2000;
+    std::vector<Vec3> points;
+    while (points.size() < std::size_t(sets * n)) {
+        const Vec3 p(u(rng), u(rng), u(rng));
+        if (p.squaredNorm() <= 1) points.push_back(p);
+    }
+    auto time_per_hull = [&](auto&& build, int repeats) {
+        Timer timer;
+        int faces = 0;
+        for (int r = 0; r < repeats; ++r)
+            for (int k = 0; k < sets; ++k) {
+                solvers::SmallHull hull;
+                if (build(points.data() + std::size_t(k) * std::size_t(n), hull))
+                    faces += hull.face_count();
+            }
+        if (faces == 0) throw Error("hull benchmark: no hull was built");
+        return timer.seconds() / double(repeats * sets) * 1e6;
+    };
+    const double small =
+        time_per_hull([&](const Vec3* p, solvers::SmallHull& h) { return h.build(p, n); }, 20);
+    const double cgal = time_per_hull(
+        [&](const Vec3* p, solvers::SmallHull& h) { return solvers::cgal_hull(p, n, h); }, 1);
+    return {"hull",
+            n,
+            small * 1e-6 * sets,
+            1e6 / small,
+            "hulls/s",
+            {{"points", double(n)},
+             {"small_us", small},
+             {"cgal_us", cgal},
+             {"cgal_over_small", cgal / small}}};
 }
 
 }  // namespace tide::bench

@@ -22,6 +22,7 @@ int main(int argc, char** argv) {
         {"mac_pressure", bench_mac_pressure},
         {"coupled_step", bench_coupled_step},
         {"sph_step", bench_sph_step},
+        {"hull", bench_hull},
         {"viscous_step", bench_viscous_step},
 #ifdef TIDE_WITH_EMBREE
         {"embree_primary", bench_embree_primary},
@@ -51,8 +52,10 @@ int main(int argc, char** argv) {
         "smoothing), osmesa_frame (1920x1080, 1M triangles), mac_step and mac_pressure (the db dam "
         "break: "
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
-        "0.6 s through the impact; --size = ms simulated), sph_step (the db64k SPH dam break, "
-        "1 s; --size = particles, --fluids 2 splits the block), embree_primary (clay camera rays at 1920x1080 on 1M "
+        "0.6 s through the impact; --size = ms simulated), hull (SmallHull against CGAL, us per "
+        "hull; --size = points), sph_step (the db64k SPH dam break, "
+        "1 s; --size = particles, --fluids 2 splits the block), embree_primary (clay camera rays "
+        "at 1920x1080 on 1M "
         "triangles filling the frame), embree_frame (a ball_in_tank_final frame at 1920x1080, "
         "16 samples; --size = samples), bvh_build (1M triangles), viscous_step (a honey blob "
         "dropped on a floor, 0.25 s; --size = particles), implicit_frame (a viscous_drip "
