@@ -211,7 +211,7 @@ void SphMao2006::gather(const State& s) {
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
     w.v.resize(n), w.a.resize(n), w.normal.resize(n);
     w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
-    w.list.resize(n * Work::kListed), w.listed.resize(n);
+    w.list.resize(n * Work::kListed), w.listed.resize(n), w.other.resize(n);
     parallel_for(
         0, n,
         [&](std::size_t k) {
@@ -244,13 +244,18 @@ void SphMao2006::densities() {
             int count = 0;
             std::uint32_t* list = w.list.data() + i * Work::kListed;
             const std::uint32_t mine = w.fluid[i];
+            std::int32_t other = -1;
             grid_->for_each_neighbor_slot(x[i], h_, [&](std::uint32_t j, Real d2) {
-                if (w.fluid[j] != mine) return;
+                if (w.fluid[j] != mine) {
+                    if (other < 0) other = std::int32_t(w.fluid[j]);
+                    return;
+                }
                 sum += w.mass[j] * W.value(std::sqrt(d2));
                 if (count < Work::kListed) list[count] = j;
                 ++count;
             });
             w.listed[i] = count;
+            w.other[i] = other;
             Real wd[4];
             Vec3 wn[4];
             const int walls = walls_near(x[i], wd, wn);
@@ -549,9 +554,9 @@ bool SphMao2006::collide(State& s, std::size_t i, std::uint32_t other) const {
     return true;
 }
 
-bool SphMao2006::project(State& s, std::size_t i, std::uint32_t other) const {
+Vec3 SphMao2006::projection(const State& s, std::size_t i, std::uint32_t other) const {
     Immersion im;
-    if (!immersed(s, s.x[i], other, im)) return false;
+    if (!immersed(s, s.x[i], other, im)) return Vec3::Zero();
     const SmallHull& hull = im.hull;
     // Interface normal from B towards A: the colour-field gradients, grad c_A - grad c_B.
     const CubicKernel W(h_);
@@ -559,7 +564,7 @@ bool SphMao2006::project(State& s, std::size_t i, std::uint32_t other) const {
     Vec3 n = Vec3::Zero();
     grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real) {
         if (j == i) return;
-        const Vec3 d = s.x[i] - s.x[j];  // current positions: some moved in this pass
+        const Vec3 d = s.x[i] - s.x[j];  // current positions, not the grid's
         const Vec3 g = W.gradient(d, d.norm()) * (mass_[j] / rest_[fluid_[j]]);
         // grad_i W_ij points from i towards j (the kernel falls with distance): grad c_A
         // points towards A's particles, -grad c_B away from B's.
@@ -574,37 +579,52 @@ bool SphMao2006::project(State& s, std::size_t i, std::uint32_t other) const {
     }
     n.normalize();
     const Real t = hull.exit_distance(s.x[i], n);
-    if (!std::isfinite(t)) return false;
-    s.x[i] += (t + Real(1e-3) * h_) * n;
-    return true;
+    if (!std::isfinite(t)) return Vec3::Zero();
+    return (t + Real(1e-3) * h_) * n;
 }
 
 void SphMao2006::handle_collisions(State& s) {
-    // §2.7: detect every particle of each fluid against every other fluid, respond in index
-    // order, then move the immersed particles out, one fluid after the other, the order
-    // alternating with the step parity (re-detecting the second after the first moved).
+    // §2.7: detect every particle of each fluid against every other fluid and respond in
+    // index order; then move the immersed particles out, one fluid after the other, the
+    // order alternating with the step parity (re-detecting the second after the first
+    // moved).
     build_neighbors(s);
     const std::size_t n = s.x.size();
     const std::uint32_t fluids = std::uint32_t(params_.fluids.size());
-    // Candidates: particles with a neighbour of another fluid, and which one (the first
-    // found, for three or more fluids).
+    // Candidates: particles that had a neighbour of another fluid in the density pass (and
+    // which one, the first found): a step moves a particle a fraction of h, too little to
+    // be inside the hull of a fluid that had no particle within h.
     std::vector<std::int32_t> other(n, -1);
+    for (std::size_t k = 0; k < n; ++k) other[w_.particle[k]] = w_.other[k];
+    // Detection does not depend on velocities, so it runs in parallel; the responses, which
+    // change the neighbours' velocities, run in index order.
+    std::vector<std::uint8_t> inside(n, 0);
     parallel_for(
         0, n,
         [&](std::size_t i) {
-            grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real) {
-                if (other[i] < 0 && fluid_[j] != fluid_[i]) other[i] = std::int32_t(fluid_[j]);
-            });
+            Immersion im;
+            inside[i] = other[i] >= 0 && immersed(s, s.x[i], std::uint32_t(other[i]), im);
         },
-        1024);
+        64);
     for (std::size_t i = 0; i < n; ++i)
-        if (other[i] >= 0) collide(s, i, std::uint32_t(other[i]));
+        if (inside[i]) collide(s, i, std::uint32_t(other[i]));
+    // A fluid's projections move only its own particles out of the other's hulls, so they
+    // are computed together from the same positions and then applied (deterministic on
+    // any thread schedule).
     const bool odd = params_.alternate_order && s.steps % 2 == 1;
+    std::vector<Vec3> move(n, Vec3::Zero());
     for (std::uint32_t k = 0; k < fluids; ++k) {
         const std::uint32_t f = odd ? fluids - 1 - k : k;
         if (k > 0) build_neighbors(s);  // re-detect with the positions the first fluid took
-        for (std::size_t i = 0; i < n; ++i)
-            if (fluid_[i] == f && other[i] >= 0) project(s, i, std::uint32_t(other[i]));
+        parallel_for(
+            0, n,
+            [&](std::size_t i) {
+                move[i] = fluid_[i] == f && other[i] >= 0
+                              ? projection(s, i, std::uint32_t(other[i]))
+                              : Vec3::Zero();
+            },
+            64);
+        for (std::size_t i = 0; i < n; ++i) s.x[i] += move[i];
     }
 }
 

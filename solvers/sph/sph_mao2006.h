@@ -84,8 +84,9 @@ class SphMao2006 {
     /// The response of §2.5 for particle i inside fluid `other`: returns false when i has
     /// fewer than 4 neighbours of `other` or is not inside their hull.
     bool collide(State& s, std::size_t i, std::uint32_t other) const;
-    /// The projection of §2.6: moves i out of the hull of its `other` neighbours.
-    bool project(State& s, std::size_t i, std::uint32_t other) const;
+    /// The projection of §2.6: the move that takes i out of the hull of its `other`
+    /// neighbours, or zero when i is not inside.
+    Vec3 projection(const State& s, std::size_t i, std::uint32_t other) const;
 
     /// Indexes the positions of s for the neighbour queries of collide(), project() and
     /// count_inside() (step() does it itself).
@@ -138,6 +139,7 @@ class SphMao2006 {
         static constexpr int kListed = 96;  ///< own-fluid neighbours kept per slot
         std::vector<std::uint32_t> list;    ///< per slot, its own-fluid neighbour slots
         std::vector<int> listed;            ///< their count (> kListed: query the grid again)
+        std::vector<std::int32_t> other;    ///< a fluid with a particle within h, or -1
     };
     void gather(const State& s);
     void densities();

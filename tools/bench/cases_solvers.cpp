@@ -287,3 +287,38 @@ Result bench_hull(const Args& args) {
 }
 
 }  // namespace tide::bench
+
+namespace tide::bench {
+
+Result bench_egg_floor(const Args& args) {
+    // The egg_floor preset (Mao & Yang 2006 Fig. 9(a), 3000 particles): motion seconds per
+    // frame over --size frames (default 30) from the drop, next to the paper's 5.7 s on a
+    // 3 GHz Pentium (Table 1; surfaces and rendering excluded, as there).
+    const int frames = args.size > 0 ? int(args.size) : 30;
+    pipelines::Shot shot(pipelines::load_scene("egg_floor"),
+                         std::filesystem::temp_directory_path() / "tide_bench_egg_floor");
+    auto sim = shot.make_simulation();
+    const Real frame_dt = 1 / shot.scene().time.fps, dt_max = shot.scene().time.dt_max;
+    long steps = 0;
+    Timer timer;
+    for (int f = 0; f < frames; ++f) {
+        const Real end = Real(f + 1) * frame_dt;
+        while (sim->time() < end - Real(1e-9)) {
+            sim->step(std::min({sim->max_stable_dt(), dt_max, end - sim->time()}));
+            ++steps;
+        }
+    }
+    const double wall = timer.seconds();
+    const auto& t = sim->timers();
+    return {"egg_floor",
+            frames,
+            wall,
+            wall / frames,
+            "s/frame",
+            {{"particles", double(sim->frame_particles().size())},
+             {"steps_per_frame", double(steps) / frames},
+             {"paper_s_per_frame", 5.7},
+             {"collision_share", t.seconds("collision") / t.total()}}};
+}
+
+}  // namespace tide::bench

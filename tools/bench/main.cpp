@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
         {"coupled_step", bench_coupled_step},
         {"sph_step", bench_sph_step},
         {"hull", bench_hull},
+        {"egg_floor", bench_egg_floor},
         {"viscous_step", bench_viscous_step},
 #ifdef TIDE_WITH_EMBREE
         {"embree_primary", bench_embree_primary},
@@ -53,7 +54,8 @@ int main(int argc, char** argv) {
         "break: "
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
         "0.6 s through the impact; --size = ms simulated), hull (SmallHull against CGAL, us per "
-        "hull; --size = points), sph_step (the db64k SPH dam break, "
+        "hull; --size = points), egg_floor (Mao & Yang Fig. 9(a), s/frame; --size = frames), "
+        "sph_step (the db64k SPH dam break, "
         "1 s; --size = particles, --fluids 2 splits the block), embree_primary (clay camera rays "
         "at 1920x1080 on 1M "
         "triangles filling the frame), embree_frame (a ball_in_tank_final frame at 1920x1080, "
