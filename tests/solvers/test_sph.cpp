@@ -3,6 +3,7 @@
 // relaxation (T14) and exact resume.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <random>
 #include <sstream>
 
@@ -235,6 +236,58 @@ TEST(Sph, CollidingFluidsDoNotMix) {
         "[ info ] two blobs: at most %.2f %% inside the other fluid (without the model: "
         "%.1f %%)\n",
         100 * with, 100 * without);
+}
+
+TEST(Sph, MassIsKeptAndTheInteriorStaysAtRestDensity) {
+    // PHYSICS T13: no particle is lost or changes mass through a collision, and the mean
+    // density of the interior (particles with at least 75 % of a full lattice's neighbours
+    // within h, so the surface's kernel deficit is left out) stays within 3 % of rest.
+    SphParams p = two_blobs(true, 1e3);
+    for (auto& f : p.fluids) f.surface_tension = 1;  // as the presets: cohesion holds them
+    SphMao2006 sph(p, open_space());
+    SphMao2006::State s;
+    sph.init(s);
+    const std::size_t count = s.x.size();
+    double mass0 = 0;
+    for (Real m : sph.masses()) mass0 += double(m);
+    const CubicKernel W(sph.support());
+    const Real h = sph.support();
+    // Neighbours of an interior lattice site within h, itself included.
+    const int reach = int(std::floor(h / Real(0.01) + Real(1e-9)));
+    std::size_t full = 0;
+    for (int k = -reach; k <= reach; ++k)
+        for (int j = -reach; j <= reach; ++j)
+            for (int i = -reach; i <= reach; ++i) full += Real(0.01) * Vec3(i, j, k).norm() <= h;
+    double worst = 0;
+    for (int checkpoint = 0; checkpoint < 3; ++checkpoint) {
+        const Real until = Real(0.02) * Real(checkpoint + 1);
+        while (s.time < until) sph.step(s, sph.max_stable_dt(s));
+        double sum = 0;
+        int interior = 0;
+        for (std::size_t i = 0; i < s.x.size(); ++i) {
+            Real rho = 0;
+            std::size_t neighbours = 0;
+            for (std::size_t j = 0; j < s.x.size(); ++j) {
+                if (sph.fluid_of()[j] != sph.fluid_of()[i]) continue;
+                const Real r = (s.x[i] - s.x[j]).norm();
+                if (r > h) continue;
+                rho += sph.masses()[j] * W.value(r);
+                ++neighbours;
+            }
+            if (double(neighbours) < 0.75 * double(full)) continue;
+            sum += double(rho / sph.rest_density(sph.fluid_of()[i]));
+            ++interior;
+        }
+        ASSERT_GT(interior, 50);
+        worst = std::max(worst, std::abs(sum / interior - 1));
+    }
+    double mass = 0;
+    for (Real m : sph.masses()) mass += double(m);
+    EXPECT_EQ(s.x.size(), count);
+    EXPECT_EQ(mass, mass0);
+    EXPECT_LE(worst, 0.03);
+    std::printf("[ info ] interior mean density within %.2f %% of rest through the impact\n",
+                100 * worst);
 }
 
 TEST(Sph, ColumnInATankSettlesToRest) {
