@@ -24,13 +24,15 @@ struct CubicKernel {
         const Real t = 2 - q;
         return w0 * Real(0.25) * t * t * t;
     }
-    /// grad W at d = x_i - x_j, |d| = r > 0.
-    Vec3 gradient(const Vec3& d, Real r) const {
+    /// grad W = slope(r) d at d = x_i - x_j, |d| = r: W'(r) / r, 0 at r = 0 and beyond h.
+    Real slope(Real r) const {
         const Real q = 2 * r / h;
-        if (q >= 2 || !(r > 0)) return Vec3::Zero();
+        if (q >= 2 || !(r > 0)) return 0;
         const Real f = q <= 1 ? -3 * q + Real(2.25) * q * q : -Real(0.75) * (2 - q) * (2 - q);
-        return (g0 * f / r) * d;
+        return g0 * f / r;
     }
+    /// grad W at d = x_i - x_j, |d| = r.
+    Vec3 gradient(const Vec3& d, Real r) const { return slope(r) * d; }
 };
 
 }  // namespace tide::solvers

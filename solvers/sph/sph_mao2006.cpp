@@ -67,10 +67,11 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
     // layer a particle resting at half a spacing from it would see, like boundary particles).
     wall_density_.resize(kWallSamples);
     wall_gradient_.resize(kWallSamples);
+    wall_square_.resize(kWallSamples);
     const int m = int(std::ceil(h_ / dp));
     for (int q = 0; q < kWallSamples; ++q) {
         const Real d = h_ * Real(q) / Real(kWallSamples - 1);
-        Real rho = 0, grad = 0;
+        Real rho = 0, grad = 0, square = 0;
         for (int k = 0; k <= m; ++k)
             for (int j = -m; j <= m; ++j)
                 for (int i = -m; i <= m; ++i) {
@@ -78,15 +79,17 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
                     const Real r = rel.norm();
                     rho += W.value(r);
                     grad += -W.gradient(rel, r).y();  // towards the wall, as a magnitude
+                    square += W.gradient(rel, r).squaredNorm();
                 }
         wall_density_[std::size_t(q)] = rho;
         wall_gradient_[std::size_t(q)] = grad;
+        wall_square_[std::size_t(q)] = square;
     }
     if (initial_x_.empty())
         throw ConfigError(std::string(kName) + ": no particle: the fluids' regions are empty");
     // State, forces, stress and its rate, and the per-step neighbour lists.
-    const double bytes =
-        double(initial_x_.size()) * (80.0 * sizeof(Real) + 64 + Work::kListed * 4.0);
+    const double bytes = double(initial_x_.size()) *
+                         (80.0 * sizeof(Real) + 64 + Work::kListed * (4.0 + sizeof(Real)));
     check_memory_budget(context_, kName, bytes, std::to_string(initial_x_.size()) + " particles");
 }
 
@@ -97,6 +100,18 @@ SphParams SphMao2006::read_params(JsonReader& b) {
     b.read("sound_speed", p.sound_speed, Range::positive(),
            "numerical sound speed c_0 [m/s]: p = c_0^2 (rho - rho_0); >= 10 x the fastest flow");
     b.read("cfl", p.cfl, Range{0, 1, true}, "fraction of the acoustic and elastic time bound");
+    std::string pressure = "eos";
+    b.read_choice("pressure", pressure, {"eos", "dfsph"},
+                  "eos: weakly compressible, p = c_0^2 (rho - rho_0), steps bound by the sound "
+                  "speed; dfsph: a density solve (Bender & Koschier 2015), about ten times "
+                  "longer steps");
+    p.pressure = pressure == "dfsph" ? PressureSolver::dfsph : PressureSolver::eos;
+    b.read("flow_cfl", p.flow_cfl, Range{0, 1, true},
+           "dfsph: the step is at most flow_cfl x spacing / fastest speed [-]");
+    b.read("density_tolerance", p.density_tolerance, Range{0, 0.1, true},
+           "dfsph: mean compression left after the density solve, relative to rho_0 [-]");
+    b.read("max_iterations", p.max_iterations, Range::closed(1, 10000),
+           "dfsph: density-solve iterations per step at most");
     b.read("tensile_correction", p.tensile_correction, Range::closed(0, 1),
            "epsilon of the artificial stress against clumping and fracture of elastic fluids "
            "(Gray et al. 2001); 0 = off");
@@ -159,11 +174,14 @@ Real SphMao2006::max_stable_dt(const State& s) const {
     Real vmax = 0;
     for (const Vec3& v : s.v) vmax = std::max(vmax, v.norm());
     Real dt = std::numeric_limits<Real>::infinity();
+    const bool dfsph = params_.pressure == PressureSolver::dfsph;
+    // DFSPH: the flow speed bounds the step (Bender & Koschier 2015, §4), not the sound.
+    if (dfsph && vmax > 0) dt = std::min(dt, params_.flow_cfl * params_.spacing / vmax);
     for (std::size_t f = 0; f < params_.fluids.size(); ++f) {
         const SphFluid& fl = params_.fluids[f];
-        const Real c0 = params_.sound_speed;
+        const Real c0 = dfsph ? Real(0) : params_.sound_speed;
         const Real cl = std::sqrt(c0 * c0 + Real(4.0 / 3.0) * fl.shear_modulus / rest_[f]);
-        dt = std::min(dt, params_.cfl * sl / (cl + vmax));
+        if (cl > 0) dt = std::min(dt, params_.cfl * sl / (cl + vmax));
         if (fl.viscosity > 0) dt = std::min(dt, Real(0.125) * sl * sl * rest_[f] / fl.viscosity);
         if (fl.shear_modulus > 0) dt = std::min(dt, Real(0.1) * fl.relaxation_time);
     }
@@ -211,7 +229,8 @@ void SphMao2006::gather(const State& s) {
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
     w.v.resize(n), w.a.resize(n), w.normal.resize(n);
     w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
-    w.list.resize(n * Work::kListed), w.listed.resize(n), w.other.resize(n);
+    w.list.resize(n * Work::kListed), w.slope.resize(n * Work::kListed);
+    w.listed.resize(n), w.other.resize(n);
     parallel_for(
         0, n,
         [&](std::size_t k) {
@@ -233,6 +252,7 @@ void SphMao2006::densities() {
     const auto& x = grid_->points_sorted();
     const CubicKernel W(h_);
     const Real c2 = params_.sound_speed * params_.sound_speed;
+    const bool dfsph = params_.pressure == PressureSolver::dfsph;
     // Gray et al. 2001: the artificial stress is -epsilon sigma / rho^2 along each principal
     // direction in tension (sigma = -p I + T, positive in tension), scaled per pair by
     // (W(r) / W(spacing))^4 in the force pass.
@@ -243,6 +263,7 @@ void SphMao2006::densities() {
             Real sum = 0;
             int count = 0;
             std::uint32_t* list = w.list.data() + i * Work::kListed;
+            Real* slope = w.slope.data() + i * Work::kListed;
             const std::uint32_t mine = w.fluid[i];
             std::int32_t other = -1;
             grid_->for_each_neighbor_slot(x[i], h_, [&](std::uint32_t j, Real d2) {
@@ -250,8 +271,12 @@ void SphMao2006::densities() {
                     if (other < 0) other = std::int32_t(w.fluid[j]);
                     return;
                 }
-                sum += w.mass[j] * W.value(std::sqrt(d2));
-                if (count < Work::kListed) list[count] = j;
+                const Real r = std::sqrt(d2);
+                sum += w.mass[j] * W.value(r);
+                if (count < Work::kListed) {
+                    list[count] = j;
+                    slope[count] = W.slope(r);
+                }
                 ++count;
             });
             w.listed[i] = count;
@@ -262,7 +287,8 @@ void SphMao2006::densities() {
             for (int k = 0; k < walls; ++k) sum += w.mass[i] * wall_table(wall_density_, wd[k]);
             w.rho[i] = sum;
             w.inv_rho[i] = 1 / sum;
-            w.p[i] = std::max(Real(0), c2 * (sum - rest_[mine]));
+            // (dfsph: the density solve replaces the state equation's pressure)
+            w.p[i] = dfsph ? Real(0) : std::max(Real(0), c2 * (sum - rest_[mine]));
             w.p_over_rho2[i] = w.p[i] / (sum * sum);
             w.artificial[i].setZero();
             if (eps > 0 && params_.fluids[mine].shear_modulus > 0) {
@@ -279,18 +305,25 @@ void SphMao2006::densities() {
         512);
 }
 
-/// Calls f(j, d2) for the own-fluid neighbour slots j of slot i (including i).
+/// Calls f(j, d2, grad W_ij) for the own-fluid neighbour slots j of slot i (including i):
+/// from the density pass's list and gradients when they fit, else from the grid.
 template <class F>
-static void for_each_listed(const NeighborGrid& grid, const std::vector<std::uint32_t>& fluid,
-                            const std::uint32_t* list, int listed, int capacity, std::size_t i,
-                            Real h, F&& f) {
-    const auto& x = grid.points_sorted();
-    if (listed <= capacity) {
-        for (int k = 0; k < listed; ++k) f(list[k], (x[i] - x[list[k]]).squaredNorm());
+void SphMao2006::for_each_listed(std::size_t i, F&& f) const {
+    const Work& w = w_;
+    const auto& x = grid_->points_sorted();
+    const int listed = w.listed[i];
+    if (listed <= Work::kListed) {
+        const std::uint32_t* list = w.list.data() + i * Work::kListed;
+        const Real* slope = w.slope.data() + i * Work::kListed;
+        for (int k = 0; k < listed; ++k) {
+            const Vec3 d = x[i] - x[list[k]];
+            f(list[k], d.squaredNorm(), Vec3(slope[k] * d));
+        }
         return;
     }
-    grid.for_each_neighbor_slot(x[i], h, [&](std::uint32_t j, Real d2) {
-        if (fluid[j] == fluid[i]) f(j, d2);
+    const CubicKernel W(h_);
+    grid_->for_each_neighbor_slot(x[i], h_, [&](std::uint32_t j, Real d2) {
+        if (w.fluid[j] == w.fluid[i]) f(j, d2, W.gradient(x[i] - x[j], std::sqrt(d2)));
     });
 }
 
@@ -299,17 +332,14 @@ void SphMao2006::surface_normals() {
     // and about zero inside.
     Work& w = w_;
     const auto& x = grid_->points_sorted();
-    const CubicKernel W(h_);
     parallel_for(
         0, x.size(),
         [&](std::size_t i) {
             Vec3 n = Vec3::Zero();
-            for_each_listed(*grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i],
-                            Work::kListed, i, h_, [&](std::uint32_t j, Real d2) {
-                                if (j == i) return;
-                                n +=
-                                    (w.mass[j] / w.rho[j]) * W.gradient(x[i] - x[j], std::sqrt(d2));
-                            });
+            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
+                if (j == i) return;
+                n += (w.mass[j] / w.rho[j]) * g;
+            });
             w.normal[i] = h_ * n;
         },
         512);
@@ -339,33 +369,30 @@ void SphMao2006::accelerations() {
             const Real rho0 = rest_[w.fluid[i]];
             const Real pi = w.p_over_rho2[i], visc = 2 * fl.viscosity * w.inv_rho[i];
             Vec3 acc = context_.gravity;
-            for_each_listed(*grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i],
-                            Work::kListed, i, h_, [&](std::uint32_t j, Real d2) {
-                                if (j == i) return;
-                                const Vec3 d = x[i] - x[j];
-                                const Real r = std::sqrt(d2);
-                                const Vec3 g = W.gradient(d, r);
-                                const Real mj = w.mass[j];
-                                acc -= mj * (pi + w.p_over_rho2[j]) * g;
-                                // Morris 1997 with mu_i = mu_j = mu.
-                                acc += (mj * visc * w.inv_rho[j] * d.dot(g) / (d2 + eta2)) *
-                                       (w.v[i] - w.v[j]);
-                                if (elastic) {
-                                    const Real f = W.value(r) * inv_w_dp, f4 = (f * f) * (f * f);
-                                    acc += mj *
-                                           (w.stress[i] / (w.rho[i] * w.rho[i]) +
-                                            w.stress[j] / (w.rho[j] * w.rho[j]) +
-                                            f4 * (w.artificial[i] + w.artificial[j])) *
-                                           g;
-                                }
-                                if (cohesive && r > 0) {
-                                    // Akinci 2013 eq. 1, 7, 9 per unit mass, K_ij = 2 rho0 / (rho_i
-                                    // + rho_j).
-                                    const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
-                                    acc -= fl.surface_tension * k *
-                                           (mj * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
-                                }
-                            });
+            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
+                if (j == i) return;
+                const Vec3 d = x[i] - x[j];
+                const Real r = std::sqrt(d2);
+                const Real mj = w.mass[j];
+                acc -= mj * (pi + w.p_over_rho2[j]) * g;
+                // Morris 1997 with mu_i = mu_j = mu.
+                acc += (mj * visc * w.inv_rho[j] * d.dot(g) / (d2 + eta2)) * (w.v[i] - w.v[j]);
+                if (elastic) {
+                    const Real f = W.value(r) * inv_w_dp, f4 = (f * f) * (f * f);
+                    acc +=
+                        mj *
+                        (w.stress[i] / (w.rho[i] * w.rho[i]) + w.stress[j] / (w.rho[j] * w.rho[j]) +
+                         f4 * (w.artificial[i] + w.artificial[j])) *
+                        g;
+                }
+                if (cohesive && r > 0) {
+                    // Akinci 2013 eq. 1, 7, 9 per unit mass, K_ij = 2 rho0 / (rho_i
+                    // + rho_j).
+                    const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
+                    acc -= fl.surface_tension * k *
+                           (mj * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
+                }
+            });
             // The walls push back with the particle's own pressure (a mirror particle).
             Real wd[4];
             Vec3 wn[4];
@@ -383,19 +410,16 @@ void SphMao2006::advance_stress(Real dt) {
     // grows at every Ms (at 10^5 Pa a resting blob blew up within 0.1 s).
     Work& w = w_;
     const auto& x = grid_->points_sorted();
-    const CubicKernel W(h_);
     parallel_for(
         0, x.size(),
         [&](std::size_t i) {
             const SphFluid& fl = params_.fluids[w.fluid[i]];
             if (!(fl.shear_modulus > 0)) return;
             Mat3 L = Mat3::Zero();  // L_ab = d v_a / d x_b
-            for_each_listed(*grid_, w.fluid, w.list.data() + i * Work::kListed, w.listed[i],
-                            Work::kListed, i, h_, [&](std::uint32_t j, Real d2) {
-                                if (j == i) return;
-                                const Vec3 g = W.gradient(x[i] - x[j], std::sqrt(d2));
-                                L += (w.mass[j] * w.inv_rho[j]) * (w.v[j] - w.v[i]) * g.transpose();
-                            });
+            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
+                if (j == i) return;
+                L += (w.mass[j] * w.inv_rho[j]) * (w.v[j] - w.v[i]) * g.transpose();
+            });
             const Mat3 D = (L + L.transpose()) / 2, Wr = (L - L.transpose()) / 2;
             const Mat3 Dd = D - D.trace() / 3 * Mat3::Identity();
             const Mat3& T = w.stress[i];
@@ -404,6 +428,101 @@ void SphMao2006::advance_stress(Real dt) {
         256);
     for (std::size_t i = 0; i < x.size(); ++i)
         if (params_.fluids[w.fluid[i]].shear_modulus > 0) w.stress[i] += dt * w.rate[i];
+}
+
+int SphMao2006::solve_density(Real dt) {
+    // Bender & Koschier 2015, Algorithm 3, per fluid (each its own density): kappa_i =
+    // (rho*_i - rho_0) alpha_i / dt^2 with the predicted density rho*_i = rho_i + dt
+    // sum m_j (v_i - v_j).grad W_ij and alpha_i = rho_i^2 / (|sum m_j grad W_ij|^2 +
+    // sum |m_j grad W_ij|^2); then v_i -= dt sum m_j (kappa_i / rho_i^2 + kappa_j / rho_j^2)
+    // grad W_ij, until the mean compression is below density_tolerance. Only compression is
+    // corrected (kappa >= 0), as the state equation clamps tension at a free surface. A wall
+    // is one mirror particle: its density m D(d), whose rate is -m G(d) (v.n), and its push
+    // 2 kappa_i / rho_i^2 m G(d) n (G the tabulated gradient sum).
+    Work& w = w_;
+    const auto& x = grid_->points_sorted();
+    const std::size_t n = x.size();
+    w.alpha.resize(n), w.kappa.resize(n), w.excess.resize(n);
+    auto walls_of = [&](std::size_t i, Real* g, Vec3* normal) {
+        Real d[4];
+        const int count = walls_near(x[i], d, normal);
+        for (int k = 0; k < count; ++k) g[k] = w.mass[i] * wall_table(wall_gradient_, d[k]);
+        return count;
+    };
+    parallel_for(
+        0, n,
+        [&](std::size_t i) {
+            Vec3 sum = Vec3::Zero();
+            Real squares = 0;
+            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
+                if (j == i) return;
+                const Vec3 mg = w.mass[j] * g;
+                sum += mg;
+                squares += mg.squaredNorm();
+            });
+            // The wall's lattice rows: their gradient sum along the normal, and the sum of
+            // their squared gradients (not the square of the sum: that would overstate
+            // alpha and over-correct next to walls).
+            Real d[4];
+            Vec3 normal[4];
+            const int walls = walls_near(x[i], d, normal);
+            const Real m = w.mass[i];
+            for (int k = 0; k < walls; ++k) {
+                sum -= m * wall_table(wall_gradient_, d[k]) * normal[k];
+                squares += m * m * wall_table(wall_square_, d[k]);
+            }
+            const Real denominator = sum.squaredNorm() + squares;
+            w.alpha[i] = denominator > 0 ? w.rho[i] * w.rho[i] / denominator : Real(0);
+        },
+        512);
+    // Velocities corrected by a pressure-like kappa (reads kappa only).
+    auto correct = [&](const std::vector<Real>& kappa) {
+        parallel_for(
+            0, n,
+            [&](std::size_t i) {
+                const Real ki = kappa[i] / (w.rho[i] * w.rho[i]);
+                Vec3 dv = Vec3::Zero();
+                for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
+                    if (j == i) return;
+                    dv -= w.mass[j] * (ki + kappa[j] / (w.rho[j] * w.rho[j])) * g;
+                });
+                Real g[4];
+                Vec3 normal[4];
+                const int walls = walls_of(i, g, normal);
+                for (int k = 0; k < walls; ++k) dv += 2 * ki * g[k] * normal[k];
+                w.v[i] += dt * dv;
+            },
+            512);
+    };
+    const Real inv_dt2 = 1 / (dt * dt);
+    int iteration = 0;
+    while (iteration < params_.max_iterations) {
+        // Predicted densities and kappa from the current velocities.
+        parallel_for(
+            0, n,
+            [&](std::size_t i) {
+                Real rate = 0;
+                for_each_listed(i, [&](std::uint32_t j, Real, const Vec3& g) {
+                    if (j == i) return;
+                    rate += w.mass[j] * (w.v[i] - w.v[j]).dot(g);
+                });
+                Real g[4];
+                Vec3 normal[4];
+                const int walls = walls_of(i, g, normal);
+                for (int k = 0; k < walls; ++k) rate -= g[k] * w.v[i].dot(normal[k]);
+                const Real rho0 = rest_[w.fluid[i]];
+                const Real excess = std::max(Real(0), w.rho[i] + dt * rate - rho0);
+                w.kappa[i] = excess * w.alpha[i] * inv_dt2;
+                w.excess[i] = excess / rho0;
+            },
+            512);
+        double compression = 0;  // summed in order: the same on any thread schedule
+        for (Real e : w.excess) compression += double(e);
+        if (iteration > 0 && compression / double(n) < double(params_.density_tolerance)) break;
+        ++iteration;
+        correct(w.kappa);
+    }
+    return iteration;
 }
 
 void SphMao2006::step(State& s, Real dt) {
@@ -423,6 +542,10 @@ void SphMao2006::step(State& s, Real dt) {
     // the particles' order.
     Work& w = w_;
     for (std::size_t k = 0; k < n; ++k) w.v[k] += dt * w.a[k];
+    if (params_.pressure == PressureSolver::dfsph) {
+        auto t = timers_.time("pressure");
+        iterations_ += solve_density(dt);
+    }
     if (elastic_) {
         auto t = timers_.time("forces");
         advance_stress(dt);

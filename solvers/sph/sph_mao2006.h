@@ -31,6 +31,11 @@ struct SphFluid {
     Real surface_tension = 0;     ///< gamma of Akinci et al. 2013 [N m^3 / kg^2]; 0 = none
 };
 
+/// How pressure keeps each fluid at its rest density: the linear equation of state of weakly
+/// compressible SPH (steps bound by the sound speed), or the density solve of divergence-free
+/// SPH (Bender & Koschier 2015; steps bound by the flow speed, about ten times longer).
+enum class PressureSolver { eos, dfsph };
+
 /// Which convex hull the collision test builds: the allocation-free SmallHull, or CGAL's
 /// (the reference, about 15 times slower).
 enum class HullMethod { small, cgal };
@@ -40,6 +45,10 @@ struct SphParams {
     Real support = 2.5;     ///< h = support x spacing (kernel radius)
     Real sound_speed = 20;  ///< c_0 [m/s]: p = max(0, c_0^2 (rho - rho_0))
     Real cfl = 0.3;         ///< of the acoustic/elastic bound (PHYSICS §2.9)
+    PressureSolver pressure = PressureSolver::eos;
+    Real flow_cfl = 0.4;            ///< dfsph: dt <= flow_cfl spacing / |v|max
+    Real density_tolerance = 1e-3;  ///< dfsph: mean compression left, relative to rho_0
+    int max_iterations = 100;       ///< dfsph: iterations of the density solve per step
     /// epsilon of the Monaghan 2000 / Gray et al. 2001 artificial stress against the tensile
     /// instability of the elastic stress; 0 = off
     Real tensile_correction = 0.3;
@@ -71,6 +80,8 @@ class SphMao2006 {
     void save(const State& s, std::ostream& out) const;
     State load(std::istream& in) const;
     const StageTimers& timers() const { return timers_; }
+    /// dfsph: density-solve iterations summed over the steps so far (for benchmarks).
+    long pressure_iterations() const { return iterations_; }
 
     const std::vector<std::uint32_t>& fluid_of() const { return fluid_; }
     const std::vector<Real>& masses() const { return mass_; }
@@ -117,7 +128,7 @@ class SphMao2006 {
     /// (inward) kernel-gradient sum of the lattice rows beyond a plane at distance d, sampled
     /// at kWallSamples distances over [0, h].
     static constexpr int kWallSamples = 64;
-    std::vector<Real> wall_density_, wall_gradient_;
+    std::vector<Real> wall_density_, wall_gradient_, wall_square_;
     /// Distance and inward normal of the walls within h of x (the nearest obstacle and the
     /// domain box's faces), at most 4.
     int walls_near(const Vec3& x, Real* distance, Vec3* normal) const;
@@ -134,19 +145,27 @@ class SphMao2006 {
         std::vector<std::uint32_t> particle;  ///< slot -> particle index
         std::vector<std::uint32_t> fluid;
         std::vector<Real> mass, rho, p, inv_rho, p_over_rho2;
+        std::vector<Real> alpha, kappa, excess;  ///< dfsph: stiffness, kappa, compression
         std::vector<Vec3> v, a, normal;
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
         static constexpr int kListed = 96;  ///< own-fluid neighbours kept per slot
         std::vector<std::uint32_t> list;    ///< per slot, its own-fluid neighbour slots
+        std::vector<Real> slope;            ///< of each listed pair: grad W_ij = slope (x_i - x_j)
         std::vector<int> listed;            ///< their count (> kListed: query the grid again)
         std::vector<std::int32_t> other;    ///< a fluid with a particle within h, or -1
     };
+    template <class F>
+    void for_each_listed(std::size_t i, F&& f) const;
     void gather(const State& s);
     void densities();
     void surface_normals();
     void accelerations();
     void advance_stress(Real dt);
+    /// dfsph: corrects the velocities so that the predicted densities reach the rest
+    /// density (Bender & Koschier 2015, Algorithm 3); returns the iterations taken.
+    int solve_density(Real dt);
     Work w_;
+    long iterations_ = 0;
     bool elastic_ = false, cohesive_ = false;  ///< any fluid with Ms > 0, gamma > 0
 };
 

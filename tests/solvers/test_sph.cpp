@@ -290,11 +290,12 @@ TEST(Sph, MassIsKeptAndTheInteriorStaysAtRestDensity) {
                 100 * worst);
 }
 
-TEST(Sph, ColumnInATankSettlesToRest) {
-    // PHYSICS T1/T13 for SPH: a 10 cm column of water in a narrow tank under gravity comes to
-    // rest. Its weak compressibility g H / c0^2 is 0.25 %, but the walls (the nearest obstacle
-    // surface, mirrored) miss the second wall in corners and edges, so the column settles
-    // about 5 % lower: bounded here at 7 % (a known limit, docs/solvers/sph_mao2006.md).
+/// A 10 cm column of water in a narrow tank under gravity, after 0.6 s.
+struct ColumnResult {
+    double height_ratio, mean_speed, max_speed, lowest;
+    long steps;
+};
+ColumnResult settle_column(PressureSolver pressure) {
     ObstacleSet floor;
     floor.add(std::make_unique<BoxContainerObstacle>("tank", Vec3(-0.04, 0, -0.04),
                                                      Vec3(0.04, 0.2, 0.04), Real(0.01), true));
@@ -307,6 +308,8 @@ TEST(Sph, ColumnInATankSettlesToRest) {
     SphParams p;
     p.fluids = {fluid("water", column)};
     p.fluids[0].viscosity = 5;
+    p.pressure = pressure;
+    p.density_tolerance = Real(1e-4);  // dfsph: 0.01 % (at the default 0.1 % it jitters more)
     SphMao2006 sph(p, c);
     SphMao2006::State s;
     sph.init(s);
@@ -316,23 +319,40 @@ TEST(Sph, ColumnInATankSettlesToRest) {
         return y / double(st.x.size());
     };
     const double y0 = mean_height(s);
-    while (s.time < 0.6) sph.step(s, sph.max_stable_dt(s));
-    // At rest on average: a few surface particles keep a jitter (in float builds up to
-    // 0.13 m/s, the noise floor of c0^2 times the density round-off).
-    double vmax = 0, vmean = 0, lowest = 1;
-    for (const Vec3& v : s.v) {
-        vmax = std::max(vmax, double(v.norm()));
-        vmean += double(v.norm()) / double(s.v.size());
+    ColumnResult r{0, 0, 0, 1, 0};
+    while (s.time < 0.6) {
+        sph.step(s, std::min(sph.max_stable_dt(s), Real(2e-3)));
+        ++r.steps;
     }
-    for (const Vec3& x : s.x) lowest = std::min(lowest, double(x.y()));
-    EXPECT_NEAR(mean_height(s) / y0, 1, 0.07);
-    EXPECT_LT(vmean, 0.02);
-    EXPECT_LT(vmax, 0.2);
-    EXPECT_GE(lowest, 0.0);
-    std::printf(
-        "[ info ] SPH column after 0.6 s: mean height x %.4f, mean |v| %.3g m/s, |v|max "
-        "%.3g m/s\n",
-        mean_height(s) / y0, vmean, vmax);
+    for (const Vec3& v : s.v) {
+        r.max_speed = std::max(r.max_speed, double(v.norm()));
+        r.mean_speed += double(v.norm()) / double(s.v.size());
+    }
+    for (const Vec3& x : s.x) r.lowest = std::min(r.lowest, double(x.y()));
+    r.height_ratio = mean_height(s) / y0;
+    return r;
+}
+
+TEST(Sph, ColumnInATankSettlesToRest) {
+    // PHYSICS T1/T13 for SPH: the column comes to rest. Its weak compressibility g H / c0^2
+    // is 0.25 %, but the walls (the nearest obstacle surface, mirrored) miss the second wall
+    // in corners and edges, so the column settles about 5 % lower: bounded here at 7 % (a
+    // known limit, docs/solvers/sph_mao2006.md). At rest on average: a few surface particles
+    // keep a jitter (in float builds up to 0.13 m/s, the noise floor of c0^2 times the
+    // density round-off).
+    for (PressureSolver pressure : {PressureSolver::eos, PressureSolver::dfsph}) {
+        const ColumnResult r = settle_column(pressure);
+        const char* name = pressure == PressureSolver::eos ? "eos" : "dfsph";
+        EXPECT_NEAR(r.height_ratio, 1, 0.07) << name;
+        // DFSPH without its divergence solve keeps a little more jitter.
+        EXPECT_LT(r.mean_speed, pressure == PressureSolver::eos ? 0.02 : 0.04) << name;
+        EXPECT_LT(r.max_speed, 0.2) << name;
+        EXPECT_GE(r.lowest, 0.0) << name;
+        std::printf(
+            "[ info ] SPH column (%s) after 0.6 s in %ld steps: mean height x %.4f, mean |v| "
+            "%.3g m/s, |v|max %.3g m/s\n",
+            name, r.steps, r.height_ratio, r.mean_speed, r.max_speed);
+    }
 }
 
 TEST(Sph, MaxwellStressRelaxes) {

@@ -11,6 +11,7 @@ struct Args {
     int threads = 0;
     int fluids = 1;      ///< sph_step: the block split into this many fluids
     double seconds = 0;  ///< simulated seconds, where a case runs a simulation; 0 = its default
+    std::string pressure = "eos";  ///< sph_step: eos or dfsph
 };
 
 struct Result {

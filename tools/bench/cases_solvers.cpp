@@ -157,6 +157,7 @@ Result bench_sph_step(const Args& args) {
     p.spacing = Real(1 / std::cbrt(n));
     p.sound_speed = 45;  // 10 x the front speed sqrt(2 g H)
     p.support = 2;       // 2 spacings, as SPlisHSPlasH (4 particle radii): about 33 neighbours
+    if (args.pressure == "dfsph") p.pressure = solvers::PressureSolver::dfsph;
     solvers::SphFluid water;
     water.name = "water";
     water.viscosity = 0.01;
@@ -178,7 +179,8 @@ Result bench_sph_step(const Args& args) {
     Timer timer;
     const Real duration = args.seconds > 0 ? Real(args.seconds) : Real(1);
     while (s.time < duration) {
-        sph.step(s, std::min(sph.max_stable_dt(s), duration - s.time + Real(1e-9)));
+        // At most 5 ms, the cap a scene's time.dt_max would set (dfsph starts at rest).
+        sph.step(s, std::min({sph.max_stable_dt(s), Real(0.005), duration - s.time + Real(1e-9)}));
         ++steps;
     }
     const double wall = timer.seconds();
@@ -193,6 +195,8 @@ Result bench_sph_step(const Args& args) {
              {"steps", double(steps)},
              {"mean_dt", double(duration) / double(steps)},
              {"simulated_s", double(duration)},
+             {"mean_pressure_iterations", double(sph.pressure_iterations()) / double(steps)},
+             {"pressure_share", seconds("pressure") / wall},
              {"wall_s_per_simulated_s", wall / double(duration)},
              {"neighbors_share", seconds("neighbors") / wall},
              {"collision_share", seconds("collision") / wall}}};

@@ -44,6 +44,8 @@ int main(int argc, char** argv) {
     app.add_option("-j,--threads", args.threads, "worker threads (default: all cores)");
     app.add_option("--fluids", args.fluids, "sph_step: split the block into this many fluids")
         ->check(CLI::Range(1, 8));
+    app.add_option("--pressure", args.pressure, "sph_step: eos (weakly compressible) or dfsph")
+        ->check(CLI::IsMember({"eos", "dfsph"}));
     app.add_option("--seconds", args.seconds,
                    "sph_step: simulated seconds (default 1; shorter for a quick figure)")
         ->check(CLI::PositiveNumber);
