@@ -216,6 +216,16 @@ TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
     }
 }
 
+/// Every file of `reference` but the checkpoints is in `shot` with the same content.
+void expect_same_files_after_kill(const fs::path& reference, const fs::path& shot) {
+    auto expected = shot_files(reference), got = shot_files(shot);
+    for (auto& [name, hash] : expected) {
+        if (name.find("checkpoint") != std::string::npos) continue;
+        ASSERT_TRUE(got.count(name)) << name << " missing after the kill";
+        EXPECT_EQ(got[name], hash) << name << " differs after the kill";
+    }
+}
+
 TEST(EndToEnd, MacLiquidShotResumesToIdenticalFiles) {
     // The MAC liquid coupled to a ball through every stage, killed mid-simulation while its
     // nozzle is open: markers, grid, nodes, emitted and reseeded markers all come back from
@@ -225,15 +235,9 @@ TEST(EndToEnd, MacLiquidShotResumesToIdenticalFiles) {
     ASSERT_EQ(r.code, 0) << r.err;
     EXPECT_GT(fs::file_size(reference / "tiny_mac.mp4"), 1000u);
     EXPECT_TRUE(fs::exists(frame_path(reference / "sim", "solid_ball", 8, "ply")));
-    auto expected = shot_files(reference);
     auto shot = temp_dir("mac_killed");
     kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, kTinyMac);
-    auto got = shot_files(shot);
-    for (auto& [name, hash] : expected) {
-        if (name.find("checkpoint") != std::string::npos) continue;
-        ASSERT_TRUE(got.count(name)) << name << " missing after the kill";
-        EXPECT_EQ(got[name], hash) << name << " differs after the kill";
-    }
+    expect_same_files_after_kill(reference, shot);
 }
 
 TEST(EndToEnd, ViscousShotResumesToIdenticalFiles) {
@@ -243,15 +247,9 @@ TEST(EndToEnd, ViscousShotResumesToIdenticalFiles) {
     auto reference = temp_dir("viscous_reference");
     Result r = run("tide", "run " + tiny + " --out " + reference.string());
     ASSERT_EQ(r.code, 0) << r.err;
-    auto expected = shot_files(reference);
     auto shot = temp_dir("viscous_killed");
     kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, tiny);
-    auto got = shot_files(shot);
-    for (auto& [name, hash] : expected) {
-        if (name.find("checkpoint") != std::string::npos) continue;
-        ASSERT_TRUE(got.count(name)) << name << " missing after the kill";
-        EXPECT_EQ(got[name], hash) << name << " differs after the kill";
-    }
+    expect_same_files_after_kill(reference, shot);
 }
 
 TEST(EndToEnd, TwoFluidShotHasAMeshPerFluidAndResumesExactly) {
@@ -265,15 +263,9 @@ TEST(EndToEnd, TwoFluidShotHasAMeshPerFluidAndResumesExactly) {
         const TriangleMesh mesh = read_mesh_ply(frame_path(reference / "surface", fluid, 6, "ply"));
         EXPECT_GT(mesh.triangles.size(), 100u) << fluid;
     }
-    auto expected = shot_files(reference);
     auto shot = temp_dir("sph_killed");
     kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, tiny);
-    auto got = shot_files(shot);
-    for (auto& [name, hash] : expected) {
-        if (name.find("checkpoint") != std::string::npos) continue;
-        ASSERT_TRUE(got.count(name)) << name << " missing after the kill";
-        EXPECT_EQ(got[name], hash) << name << " differs after the kill";
-    }
+    expect_same_files_after_kill(reference, shot);
 }
 
 TEST(EndToEnd, SigtermStopsAfterTheFrameAndResumesExactly) {
