@@ -99,7 +99,9 @@ TEST(EndToEnd, ChangedParametersRecomputeExactlyTheStagesTheyAffect) {
     // the density does not change) is surfaced and rendered again.
     ASSERT_EQ(run("tide", "run " + base + " render.samples=2 simulate.density=900").code, 0);
     for (auto& [name, t] : mtimes(shot, "sim"))
-        if (name.rfind("particles_", 0) == 0) EXPECT_NE(t, sim0[name]) << name;
+        if (name.rfind("particles_", 0) == 0) {
+            EXPECT_NE(t, sim0[name]) << name;
+        }
     auto surf2 = mtimes(shot, "surface"), ren2 = mtimes(shot, "render");
     EXPECT_EQ(surf2["liquid_0001.ply"], surf0["liquid_0001.ply"]);
     EXPECT_EQ(ren2["frame_0001.png"], ren1["frame_0001.png"]);
@@ -203,7 +205,7 @@ TEST(EndToEnd, KilledRunResumesToIdenticalFiles) {
     ASSERT_EQ(run("tide", "run " + kTiny + " --out " + reference.string()).code, 0);
     auto expected = shot_files(reference);
     // Kill once inside the simulation and once inside rendering.
-    for (const std::string& marker : {"sim/particles_0004.ply", "render/frame_0003.png"}) {
+    for (const char* marker : {"sim/particles_0004.ply", "render/frame_0003.png"}) {
         auto shot = temp_dir("killed");
         kill_and_resume(shot, shot / marker);
         auto got = shot_files(shot);
@@ -278,7 +280,9 @@ TEST(EndToEnd, SigtermStopsAfterTheFrameAndResumesExactly) {
     EXPECT_TRUE(WEXITSTATUS(status) == 130 || WEXITSTATUS(status) == 0) << WEXITSTATUS(status);
     auto got = shot_files(shot);
     for (auto& [name, hash] : shot_files(reference))
-        if (name.find("checkpoint") == std::string::npos) EXPECT_EQ(got[name], hash) << name;
+        if (name.find("checkpoint") == std::string::npos) {
+            EXPECT_EQ(got[name], hash) << name;
+        }
 }
 
 TEST(EndToEnd, DiskFullStopsWithOneLineAndKeepsEveryEarlierFrame) {
