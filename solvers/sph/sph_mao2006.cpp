@@ -347,8 +347,7 @@ void SphMao2006::surface_normals() {
 
 void SphMao2006::accelerations() {
     // §2.2: symmetric pressure and stress terms, Morris viscosity, gravity; the artificial
-    // stress; Akinci cohesion and curvature; the walls. §2.3: velocity gradient and the
-    // Jaumann stress rate.
+    // stress; Akinci cohesion and curvature; the walls.
     Work& w = w_;
     const auto& x = grid_->points_sorted();
     const CubicKernel W(h_);
@@ -386,8 +385,7 @@ void SphMao2006::accelerations() {
                         g;
                 }
                 if (cohesive && r > 0) {
-                    // Akinci 2013 eq. 1, 7, 9 per unit mass, K_ij = 2 rho0 / (rho_i
-                    // + rho_j).
+                    // Akinci 2013 eqs. 1, 7, 9 per unit mass; K_ij = 2 rho0 / (rho_i + rho_j).
                     const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
                     acc -= fl.surface_tension * k *
                            (mj * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
