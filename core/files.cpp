@@ -106,11 +106,17 @@ void ensure_directory(const fs::path& dir) {
     if (ec) throw IoError(dir.string() + ": cannot create directory: " + ec.message());
 }
 
-FileLock::FileLock(const fs::path& path) {
+FileLock::FileLock(const fs::path& path, Mode mode) {
     fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
     if (fd_ < 0)
         throw IoError(path.string() + ": cannot open lock file (" + std::strerror(errno) + ")");
-    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int operation = mode == Mode::shared ? LOCK_SH | LOCK_NB
+                          : mode == Mode::wait ? LOCK_EX
+                                               : LOCK_EX | LOCK_NB;
+    int status;
+    do status = ::flock(fd_, operation);
+    while (status != 0 && errno == EINTR);
+    if (status != 0) {
         ::close(fd_);
         fd_ = -1;
         throw IoError(path.parent_path().string() +

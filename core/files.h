@@ -32,12 +32,16 @@ fs::path frame_path(const fs::path& dir, const std::string& prefix, int frame,
 /// Creates `dir` and its parents, or throws IoError.
 void ensure_directory(const fs::path& dir);
 
-/// An exclusive advisory lock (flock) on `path`, held while the object lives. The kernel
-/// drops it when the process dies, even by SIGKILL, so a lock is never stale. Throws IoError
-/// when another process holds it.
+/// An advisory lock (flock) on `path`, held while the object lives. The kernel drops it when
+/// the process dies, even by SIGKILL, so a lock is never stale.
 class FileLock {
   public:
-    explicit FileLock(const fs::path& path);
+    enum class Mode {
+        exclusive,  ///< one holder; IoError at once when anyone else holds it
+        shared,     ///< many shared holders; IoError at once when an exclusive holder has it
+        wait,       ///< exclusive, waiting for the others (short critical sections)
+    };
+    explicit FileLock(const fs::path& path, Mode mode = Mode::exclusive);
     ~FileLock();
     FileLock(const FileLock&) = delete;
     FileLock& operator=(const FileLock&) = delete;

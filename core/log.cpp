@@ -5,7 +5,9 @@
 namespace tide {
 
 void setup_logging(Verbosity verbosity) {
-    auto logger = spdlog::stderr_color_mt("tide");
+    // Called again (a sweep runs one session per variant): keep the logger, update its level.
+    auto logger = spdlog::get("tide");
+    if (!logger) logger = spdlog::stderr_color_mt("tide");
     logger->set_pattern("[%n] %^%l%$: %v");
     logger->set_level(verbosity == Verbosity::quiet     ? spdlog::level::warn
                       : verbosity == Verbosity::verbose ? spdlog::level::debug

@@ -1,8 +1,10 @@
 #include "pipelines/cli.h"
 
+#include <algorithm>
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 
 #include "core/error.h"
 #include "core/log.h"
@@ -25,6 +27,13 @@ ProgressStyle progress_style(const CommonOptions& o) {
     if (o.progress == "bar") return ProgressStyle::bar;
     if (o.progress == "plain") return ProgressStyle::plain;
     return ProgressStyle::automatic;
+}
+
+/// --threads, else the CPUs a Slurm allocation gives each task, else 0 (every core).
+int allocated_threads(int requested) {
+    if (requested > 0) return requested;
+    if (const char* cpus = std::getenv("SLURM_CPUS_PER_TASK")) return std::max(0, std::atoi(cpus));
+    return 0;
 }
 
 Scene load(const CommonOptions& o) {
@@ -72,7 +81,7 @@ std::pair<int, int> parse_frames(const std::string& text) {
 }
 
 Session::Session(const CommonOptions& o)
-    : threads(o.threads),
+    : threads(allocated_threads(o.threads)),
       progress(make_progress(progress_style(o))),
       shot(load(o), o.out),
       stage{} {
@@ -80,13 +89,12 @@ Session::Session(const CommonOptions& o)
     stage.force = o.force;
     stage.progress = progress.get();
     g_interruptible = progress.get();
-    std::signal(SIGINT, request_stop);
-    std::signal(SIGTERM, request_stop);
+    // SIGUSR1: a scheduler's warning before the time limit (sbatch --signal).
+    for (int s : {SIGINT, SIGTERM, SIGUSR1}) std::signal(s, request_stop);
 }
 
 Session::~Session() {
-    std::signal(SIGINT, SIG_DFL);
-    std::signal(SIGTERM, SIG_DFL);
+    for (int s : {SIGINT, SIGTERM, SIGUSR1}) std::signal(s, SIG_DFL);
     g_interruptible = nullptr;
 }
 
@@ -137,7 +145,8 @@ std::string help_footer(const std::string& program) {
                "  tide run ball_in_tank --frames 1-12 --set render.samples=8\n"
                "  tide run scenes/demo/falling_balls.json --out /tmp/shot -j 2\n"
                "  tide validate my_shot.json --set simulate.density=800\n"
-               "  tide info shots/ball_in_tank\n";
+               "  tide status shots/ball_in_tank\n"
+               "  tide run ball_in_tank --farm slurm --cpus-per-task 2 --throttle 8 --dry-run\n";
     return "\nExamples:\n"
            "  " +
            p +

@@ -32,8 +32,9 @@ std::pair<int, int> parse_frames(const std::string& text);
 
 /// Everything a stage main needs, built from the options: logging, thread limit, progress,
 /// the loaded scene and its shot.
-/// While a Session lives, SIGINT and SIGTERM ask its stage to stop after the current frame
-/// (a second signal ends the process at once; atomic writes keep every file whole).
+/// While a Session lives, SIGINT, SIGTERM and SIGUSR1 ask its stage to stop after the current
+/// frame (a second signal ends the process at once; atomic writes keep every file whole).
+/// Without --threads, a Slurm task uses the CPUs of its allocation (SLURM_CPUS_PER_TASK).
 struct Session {
     explicit Session(const CommonOptions& o);
     ~Session();

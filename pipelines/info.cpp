@@ -1,11 +1,39 @@
 #include "pipelines/info.h"
 
+#include <map>
+#include <set>
 #include <sstream>
 
 #include "core/error.h"
+#include "core/files.h"
+#include "pipelines/farm.h"
 #include "pipelines/manifest.h"
 
 namespace tide::pipelines {
+namespace {
+
+/// The first line of `text`, at most `width` characters.
+std::string first_line(const std::string& text, std::size_t width = 110) {
+    std::string line = text.substr(0, text.find('\n'));
+    return line.size() > width ? line.substr(0, width - 3) + "..." : line;
+}
+
+/// Whether a process (a local `tide run`, or a farm task) holds the shot's lock.
+std::string lock_holder(const std::filesystem::path& dir) {
+    try {
+        FileLock probe(dir / ".lock", FileLock::Mode::exclusive);
+        return "";
+    } catch (const IoError&) {
+    }
+    try {
+        FileLock probe(dir / ".lock", FileLock::Mode::shared);
+        return "farm tasks or stage processes are writing this shot";
+    } catch (const IoError&) {
+        return "a `tide run` is writing this shot";
+    }
+}
+
+}  // namespace
 
 std::string describe_shot(const std::filesystem::path& dir) {
     if (!std::filesystem::exists(dir / "manifest.json"))
@@ -13,20 +41,63 @@ std::string describe_shot(const std::filesystem::path& dir) {
                       ": no manifest.json; not a shot folder (run `tide run` first)");
     Manifest m(dir);
     const Json& doc = m.json();
+    const std::vector<FarmTask> tasks = farm_tasks(m);
     std::ostringstream s;
     const Json& scene = doc.value("scene", Json::object());
-    int total = scene.contains("time") ? scene["time"].value("frames", 0) : 0;
+    const int total = scene.contains("time") ? scene["time"].value("frames", 0) : 0;
     s << "shot:   " << dir.string() << "\n";
     s << "scene:  " << scene.value("name", std::string("?")) << " (hash "
       << doc.value("scene_hash", std::string("?")) << ", " << doc.value("tool", std::string("?"))
       << ")\n";
+    if (const std::string holder = lock_holder(dir); !holder.empty())
+        s << "now:    " << holder << "\n";
+    s << "stage       done running pending failed missing   wall s  jobs\n";
+    std::vector<std::string> failures;
     for (const char* stage : {"simulate", "surface", "render"}) {
+        std::map<int, std::string> state;  // frame -> done | running | pending | failed
         double wall = 0;
-        if (const Json* st = m.stage_data_if(stage); st && st->contains("frames"))
-            for (const auto& [k, v] : (*st)["frames"].items()) wall += v.value("wall_s", 0.0);
-        char line[160];
-        std::snprintf(line, sizeof line, "%-9s %4d / %d frames done, %.1f s\n", stage,
-                      m.frames_done(stage), total, wall);
+        for (int f = 1; f <= total; ++f) {
+            const Json* e = m.frame_entry(stage, f);
+            if (!e) continue;
+            const std::string status = e->value("status", "");
+            if (status == "done") wall += e->value("wall_s", 0.0);
+            state[f] = status;
+            if (status == "failed")
+                failures.push_back(std::string(stage) + " frame " + std::to_string(f) + ": " +
+                                   first_line(e->value("error", "")));
+        }
+        std::set<std::string> jobs;
+        for (const auto& t : tasks) {
+            if (t.stage != stage) continue;
+            jobs.insert(t.job.substr(0, t.job.find('_')));
+            // A simulation job makes every frame after the last one done, up to its last.
+            std::vector<int> frames;
+            if (t.frame > 0)
+                frames.push_back(t.frame);
+            else
+                for (int f = 1; f <= t.last; ++f) frames.push_back(f);
+            for (int f : frames) {
+                if (state[f] == "done") continue;
+                if (t.in_flight())
+                    state[f] = t.state == "PENDING" ? "pending" : "running";
+                else if (t.failed() && state[f] != "failed") {
+                    state[f] = "failed";
+                    if (t.frame > 0 || f == frames.back())
+                        failures.push_back(std::string(stage) + " job " + t.job + ": " + t.state +
+                                           (t.reason.empty() ? "" : " (" + t.reason + ")"));
+                }
+            }
+        }
+        int count[4] = {0, 0, 0, 0};
+        const char* names[4] = {"done", "running", "pending", "failed"};
+        for (int f = 1; f <= total; ++f)
+            for (int k = 0; k < 4; ++k) count[k] += state[f] == names[k];
+        std::string job_list;
+        for (const auto& j : jobs) job_list += (job_list.empty() ? "" : ",") + j;
+        char line[200];
+        std::snprintf(line, sizeof line, "%-9s %6d %7d %7d %6d %7d %8.1f  %s\n", stage, count[0],
+                      count[1], count[2], count[3],
+                      total - count[0] - count[1] - count[2] - count[3], wall, job_list.c_str());
         s << line;
     }
     if (const Json* sim = m.stage_data_if("simulate");
@@ -39,10 +110,16 @@ std::string describe_shot(const std::filesystem::path& dir) {
         }
         s << "\n";
     }
+    std::string movie_job;
+    for (const auto& t : tasks)
+        if (t.stage == "movie")
+            movie_job =
+                " (job " + t.job + " " + t.state + (t.reason.empty() ? "" : ", " + t.reason) + ")";
     if (const Json* mv = m.stage_data_if("movie"); mv && mv->contains("file"))
-        s << "movie:  " << (dir / (*mv)["file"].get<std::string>()).string() << "\n";
+        s << "movie:  " << (dir / (*mv)["file"].get<std::string>()).string() << movie_job << "\n";
     else
-        s << "movie:  not encoded\n";
+        s << "movie:  not encoded" << movie_job << "\n";
+    for (const auto& f : failures) s << "failed: " << f << "\n";
     return s.str();
 }
 

@@ -1,11 +1,14 @@
 #pragma once
-/// `tide info`: what a shot folder holds, from its manifest.
+/// `tide status`: what a shot folder holds and what is being made, from its manifest and,
+/// for farm jobs, from Slurm.
 #include <filesystem>
 #include <string>
 
 namespace tide::pipelines {
 
-/// Per stage: frames done of the scene's total, wall time; the movie; the scene hash.
+/// Per stage: frames done, running, pending, failed and missing of the scene's total, with
+/// the farm jobs and why frames failed; wall time; the movie; whether a local run holds the
+/// shot.
 std::string describe_shot(const std::filesystem::path& shot_dir);
 
 }  // namespace tide::pipelines

@@ -1,8 +1,5 @@
 #include "pipelines/shot.h"
 
-#include <sys/wait.h>
-#include <unistd.h>
-
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -13,6 +10,7 @@
 #include "core/parallel.h"
 #include "core/ply.h"
 #include "core/timer.h"
+#include "pipelines/process.h"
 #include "surfacing/marching_cubes.h"
 
 namespace tide::pipelines {
@@ -117,20 +115,22 @@ ParticleSet fluid_particles(const ParticleSet& all, std::size_t phase_index) {
     return fluid;
 }
 
-/// Runs a command without a shell; returns its exit status.
-int run_command(const std::vector<std::string>& args) {
-    std::vector<char*> argv;
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    pid_t pid = fork();
-    if (pid < 0) throw IoError("cannot start " + args[0]);
-    if (pid == 0) {
-        execvp(argv[0], argv.data());
-        _exit(127);
+
+/// Runs the work of one frame; when it fails, records why in the manifest (for `tide status`
+/// and the farm's resubmission) before passing the error on.
+template <class Body>
+void record_failure(Manifest& manifest, const char* stage, int frame, Body&& body) {
+    try {
+        body();
+    } catch (const std::exception& e) {
+        try {
+            manifest.set_failed(stage, frame, e.what());
+            manifest.save();
+        } catch (const std::exception&) {
+            // The first error is the one to report (the disk may be full).
+        }
+        throw;
     }
-    int status = 0;
-    waitpid(pid, &status, 0);
-    return WIFEXITED(status) ? WEXITSTATUS(status) : 128;
 }
 
 }  // namespace
@@ -209,12 +209,18 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
     render_key_ = hash_string(render_inputs.dump());
 }
 
-void Shot::lock_for_writing() {
-    if (lock_) return;
+void Shot::lock_shot(FileLock::Mode mode) {
+    if (shot_lock_) return;
     ensure_directory(dir_);
-    lock_ = std::make_unique<FileLock>(dir_ / ".lock");
+    shot_lock_ = std::make_unique<FileLock>(dir_ / ".lock", mode);
     // Another process may have advanced the shot while this one was reading the scene.
     manifest_ = Manifest(dir_);
+}
+
+void Shot::lock_stage(const std::string& stage, FileLock::Mode mode) {
+    lock_shot(FileLock::Mode::shared);
+    if (!stage_locks_.count(stage))
+        stage_locks_[stage] = std::make_unique<FileLock>(dir_ / (".lock-" + stage), mode);
 }
 
 /// Stops a stage between frames when asked to (Ctrl-C, SIGTERM from a scheduler).
@@ -245,10 +251,16 @@ std::unique_ptr<solvers::Simulation> Shot::make_simulation() const {
 }
 
 std::vector<std::string> Shot::fluids() const {
-    const Json* s = manifest_.stage_data_if(kSim);
-    if (!s || !s->contains("fluids"))
+    auto names = fluids_if_known();
+    if (names.empty())
         throw IoError(dir_.string() +
                       ": no simulation found; run `tide-sim` (or `tide run`) first");
+    return names;
+}
+
+std::vector<std::string> Shot::fluids_if_known() const {
+    const Json* s = manifest_.stage_data_if(kSim);
+    if (!s || !s->contains("fluids")) return {};
     return (*s)["fluids"].get<std::vector<std::string>>();
 }
 
@@ -260,7 +272,7 @@ std::vector<std::string> Shot::solids() const {
 
 void Shot::simulate(const StageOptions& o) {
     const int last = last_frame(o);
-    lock_for_writing();
+    lock_stage(kSim, FileLock::Mode::exclusive);
     const auto sim_dir = dir_ / "sim", ckpt_dir = sim_dir / "checkpoint";
     ensure_directory(ckpt_dir);
     manifest_.set_scene(resolved_);
@@ -296,65 +308,68 @@ void Shot::simulate(const StageOptions& o) {
     const Real frame_dt = 1 / scene_.time.fps;
     for (int f = start + 1; f <= last; ++f) {
         check_interrupt(progress, "simulate", f - 1 - start);
-        Timer timer;
-        int substeps = 0;
-        if (f > 1) {
-            Real remaining = frame_dt;
-            while (remaining > 0) {
-                if (substeps == scene_.time.max_substeps)
-                    throw NumericalError(
-                        "simulate: frame " + std::to_string(f) +
-                        " needs more than time.max_substeps = " +
-                        std::to_string(scene_.time.max_substeps) + " substeps (stable dt " +
-                        std::to_string(double(sim->max_stable_dt())) +
-                        " s); the setup is too stiff or blowing up. Frames 1-" +
-                        std::to_string(f - 1) + " are kept; `tide run` resumes from there");
-                Real dt = std::min(sim->max_stable_dt(), scene_.time.dt_max);
-                if (!(dt > 0))
-                    throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
-                                         std::to_string(substeps + 1) + ": stable time step is " +
-                                         std::to_string(double(dt)));
-                if (dt >= remaining * Real(0.999)) dt = remaining;
-                try {
-                    sim->step(dt);
-                } catch (const NumericalError& e) {
-                    throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
-                                         std::to_string(substeps + 1) + ": " + e.what() +
-                                         ". Frames 1-" + std::to_string(f - 1) +
-                                         " are kept; `tide run` resumes from there");
+        record_failure(manifest_, kSim, f, [&] {
+            Timer timer;
+            int substeps = 0;
+            if (f > 1) {
+                Real remaining = frame_dt;
+                while (remaining > 0) {
+                    if (substeps == scene_.time.max_substeps)
+                        throw NumericalError(
+                            "simulate: frame " + std::to_string(f) +
+                            " needs more than time.max_substeps = " +
+                            std::to_string(scene_.time.max_substeps) + " substeps (stable dt " +
+                            std::to_string(double(sim->max_stable_dt())) +
+                            " s); the setup is too stiff or blowing up. Frames 1-" +
+                            std::to_string(f - 1) + " are kept; `tide run` resumes from there");
+                    Real dt = std::min(sim->max_stable_dt(), scene_.time.dt_max);
+                    if (!(dt > 0))
+                        throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
+                                             std::to_string(substeps + 1) +
+                                             ": stable time step is " + std::to_string(double(dt)));
+                    if (dt >= remaining * Real(0.999)) dt = remaining;
+                    try {
+                        sim->step(dt);
+                    } catch (const NumericalError& e) {
+                        throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
+                                             std::to_string(substeps + 1) + ": " + e.what() +
+                                             ". Frames 1-" + std::to_string(f - 1) +
+                                             " are kept; `tide run` resumes from there");
+                    }
+                    remaining -= dt;
+                    progress.substep(++substeps);
                 }
-                remaining -= dt;
-                progress.substep(++substeps);
             }
-        }
-        PlyComments comments;
-        const auto names = sim->phase_names();
-        for (std::size_t p = 0; p < names.size(); ++p)
-            comments.entries.emplace_back("fluid", std::to_string(p) + " " + names[p]);
-        comments.entries.emplace_back("time", std::to_string(double(sim->time())));
-        const auto solid_names = sim->solid_names();
-        for (std::size_t q = 0; q < solid_names.size(); ++q)
-            comments.entries.emplace_back("solid",
-                                          std::to_string(names.size() + q) + " " + solid_names[q]);
-        const auto frame_file = frame_path(sim_dir, "particles", f, "ply");
-        write_particles_ply(frame_file, sim->frame_particles(), comments);
-        // Each solid's surface mesh, with the particles in the frame's output hash.
-        std::string output = hash_file(frame_file);
-        const auto solid_meshes = sim->solid_meshes();
-        for (std::size_t q = 0; q < solid_names.size(); ++q) {
-            const auto file = frame_path(sim_dir, "solid_" + solid_names[q], f, "ply");
-            write_mesh_ply(file, solid_meshes[q]);
-            output += hash_file(file);
-        }
-        write_file_atomic(ckpt_dir / checkpoint_name(f),
-                          [&](std::ostream& out) { sim->save_state(out); });
-        manifest_.set_frame(kSim, f, {sim_key_, hash_string(output), timer.seconds()});
-        manifest_.stage_data(kSim)["frames"][std::to_string(f)]["substeps"] = substeps;
-        manifest_.save();
-        // Keep the two newest checkpoints: enough to resume, bounded on disk.
-        std::error_code ignore;
-        std::filesystem::remove(ckpt_dir / checkpoint_name(f - 2), ignore);
-        progress.frame(f - start, "substeps " + std::to_string(substeps));
+            PlyComments comments;
+            const auto names = sim->phase_names();
+            for (std::size_t p = 0; p < names.size(); ++p)
+                comments.entries.emplace_back("fluid", std::to_string(p) + " " + names[p]);
+            comments.entries.emplace_back("time", std::to_string(double(sim->time())));
+            const auto solid_names = sim->solid_names();
+            for (std::size_t q = 0; q < solid_names.size(); ++q)
+                comments.entries.emplace_back(
+                    "solid", std::to_string(names.size() + q) + " " + solid_names[q]);
+            const auto frame_file = frame_path(sim_dir, "particles", f, "ply");
+            write_particles_ply(frame_file, sim->frame_particles(), comments);
+            // Each solid's surface mesh, with the particles in the frame's output hash.
+            std::string output = hash_file(frame_file);
+            const auto solid_meshes = sim->solid_meshes();
+            for (std::size_t q = 0; q < solid_names.size(); ++q) {
+                const auto file = frame_path(sim_dir, "solid_" + solid_names[q], f, "ply");
+                write_mesh_ply(file, solid_meshes[q]);
+                output += hash_file(file);
+            }
+            write_file_atomic(ckpt_dir / checkpoint_name(f),
+                              [&](std::ostream& out) { sim->save_state(out); });
+            manifest_.set_frame(
+                kSim, f,
+                {sim_key_, hash_string(output), timer.seconds(), {{"substeps", substeps}}});
+            manifest_.save();
+            // Keep the two newest checkpoints: enough to resume, bounded on disk.
+            std::error_code ignore;
+            std::filesystem::remove(ckpt_dir / checkpoint_name(f - 2), ignore);
+            progress.frame(f - start, "substeps " + std::to_string(substeps));
+        });
     }
     // Where the solver's time went in this run (seconds per named stage of its step).
     Json& timers = manifest_.stage_data(kSim)["solver_seconds_last_run"];
@@ -365,7 +380,7 @@ void Shot::simulate(const StageOptions& o) {
 
 void Shot::surface(const StageOptions& o) {
     const int last = last_frame(o);
-    lock_for_writing();
+    lock_stage(kSurface, FileLock::Mode::shared);
     const auto names = fluids();
     const auto out_dir = dir_ / "surface";
     ensure_directory(out_dir);
@@ -381,49 +396,51 @@ void Shot::surface(const StageOptions& o) {
     progress.begin("surface", last - o.first + 1);
     for (int f = o.first; f <= last; ++f) {
         check_interrupt(progress, "surface", f - o.first);
-        const auto in = frame_path(dir_ / "sim", "particles", f, "ply");
-        if (!std::filesystem::exists(in))
-            throw IoError(in.string() + ": missing; run `tide-sim` for frames up to " +
-                          std::to_string(last) + " first");
-        const std::string inputs = hash_string(surface_key_ + hash_file(in));
-        auto done = manifest_.frame(kSurface, f);
-        bool present = true;
-        for (const auto& n : names)
-            present &= std::filesystem::exists(frame_path(out_dir, n, f, "ply"));
-        if (!o.force && done && done->inputs == inputs && present) {
-            progress.frame(f - o.first + 1, "up to date");
-            continue;
-        }
-        Timer timer;
-        ParticleSet particles = read_particles_ply(in);
-        // Where liquid cannot be: inside an obstacle as drawn, or outside the domain.
-        const surfacing::SolidDistance solid_distance = [&](const Vec3& x) {
-            const Aabb& box = scene_.domain;
-            const Vec3 q = (x - box.center()).cwiseAbs() - box.size() / 2;
-            const Real inside_box = std::min(q.maxCoeff(), Real(0)) + q.cwiseMax(0).norm();
-            Real d = -inside_box;
-            for (std::size_t i = 0; i < obstacles_.size(); ++i)
-                d = std::min(d, obstacles_[i].display_distance(x));
-            return d;
-        };
-        std::string output;
-        for (std::size_t p = 0; p < names.size(); ++p) {
-            TriangleMesh mesh = surfacing::surface_particles(fluid_particles(particles, p), Real(0),
-                                                             surface_params_, solid_distance);
-            const auto file = frame_path(out_dir, names[p], f, "ply");
-            write_mesh_ply(file, mesh);
-            output += hash_file(file);
-        }
-        manifest_.set_frame(kSurface, f, {inputs, hash_string(output), timer.seconds()});
-        manifest_.save();
-        progress.frame(f - o.first + 1, "");
+        record_failure(manifest_, kSurface, f, [&] {
+            const auto in = frame_path(dir_ / "sim", "particles", f, "ply");
+            if (!std::filesystem::exists(in))
+                throw IoError(in.string() + ": missing; run `tide-sim` for frames up to " +
+                              std::to_string(last) + " first");
+            const std::string inputs = hash_string(surface_key_ + hash_file(in));
+            auto done = manifest_.frame(kSurface, f);
+            bool present = true;
+            for (const auto& n : names)
+                present &= std::filesystem::exists(frame_path(out_dir, n, f, "ply"));
+            if (!o.force && done && done->inputs == inputs && present) {
+                progress.frame(f - o.first + 1, "up to date");
+                return;
+            }
+            Timer timer;
+            ParticleSet particles = read_particles_ply(in);
+            // Where liquid cannot be: inside an obstacle as drawn, or outside the domain.
+            const surfacing::SolidDistance solid_distance = [&](const Vec3& x) {
+                const Aabb& box = scene_.domain;
+                const Vec3 q = (x - box.center()).cwiseAbs() - box.size() / 2;
+                const Real inside_box = std::min(q.maxCoeff(), Real(0)) + q.cwiseMax(0).norm();
+                Real d = -inside_box;
+                for (std::size_t i = 0; i < obstacles_.size(); ++i)
+                    d = std::min(d, obstacles_[i].display_distance(x));
+                return d;
+            };
+            std::string output;
+            for (std::size_t p = 0; p < names.size(); ++p) {
+                TriangleMesh mesh = surfacing::surface_particles(
+                    fluid_particles(particles, p), Real(0), surface_params_, solid_distance);
+                const auto file = frame_path(out_dir, names[p], f, "ply");
+                write_mesh_ply(file, mesh);
+                output += hash_file(file);
+            }
+            manifest_.set_frame(kSurface, f, {inputs, hash_string(output), timer.seconds()});
+            manifest_.save();
+            progress.frame(f - o.first + 1, "");
+        });
     }
     progress.end();
 }
 
 void Shot::render(const StageOptions& o) {
     const int last = last_frame(o);
-    lock_for_writing();
+    lock_stage(kRender, FileLock::Mode::shared);
     const auto names = fluids();
     const auto out_dir = dir_ / "render";
     ensure_directory(out_dir);
@@ -447,134 +464,132 @@ void Shot::render(const StageOptions& o) {
     progress.begin("render", last - o.first + 1);
     for (int f = o.first; f <= last; ++f) {
         check_interrupt(progress, "render", f - o.first);
-        std::string inputs =
-            render_key_ + environment_hash + (implicit_surface() ? surface_key_ : "");
-        std::vector<std::filesystem::path> mesh_files;
-        // The liquids: their surfaces, or in the particle view the simulation's particles.
-        const auto particle_file = frame_path(dir_ / "sim", "particles", f, "ply");
-        const bool from_particles = rp.particles || implicit_surface();
-        if (from_particles) {
-            if (!std::filesystem::exists(particle_file))
-                throw IoError(particle_file.string() + ": missing; run `tide-sim` for frame " +
-                              std::to_string(f) + " first");
-            inputs += hash_file(particle_file);
-        }
-        for (const auto& n : names) {
-            if (from_particles) break;
-            auto file = frame_path(dir_ / "surface", n, f, "ply");
-            if (!std::filesystem::exists(file))
-                throw IoError(file.string() + ": missing; run `tide-surface` for frame " +
-                              std::to_string(f) + " first");
-            inputs += hash_file(file);
-            mesh_files.push_back(file);
-        }
-        const auto solid_names = solids();
-        for (const auto& n : solid_names) {
-            auto file = frame_path(dir_ / "sim", "solid_" + n, f, "ply");
-            if (!std::filesystem::exists(file))
-                throw IoError(file.string() + ": missing; run `tide-sim` for frame " +
-                              std::to_string(f) + " first");
-            inputs += hash_file(file);
-            mesh_files.push_back(file);
-        }
-        inputs = hash_string(inputs);
-        const auto png = frame_path(out_dir, "frame", f, "png");
-        auto done = manifest_.frame(kRender, f);
-        if (!o.force && done && done->inputs == inputs && std::filesystem::exists(png)) {
-            progress.frame(f - o.first + 1, "up to date");
-            continue;
-        }
-        Timer timer;
-        if (!backend) {
-            backend = render::make_backend(rp.backend);
-            if (rp.draw_obstacles) obstacle_meshes = mesh_obstacles(obstacles_, scene_.domain);
-            if (!rp.environment_image.empty())
-                environment = read_environment(scene_.dir / rp.environment_image);
-        }
-        std::vector<TriangleMesh> meshes;
-        for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
-        render::RenderScene rs = rp.scene();
-        rs.environment = environment.rgb.empty() ? nullptr : &environment;
-        // Liquids (marching cubes meshes are closed) or their particles, then the solids'
-        // closed surfaces.
-        const std::size_t liquid_meshes = from_particles ? 0 : names.size();
-        std::vector<std::unique_ptr<ImplicitLiquid>> fields;
-        if (from_particles && !rp.particles) {
-            // Kim 2000's implicit layer over each fluid's particles, clipped by the obstacles.
-            const ParticleSet all = read_particles_ply(particle_file);
-            for (std::size_t p = 0; p < names.size(); ++p) {
-                const ParticleSet fluid = fluid_particles(all, p);
-                const auto& radius = fluid.scalar("radius");
-                Real r = 0;
-                for (Real x : radius) r += x / Real(radius.size());
-                render::ImplicitObject imp{names[p], nullptr, {}, rp.material_for(names[p], false)};
-                for (const Vec3& x : fluid.position) imp.particles.push_back(x.cast<float>());
-                if (fluid.size() > 0) {
-                    fields.push_back(std::make_unique<ImplicitLiquid>(
-                        fluid.position, r, surface_params_.implicit, &obstacles_));
-                    imp.field = fields.back().get();
-                }
-                rs.implicits.push_back(std::move(imp));
+        record_failure(manifest_, kRender, f, [&] {
+            std::string inputs =
+                render_key_ + environment_hash + (implicit_surface() ? surface_key_ : "");
+            std::vector<std::filesystem::path> mesh_files;
+            // The liquids: their surfaces, or in the particle view the simulation's particles.
+            const auto particle_file = frame_path(dir_ / "sim", "particles", f, "ply");
+            const bool from_particles = rp.particles || implicit_surface();
+            if (from_particles) {
+                if (!std::filesystem::exists(particle_file))
+                    throw IoError(particle_file.string() + ": missing; run `tide-sim` for frame " +
+                                  std::to_string(f) + " first");
+                inputs += hash_file(particle_file);
             }
-        } else if (rp.particles) {
-            const ParticleSet all = read_particles_ply(particle_file);
-            for (std::size_t p = 0; p < names.size(); ++p) {
-                const ParticleSet fluid = fluid_particles(all, p);
-                render::SphereSet set{names[p], {}, {}, rp.material_for(names[p], false)};
-                const auto& radius = fluid.scalar("radius");
-                for (std::size_t i = 0; i < fluid.size(); ++i) {
-                    set.centers.push_back(fluid.position[i].cast<float>());
-                    set.radii.push_back(float(radius[i]));
-                }
-                rs.spheres.push_back(std::move(set));
+            for (const auto& n : names) {
+                if (from_particles) break;
+                auto file = frame_path(dir_ / "surface", n, f, "ply");
+                if (!std::filesystem::exists(file))
+                    throw IoError(file.string() + ": missing; run `tide-surface` for frame " +
+                                  std::to_string(f) + " first");
+                inputs += hash_file(file);
+                mesh_files.push_back(file);
             }
-        }
-        for (std::size_t p = 0; p < liquid_meshes; ++p)
-            rs.objects.push_back({names[p], &meshes[p], rp.material_for(names[p], false),
-                                  /*closed=*/true});
-        for (std::size_t q = 0; q < solid_names.size(); ++q)
-            rs.objects.push_back({solid_names[q], &meshes[liquid_meshes + q],
-                                  rp.material_for(solid_names[q], false), /*closed=*/true});
-        for (std::size_t i = 0; i < obstacle_meshes.size(); ++i)
-            if (!obstacle_meshes[i].empty())
-                rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes[i],
-                                      rp.material_for(obstacles_[i].name(), true),
+            const auto solid_names = solids();
+            for (const auto& n : solid_names) {
+                auto file = frame_path(dir_ / "sim", "solid_" + n, f, "ply");
+                if (!std::filesystem::exists(file))
+                    throw IoError(file.string() + ": missing; run `tide-sim` for frame " +
+                                  std::to_string(f) + " first");
+                inputs += hash_file(file);
+                mesh_files.push_back(file);
+            }
+            inputs = hash_string(inputs);
+            const auto png = frame_path(out_dir, "frame", f, "png");
+            auto done = manifest_.frame(kRender, f);
+            if (!o.force && done && done->inputs == inputs && std::filesystem::exists(png)) {
+                progress.frame(f - o.first + 1, "up to date");
+                return;
+            }
+            Timer timer;
+            if (!backend) {
+                backend = render::make_backend(rp.backend);
+                if (rp.draw_obstacles) obstacle_meshes = mesh_obstacles(obstacles_, scene_.domain);
+                if (!rp.environment_image.empty())
+                    environment = read_environment(scene_.dir / rp.environment_image);
+            }
+            std::vector<TriangleMesh> meshes;
+            for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
+            render::RenderScene rs = rp.scene();
+            rs.environment = environment.rgb.empty() ? nullptr : &environment;
+            // Liquids (marching cubes meshes are closed) or their particles, then the solids'
+            // closed surfaces.
+            const std::size_t liquid_meshes = from_particles ? 0 : names.size();
+            std::vector<std::unique_ptr<ImplicitLiquid>> fields;
+            if (from_particles && !rp.particles) {
+                // Kim 2000's implicit layer over each fluid's particles, clipped by the obstacles.
+                const ParticleSet all = read_particles_ply(particle_file);
+                for (std::size_t p = 0; p < names.size(); ++p) {
+                    const ParticleSet fluid = fluid_particles(all, p);
+                    const auto& radius = fluid.scalar("radius");
+                    Real r = 0;
+                    for (Real x : radius) r += x / Real(radius.size());
+                    render::ImplicitObject imp{
+                        names[p], nullptr, {}, rp.material_for(names[p], false)};
+                    for (const Vec3& x : fluid.position) imp.particles.push_back(x.cast<float>());
+                    if (fluid.size() > 0) {
+                        fields.push_back(std::make_unique<ImplicitLiquid>(
+                            fluid.position, r, surface_params_.implicit, &obstacles_));
+                        imp.field = fields.back().get();
+                    }
+                    rs.implicits.push_back(std::move(imp));
+                }
+            } else if (rp.particles) {
+                const ParticleSet all = read_particles_ply(particle_file);
+                for (std::size_t p = 0; p < names.size(); ++p) {
+                    const ParticleSet fluid = fluid_particles(all, p);
+                    render::SphereSet set{names[p], {}, {}, rp.material_for(names[p], false)};
+                    const auto& radius = fluid.scalar("radius");
+                    for (std::size_t i = 0; i < fluid.size(); ++i) {
+                        set.centers.push_back(fluid.position[i].cast<float>());
+                        set.radii.push_back(float(radius[i]));
+                    }
+                    rs.spheres.push_back(std::move(set));
+                }
+            }
+            for (std::size_t p = 0; p < liquid_meshes; ++p)
+                rs.objects.push_back({names[p], &meshes[p], rp.material_for(names[p], false),
                                       /*closed=*/true});
-        std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
-        std::erase_if(rs.spheres, [](const render::SphereSet& s) { return !s.material.visible; });
-        std::erase_if(rs.implicits,
-                      [](const render::ImplicitObject& s) { return !s.material.visible; });
-        const Image image = backend->render(rs, rp.settings);
-        if (rp.exr) {
-            const render::LinearImage* linear = backend->linear();
-            if (!linear)
-                throw ConfigError(scene_.file.string() + ": /render/exr: backend '" + rp.backend +
-                                  "' has no linear film; use backend embree");
-            write_exr(frame_path(out_dir, "frame", f, "exr"), linear->width, linear->height,
-                      linear->rgb.data());
-        }
-        write_png(png, image);
-        manifest_.set_frame(kRender, f, {inputs, hash_file(png), timer.seconds()});
-        manifest_.save();
-        progress.frame(f - o.first + 1, backend->summary());
+            for (std::size_t q = 0; q < solid_names.size(); ++q)
+                rs.objects.push_back({solid_names[q], &meshes[liquid_meshes + q],
+                                      rp.material_for(solid_names[q], false), /*closed=*/true});
+            for (std::size_t i = 0; i < obstacle_meshes.size(); ++i)
+                if (!obstacle_meshes[i].empty())
+                    rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes[i],
+                                          rp.material_for(obstacles_[i].name(), true),
+                                          /*closed=*/true});
+            std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
+            std::erase_if(rs.spheres,
+                          [](const render::SphereSet& s) { return !s.material.visible; });
+            std::erase_if(rs.implicits,
+                          [](const render::ImplicitObject& s) { return !s.material.visible; });
+            const Image image = backend->render(rs, rp.settings);
+            if (rp.exr) {
+                const render::LinearImage* linear = backend->linear();
+                if (!linear)
+                    throw ConfigError(scene_.file.string() + ": /render/exr: backend '" +
+                                      rp.backend + "' has no linear film; use backend embree");
+                write_exr(frame_path(out_dir, "frame", f, "exr"), linear->width, linear->height,
+                          linear->rgb.data());
+            }
+            write_png(png, image);
+            manifest_.set_frame(kRender, f, {inputs, hash_file(png), timer.seconds()});
+            manifest_.save();
+            progress.frame(f - o.first + 1, backend->summary());
+        });
     }
     progress.end();
 }
 
 void Shot::encode_movie(const StageOptions& o) {
     if (!scene_.output.movie) return;
-    lock_for_writing();
-    std::string inputs = std::to_string(scene_.time.fps) + "/" + std::to_string(scene_.output.crf);
-    for (int f = 1; f <= scene_.time.frames; ++f) {
-        auto r = manifest_.frame(kRender, f);
-        if (!r || !std::filesystem::exists(frame_path(dir_ / "render", "frame", f, "png"))) {
-            log::info("movie: skipped, frame {} is not rendered (render all {} frames to encode)",
-                      f, scene_.time.frames);
-            return;
-        }
-        inputs += r->output;
+    lock_stage(kMovie, FileLock::Mode::exclusive);
+    const std::string inputs = movie_inputs();
+    if (inputs.empty()) {
+        log::info("movie: skipped until all {} frames are rendered", scene_.time.frames);
+        return;
     }
-    inputs = hash_string(inputs);
     const auto movie = dir_ / (scene_.name + ".mp4");
     const Json* m = manifest_.stage_data_if(kMovie);
     if (!o.force && m && m->value("inputs", "") == inputs && std::filesystem::exists(movie)) {
@@ -603,7 +618,69 @@ void Shot::encode_movie(const StageOptions& o) {
     log::info("movie: {}", movie.string());
 }
 
+std::string Shot::movie_inputs() const {
+    std::string inputs = std::to_string(scene_.time.fps) + "/" + std::to_string(scene_.output.crf);
+    for (int f = 1; f <= scene_.time.frames; ++f) {
+        auto r = manifest_.frame(kRender, f);
+        if (!r || !std::filesystem::exists(frame_path(dir_ / "render", "frame", f, "png")))
+            return "";
+        inputs += r->output;
+    }
+    return hash_string(inputs);
+}
+
+WorkPlan Shot::plan(const StageOptions& o) const {
+    const int last = last_frame(o);
+    WorkPlan plan;
+    plan.last = last;
+    const bool sim_current = manifest_.stage_key(kSim) == sim_key_ && !o.force;
+    int done = 0;
+    while (sim_current && done < last && manifest_.frame(kSim, done + 1)) ++done;
+    plan.sim_done = done;
+    plan.sim_resume = done;
+    if (done < last) {
+        const auto ckpt_dir = dir_ / "sim" / "checkpoint";
+        while (plan.sim_resume > 0 &&
+               !std::filesystem::exists(ckpt_dir / checkpoint_name(plan.sim_resume)))
+            --plan.sim_resume;
+    }
+    // Downstream frames: made from a frame about to be simulated, or not recorded as done with
+    // the current parameters, or their file is gone. (The tasks still compare input hashes.)
+    auto missing = [&](const char* stage, const std::string& key, int f,
+                       const std::vector<std::filesystem::path>& files) {
+        if (o.force || manifest_.stage_key(stage) != key || !manifest_.frame(stage, f)) return true;
+        for (const auto& file : files)
+            if (!std::filesystem::exists(file)) return true;
+        return false;
+    };
+    const bool meshes = !implicit_surface() && !render_params_.particles;
+    const auto fluid_names = fluids_if_known();
+    plan.has_surface = meshes;
+    for (int f = o.first; f <= last; ++f) {
+        bool surface = false;
+        if (meshes) {
+            std::vector<std::filesystem::path> files;
+            for (const auto& n : fluid_names)
+                files.push_back(frame_path(dir_ / "surface", n, f, "ply"));
+            surface = f > done || fluid_names.empty() || missing(kSurface, surface_key_, f, files);
+            if (surface) plan.surface.push_back(f);
+        }
+        if (surface || f > done ||
+            missing(kRender, render_key_, f, {frame_path(dir_ / "render", "frame", f, "png")}))
+            plan.render.push_back(f);
+    }
+    if (scene_.output.movie) {
+        const Json* m = manifest_.stage_data_if(kMovie);
+        const std::string inputs = movie_inputs();
+        plan.movie = o.force || !plan.render.empty() || inputs.empty() || !m ||
+                     m->value("inputs", "") != inputs ||
+                     !std::filesystem::exists(dir_ / (scene_.name + ".mp4"));
+    }
+    return plan;
+}
+
 void Shot::run_all(const StageOptions& o) {
+    lock_shot(FileLock::Mode::exclusive);
     simulate(o);
     surface(o);
     render(o);

@@ -9,6 +9,7 @@
 /// Each stage skips frames whose inputs are unchanged since they were made, and redoes
 /// exactly the frames whose inputs changed. Every file is written atomically.
 #include <filesystem>
+#include <map>
 #include <memory>
 
 #include "core/files.h"
@@ -36,6 +37,18 @@ struct StageOptions {
     Progress* progress = nullptr;  ///< nullptr: silent
 };
 
+/// What a run still has to make, from the manifest's records: the farm submits exactly this.
+struct WorkPlan {
+    int last = 0;              ///< last frame of the run
+    int sim_done = 0;          ///< frames 1..sim_done are simulated with the current parameters
+    int sim_resume = 0;        ///< the simulation restarts after this frame (its checkpoint)
+    bool has_surface = false;  ///< false where the renderer reads the particles directly
+    std::vector<int> surface;  ///< frames to surface
+    std::vector<int> render;   ///< frames to render
+    bool movie = false;        ///< the movie is to be encoded
+    bool simulate() const { return sim_done < last; }
+};
+
 class Shot {
   public:
     /// Reads every block of the scene strictly (so a bad key fails before any work) and
@@ -58,20 +71,34 @@ class Shot {
     /// Encodes render/frame_%04d.png into <name>.mp4 when all frames are rendered.
     void encode_movie(const StageOptions& options);
     void run_all(const StageOptions& options);
+    /// What run_all(options) would still make (nothing it has made and recorded is redone).
+    WorkPlan plan(const StageOptions& options) const;
     /// A fresh simulation of the scene, initialised (the simulate stage's, for tools).
     std::unique_ptr<solvers::Simulation> make_simulation() const;
 
+    /// Creates the shot folder and takes its lock <shot>/.lock (once): exclusively for a whole
+    /// run, so a second `tide run` of the shot is refused; shared by the stage processes, so
+    /// a farm's tasks work side by side.
+    void lock_shot(FileLock::Mode mode);
+
   private:
-    /// Creates the shot folder and takes its lock (once): two processes never write one shot.
-    void lock_for_writing();
+    /// Also takes the stage's own lock: the simulation and the movie exclusively, surfacing
+    /// and rendering shared (frame tasks of one stage run at once, each frame written
+    /// atomically and recorded by a merging manifest save).
+    void lock_stage(const std::string& stage, FileLock::Mode mode);
     std::vector<std::string> fluids() const;
+    /// The fluids' names once a simulation has recorded them, else empty.
+    std::vector<std::string> fluids_if_known() const;
+    /// Hash of the rendered frames the movie is made of; "" until every frame is rendered.
+    std::string movie_inputs() const;
     /// Names of the simulated solids (their meshes are sim/solid_<name>_NNNN.ply).
     std::vector<std::string> solids() const;
 
     Scene scene_;
     std::filesystem::path dir_;
     Manifest manifest_;
-    std::unique_ptr<FileLock> lock_;
+    std::unique_ptr<FileLock> shot_lock_;
+    std::map<std::string, std::unique_ptr<FileLock>> stage_locks_;
     ObstacleSet obstacles_;
     solvers::SceneContext context_;
     surfacing::SurfaceParams surface_params_;

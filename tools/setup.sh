@@ -24,6 +24,8 @@ packages=(
   libgtest-dev libgmock-dev
   ffmpeg
 )
+# The farm tests start a private Slurm on this host.
+if [ "$mode" = test ]; then packages+=(slurm-wlm slurmctld slurmd slurm-client munge); fi
 
 missing=()
 for p in "${packages[@]}"; do

@@ -3,7 +3,9 @@
 
 #include "core/log.h"
 #include "pipelines/cli.h"
+#include "pipelines/farm.h"
 #include "pipelines/info.h"
+#include "pipelines/sweep.h"
 
 int main(int argc, char** argv) {
     using namespace tide::pipelines;
@@ -12,8 +14,32 @@ int main(int argc, char** argv) {
     app.footer(help_footer("tide"));
 
     CommonOptions run_options;
+    FarmOptions farm_options;
+    std::string farm = "local";
     auto* run = app.add_subcommand("run", "simulate, surface, render and encode a shot");
     add_common_options(*run, run_options);
+    run->add_option("--farm", farm, "where the stages run: here, or as Slurm jobs")
+        ->check(CLI::IsMember({"local", "slurm"}));
+    add_farm_options(*run, farm_options);
+
+    CommonOptions sweep_options;
+    FarmOptions sweep_farm_options;
+    std::string sweep_farm = "local";
+    std::vector<std::string> vary;
+    bool sheet_only = false;
+    auto* sweep = app.add_subcommand(
+        "sweep", "a shot per combination of varied values, and a sheet comparing them");
+    add_common_options(*sweep, sweep_options);
+    sweep->add_option("--vary", vary, "path=v1,v2,...: values to try (repeat for more axes)")
+        ->required();
+    sweep->add_option("--farm", sweep_farm, "run the variants here, or as a Slurm job array")
+        ->check(CLI::IsMember({"local", "slurm"}));
+    sweep->add_flag("--sheet-only", sheet_only, "only write the sheet from what is rendered");
+    add_farm_options(*sweep, sweep_farm_options);
+
+    CommonOptions movie_options;
+    auto* movie = app.add_subcommand("movie", "encode a shot's rendered frames into its movie");
+    add_common_options(*movie, movie_options);
 
     CommonOptions validate_options;
     auto* validate = app.add_subcommand("validate", "check a scene strictly and print it resolved");
@@ -26,22 +52,40 @@ int main(int argc, char** argv) {
     add_common_options(*params, params_options);
 
     std::string shot_dir;
-    auto* info =
-        app.add_subcommand("info", "state of a shot: frames done per stage, wall time, movie");
-    info->add_option("shot", shot_dir, "shot folder (e.g. shots/falling_balls)")->required();
+    auto* status = app.add_subcommand(
+        "status", "state of a shot: frames done, running, failed per stage, jobs, movie");
+    status->alias("info");
+    status->add_option("shot", shot_dir, "shot folder (e.g. shots/falling_balls)")->required();
 
     CLI11_PARSE(app, argc, argv);
     return run_guarded("tide", [&] {
-        if (run->parsed()) {
+        if (run->parsed() && farm == "slurm") {
+            Session session(run_options);
+            std::printf(
+                "%s",
+                submit_to_slurm(session.shot, run_options, session.stage, farm_options).c_str());
+        } else if (run->parsed()) {
             Session session(run_options);
             session.shot.run_all(session.stage);
+        } else if (sweep->parsed()) {
+            setup_logging(sweep_options.quiet ? tide::Verbosity::quiet : tide::Verbosity::normal);
+            const Sweep plan = make_sweep(sweep_options, vary);
+            if (sheet_only)
+                std::printf("%s\n", write_sweep_sheet(plan).string().c_str());
+            else if (sweep_farm == "slurm")
+                std::printf("%s", submit_sweep_to_slurm(plan, sweep_farm_options).c_str());
+            else
+                run_sweep(plan);
+        } else if (movie->parsed()) {
+            Session session(movie_options);
+            session.shot.encode_movie(session.stage);
         } else if (validate->parsed()) {
             Session session(validate_options);
             std::printf("%s\n", session.shot.resolved().dump(2).c_str());
         } else if (params->parsed()) {
             Session session(params_options);
             std::printf("%s", params_markdown(session.shot.params()).c_str());
-        } else if (info->parsed()) {
+        } else if (status->parsed()) {
             std::printf("%s", describe_shot(shot_dir).c_str());
         } else {
             for (const auto& p : list_presets())

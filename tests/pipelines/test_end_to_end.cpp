@@ -13,45 +13,14 @@
 #include "core/files.h"
 #include "core/image.h"
 #include "core/ply.h"
+#include "pipelines/manifest.h"
 #include "render/render.h"
+#include "support/shot_runner.h"
 
 namespace tide {
 namespace {
 
-const std::string kBin = TIDE_BIN_DIR;
-const std::string kTiny = std::string(TIDE_TEST_DATA) + "/tiny.json";
-const std::string kTinyMac = std::string(TIDE_TEST_DATA) + "/tiny_mac.json";
-
-fs::path temp_dir(const std::string& name) {
-    fs::path d = fs::temp_directory_path() / ("tide_e2e_" + name + "_" + std::to_string(getpid()));
-    fs::remove_all(d);
-    fs::create_directories(d);
-    return d;
-}
-
-struct Result {
-    int code;
-    std::string err;
-};
-
-/// Runs a tide executable with the given arguments; stdout is discarded, stderr captured.
-Result run(const std::string& program, const std::string& args, bool stage = true) {
-    fs::path err = fs::temp_directory_path() / ("tide_e2e_err_" + std::to_string(getpid()));
-    std::string cmd = kBin + "/" + program + " " + args + (stage ? " --progress none" : "") +
-                      " >/dev/null 2>" + err.string();
-    int status = std::system(cmd.c_str());
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read_text_file(err)};
-}
-
-/// Every produced file (stages' outputs and checkpoints) with its content hash.
-std::map<std::string, std::string> shot_files(const fs::path& shot) {
-    std::map<std::string, std::string> files;
-    for (const char* stage : {"sim", "surface", "render"})
-        for (auto& e : fs::recursive_directory_iterator(shot / stage))
-            if (e.is_regular_file())
-                files[fs::relative(e.path(), shot).string()] = hash_file(e.path());
-    return files;
-}
+using namespace test;
 
 std::map<std::string, fs::file_time_type> mtimes(const fs::path& shot, const std::string& stage) {
     std::map<std::string, fs::file_time_type> t;
@@ -358,17 +327,34 @@ TEST(EndToEnd, ListAndValidate) {
     EXPECT_EQ(valid.code, 0) << valid.err;
 }
 
-TEST(EndToEnd, InfoReportsFramesPerStage) {
+TEST(EndToEnd, StatusReportsFramesPerStage) {
     auto shot = temp_dir("info");
     ASSERT_EQ(run("tide", "run " + kTiny + " --out " + shot.string() + " --frames 1-3").code, 0);
-    fs::path out = shot / "info.txt";
-    ASSERT_EQ(std::system((kBin + "/tide info " + shot.string() + " > " + out.string()).c_str()),
-              0);
-    std::string info = read_text_file(out);
-    EXPECT_NE(info.find("simulate     3 / 10 frames"), std::string::npos) << info;
-    EXPECT_NE(info.find("render       3 / 10 frames"), std::string::npos) << info;
-    EXPECT_NE(info.find("movie:  not encoded"), std::string::npos) << info;
-    EXPECT_EQ(run("tide", "info " + (shot / "absent").string(), false).code, 3);
+    Result status = run("tide", "status " + shot.string(), false);
+    ASSERT_EQ(status.code, 0) << status.err;
+    std::string s = status.out;
+    //                       stage      done running pending failed missing
+    EXPECT_NE(s.find("simulate       3       0       0      0       7"), std::string::npos) << s;
+    EXPECT_NE(s.find("render         3       0       0      0       7"), std::string::npos) << s;
+    EXPECT_NE(s.find("movie:  not encoded"), std::string::npos) << s;
+    EXPECT_EQ(s.find("now:"), std::string::npos) << s;  // nothing holds the shot
+    // A frame that failed is counted and explained.
+    {
+        pipelines::Manifest m(shot);
+        m.set_failed("render", 4, "render: frame 4: out of memory");
+        m.save();
+    }
+    s = run("tide", "status " + shot.string(), false).out;
+    EXPECT_NE(s.find("render         3       0       0      1       6"), std::string::npos) << s;
+    EXPECT_NE(s.find("failed: render frame 4: render: frame 4: out of memory"), std::string::npos)
+        << s;
+    // While a local run holds the shot, status says so; `info` is the same command.
+    {
+        FileLock held(shot / ".lock");
+        s = run("tide", "info " + shot.string(), false).out;
+        EXPECT_NE(s.find("now:    a `tide run` is writing this shot"), std::string::npos) << s;
+    }
+    EXPECT_EQ(run("tide", "status " + (shot / "absent").string(), false).code, 3);
 }
 
 }  // namespace
