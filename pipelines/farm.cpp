@@ -86,6 +86,7 @@ std::string simulation_script(const Shot& shot, const CommonOptions& common, con
     std::ostringstream s;
     s << header(shot, f, job) << "#SBATCH --signal=B:USR1@" << f.signal_seconds << "\n"
       << "#SBATCH --requeue\n"
+      << "#SBATCH --open-mode=append\n"  // a requeued job's log continues the first one
       << "requeue=0\n"
       << stage_command(shot, common, "tide-sim",
                        " --frames 1-" + std::to_string(last) + (force ? " --force" : ""))

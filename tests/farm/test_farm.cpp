@@ -261,6 +261,41 @@ TEST_F(Slurm, AFailedSimulationCancelsTheDependentArrays) {
     EXPECT_NE(status.out.find("DependencyNeverSatisfied"), std::string::npos) << status.out;
 }
 
+TEST_F(Slurm, TheTimeLimitWarningCheckpointsRequeuesAndResumesExactly) {
+    // An SPH shot of a few seconds a frame, so the warning arrives mid-simulation.
+    const std::string scene = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
+    const std::string sets = " --set simulate.particle_scale=3";
+    auto local = temp_dir("slurm_requeue_local"), farm = temp_dir("slurm_requeue");
+    ASSERT_EQ(run("tide", "run " + scene + " --out " + local.string() + sets).code, 0);
+    Result r = run("tide", "run " + scene + " --out " + farm.string() + sets +
+                               " --farm slurm --cpus-per-task 1");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const std::string sim = job_id(r.out, "simulate");
+    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (!fs::exists(frame_path(farm / "sim", "particles", 2, "ply")) &&
+           std::chrono::steady_clock::now() < end)
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    // What Slurm sends the batch shell before the time limit (--signal=B:USR1@S).
+    ASSERT_EQ(pipelines::run_command({"scancel", "--batch", "--signal=USR1", sim}), 0);
+    // Slurm holds a requeued job back for two minutes (the last run's credential must
+    // expire on the node first); let it start after a few seconds instead.
+    for (int i = 0; i < 100 && job_state(sim) != "PENDING"; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    ASSERT_EQ(job_state(sim), "PENDING");
+    pipelines::run_command({"scontrol", "update", "JobId=" + sim, "StartTime=now+6"});
+    wait_for_queue();
+    const std::string log = read_text_file(farm / "farm" / "logs" / ("simulate_1_" + sim + ".out"));
+    EXPECT_NE(log.find("requeueing " + sim), std::string::npos) << log;
+    EXPECT_NE(log.find("simulate: resuming after frame"), std::string::npos) << log;
+    const auto want = shot_files(local), got = shot_files(farm);
+    for (const auto& [name, hash] : want) {
+        if (name.find("checkpoint") != std::string::npos) continue;
+        ASSERT_TRUE(got.count(name)) << name << " missing after the requeue";
+        EXPECT_EQ(got.at(name), hash) << name << " differs after the requeue";
+    }
+    EXPECT_TRUE(fs::exists(farm / "tiny_sph.mp4"));
+}
+
 TEST_F(Slurm, ASweepRunsAsAJobArrayAndEndsWithItsSheet) {
     auto dir = temp_dir("slurm_sweep");
     Result r = run("tide", "sweep " + kTiny + " --out " + dir.string() +
