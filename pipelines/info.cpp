@@ -3,6 +3,7 @@
 #include <map>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include "core/error.h"
 #include "core/files.h"
@@ -66,34 +67,40 @@ std::string describe_shot(const std::filesystem::path& dir) {
                 failures.push_back(std::string(stage) + " frame " + std::to_string(f) + ": " +
                                    first_line(e->value("error", "")));
         }
-        std::set<std::string> jobs;
+        std::set<long long> jobs;  // numerically ordered
+        std::map<std::tuple<std::string, std::string, std::string>, std::vector<int>> failed_tasks;
         for (const auto& t : tasks) {
             if (t.stage != stage) continue;
-            jobs.insert(t.job.substr(0, t.job.find('_')));
-            // A simulation job makes every frame after the last one done, up to its last.
+            jobs.insert(std::stoll(t.job.substr(0, t.job.find('_'))));
+            // A simulation job makes every frame after the last one done, up to its last; when
+            // it fails, the first of them failed and the others were never reached.
             std::vector<int> frames;
-            if (t.frame > 0)
-                frames.push_back(t.frame);
-            else
-                for (int f = 1; f <= t.last; ++f) frames.push_back(f);
-            for (int f : frames) {
-                if (state[f] == "done") continue;
-                if (t.in_flight())
-                    state[f] = t.state == "PENDING" ? "pending" : "running";
-                else if (t.failed() && state[f] != "failed") {
-                    state[f] = "failed";
-                    if (t.frame > 0 || f == frames.back())
-                        failures.push_back(std::string(stage) + " job " + t.job + ": " + t.state +
-                                           (t.reason.empty() ? "" : " (" + t.reason + ")"));
-                }
+            for (int f = t.frame > 0 ? t.frame : 1; f <= (t.frame > 0 ? t.frame : t.last); ++f)
+                if (state[f] != "done") frames.push_back(f);
+            if (frames.empty()) continue;
+            if (t.in_flight()) {
+                for (int f : frames) state[f] = t.state == "PENDING" ? "pending" : "running";
+            } else if (t.failed()) {
+                if (state[frames.front()] != "failed")
+                    failed_tasks[{t.job.substr(0, t.job.find('_')), t.state, t.reason}].push_back(
+                        t.frame);
+                state[frames.front()] = "failed";
             }
+        }
+        // One line per job and cause: "render job 14 tasks 3-9: CANCELLED (...)".
+        for (const auto& [what, frames] : failed_tasks) {
+            const auto& [job, job_state, reason] = what;
+            std::string tasks_part;
+            if (frames.front() > 0) tasks_part = " tasks " + frame_spec(frames);
+            failures.push_back(std::string(stage) + " job " + job + tasks_part + ": " + job_state +
+                               (reason.empty() ? "" : " (" + reason + ")"));
         }
         int count[4] = {0, 0, 0, 0};
         const char* names[4] = {"done", "running", "pending", "failed"};
         for (int f = 1; f <= total; ++f)
             for (int k = 0; k < 4; ++k) count[k] += state[f] == names[k];
         std::string job_list;
-        for (const auto& j : jobs) job_list += (job_list.empty() ? "" : ",") + j;
+        for (long long j : jobs) job_list += (job_list.empty() ? "" : ",") + std::to_string(j);
         char line[200];
         std::snprintf(line, sizeof line, "%-9s %6d %7d %7d %6d %7d %8.1f  %s\n", stage, count[0],
                       count[1], count[2], count[3],

@@ -115,7 +115,6 @@ ParticleSet fluid_particles(const ParticleSet& all, std::size_t phase_index) {
     return fluid;
 }
 
-
 /// Runs the work of one frame; when it fails, records why in the manifest (for `tide status`
 /// and the farm's resubmission) before passing the error on.
 template <class Body>
