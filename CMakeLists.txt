@@ -14,6 +14,7 @@ option(TIDE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer
 option(TIDE_WITH_OSMESA "Build the OSMesa (llvmpipe) preview render backend" ON)
 option(TIDE_WITH_EMBREE "Build the Embree path-tracing render backend" ON)
 option(TIDE_BUILD_TESTS "Build the test suite" ON)
+option(TIDE_FUZZ "Build the libFuzzer targets of tools/fuzz (clang; implies TIDE_SANITIZE)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/tools/cmake)
 include(TideDependencies)
@@ -27,6 +28,14 @@ add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
     # GCC 12 reports false -Wrestrict positives inside std::string (GCC bug 105329).
     add_compile_options(-Wno-restrict)
+endif()
+if(TIDE_FUZZ)
+    if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+        message(FATAL_ERROR "TIDE_FUZZ needs clang (libFuzzer): configure with CXX=clang++")
+    endif()
+    set(TIDE_SANITIZE ON)
+    # Coverage for the fuzzers everywhere; only the fuzz targets link libFuzzer's main.
+    add_compile_options(-fsanitize=fuzzer-no-link)
 endif()
 if(TIDE_SANITIZE)
     add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)

@@ -212,7 +212,7 @@ Json load_json_file(const std::string& file) {
     if (!in) throw IoError(file + ": cannot open for reading");
     try {
         return Json::parse(in, nullptr, true, /*ignore_comments=*/true);
-    } catch (const Json::parse_error& e) {
+    } catch (const Json::exception& e) {  // a syntax error, or a number beyond double
         throw ConfigError(file + ": invalid JSON: " + e.what());
     }
 }
@@ -227,6 +227,8 @@ void apply_override(Json& doc, const std::string& assignment) {
         value = Json::parse(text);
     } catch (const Json::parse_error&) {
         value = text;  // a bare word is a string: --set simulate.solver=dem_spheres
+    } catch (const Json::exception& e) {
+        throw ConfigError("--set " + assignment + ": " + e.what());
     }
     Json* node = &doc;
     std::string where;
@@ -246,7 +248,8 @@ void apply_override(Json& doc, const std::string& assignment) {
             if (close == std::string::npos)
                 throw ConfigError("--set " + assignment + ": missing ']'");
             std::string digits = path.substr(pos + 1, close - pos - 1);
-            if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos)
+            if (digits.empty() || digits.size() > 9 ||
+                digits.find_first_not_of("0123456789") != std::string::npos)
                 throw ConfigError("--set " + assignment + ": array index \"" + digits +
                                   "\" is not a number");
             std::size_t index = std::stoul(digits);

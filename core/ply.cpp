@@ -1,5 +1,6 @@
 #include "core/ply.h"
 
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <map>
@@ -117,8 +118,28 @@ PlyFile read_ply(const std::filesystem::path& path) {
     if (format != "binary_little_endian" && format != "ascii")
         throw fail("unsupported format '" + format + "' (binary_little_endian or ascii)");
     const bool binary = format == "binary_little_endian";
+    const auto file_size = std::filesystem::file_size(path);
+    // Bytes left to read: no count may promise more data than that (a corrupt or hostile
+    // header must not make the reader allocate gigabytes before it finds the file short).
+    auto remaining = [&]() -> std::uintmax_t {
+        const auto at = in.tellg();
+        return at < 0 ? 0 : file_size - std::uintmax_t(at);
+    };
+    // Every value takes at least its type's size in binary, one character in ASCII.
+    auto min_size = [&](const std::string& type) { return binary ? type_size(type) : 1; };
+    // Values stored as integers (list lengths and entries): checked before the cast.
+    auto integer = [&](double v, const std::string& what) {
+        if (!(std::abs(v) < 9.2e18)) throw fail(what + " " + std::to_string(v) + " out of range");
+        return std::int64_t(v);
+    };
 
     for (auto& e : ply.elements) {
+        std::uintmax_t min_record = 0;
+        for (auto& p : e.properties)
+            min_record += min_size(p.count_type.empty() ? p.type : p.count_type);
+        if (min_record > 0 && e.count > remaining() / min_record)
+            throw fail("element " + e.name + " claims " + std::to_string(e.count) +
+                       " records, more than the file holds");
         for (auto& p : e.properties) {
             if (p.count_type.empty())
                 p.values.resize(e.count);
@@ -161,11 +182,13 @@ PlyFile read_ply(const std::filesystem::path& path) {
                 if (prop.count_type.empty()) {
                     prop.values[i] = next(prop.type);
                 } else {
-                    auto n = std::int64_t(next(prop.count_type));
-                    if (n < 0 || n > 1 << 20) throw fail("bad list length");
+                    const auto n = integer(next(prop.count_type), "list length");
+                    if (n < 0 || n > 1 << 20 ||
+                        std::uintmax_t(n) > remaining() / min_size(prop.type))
+                        throw fail("bad list length " + std::to_string(n));
                     auto& list = prop.lists[i];
                     list.resize(std::size_t(n));
-                    for (auto& v : list) v = std::int64_t(next(prop.type));
+                    for (auto& v : list) v = integer(next(prop.type), "list entry");
                 }
             }
         }
@@ -295,13 +318,16 @@ TriangleMesh read_mesh_ply(const std::filesystem::path& path) {
         if (!idx) idx = f->find("vertex_index");
         if (!idx || idx->count_type.empty())
             throw IoError(path.string() + ": PLY faces lack a vertex_indices list");
+        // Checked before the cast: an index beyond int32 would be undefined behaviour.
+        auto vertex = [&](auto x) {
+            if (!(x >= 0 && double(x) < double(v->count)))
+                throw IoError(path.string() + ": face index " + std::to_string(x) +
+                              " out of range");
+            return std::int32_t(x);
+        };
         for (const auto& poly : idx->lists) {
             for (std::size_t k = 2; k < poly.size(); ++k) {
-                Tri t(std::int32_t(poly[0]), std::int32_t(poly[k - 1]), std::int32_t(poly[k]));
-                for (int a = 0; a < 3; ++a)
-                    if (t[a] < 0 || std::size_t(t[a]) >= v->count)
-                        throw IoError(path.string() + ": face index " + std::to_string(t[a]) +
-                                      " out of range");
+                const Tri t(vertex(poly[0]), vertex(poly[k - 1]), vertex(poly[k]));
                 mesh.triangles.push_back(t);
             }
         }

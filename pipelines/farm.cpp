@@ -117,7 +117,8 @@ std::string task_script(const Shot& shot, const CommonOptions& common, const Far
 
 std::string dependency_of(const Job& job, const std::vector<Job>& jobs, bool dry) {
     std::string dep;
-    for (const auto& [type, target] : job.after) {
+    for (const auto& dependency : job.after) {
+        const std::string &type = dependency.first, &target = dependency.second;
         std::string id = target.substr(1);
         if (target[0] != '#') {
             auto it = std::find_if(jobs.begin(), jobs.end(),
@@ -324,6 +325,7 @@ std::vector<int> parse_frame_spec(const std::string& spec) {
         try {
             const int a = std::stoi(part.substr(0, dash));
             const int b = dash == std::string::npos ? a : std::stoi(part.substr(dash + 1));
+            if (a < 0 || b < a || b - a > 1000000) throw std::out_of_range(part);
             for (int f = a; f <= b; ++f) frames.push_back(f);
         } catch (const std::exception&) {
             throw IoError("frame list '" + spec + "': expected A-B,C,...");

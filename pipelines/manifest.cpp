@@ -6,6 +6,78 @@
 namespace tide::pipelines {
 namespace {
 
+/// Checks every value the stages, the farm and `tide status` read for its type, so a
+/// damaged or hand-edited manifest is one clear error instead of a failure deep inside.
+void check_manifest(const Json& doc, const std::filesystem::path& file) {
+    auto bad = [&](const std::string& where, const char* expected) {
+        return IoError(file.string() + ": not a tide manifest: " + where + " should be " +
+                       expected + "; move it away to start the shot afresh");
+    };
+    auto expect = [&](const Json& parent, const std::string& where, const char* key,
+                      bool (Json::*is)() const noexcept, const char* expected) {
+        if (parent.contains(key) && !(parent[key].*is)()) throw bad(where + "/" + key, expected);
+    };
+    if (!doc.is_object()) throw bad("the document", "an object");
+    for (const char* key : {"scene", "stages", "jobs"})
+        expect(doc, "", key, &Json::is_object, "an object");
+    for (const char* key : {"scene_hash", "tool"})
+        expect(doc, "", key, &Json::is_string, "a string");
+    if (const auto scene = doc.find("scene"); scene != doc.end()) {
+        expect(*scene, "/scene", "name", &Json::is_string, "a string");
+        expect(*scene, "/scene", "time", &Json::is_object, "an object");
+        if (scene->contains("time"))
+            expect((*scene)["time"], "/scene/time", "frames", &Json::is_number_integer,
+                   "an integer");
+    }
+    if (const auto stages = doc.find("stages"); stages != doc.end())
+        for (const auto& [name, stage] : stages->items()) {
+            const std::string where = "/stages/" + name;
+            if (!stage.is_object()) throw bad(where, "an object");
+            for (const char* key : {"key", "inputs", "file"})
+                expect(stage, where, key, &Json::is_string, "a string");
+            expect(stage, where, "wall_s", &Json::is_number, "a number");
+            for (const char* key : {"fluids", "solids"}) {
+                expect(stage, where, key, &Json::is_array, "an array");
+                if (stage.contains(key))
+                    for (const auto& n : stage[key])
+                        if (!n.is_string()) throw bad(where + "/" + key, "an array of names");
+            }
+            expect(stage, where, "solver_seconds_last_run", &Json::is_object, "an object");
+            if (stage.contains("solver_seconds_last_run"))
+                for (const auto& [k, v] : stage["solver_seconds_last_run"].items())
+                    if (!v.is_number())
+                        throw bad(where + "/solver_seconds_last_run/" + k, "a number");
+            expect(stage, where, "frames", &Json::is_object, "an object");
+            if (!stage.contains("frames")) continue;
+            for (const auto& [frame, entry] : stage["frames"].items()) {
+                const std::string at = where + "/frames/" + frame;
+                if (frame.empty() || frame.size() > 7 ||
+                    frame.find_first_not_of("0123456789") != std::string::npos)
+                    throw bad(at, "keyed by a frame number");
+                if (!entry.is_object()) throw bad(at, "an object");
+                for (const char* key : {"status", "inputs", "output", "error"})
+                    expect(entry, at, key, &Json::is_string, "a string");
+                expect(entry, at, "wall_s", &Json::is_number, "a number");
+                expect(entry, at, "stats", &Json::is_object, "an object");
+            }
+        }
+    if (const auto jobs = doc.find("jobs"); jobs != doc.end())
+        for (const auto& [stage, list] : jobs->items()) {
+            const std::string where = "/jobs/" + stage;
+            if (!list.is_array()) throw bad(where, "an array");
+            for (const auto& job : list) {
+                if (!job.is_object()) throw bad(where, "an array of objects");
+                for (const char* key : {"id", "frames"})
+                    expect(job, where, key, &Json::is_string, "a string");
+                expect(job, where, "array", &Json::is_boolean, "true or false");
+                const std::string id = job.value("id", "");
+                if (id.empty() || id.size() > 18 ||
+                    id.find_first_not_of("0123456789") != std::string::npos)
+                    throw bad(where + "/id", "a Slurm job number");
+            }
+        }
+}
+
 /// manifest.json as on disk, or an empty manifest; IoError when it is not a tide manifest.
 Json read_manifest(const std::filesystem::path& file) {
     Json doc = Json::object();
@@ -16,8 +88,7 @@ Json read_manifest(const std::filesystem::path& file) {
             throw IoError(file.string() + ": corrupt manifest (" + e.what() +
                           "); move it away to start the shot afresh");
         }
-        if (!doc.is_object() || (doc.contains("stages") && !doc["stages"].is_object()))
-            throw IoError(file.string() + ": manifest is not a tide manifest");
+        check_manifest(doc, file);
     }
     doc["tool"] = std::string("tide ") + TIDE_VERSION;
     if (!doc.contains("stages")) doc["stages"] = Json::object();

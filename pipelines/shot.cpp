@@ -308,6 +308,11 @@ void Shot::simulate(const StageOptions& o) {
     for (int f = start + 1; f <= last; ++f) {
         check_interrupt(progress, "simulate", f - 1 - start);
         record_failure(manifest_, kSim, f, [&] {
+            // What a watchdog's message tells the user to resume from.
+            auto kept = [&] {
+                return "Frames 1-" + std::to_string(f - 1) + " are kept; `tide run` resumes from " +
+                       (ckpt_dir / checkpoint_name(f - 1)).string();
+            };
             Timer timer;
             int substeps = 0;
             if (f > 1) {
@@ -319,21 +324,20 @@ void Shot::simulate(const StageOptions& o) {
                             " needs more than time.max_substeps = " +
                             std::to_string(scene_.time.max_substeps) + " substeps (stable dt " +
                             std::to_string(double(sim->max_stable_dt())) +
-                            " s); the setup is too stiff or blowing up. Frames 1-" +
-                            std::to_string(f - 1) + " are kept; `tide run` resumes from there");
+                            " s); the setup is too stiff or blowing up. " + kept());
                     Real dt = std::min(sim->max_stable_dt(), scene_.time.dt_max);
                     if (!(dt > 0))
                         throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
                                              std::to_string(substeps + 1) +
-                                             ": stable time step is " + std::to_string(double(dt)));
+                                             ": stable time step is " + std::to_string(double(dt)) +
+                                             ". " + kept());
                     if (dt >= remaining * Real(0.999)) dt = remaining;
                     try {
                         sim->step(dt);
                     } catch (const NumericalError& e) {
                         throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
-                                             std::to_string(substeps + 1) + ": " + e.what() +
-                                             ". Frames 1-" + std::to_string(f - 1) +
-                                             " are kept; `tide run` resumes from there");
+                                             std::to_string(substeps + 1) + ": " + e.what() + ". " +
+                                             kept());
                     }
                     remaining -= dt;
                     progress.substep(++substeps);

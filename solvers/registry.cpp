@@ -68,6 +68,19 @@ void check_memory_budget(const SceneContext& context, const std::string& solver,
                       "; coarsen it or raise limits.memory_gb");
 }
 
+void check_lattice_budget(const SceneContext& context, const std::string& solver, const Vec3& size,
+                          Real spacing, double bytes_per_point) {
+    if (!(spacing > 0)) throw ConfigError(solver + ": the lattice spacing must be positive");
+    double points = 1;
+    for (int a = 0; a < 3; ++a) points *= std::max(0.0, double(size[a] / spacing)) + 2;
+    if (!(points < 2e9))
+        throw ConfigError(solver + ": a lattice of spacing " + std::to_string(double(spacing)) +
+                          " m over the sources has about " + std::to_string(points) +
+                          " points, beyond what tide can index; raise the spacing");
+    check_memory_budget(context, solver, points * bytes_per_point,
+                        std::to_string(long(points)) + " lattice points at most");
+}
+
 std::vector<std::string> solver_names() {
     std::vector<std::string> names;
     for (const auto& s : solver_registry()) names.push_back(s.name);

@@ -36,6 +36,11 @@ struct SceneContext {
 /// it is made of.
 void check_memory_budget(const SceneContext& context, const std::string& solver, double bytes,
                          const std::string& breakdown);
+/// Before a lattice of `spacing` is laid over `size` (particle starts, solid nodes): refuses
+/// it, with the estimate, when its points at `bytes_per_point` exceed the budget or are too
+/// many to index, so a spacing typed a thousand times too small is one clear error.
+void check_lattice_budget(const SceneContext& context, const std::string& solver, const Vec3& size,
+                          Real spacing, double bytes_per_point);
 
 class Simulation {
   public:

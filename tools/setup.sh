@@ -7,7 +7,8 @@
 #   tools/setup.sh test              build, then run every test (ctest)
 #   tools/setup.sh build             install and build only
 #
-# Environment: BUILD_DIR (default build), JOBS (default 2), CMAKE_ARGS (extra -D options).
+# Environment: BUILD_DIR (default build), JOBS (default 2), CMAKE_ARGS (extra -D options),
+# CXX (the compiler of a new build folder, e.g. clang++ for -DTIDE_FUZZ=ON).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -26,6 +27,8 @@ packages=(
 )
 # The farm tests start a private Slurm on this host.
 if [ "$mode" = test ]; then packages+=(slurm-wlm slurmctld slurmd slurm-client munge); fi
+# Fuzzing and the sanitizers with clang: libFuzzer and the sanitizer runtimes.
+case "${CMAKE_ARGS:-}" in *TIDE_FUZZ=ON*) packages+=(clang libclang-rt-14-dev) ;; esac
 
 missing=()
 for p in "${packages[@]}"; do

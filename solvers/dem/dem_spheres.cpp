@@ -84,6 +84,8 @@ void DemSpheres::init(State& s) const {
         const Aabb box = src.region.bounds();
         const Real id =
             Real(std::find(phases_.begin(), phases_.end(), src.fluid) - phases_.begin());
+        // Position, velocity, phase and radius, the contact search and a frame's copy.
+        check_lattice_budget(context_, "dem_spheres", box.size(), spacing, 24.0 * sizeof(Real));
         Vec3i n = ((box.size() / spacing).array().floor()).cast<int>().cwiseMax(1);
         for (int k = 0; k < n.z(); ++k)
             for (int j = 0; j < n.y(); ++j)

@@ -41,6 +41,8 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
         const SphFluid& fluid = params_.fluids[f];
         for (const Region& r : fluid.regions) {
             const Aabb b = r.bounds();
+            check_lattice_budget(context_, kName, b.max - b.min, dp,
+                                 80.0 * sizeof(Real) + 64 + Work::kListed * (4.0 + sizeof(Real)));
             const Vec3i n = ((b.max - b.min) / dp).array().floor().cast<int>() + 1;
             for (int k = 0; k < n.z(); ++k)
                 for (int j = 0; j < n.y(); ++j)

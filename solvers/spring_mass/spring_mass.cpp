@@ -93,6 +93,11 @@ void SpringMass::build_solid(std::size_t index) {
     // Lattice: anchor + spacing * (i, j, k); the nodes are the lattice points inside the
     // shape (a ball keeps those within r - s/2, PHYSICS.md §1.5; a box has its nodes at the
     // centres of n^3 voxels; a mesh at the voxel centres inside it).
+    const Vec3 extent = spec.shape == "ball"  ? Vec3::Constant(2 * spec.radius)
+                        : spec.shape == "box" ? Vec3(spec.max - spec.min)
+                                              : spec.mesh->bounds().size();
+    // The node lookup over the lattice, then per node its state, springs and forces.
+    check_lattice_budget(context_, "spring_mass", extent, spec.spacing, 4 + 40.0 * sizeof(Real));
     Vec3 anchor, step = Vec3::Constant(spec.spacing);
     Vec3i count;
     std::function<bool(const Vec3&)> keep;

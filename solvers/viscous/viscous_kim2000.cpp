@@ -106,6 +106,7 @@ void ViscousKim2000::init(State& s) const {
         const Real id =
             Real(std::find(phases_.begin(), phases_.end(), src.fluid) - phases_.begin());
         // A hair over the division: 0.08 / 0.01 must give 8 cells, not 7.99999 -> 7.
+        check_lattice_budget(context_, "viscous_kim2000", box.size(), d0, 40.0 * sizeof(Real));
         const Vec3i n = ((box.size() / d0).array() + 1e-6).floor().cast<int>().cwiseMax(1);
         for (int k = 0; k < n.z(); ++k)
             for (int j = 0; j < n.y(); ++j)

@@ -280,6 +280,31 @@ TEST(EndToEnd, DiskFullStopsWithOneLineAndKeepsEveryEarlierFrame) {
     std::system(("umount " + mount_point.string()).c_str());
 }
 
+TEST(EndToEnd, AReadOnlyShotFolderStopsWithOneLineAndKeepsEveryFrame) {
+    // Frames 1-4 are made, then the file system turns read-only (as a full quota or a
+    // remounted disk does): the next run says so in one line and loses nothing.
+    auto mount_point = temp_dir("readonly");
+    const std::string mount_cmd =
+        "mount -t tmpfs -o size=4m tmpfs " + mount_point.string() + " 2>/dev/null";
+    if (geteuid() != 0 || std::system(mount_cmd.c_str()) != 0)
+        GTEST_SKIP() << "mounting a tmpfs needs root (chmod does not stop root)";
+    const fs::path shot = mount_point / "shot";
+    ASSERT_EQ(run("tide", "run " + kTiny + " --out " + shot.string() + " --frames 1-4").code, 0);
+    const auto before = shot_files(shot);
+    ASSERT_EQ(std::system(("mount -o remount,ro " + mount_point.string()).c_str()), 0);
+    Result r = run("tide", "run " + kTiny + " --out " + shot.string());
+    EXPECT_EQ(r.code, 3) << r.err;
+    EXPECT_NE(r.err.find("Read-only file system"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(shot.string()), std::string::npos) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_EQ(shot_files(shot), before);
+    std::system(("mount -o remount,rw " + mount_point.string()).c_str());
+    // Writable again, the run resumes and completes.
+    EXPECT_EQ(run("tide", "run " + kTiny + " --out " + shot.string()).code, 0);
+    EXPECT_TRUE(fs::exists(shot / "tiny.mp4"));
+    std::system(("umount " + mount_point.string()).c_str());
+}
+
 TEST(EndToEnd, ASecondWriterOfAShotIsRefused) {
     auto shot = temp_dir("locked");
     fs::create_directories(shot);
@@ -317,6 +342,11 @@ TEST(EndToEnd, ErrorsAreOneLineWithADistinctExitCode) {
         run("tide", "run " + kTiny + " --out " + blown.string() + " --set time.max_substeps=30");
     EXPECT_EQ(unstable.code, 4) << unstable.err;
     EXPECT_NE(unstable.err.find("frame 2"), std::string::npos) << unstable.err;
+    // It names the checkpoint the next run resumes from, and that checkpoint is there.
+    const fs::path checkpoint = blown / "sim" / "checkpoint" / "state_0001.bin";
+    EXPECT_NE(unstable.err.find("resumes from " + checkpoint.string()), std::string::npos)
+        << unstable.err;
+    EXPECT_TRUE(fs::exists(checkpoint));
     EXPECT_TRUE(fs::exists(blown / "sim" / "particles_0001.ply"));
 }
 
