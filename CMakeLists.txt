@@ -34,8 +34,9 @@ if(TIDE_FUZZ)
         message(FATAL_ERROR "TIDE_FUZZ needs clang (libFuzzer): configure with CXX=clang++")
     endif()
     set(TIDE_SANITIZE ON)
-    # Coverage for the fuzzers everywhere; only the fuzz targets link libFuzzer's main.
-    add_compile_options(-fsanitize=fuzzer-no-link)
+    # Coverage for the fuzzers in the readers (core, pipelines) only: in the solvers' loops
+    # it would slow the sanitizer test suite tenfold. The fuzz targets link libFuzzer's main.
+    set(TIDE_FUZZ_COVERAGE -fsanitize=fuzzer-no-link)
 endif()
 if(TIDE_SANITIZE)
     add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)

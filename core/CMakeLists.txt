@@ -6,3 +6,4 @@ target_compile_definitions(tide_core PUBLIC $<$<BOOL:${TIDE_REAL_DOUBLE}>:TIDE_R
 target_link_libraries(tide_core
     PUBLIC Eigen3::Eigen TBB::tbb nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads
     PRIVATE PNG::PNG assimp::assimp)
+target_compile_options(tide_core PRIVATE ${TIDE_FUZZ_COVERAGE})

@@ -4,6 +4,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/contact_sheet.h"
 #include "core/files.h"
 #include "core/image.h"
 #include "core/log.h"
@@ -621,6 +622,30 @@ void Shot::encode_movie(const StageOptions& o) {
     log::info("movie: {}", movie.string());
 }
 
+std::filesystem::path Shot::write_contact_sheet() const {
+    constexpr int kFrames = 12, kColumns = 4, kCellWidth = 320;
+    const int frames = scene_.time.frames;
+    for (int f = 1; f <= frames; ++f)
+        if (!std::filesystem::exists(frame_path(dir_ / "render", "frame", f, "png"))) return {};
+    // Frames spread evenly over the shot, the first and the last included.
+    std::vector<SheetRow> rows;
+    const int shown = std::min(kFrames, frames);
+    for (int k = 0; k < shown; ++k) {
+        const int f = shown > 1 ? 1 + k * (frames - 1) / (shown - 1) : 1;
+        if (k % kColumns == 0) {
+            rows.emplace_back();
+            if (k == 0)
+                rows.back().label =
+                    scene_.name + (scene_.figure.empty() ? "" : "  (" + scene_.figure + ")");
+        }
+        rows.back().frames.push_back(read_png(frame_path(dir_ / "render", "frame", f, "png")));
+        rows.back().captions.push_back("f " + std::to_string(f));
+    }
+    const auto file = dir_ / (scene_.name + "_sheet.png");
+    write_png(file, contact_sheet(rows, kCellWidth));
+    return file;
+}
+
 std::string Shot::movie_inputs() const {
     std::string inputs = std::to_string(scene_.time.fps) + "/" + std::to_string(scene_.output.crf);
     for (int f = 1; f <= scene_.time.frames; ++f) {
@@ -688,6 +713,8 @@ void Shot::run_all(const StageOptions& o) {
     surface(o);
     render(o);
     encode_movie(o);
+    if (const auto sheet = write_contact_sheet(); !sheet.empty())
+        log::info("contact sheet: {}", sheet.string());
 }
 
 }  // namespace tide::pipelines

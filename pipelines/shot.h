@@ -4,7 +4,7 @@
 ///   <shot>/sim/particles_%04d.ply, sim/checkpoint/state_%04d.bin   (tide-sim)
 ///   <shot>/surface/<fluid>_%04d.ply                                 (tide-surface)
 ///   <shot>/render/frame_%04d.png                                    (tide-render)
-///   <shot>/<name>.mp4, <shot>/manifest.json                          (tide)
+///   <shot>/<name>.mp4, <name>_sheet.png, <shot>/manifest.json         (tide)
 ///
 /// Each stage skips frames whose inputs are unchanged since they were made, and redoes
 /// exactly the frames whose inputs changed. Every file is written atomically.
@@ -70,6 +70,9 @@ class Shot {
     void render(const StageOptions& options);
     /// Encodes render/frame_%04d.png into <name>.mp4 when all frames are rendered.
     void encode_movie(const StageOptions& options);
+    /// Writes <shot>/<name>_sheet.png, twelve frames spread over the shot with their numbers,
+    /// when every frame is rendered; returns its path, or empty.
+    std::filesystem::path write_contact_sheet() const;
     void run_all(const StageOptions& options);
     /// What run_all(options) would still make (nothing it has made and recorded is redone).
     WorkPlan plan(const StageOptions& options) const;

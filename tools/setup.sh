@@ -54,7 +54,7 @@ case "$mode" in
   build) ;;
   render)
     "$build_dir/pipelines/tide" run "$preset"
-    echo "setup: frames in shots/$preset/render/, movie shots/$preset/$preset.mp4"
+    echo "setup: frames in shots/$preset/render/, movie shots/$preset/$preset.mp4, contact sheet shots/$preset/${preset}_sheet.png"
     ;;
   test)
     ctest --test-dir "$build_dir" --output-on-failure -j "$jobs"

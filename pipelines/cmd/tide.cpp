@@ -38,7 +38,8 @@ int main(int argc, char** argv) {
     add_farm_options(*sweep, sweep_farm_options);
 
     CommonOptions movie_options;
-    auto* movie = app.add_subcommand("movie", "encode a shot's rendered frames into its movie");
+    auto* movie = app.add_subcommand(
+        "movie", "encode a shot's rendered frames into its movie and contact sheet");
     add_common_options(*movie, movie_options);
 
     CommonOptions validate_options;
@@ -79,6 +80,7 @@ int main(int argc, char** argv) {
         } else if (movie->parsed()) {
             Session session(movie_options);
             session.shot.encode_movie(session.stage);
+            session.shot.write_contact_sheet();
         } else if (validate->parsed()) {
             Session session(validate_options);
             std::printf("%s\n", session.shot.resolved().dump(2).c_str());

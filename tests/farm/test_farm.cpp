@@ -310,14 +310,6 @@ TEST_F(Slurm, ASweepRunsAsAJobArrayAndEndsWithItsSheet) {
     for (const auto& v : index["variants"]) EXPECT_EQ(v["frames_rendered"], 3) << v.dump();
 }
 
-}  // namespace
-}  // namespace tide
-
-namespace tide {
-namespace {
-
-using namespace test;
-
 TEST(Sweep, RunsEveryCombinationAndComparesThemOnOneSheet) {
     auto dir = temp_dir("sweep");
     Result r = run("tide", "sweep " + kTiny + " --out " + dir.string() +

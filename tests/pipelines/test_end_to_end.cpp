@@ -40,6 +40,9 @@ TEST(EndToEnd, RunWritesEveryStageAndTheMovie) {
     }
     EXPECT_GT(fs::file_size(shot / "tiny.mp4"), 1000u);
     EXPECT_TRUE(fs::exists(shot / "manifest.json"));
+    // The contact sheet: the 10 frames in rows of 4 cells 320 pixels wide.
+    const Image sheet = read_png(shot / "tiny_sheet.png");
+    EXPECT_EQ(sheet.width, 6 + 4 * (320 + 6));
     // No temporary files are left behind.
     for (auto& e : fs::recursive_directory_iterator(shot))
         EXPECT_EQ(e.path().extension() == ".tmp", false) << e.path();
