@@ -317,8 +317,17 @@ TEST_F(OsmesaRender, BadMeshIndexThrowsError) {
 
 // Creating and destroying backends (each with its own context) must not leak: after a warm-up
 // that fills Mesa's process-wide caches, resident memory stays flat.
+// gcc and clang say "built with AddressSanitizer" differently.
+#if defined(__SANITIZE_ADDRESS__)
+#define TIDE_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define TIDE_ASAN 1
+#endif
+#endif
+
 TEST_F(OsmesaRender, CreatingAndDestroyingContextsDoesNotLeak) {
-#ifdef __SANITIZE_ADDRESS__
+#ifdef TIDE_ASAN
     GTEST_SKIP() << "AddressSanitizer's quarantine keeps freed memory resident; in this build "
                     "LeakSanitizer checks for leaks instead";
 #endif
