@@ -279,7 +279,8 @@ TEST_F(Slurm, TheTimeLimitWarningCheckpointsRequeuesAndResumesExactly) {
     ASSERT_EQ(pipelines::run_command({"scancel", "--batch", "--signal=USR1", sim}), 0);
     // Slurm holds a requeued job back for two minutes (the last run's credential must
     // expire on the node first); let it start after a few seconds instead.
-    for (int i = 0; i < 100 && job_state(sim) != "PENDING"; ++i)
+    // It first finishes the frame in progress (seconds, longer under the sanitizers).
+    for (int i = 0; i < 1200 && job_state(sim) != "PENDING"; ++i)
         std::this_thread::sleep_for(std::chrono::milliseconds(100));
     ASSERT_EQ(job_state(sim), "PENDING");
     pipelines::run_command({"scontrol", "update", "JobId=" + sim, "StartTime=now+6"});
