@@ -11,6 +11,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
+# Mesa's one-time allocations, as in the test suite (the shot below renders with OSMesa).
+export LSAN_OPTIONS="suppressions=$PWD/tools/lsan.supp${LSAN_OPTIONS:+:$LSAN_OPTIONS}"
+
 build=${1:-build-fuzz}
 seconds=${2:-60}
 work="$build/fuzz"
