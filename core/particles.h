@@ -2,6 +2,7 @@
 /// Structure-of-arrays particle set: positions plus any number of named scalar and vector
 /// attributes, kept in insertion order so files list them the same way every frame.
 #include <cstdint>
+#include <deque>
 #include <string>
 #include <utility>
 #include <vector>
@@ -49,7 +50,8 @@ class ParticleSet {
         for (auto& [name, values] : vectors_) permute(values);
     }
 
-    /// Returns the named attribute, adding it (zero-filled) if it does not exist yet.
+    /// Returns the named attribute, adding it (zero-filled) if it does not exist yet. The
+    /// reference stays valid when more attributes are added (they are kept in a deque).
     std::vector<Real>& add_scalar(const std::string& name) {
         if (auto* v = find(scalars_, name)) return *v;
         check_new_name(name);
@@ -74,10 +76,10 @@ class ParticleSet {
     bool has_scalar(const std::string& name) const { return find(scalars_, name) != nullptr; }
     bool has_vector(const std::string& name) const { return find(vectors_, name) != nullptr; }
 
-    const std::vector<std::pair<std::string, std::vector<Real>>>& scalars() const {
+    const std::deque<std::pair<std::string, std::vector<Real>>>& scalars() const {
         return scalars_;
     }
-    const std::vector<std::pair<std::string, std::vector<Vec3>>>& vectors() const {
+    const std::deque<std::pair<std::string, std::vector<Vec3>>>& vectors() const {
         return vectors_;
     }
 
@@ -89,13 +91,13 @@ class ParticleSet {
 
   private:
     template <class V>
-    static V* find(const std::vector<std::pair<std::string, V>>& list, const std::string& name) {
+    static V* find(const std::deque<std::pair<std::string, V>>& list, const std::string& name) {
         for (auto& entry : list)
             if (entry.first == name) return const_cast<V*>(&entry.second);
         return nullptr;
     }
     template <class V>
-    static V& get(std::vector<std::pair<std::string, V>>& list, const std::string& name) {
+    static V& get(std::deque<std::pair<std::string, V>>& list, const std::string& name) {
         if (auto* v = find(list, name)) return *v;
         throw Error("ParticleSet: no attribute '" + name + "'");
     }
@@ -104,8 +106,8 @@ class ParticleSet {
             throw Error("ParticleSet: attribute '" + name + "' already exists");
     }
 
-    std::vector<std::pair<std::string, std::vector<Real>>> scalars_;
-    std::vector<std::pair<std::string, std::vector<Vec3>>> vectors_;
+    std::deque<std::pair<std::string, std::vector<Real>>> scalars_;
+    std::deque<std::pair<std::string, std::vector<Vec3>>> vectors_;
 };
 
 }  // namespace tide

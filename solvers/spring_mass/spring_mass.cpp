@@ -388,10 +388,8 @@ ParticleSet SpringMass::frame(const State& s) const {
     ParticleSet out;
     out.position = s.x;
     out.add_vector("v") = s.v;
-    // Both added before either is held: adding an attribute may move the others.
-    out.add_scalar("phase");
+    auto& phase = out.add_scalar("phase");
     auto& radius = out.add_scalar("radius");
-    auto& phase = out.scalar("phase");
     for (std::size_t n = 0; n < s.x.size(); ++n) {
         phase[n] = Real(solid_of_[n]);
         radius[n] = params_.solids[solid_of_[n]].spacing / 2;

@@ -159,3 +159,22 @@ TEST(Checkpoint, ParticleSetRoundTripIsExact) {
 
 }  // namespace
 }  // namespace tide
+
+namespace tide {
+namespace {
+
+TEST(ParticleSet, AnAttributeStaysValidWhileOthersAreAdded) {
+    ParticleSet p;
+    p.position.resize(3, Vec3::Zero());
+    auto& first = p.add_scalar("phase");
+    for (int k = 0; k < 20; ++k) p.add_scalar("extra" + std::to_string(k));
+    auto& v = p.add_vector("v");
+    first[2] = 7;
+    v[1] = Vec3(1, 2, 3);
+    for (int k = 0; k < 20; ++k) p.add_vector("w" + std::to_string(k));
+    EXPECT_EQ(p.scalar("phase")[2], 7);
+    EXPECT_EQ(p.vector("v")[1], Vec3(1, 2, 3));
+}
+
+}  // namespace
+}  // namespace tide
