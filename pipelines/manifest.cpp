@@ -84,7 +84,7 @@ Json read_manifest(const std::filesystem::path& file) {
     if (std::filesystem::exists(file)) {
         try {
             doc = Json::parse(read_text_file(file));
-        } catch (const Json::parse_error& e) {
+        } catch (const Json::exception& e) {  // a syntax error, or a number beyond double
             throw IoError(file.string() + ": corrupt manifest (" + e.what() +
                           "); move it away to start the shot afresh");
         }
