@@ -103,7 +103,15 @@ Scene load_scene(const std::string& name_or_file, const std::vector<std::string>
     JsonReader ref = r.object("reference", "the paper figure this preset reproduces");
     ref.read("paper", s.paper, "authors, title, venue and year");
     ref.read("figure", s.figure, "figure number(s) in the paper");
+    ref.read("particles", s.paper_particles, Range::closed(0, 1e9),
+             "particles the paper's figure used, where it says (0 = not given) [-]");
+    ref.read("seconds_per_frame", s.paper_seconds_per_frame, Range::non_negative(),
+             "simulation seconds per frame the paper reports, surfacing and rendering excluded "
+             "(0 = not given) [s]");
     ref.finish();
+    r.read("quality", s.quality, Range::closed(0.25, 4),
+           "resolution scale: particle spacing, cell and voxel sizes are divided by it, so "
+           "particle and cell counts grow as quality^3 (0.5 for a quick look, 2 for a final) [-]");
 
     JsonReader t = r.object("time", "frames and time stepping");
     t.read("fps", s.time.fps, Range::positive(), "frames per second [1/s]");

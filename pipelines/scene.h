@@ -36,11 +36,19 @@ struct Scene {
     Json doc;       ///< after extends and overrides; blocks are read from here
 
     std::string name, description, paper, figure;
+    /// The paper's own statistics of the figure, where it gives them (Mao & Yang 2006,
+    /// Table 1): particles, and simulation seconds per frame on its hardware; 0 = not given.
+    int paper_particles = 0;
+    Real paper_seconds_per_frame = 0;
     TimeParams time;
     LimitParams limits;
     Aabb domain{Vec3::Zero(), Vec3::Ones()};
     Vec3 gravity{0, -9.81, 0};
     OutputParams output;
+    /// Resolution scale: every length that sets how finely the liquid and the solids are
+    /// sampled (particle spacing, cell size, voxel size) is divided by it, so particle and
+    /// cell counts grow as quality^3 and the motion stays the same shot.
+    Real quality = 1;
 
     Schema schema;  ///< the top-level parameters as read (for the manifest and docs)
 };

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <regex>
 #include <sstream>
 
 #include "core/contact_sheet.h"
@@ -116,6 +117,36 @@ ParticleSet fluid_particles(const ParticleSet& all, std::size_t phase_index) {
     return fluid;
 }
 
+/// The lengths that set how finely a scene is sampled, which `quality` divides: particle
+/// spacings, the MAC cell, the DEM particle radius, the solids' node lattices and the voxels.
+bool is_resolution_length(const std::string& path) {
+    static const std::regex lengths(
+        "/simulate/(spacing|cell_size|particle_radius|solids/[0-9]+/spacing)|/surface/voxel_size");
+    return std::regex_match(path, lengths);
+}
+
+/// What the simulate stage records per frame: the substeps, the largest substep and its CFL
+/// number (fastest particle's move per substep in particle diameters), and the solver's own
+/// figures (mass or volume, kinetic energy, iterations).
+Json frame_stats(const solvers::Simulation& sim, const ParticleSet& particles, int substeps,
+                 Real largest_dt) {
+    Json stats = sim.frame_stats();
+    stats["substeps"] = substeps;
+    stats["particles"] = particles.size();
+    double max_speed = 0, diameter = 0;
+    if (particles.has_vector("v"))
+        for (const Vec3& v : particles.vector("v"))
+            max_speed = std::max(max_speed, double(v.norm()));
+    if (particles.has_scalar("radius") && particles.size() > 0) {
+        for (Real r : particles.scalar("radius")) diameter += 2 * double(r);
+        diameter /= double(particles.size());
+    }
+    stats["max_speed_m_s"] = max_speed;
+    stats["dt_max_s"] = double(largest_dt);
+    stats["cfl"] = diameter > 0 ? max_speed * double(largest_dt) / diameter : 0.0;
+    return stats;
+}
+
 /// Runs the work of one frame; when it fails, records why in the manifest (for `tide status`
 /// and the farm's resubmission) before passing the error on.
 template <class Body>
@@ -151,34 +182,25 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
     : scene_(std::move(scene)),
       dir_(dir.empty() ? default_shot_dir(scene_) : std::move(dir)),
       manifest_(dir_) {
-    const std::string file = scene_.file.string();
-    // Each block is read strictly with its own schema: the stage keys hash the parameters as
-    // resolved (defaults filled in), so spelling out a default changes nothing.
-    Schema obstacle_schema, sim_schema, surface_schema, render_schema;
-    {
-        JsonReader root(scene_.doc, file, "", &obstacle_schema);
-        obstacles_ = ObstacleSet(read_obstacles(root, scene_.dir));
-    }
     context_ = {scene_.domain, scene_.gravity, &obstacles_, scene_.dir};
     context_.max_speed = scene_.limits.max_speed;
     context_.memory_budget = scene_.limits.memory_gb > 0
                                  ? double(scene_.limits.memory_gb) * 1024 * 1024 * 1024
                                  : 0.8 * physical_memory_bytes();
-    {
-        Json sim = block(scene_.doc, kSim);
-        JsonReader r(sim, file, "/simulate", &sim_schema);
-        solvers::make_simulation(r, context_);  // validates; the stage makes its own
-    }
-    {
-        Json surf = block(scene_.doc, kSurface);
-        JsonReader r(surf, file, "/surface", &surface_schema);
-        surface_params_ = surfacing::read_surface_params(r);
-        r.finish();
-    }
-    {
-        Json rend = block(scene_.doc, kRender);
-        JsonReader r(rend, file, "/render", &render_schema);
-        render_params_ = render::read_render_params(r);
+    // Each block is read strictly with its own schema: the stage keys hash the parameters as
+    // resolved (defaults filled in), so spelling out a default changes nothing.
+    Schema obstacle_schema, sim_schema, surface_schema, render_schema;
+    read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema);
+    if (scene_.quality != 1) {
+        // The resolution lengths as resolved (defaults included) are written back divided by
+        // the quality, and the blocks read again: every stage then sees the scaled scene.
+        for (const Schema* schema : {&sim_schema, &surface_schema})
+            for (const auto& p : schema->params)
+                if (is_resolution_length(p.path) && p.resolved.get<double>() > 0)
+                    scene_.doc[Json::json_pointer(p.path)] =
+                        p.resolved.get<double>() / double(scene_.quality);
+        obstacle_schema = sim_schema = surface_schema = render_schema = Schema{};
+        read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema);
     }
     for (const Schema* schema :
          {&scene_.schema, &obstacle_schema, &sim_schema, &surface_schema, &render_schema})
@@ -207,6 +229,30 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
                           {"domain", top.value("domain", Json())},
                           {"obstacles", resolved_.value("obstacles", Json())}};
     render_key_ = hash_string(render_inputs.dump());
+}
+
+void Shot::read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& render) {
+    const std::string file = scene_.file.string();
+    {
+        JsonReader root(scene_.doc, file, "", &obstacles);
+        obstacles_ = ObstacleSet(read_obstacles(root, scene_.dir));
+    }
+    {
+        Json doc = block(scene_.doc, kSim);
+        JsonReader r(doc, file, "/simulate", &sim);
+        solvers::make_simulation(r, context_);  // validates; the stage makes its own
+    }
+    {
+        Json doc = block(scene_.doc, kSurface);
+        JsonReader r(doc, file, "/surface", &surface);
+        surface_params_ = surfacing::read_surface_params(r);
+        r.finish();
+    }
+    {
+        Json doc = block(scene_.doc, kRender);
+        JsonReader r(doc, file, "/render", &render);
+        render_params_ = render::read_render_params(r);
+    }
 }
 
 void Shot::lock_shot(FileLock::Mode mode) {
@@ -316,6 +362,7 @@ void Shot::simulate(const StageOptions& o) {
             };
             Timer timer;
             int substeps = 0;
+            Real largest_dt = 0;
             if (f > 1) {
                 Real remaining = frame_dt;
                 while (remaining > 0) {
@@ -341,6 +388,7 @@ void Shot::simulate(const StageOptions& o) {
                                              kept());
                     }
                     remaining -= dt;
+                    largest_dt = std::max(largest_dt, dt);
                     progress.substep(++substeps);
                 }
             }
@@ -354,7 +402,8 @@ void Shot::simulate(const StageOptions& o) {
                 comments.entries.emplace_back(
                     "solid", std::to_string(names.size() + q) + " " + solid_names[q]);
             const auto frame_file = frame_path(sim_dir, "particles", f, "ply");
-            write_particles_ply(frame_file, sim->frame_particles(), comments);
+            const ParticleSet particles = sim->frame_particles();
+            write_particles_ply(frame_file, particles, comments);
             // Each solid's surface mesh, with the particles in the frame's output hash.
             std::string output = hash_file(frame_file);
             const auto solid_meshes = sim->solid_meshes();
@@ -365,9 +414,9 @@ void Shot::simulate(const StageOptions& o) {
             }
             write_file_atomic(ckpt_dir / checkpoint_name(f),
                               [&](std::ostream& out) { sim->save_state(out); });
-            manifest_.set_frame(
-                kSim, f,
-                {sim_key_, hash_string(output), timer.seconds(), {{"substeps", substeps}}});
+            manifest_.set_frame(kSim, f,
+                                {sim_key_, hash_string(output), timer.seconds(),
+                                 frame_stats(*sim, particles, substeps, largest_dt)});
             manifest_.save();
             // Keep the two newest checkpoints: enough to resume, bounded on disk.
             std::error_code ignore;

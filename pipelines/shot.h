@@ -58,6 +58,7 @@ class Shot {
     const Scene& scene() const { return scene_; }
     const std::filesystem::path& dir() const { return dir_; }
     Manifest& manifest() { return manifest_; }
+    const Manifest& manifest() const { return manifest_; }
     /// The scene as read, every default filled in.
     const Json& resolved() const { return resolved_; }
     /// Every parameter the stages read, with type, default, valid range and doc (for
@@ -89,6 +90,9 @@ class Shot {
     /// and rendering shared (frame tasks of one stage run at once, each frame written
     /// atomically and recorded by a merging manifest save).
     void lock_stage(const std::string& stage, FileLock::Mode mode);
+    /// Reads every block strictly into its schema: obstacles, simulation (validated by
+    /// making one), surface and render parameters.
+    void read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& render);
     std::vector<std::string> fluids() const;
     /// The fluids' names once a simulation has recorded them, else empty.
     std::vector<std::string> fluids_if_known() const;

@@ -68,6 +68,9 @@ class Simulation {
 
     /// Seconds per named stage of step(), for reports and benchmarks.
     virtual const StageTimers& timers() const = 0;
+    /// What a technical director checks per frame, as far as the solver knows it: liquid
+    /// mass [kg] or volume [m^3], kinetic energy [J], solver iterations of the last step.
+    virtual Json frame_stats() const = 0;
 };
 
 /// A solver class with Params, State, init(state), max_stable_dt(state), step(state, dt),
@@ -97,6 +100,12 @@ class SolverSimulation final : public Simulation {
     void save_state(std::ostream& out) const override { solver_.save(state_, out); }
     void load_state(std::istream& in) override { state_ = solver_.load(in); }
     const StageTimers& timers() const override { return solver_.timers(); }
+    Json frame_stats() const override {
+        if constexpr (requires { solver_.stats(state_); })
+            return solver_.stats(state_);
+        else
+            return Json::object();
+    }
 
     const typename Solver::State& state() const { return state_; }
 

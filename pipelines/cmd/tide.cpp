@@ -5,6 +5,8 @@
 #include "pipelines/cli.h"
 #include "pipelines/farm.h"
 #include "pipelines/info.h"
+#include "pipelines/report.h"
+#include "pipelines/reproduce.h"
 #include "pipelines/sweep.h"
 
 int main(int argc, char** argv) {
@@ -37,6 +39,25 @@ int main(int argc, char** argv) {
     sweep->add_flag("--sheet-only", sheet_only, "only write the sheet from what is rendered");
     add_farm_options(*sweep, sweep_farm_options);
 
+    ReproduceOptions repro;
+    std::string repro_out = "shots";
+    auto* reproduce_cmd = app.add_subcommand(
+        "reproduce", "run the papers' figures: movies, a contact sheet and a summary per figure");
+    reproduce_cmd->add_option("figure", repro.target,
+                              "a figure (see `tide reproduce --list`), a paper, or all");
+    bool list_figures_flag = false;
+    reproduce_cmd->add_flag("--list", list_figures_flag, "list the figures and their presets");
+    reproduce_cmd->add_option("--quality", repro.quality, "preview (quick) or final (gallery)")
+        ->check(CLI::IsMember({"preview", "final"}));
+    reproduce_cmd->add_option("-o,--out", repro_out, "shots go in OUT/<preset> (default: shots)");
+    reproduce_cmd->add_option("-s,--set", repro.sets, "override a value in every preset")
+        ->take_all();
+    reproduce_cmd->add_option("-j,--threads", repro.common.threads, "worker threads")
+        ->check(CLI::Range(0, 1024));
+    reproduce_cmd->add_flag("-q,--quiet", repro.common.quiet, "print warnings and errors only");
+    reproduce_cmd->add_option("--progress", repro.common.progress, "progress display")
+        ->check(CLI::IsMember({"auto", "bar", "plain", "none"}));
+
     CommonOptions movie_options;
     auto* movie = app.add_subcommand(
         "movie", "encode a shot's rendered frames into its movie and contact sheet");
@@ -58,6 +79,11 @@ int main(int argc, char** argv) {
     status->alias("info");
     status->add_option("shot", shot_dir, "shot folder (e.g. shots/falling_balls)")->required();
 
+    std::string report_dir;
+    auto* report = app.add_subcommand(
+        "report", "write SHOT/report.html: movie, contact sheet and plots over time, one file");
+    report->add_option("shot", report_dir, "shot folder (e.g. shots/falling_balls)")->required();
+
     CLI11_PARSE(app, argc, argv);
     return run_guarded("tide", [&] {
         if (run->parsed() && farm == "slurm") {
@@ -77,6 +103,16 @@ int main(int argc, char** argv) {
                 std::printf("%s", submit_sweep_to_slurm(plan, sweep_farm_options).c_str());
             else
                 run_sweep(plan);
+        } else if (reproduce_cmd->parsed() && list_figures_flag) {
+            for (const auto& f : list_figures()) {
+                std::string presets;
+                for (const auto& p : f.presets) presets += " " + p;
+                std::printf("%-30s %-12s%s\n", f.id.c_str(), f.figure.c_str(), presets.c_str());
+            }
+        } else if (reproduce_cmd->parsed()) {
+            setup_logging(repro.common.quiet ? tide::Verbosity::quiet : tide::Verbosity::normal);
+            repro.out = repro_out;
+            std::printf("%s\n", reproduce(repro).string().c_str());
         } else if (movie->parsed()) {
             Session session(movie_options);
             session.shot.encode_movie(session.stage);
@@ -87,6 +123,8 @@ int main(int argc, char** argv) {
         } else if (params->parsed()) {
             Session session(params_options);
             std::printf("%s", params_markdown(session.shot.params()).c_str());
+        } else if (report->parsed()) {
+            std::printf("%s\n", write_report(report_dir).string().c_str());
         } else if (status->parsed()) {
             std::printf("%s", describe_shot(shot_dir).c_str());
         } else {

@@ -192,6 +192,13 @@ ParticleSet DemSpheres::frame(const State& s) const {
     return out;
 }
 
+Json DemSpheres::stats(const State& s) const {
+    const auto& v = s.particles.vector("v");
+    double energy = 0;
+    for (const Vec3& vi : v) energy += 0.5 * mass_ * double(vi.squaredNorm());
+    return {{"mass_kg", double(mass_) * double(v.size())}, {"kinetic_energy_j", energy}};
+}
+
 void DemSpheres::save(const State& s, std::ostream& out) const {
     CheckpointWriter w(out);
     w.string("dem_spheres");

@@ -45,6 +45,8 @@ class DemSpheres {
     Real max_stable_dt(const State& s) const;
     void step(State& s, Real dt);
     ParticleSet frame(const State& s) const;
+    /// Mass and kinetic energy of the particles.
+    Json stats(const State& s) const;
     std::vector<std::string> phase_names() const { return phases_; }
     void save(const State& s, std::ostream& out) const;
     State load(std::istream& in) const;

@@ -234,6 +234,12 @@ ParticleSet Genevaux2003::frame(const State& s) const {
     return out;
 }
 
+Json Genevaux2003::stats(const State& s) const {
+    Json out = fluid_.stats(s.fluid);
+    out["solids"] = solid_.stats(s.solid);
+    return out;
+}
+
 void Genevaux2003::save(const State& s, std::ostream& out) const {
     CheckpointWriter w(out);
     w.string(kName);

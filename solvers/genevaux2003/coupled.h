@@ -49,6 +49,8 @@ class Genevaux2003 {
     Real max_stable_dt(const State& s) const;
     void step(State& s, Real dt);
     ParticleSet frame(const State& s) const;
+    /// The liquid's figures, with the solids' mass and kinetic energy under "solids".
+    Json stats(const State& s) const;
     std::vector<std::string> phase_names() const { return fluid_.phase_names(); }
     std::vector<std::string> solid_names() const { return solid_.solid_names(); }
     std::vector<TriangleMesh> solid_meshes(const State& s) const {

@@ -945,6 +945,27 @@ ParticleSet MacLiquid::frame(const State& s) const {
     return out;
 }
 
+Json MacLiquid::stats(const State& s) const {
+    const Real h = s.grid.cell_size(), cell_volume = h * h * h;
+    double volume = 0, energy = 0;
+    const Vec3i& n = s.grid.cells();
+    for (int k = 0; k < n.z(); ++k)
+        for (int j = 0; j < n.y(); ++j)
+            for (int i = 0; i < n.x(); ++i) {
+                const std::size_t c = (std::size_t(k) * n.y() + j) * n.x() + i;
+                if (s.labels.empty() || s.labels[c] != kFluid) continue;
+                const double fill =
+                    std::min(1.0, double(s.counts[c]) / double(params_.markers_per_cell));
+                const Vec3 centre = s.grid.origin() + h * Vec3(i + 0.5, j + 0.5, k + 0.5);
+                volume += fill * cell_volume;
+                energy += 0.5 * params_.density * fill * cell_volume *
+                          double(s.grid.velocity(centre).squaredNorm());
+            }
+    return {{"liquid_volume_m3", volume},
+            {"kinetic_energy_j", energy},
+            {"pressure_iterations", pcg_.iterations}};
+}
+
 void MacLiquid::save(const State& s, std::ostream& out) const {
     CheckpointWriter w(out);
     w.string(kName);

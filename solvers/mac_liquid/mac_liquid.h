@@ -88,6 +88,9 @@ class MacLiquid {
     Real max_stable_dt(const State& s) const;
     void step(State& s, Real dt);
     ParticleSet frame(const State& s) const;
+    /// Liquid volume (the filled cells' fill, min(1, markers / markers_per_cell), times h^3),
+    /// its kinetic energy from the cell-centre velocities, and the last pressure solve.
+    Json stats(const State& s) const;
     std::vector<std::string> phase_names() const { return {"liquid"}; }
     void save(const State& s, std::ostream& out) const;
     State load(std::istream& in) const;

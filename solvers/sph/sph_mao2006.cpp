@@ -544,7 +544,8 @@ void SphMao2006::step(State& s, Real dt) {
     for (std::size_t k = 0; k < n; ++k) w.v[k] += dt * w.a[k];
     if (params_.pressure == PressureSolver::dfsph) {
         auto t = timers_.time("pressure");
-        iterations_ += solve_density(dt);
+        last_iterations_ = solve_density(dt);
+        iterations_ += last_iterations_;
     }
     if (elastic_) {
         auto t = timers_.time("forces");
@@ -775,6 +776,23 @@ ParticleSet SphMao2006::frame(const State& s) const {
     auto& phase = out.add_scalar("phase");
     for (std::size_t i = 0; i < s.x.size(); ++i) phase[i] = Real(fluid_[i]);
     out.add_scalar("radius").assign(s.x.size(), params_.spacing / 2);
+    return out;
+}
+
+Json SphMao2006::stats(const State& s) const {
+    const auto names = phase_names();
+    std::vector<double> mass(names.size(), 0), energy(names.size(), 0);
+    for (std::size_t i = 0; i < s.x.size(); ++i) {
+        mass[fluid_[i]] += mass_[i];
+        energy[fluid_[i]] += 0.5 * mass_[i] * double(s.v[i].squaredNorm());
+    }
+    Json out = {{"mass_kg", 0.0}, {"kinetic_energy_j", 0.0}};
+    for (std::size_t f = 0; f < names.size(); ++f) {
+        out["mass_kg"] = out["mass_kg"].get<double>() + mass[f];
+        out["kinetic_energy_j"] = out["kinetic_energy_j"].get<double>() + energy[f];
+        out["fluids"][names[f]] = {{"mass_kg", mass[f]}, {"kinetic_energy_j", energy[f]}};
+    }
+    if (params_.pressure == PressureSolver::dfsph) out["pressure_iterations"] = last_iterations_;
     return out;
 }
 

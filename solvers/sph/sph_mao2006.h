@@ -76,6 +76,9 @@ class SphMao2006 {
     Real max_stable_dt(const State& s) const;
     void step(State& s, Real dt);
     ParticleSet frame(const State& s) const;
+    /// Mass and kinetic energy per fluid and in all, and the last step's density-solve
+    /// iterations (dfsph).
+    Json stats(const State& s) const;
     std::vector<std::string> phase_names() const;
     void save(const State& s, std::ostream& out) const;
     State load(std::istream& in) const;
@@ -165,7 +168,7 @@ class SphMao2006 {
     /// density (Bender & Koschier 2015, Algorithm 3); returns the iterations taken.
     int solve_density(Real dt);
     Work w_;
-    long iterations_ = 0;
+    long iterations_ = 0, last_iterations_ = 0;
     bool elastic_ = false, cohesive_ = false;  ///< any fluid with Ms > 0, gamma > 0
 };
 

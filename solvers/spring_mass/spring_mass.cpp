@@ -424,6 +424,15 @@ std::vector<TriangleMesh> SpringMass::solid_meshes(const State& s) const {
     return out;
 }
 
+Json SpringMass::stats(const State& s) const {
+    double mass = 0, energy = 0;
+    for (std::size_t i = 0; i < s.v.size(); ++i) {
+        mass += mass_[i];
+        energy += 0.5 * mass_[i] * double(s.v[i].squaredNorm());
+    }
+    return {{"mass_kg", mass}, {"kinetic_energy_j", energy}};
+}
+
 void SpringMass::save(const State& s, std::ostream& out) const {
     CheckpointWriter w(out);
     w.string(kName);

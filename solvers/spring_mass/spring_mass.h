@@ -72,6 +72,8 @@ class SpringMass {
     int substeps(Real dt, Real extra_omega = 0) const;
 
     ParticleSet frame(const State& s) const;
+    /// Mass and kinetic energy of the solids' nodes.
+    Json stats(const State& s) const;
     std::vector<std::string> phase_names() const { return {}; }
     std::vector<std::string> solid_names() const;
     std::vector<TriangleMesh> solid_meshes(const State& s) const;

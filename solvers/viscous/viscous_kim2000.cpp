@@ -280,6 +280,20 @@ ParticleSet ViscousKim2000::frame(const State& s) const {
     return out;
 }
 
+Json ViscousKim2000::stats(const State& s) const {
+    const auto& v = s.particles.vector("v");
+    const auto& stuck = s.particles.scalar("stuck");
+    double energy = 0;
+    long stuck_count = 0;
+    for (std::size_t i = 0; i < v.size(); ++i) {
+        energy += 0.5 * mass_ * double(v[i].squaredNorm());
+        stuck_count += stuck[i] > 0;
+    }
+    return {{"mass_kg", double(mass_) * double(v.size())},
+            {"kinetic_energy_j", energy},
+            {"stuck_particles", stuck_count}};
+}
+
 void ViscousKim2000::save(const State& s, std::ostream& out) const {
     CheckpointWriter w(out);
     w.string("viscous_kim2000");
