@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "core/base64.h"
 #include "core/error.h"
 #include "core/files.h"
 #include "pipelines/manifest.h"
@@ -12,20 +13,6 @@ namespace tide::pipelines {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string base64(const std::string& bytes) {
-    static const char* table = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    std::string out;
-    out.reserve((bytes.size() + 2) / 3 * 4);
-    for (std::size_t i = 0; i < bytes.size(); i += 3) {
-        const std::size_t n = std::min<std::size_t>(3, bytes.size() - i);
-        std::uint32_t v = 0;
-        for (std::size_t k = 0; k < 3; ++k)
-            v = v << 8 | (k < n ? static_cast<unsigned char>(bytes[i + k]) : 0u);
-        for (std::size_t k = 0; k < 4; ++k) out += k <= n ? table[(v >> (18 - 6 * k)) & 63] : '=';
-    }
-    return out;
-}
 
 std::string escape(const std::string& text) {
     std::string out;
@@ -242,10 +229,10 @@ fs::path write_report(const fs::path& shot_dir) {
     const fs::path movie = shot_dir / (name + ".mp4"), sheet = shot_dir / (name + "_sheet.png");
     if (fs::exists(movie))
         html += "<h2>Movie</h2>\n<video controls loop muted src=\"data:video/mp4;base64," +
-                base64(read_text_file(movie)) + "\"></video>\n";
+                base64_encode(read_text_file(movie)) + "\"></video>\n";
     if (fs::exists(sheet))
         html += "<h2>Contact sheet</h2>\n<img alt=\"contact sheet\" src=\"data:image/png;base64," +
-                base64(read_text_file(sheet)) + "\">\n";
+                base64_encode(read_text_file(sheet)) + "\">\n";
     html += "<h2>Over time</h2>\n<div class=\"plots\">\n";
     for (const auto& plot : shot_plots(shot_dir)) html += plot_svg(plot);
     // Marks the page with how many plots drew a curve, so a headless browser can check it.

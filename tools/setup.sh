@@ -21,12 +21,13 @@ jobs=${JOBS:-2}
 packages=(
   g++ cmake ninja-build pkg-config
   libeigen3-dev libtbb-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
-  libpng-dev libassimp-dev libosmesa6-dev libembree-dev libcgal-dev
+  libpng-dev libassimp-dev libosmesa6-dev libembree-dev libcgal-dev libopenvdb-dev libboost-iostreams-dev
   libgtest-dev libgmock-dev
   ffmpeg
 )
 # The farm tests start a private Slurm on this host.
-if [ "$mode" = test ]; then packages+=(slurm-wlm slurmctld slurmd slurm-client munge); fi
+# The report test loads a shot report in headless Chromium.
+if [ "$mode" = test ]; then packages+=(slurm-wlm slurmctld slurmd slurm-client munge chromium); fi
 # Fuzzing and the sanitizers with clang: libFuzzer and the sanitizer runtimes.
 case "${CMAKE_ARGS:-}" in *TIDE_FUZZ=ON*) packages+=(clang libclang-rt-14-dev) ;; esac
 

@@ -3,6 +3,7 @@
 
 #include "core/log.h"
 #include "pipelines/cli.h"
+#include "pipelines/export.h"
 #include "pipelines/farm.h"
 #include "pipelines/info.h"
 #include "pipelines/report.h"
@@ -84,6 +85,19 @@ int main(int argc, char** argv) {
         "report", "write SHOT/report.html: movie, contact sheet and plots over time, one file");
     report->add_option("shot", report_dir, "shot folder (e.g. shots/falling_balls)")->required();
 
+    std::string export_dir, export_frames, export_formats = "vtu,vdb";
+    ExportOptions export_options;
+    auto* export_cmd = app.add_subcommand(
+        "export", "write a shot's particle caches as VTU (ParaView) and OpenVDB level sets");
+    export_cmd->add_option("shot", export_dir, "shot folder (e.g. shots/egg_floor)")->required();
+    export_cmd->add_option("--format", export_formats, "vtu, vdb or vtu,vdb")
+        ->check(CLI::IsMember({"vtu", "vdb", "vtu,vdb", "vdb,vtu"}));
+    export_cmd->add_option("-f,--frames", export_frames, "frame range A-B (default: all)");
+    export_cmd
+        ->add_option("--voxel-size", export_options.voxel_size,
+                     "VDB voxel edge [m] (default: half the mean particle radius)")
+        ->check(CLI::PositiveNumber);
+
     CLI11_PARSE(app, argc, argv);
     return run_guarded("tide", [&] {
         if (run->parsed() && farm == "slurm") {
@@ -123,6 +137,14 @@ int main(int argc, char** argv) {
         } else if (params->parsed()) {
             Session session(params_options);
             std::printf("%s", params_markdown(session.shot.params()).c_str());
+        } else if (export_cmd->parsed()) {
+            setup_logging(tide::Verbosity::normal);
+            export_options.vtu = export_formats.find("vtu") != std::string::npos;
+            export_options.vdb = export_formats.find("vdb") != std::string::npos;
+            if (!export_frames.empty())
+                std::tie(export_options.first, export_options.last) = parse_frames(export_frames);
+            std::printf("%d frames in %s\n", export_shot(export_dir, export_options),
+                        (std::filesystem::path(export_dir) / "export").string().c_str());
         } else if (report->parsed()) {
             std::printf("%s\n", write_report(report_dir).string().c_str());
         } else if (status->parsed()) {

@@ -17,6 +17,9 @@ tide_require(spdlog libspdlog-dev)
 tide_require(PNG libpng-dev)
 tide_require(assimp libassimp-dev)
 find_package(Threads REQUIRED)
+# Debian ships OpenVDB's Find module, not a config file.
+list(APPEND CMAKE_MODULE_PATH /usr/lib/x86_64-linux-gnu/cmake/OpenVDB)
+tide_require(OpenVDB "libopenvdb-dev libboost-iostreams-dev")
 
 if(TIDE_WITH_OSMESA)
     find_package(PkgConfig QUIET)

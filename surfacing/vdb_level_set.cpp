@@ -1,0 +1,116 @@
+// The only translation unit that includes OpenVDB (its headers are slow to compile).
+#include "surfacing/vdb_level_set.h"
+
+#include <openvdb/openvdb.h>
+#include <openvdb/tools/Interpolation.h>
+#include <openvdb/tools/LevelSetFilter.h>
+#include <openvdb/tools/ParticlesToLevelSet.h>
+
+#include <cmath>
+#include <mutex>
+
+#include "core/error.h"
+
+namespace tide::surfacing {
+namespace {
+
+void initialise() {
+    static std::once_flag once;
+    std::call_once(once, [] { openvdb::initialize(); });
+}
+
+/// The particle list interface ParticlesToLevelSet reads: positions and radii of one fluid.
+struct FluidParticles {
+    using PosType = openvdb::Vec3R;
+    std::vector<openvdb::Vec3R> position;
+    std::vector<openvdb::Real> radius;
+    size_t size() const { return position.size(); }
+    void getPos(size_t n, openvdb::Vec3R& xyz) const { xyz = position[n]; }
+    void getPosRad(size_t n, openvdb::Vec3R& xyz, openvdb::Real& r) const {
+        xyz = position[n];
+        r = radius[n];
+    }
+};
+
+openvdb::io::File open_vdb(const std::filesystem::path& path) {
+    initialise();
+    openvdb::io::File file(path.string());
+    try {
+        file.open();
+    } catch (const openvdb::Exception& e) {
+        throw IoError(path.string() + ": cannot read as OpenVDB: " + e.what());
+    }
+    return file;
+}
+
+}  // namespace
+
+void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet& particles,
+                            const std::vector<std::string>& fluids, double voxel_size,
+                            double radius_scale, int smoothing) {
+    initialise();
+    if (!(voxel_size > 0)) throw ConfigError("vdb: voxel size must be > 0");
+    const auto* phase = particles.has_scalar("phase") ? &particles.scalar("phase") : nullptr;
+    const auto* radius = particles.has_scalar("radius") ? &particles.scalar("radius") : nullptr;
+    openvdb::GridPtrVec grids;
+    for (std::size_t f = 0; f < fluids.size(); ++f) {
+        FluidParticles list;
+        for (std::size_t i = 0; i < particles.size(); ++i) {
+            if (phase && std::lround((*phase)[i]) != long(f)) continue;
+            const Vec3& x = particles.position[i];
+            list.position.emplace_back(double(x.x()), double(x.y()), double(x.z()));
+            // particlesToSdf skips spheres under 1.5 voxels; a particle is at least that.
+            const double r = radius ? double((*radius)[i]) * radius_scale : voxel_size;
+            list.radius.push_back(std::max(r, 1.5 * voxel_size));
+        }
+        auto grid = openvdb::createLevelSet<openvdb::FloatGrid>(voxel_size, 3.0);
+        grid->setName(fluids[f]);
+        if (list.size() > 0) {
+            openvdb::tools::particlesToSdf(list, *grid);
+            openvdb::tools::LevelSetFilter<openvdb::FloatGrid> filter(*grid);
+            for (int pass = 0; pass < smoothing; ++pass) filter.mean(1);
+        }
+        grids.push_back(grid);
+    }
+    const auto tmp = path.parent_path() / ("." + path.filename().string() + ".tmp");
+    try {
+        openvdb::io::File file(tmp.string());
+        file.write(grids);
+        file.close();
+    } catch (const openvdb::Exception& e) {
+        std::error_code ignore;
+        std::filesystem::remove(tmp, ignore);
+        throw IoError(path.string() + ": cannot write: " + e.what());
+    }
+    std::error_code ec;
+    std::filesystem::rename(tmp, path, ec);
+    if (ec) throw IoError(path.string() + ": cannot write: " + ec.message());
+}
+
+std::vector<VdbGridInfo> read_vdb_grids(const std::filesystem::path& path) {
+    auto file = open_vdb(path);
+    std::vector<VdbGridInfo> out;
+    for (const auto& base : *file.getGrids()) {
+        VdbGridInfo info;
+        info.name = base->getName();
+        info.voxel_size = base->voxelSize()[0];
+        info.active_voxels = base->activeVoxelCount();
+        info.level_set = base->getGridClass() == openvdb::GRID_LEVEL_SET;
+        out.push_back(info);
+    }
+    file.close();
+    return out;
+}
+
+double sample_level_set(const std::filesystem::path& path, const std::string& name,
+                        const Vec3& point) {
+    auto file = open_vdb(path);
+    auto grid = openvdb::gridPtrCast<openvdb::FloatGrid>(file.readGrid(name));
+    file.close();
+    if (!grid) throw IoError(path.string() + ": no float grid " + name);
+    openvdb::tools::GridSampler<openvdb::FloatGrid, openvdb::tools::BoxSampler> sampler(*grid);
+    return sampler.wsSample(
+        openvdb::Vec3R(double(point.x()), double(point.y()), double(point.z())));
+}
+
+}  // namespace tide::surfacing
