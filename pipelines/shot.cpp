@@ -147,6 +147,20 @@ Json frame_stats(const solvers::Simulation& sim, const ParticleSet& particles, i
     return stats;
 }
 
+Json material_json(const render::Material& m) {
+    static const char* types[] = {"diffuse", "glossy", "dielectric"};
+    auto rgb = [](const Vec3& c) { return Json::array({c.x(), c.y(), c.z()}); };
+    return {{"type", types[int(m.type)]},
+            {"color", rgb(m.color)},
+            {"specular", m.specular},
+            {"roughness", m.roughness},
+            {"opacity", m.opacity},
+            {"ior", m.ior},
+            {"absorption_color", rgb(m.absorption_color)},
+            {"absorption_depth", m.absorption_depth},
+            {"visible", m.visible}};
+}
+
 /// Runs the work of one frame; when it fails, records why in the manifest (for `tide status`
 /// and the farm's resubmission) before passing the error on.
 template <class Body>
@@ -499,6 +513,11 @@ void Shot::render(const StageOptions& o) {
     ensure_directory(out_dir);
     manifest_.begin_stage(kRender, render_key_);
     render::RenderParams rp = render_params_;
+    // Every object's material as the renderer uses it, for tools that rebuild the shot
+    // elsewhere (tools/blender/import_tide.py).
+    Json& used = manifest_.stage_data(kRender)["materials"];
+    for (const auto& name : names) used[name] = material_json(rp.material_for(name, false));
+    for (const auto& name : solids()) used[name] = material_json(rp.material_for(name, false));
     rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
 
     std::vector<TriangleMesh> obstacle_meshes;  // made once, on the first frame that needs them

@@ -32,15 +32,19 @@ struct FluidParticles {
     }
 };
 
-openvdb::io::File open_vdb(const std::filesystem::path& path) {
+/// Opens `path` for reading and hands the file to `use` (an io::File is not to be copied).
+template <class Use>
+auto with_vdb(const std::filesystem::path& path, Use&& use) {
     initialise();
     openvdb::io::File file(path.string());
     try {
         file.open();
+        auto result = use(file);
+        file.close();
+        return result;
     } catch (const openvdb::Exception& e) {
         throw IoError(path.string() + ": cannot read as OpenVDB: " + e.what());
     }
-    return file;
 }
 
 }  // namespace
@@ -88,25 +92,26 @@ void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet
 }
 
 std::vector<VdbGridInfo> read_vdb_grids(const std::filesystem::path& path) {
-    auto file = open_vdb(path);
-    std::vector<VdbGridInfo> out;
-    for (const auto& base : *file.getGrids()) {
-        VdbGridInfo info;
-        info.name = base->getName();
-        info.voxel_size = base->voxelSize()[0];
-        info.active_voxels = base->activeVoxelCount();
-        info.level_set = base->getGridClass() == openvdb::GRID_LEVEL_SET;
-        out.push_back(info);
-    }
-    file.close();
-    return out;
+    return with_vdb(path, [](openvdb::io::File& file) {
+        std::vector<VdbGridInfo> out;
+        const openvdb::GridPtrVecPtr grids = file.getGrids();  // owns what the loop reads
+        for (const auto& base : *grids) {
+            VdbGridInfo info;
+            info.name = base->getName();
+            info.voxel_size = base->voxelSize()[0];
+            info.active_voxels = base->activeVoxelCount();
+            info.level_set = base->getGridClass() == openvdb::GRID_LEVEL_SET;
+            out.push_back(info);
+        }
+        return out;
+    });
 }
 
 double sample_level_set(const std::filesystem::path& path, const std::string& name,
                         const Vec3& point) {
-    auto file = open_vdb(path);
-    auto grid = openvdb::gridPtrCast<openvdb::FloatGrid>(file.readGrid(name));
-    file.close();
+    auto grid = with_vdb(path, [&](openvdb::io::File& file) {
+        return openvdb::gridPtrCast<openvdb::FloatGrid>(file.readGrid(name));
+    });
     if (!grid) throw IoError(path.string() + ": no float grid " + name);
     openvdb::tools::GridSampler<openvdb::FloatGrid, openvdb::tools::BoxSampler> sampler(*grid);
     return sampler.wsSample(

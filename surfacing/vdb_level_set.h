@@ -25,7 +25,7 @@ void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet
                             const std::vector<std::string>& fluids, double voxel_size,
                             double radius_scale = 1.5, int smoothing = 1);
 
-/// The grids of a .vdb file (for tests and `tide export` reports).
+/// The grids of a .vdb file, in the order the file keeps them (not necessarily written order).
 std::vector<VdbGridInfo> read_vdb_grids(const std::filesystem::path& path);
 /// Signed distance of the grid `name` at `point` (negative inside) [m].
 double sample_level_set(const std::filesystem::path& path, const std::string& name,

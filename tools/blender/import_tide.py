@@ -191,7 +191,9 @@ def main(argv):
     scene.collection.objects.link(root)
     root.rotation_euler = (math.radians(90), 0, 0)  # tide's +y up is Blender's +z
 
-    specs = render.get("materials", {})
+    # The materials as the render stage used them (named ones resolved), else the scene's.
+    specs = manifest.get("stages", {}).get("render", {}).get("materials") or {
+        name: spec for name, spec in render.get("materials", {}).items() if isinstance(spec, dict)}
     materials = {name: material(name, spec) for name, spec in specs.items()
                  if spec.get("visible", True)}
     summary = {"frames": frames, "sequences": {}, "materials": sorted(materials)}

@@ -1,0 +1,193 @@
+// tide reproduce, the quality knob, tide report (loaded in headless Chromium), tide export
+// (read back) and the Blender import script (run in Blender) on small shots.
+#include <gtest/gtest.h>
+
+#include <regex>
+
+#include "core/ply.h"
+#include "core/vtu.h"
+#include "pipelines/report.h"
+#include "pipelines/reproduce.h"
+#include "support/shot_runner.h"
+#include "surfacing/vdb_level_set.h"
+
+namespace tide::pipelines {
+namespace {
+
+using test::run;
+using test::temp_dir;
+
+const std::string kTinySph = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
+
+bool have(const char* program) {
+    return std::system(("command -v " + std::string(program) + " >/dev/null 2>&1").c_str()) == 0;
+}
+
+const Figure* find_figure(const std::vector<Figure>& figures, const std::string& id) {
+    for (const auto& f : figures)
+        if (f.id == id) return &f;
+    return nullptr;
+}
+
+TEST(Reproduce, EveryFigureOfTheThreePapersHasItsPresets) {
+    const auto figures = list_figures();
+    for (const char* id :
+         {"genevaux2003-fig1", "genevaux2003-fig2", "genevaux2003-fig7", "genevaux2003-fig8",
+          "genevaux2003-fig9", "genevaux2003-fig10", "genevaux2003-fig11", "maoyang2006-fig6",
+          "maoyang2006-fig7", "maoyang2006-fig8", "maoyang2006-fig9", "kim2000-viscous-drip"})
+        EXPECT_NE(find_figure(figures, id), nullptr) << id;
+    const Figure* fig6 = find_figure(figures, "maoyang2006-fig6");
+    ASSERT_NE(fig6, nullptr);
+    EXPECT_EQ(fig6->presets, (std::vector<std::string>{"two_blobs", "two_blobs_elastic"}));
+    const Figure* fig1 = find_figure(figures, "genevaux2003-fig1");
+    ASSERT_NE(fig1, nullptr);
+    EXPECT_EQ(fig1->presets, std::vector<std::string>{"ball_in_tank"});
+    EXPECT_EQ(fig1->final_presets, std::vector<std::string>{"ball_in_tank_final"});
+    // In figure order: fig2 before fig10.
+    EXPECT_LT(find_figure(figures, "genevaux2003-fig2"),
+              find_figure(figures, "genevaux2003-fig10"));
+
+    EXPECT_EQ(select_figures("kim2000").size(), 3u);
+    EXPECT_EQ(select_figures("all").size(), figures.size());
+    try {
+        select_figures("maoyang2006-fig99");
+        FAIL() << "an unknown figure must be refused";
+    } catch (const ConfigError& e) {
+        EXPECT_NE(std::string(e.what()).find("maoyang2006-fig6"), std::string::npos) << e.what();
+    }
+}
+
+TEST(Quality, DividesEveryResolutionLengthIncludingDefaults) {
+    const auto dir = temp_dir("quality");
+    Shot base(load_scene("two_blobs"), dir / "a");
+    Shot coarse(load_scene("two_blobs", {"quality=0.5"}), dir / "b");
+    EXPECT_DOUBLE_EQ(coarse.resolved()["simulate"]["spacing"].get<double>(),
+                     2 * base.resolved()["simulate"]["spacing"].get<double>());
+    const double n1 = double(base.make_simulation()->frame_particles().size());
+    const double n2 = double(coarse.make_simulation()->frame_particles().size());
+    EXPECT_NEAR(n2 / n1, 0.125, 0.05);  // particle counts go as quality^3
+
+    // The MAC cell of a scene that leaves it at its default is scaled too.
+    Shot mac(load_scene(test::kTinyMac), dir / "c");
+    Shot fine(load_scene(test::kTinyMac, {"quality=2"}), dir / "d");
+    EXPECT_DOUBLE_EQ(fine.resolved()["simulate"]["cell_size"].get<double>(),
+                     mac.resolved()["simulate"]["cell_size"].get<double>() / 2);
+    EXPECT_THROW(load_scene("two_blobs", {"quality=0"}), ConfigError);
+}
+
+/// `tide reproduce FIGURE` at a fraction of the resolution and a few frames: every shot's
+/// movie, the figure's sheet and its summary table.
+/// Returns the figure's summary table.
+std::string reproduce_small(const std::string& figure, const std::vector<std::string>& shots) {
+    const auto out = temp_dir("reproduce_" + figure);
+    const auto r = run("tide", "reproduce " + figure + " --out " + out.string() +
+                                   " --set time.frames=4 --set quality=0.5 -q");
+    EXPECT_EQ(r.code, 0) << r.err;
+    const auto dir = out / "reproduce" / "preview";
+    EXPECT_TRUE(fs::exists(dir / (figure + ".png")));
+    const std::string table = read_text_file(dir / (figure + ".md"));
+    const std::string summary = read_text_file(dir / "summary.md");
+    for (const auto& shot : shots) {
+        EXPECT_TRUE(fs::exists(out / shot / (shot + ".mp4"))) << shot;
+        // The shot's row: every frame rendered, seconds per frame measured.
+        EXPECT_TRUE(std::regex_search(table, std::regex("\\| `" + shot + "` \\|[^\n]*\\| 4/4 \\|")))
+            << table;
+        EXPECT_NE(summary.find("`" + shot + "`"), std::string::npos);
+    }
+    return table;
+}
+
+TEST(Reproduce, MaoYangFig6RunsEndToEndWithThePapersTable) {
+    const std::string table =
+        reproduce_small("maoyang2006-fig6", {"two_blobs", "two_blobs_elastic"});
+    EXPECT_NE(table.find("| 1200 | 2.3 |"), std::string::npos) << table;  // Table 1
+}
+
+TEST(Reproduce, GenevauxFig2RunsEndToEnd) { reproduce_small("genevaux2003-fig2", {"dam_break"}); }
+
+TEST(Reproduce, KimViscousDripRunsEndToEnd) {
+    reproduce_small("kim2000-viscous-drip", {"viscous_drip"});
+}
+
+TEST(Report, PlotsDrawTheirCurvesAndSayWhenThereIsNoData) {
+    Plot plot{"p", "T", "y", {{"a", {{1, 0.5}, {2, 0.7}, {3, 0.2}}}, {"b", {}}}};
+    const std::string svg = plot_svg(plot);
+    EXPECT_NE(svg.find("<polyline"), std::string::npos);
+    EXPECT_EQ(svg.find("<polyline", svg.find("<polyline") + 1), std::string::npos);  // b empty
+    EXPECT_NE(plot_svg({"q", "T", "y", {}}).find("no data"), std::string::npos);
+}
+
+/// A rendered tiny two-fluid shot, made once for the report, export and Blender tests.
+const fs::path& tiny_shot() {
+    static const fs::path shot = [] {
+        const auto dir = temp_dir("report_shot") / "shot";
+        const auto r = run("tide", "run " + kTinySph + " --out " + dir.string() + " -q");
+        EXPECT_EQ(r.code, 0) << r.err;
+        return dir;
+    }();
+    return shot;
+}
+
+TEST(Report, OnePageWithMovieSheetAndPlotsThatChromiumRenders) {
+    const auto r = run("tide", "report " + tiny_shot().string(), false);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto page = tiny_shot() / "report.html";
+    const std::string html = read_text_file(page);
+    EXPECT_NE(html.find("data:video/mp4;base64,"), std::string::npos);
+    EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos);
+    EXPECT_EQ(html.find("src=\"shots/"), std::string::npos);  // nothing outside the page
+    if (!have("chromium")) GTEST_SKIP() << "chromium is not installed (apt-get install chromium)";
+    const auto dom = temp_dir("report_dom") / "dom.html";
+    const std::string cmd =
+        "chromium --headless --no-sandbox --disable-gpu --enable-logging=stderr "
+        "--dump-dom file://" +
+        fs::absolute(page).string() + " >" + dom.string() + " 2>" + dom.string() + ".log";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dom.string() + ".log");
+    const std::string out = read_text_file(dom);
+    std::smatch m;
+    ASSERT_TRUE(std::regex_search(out, m, std::regex("data-plots-drawn=\"(\\d+)\""))) << out;
+    // Every plot but the pressure iterations (the tiny shot's SPH has no pressure solve).
+    EXPECT_EQ(std::stoi(m[1].str()), 5);
+    EXPECT_NE(out.find("data-plots-empty=\"iterations\""), std::string::npos);
+    EXPECT_EQ(read_text_file(dom.string() + ".log").find("Uncaught"), std::string::npos);
+}
+
+TEST(Export, VtuAndVdbReadBackWithTheirAttributes) {
+    const auto r = run("tide", "export " + tiny_shot().string(), false);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto dir = tiny_shot() / "export";
+    for (int f = 1; f <= 6; ++f) {
+        const ParticleSet ply =
+            read_particles_ply(frame_path(tiny_shot() / "sim", "particles", f, "ply"));
+        const ParticleSet vtu = read_particles_vtu(frame_path(dir, "particles", f, "vtu"));
+        ASSERT_EQ(vtu.size(), ply.size());
+        for (const char* name : {"phase", "radius"}) EXPECT_TRUE(vtu.has_scalar(name)) << name;
+        EXPECT_TRUE(vtu.has_vector("v"));
+        EXPECT_EQ(vtu.scalar("phase"), ply.scalar("phase"));
+        const auto grids = surfacing::read_vdb_grids(frame_path(dir, "fluids", f, "vdb"));
+        ASSERT_EQ(grids.size(), 2u);
+        for (const auto& g : grids) {
+            EXPECT_TRUE(g.name == "white" || g.name == "yolk") << g.name;
+            EXPECT_TRUE(g.level_set && g.active_voxels > 0) << g.name;
+        }
+    }
+    EXPECT_NE(read_text_file(dir / "particles.pvd").find("particles_0006.vtu"), std::string::npos);
+    EXPECT_NE(run("tide", "export " + temp_dir("no_shot").string(), false).code, 0);
+}
+
+TEST(Blender, TheImportScriptLoadsEveryMeshOfTheShot) {
+    if (!have("blender")) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+    const auto log = temp_dir("blender") / "log.txt";
+    const std::string cmd = "blender -b --factory-startup -P " + std::string(TIDE_SOURCE_DIR) +
+                            "/tools/blender/import_tide.py -- " + tiny_shot().string() +
+                            " --save " + (log.parent_path() / "shot.blend").string() + " >" +
+                            log.string() + " 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(log);
+    const std::string out = read_text_file(log);
+    EXPECT_NE(out.find("\"sequences\": {\"white\": 6, \"yolk\": 6}"), std::string::npos) << out;
+    EXPECT_NE(out.find("\"materials\": [\"white\", \"yolk\"]"), std::string::npos) << out;
+    EXPECT_TRUE(fs::exists(log.parent_path() / "shot.blend"));
+}
+
+}  // namespace
+}  // namespace tide::pipelines
