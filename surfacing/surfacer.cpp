@@ -1,6 +1,7 @@
 #include "surfacing/surfacer.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "core/error.h"
 #include "core/parallel.h"
@@ -69,22 +70,37 @@ namespace {
 /// v <- min(v, iso + a (d + depth) / h): the field is unchanged away from solids and falls
 /// below iso where the solid distance d < -depth, with a linear ramp one voxel wide so that
 /// marching cubes puts the cut face at d = -depth (a flat face, not a staircase).
+/// The distance is 1-Lipschitz, so one query at the centre of a block of kBlock^3 voxels
+/// shows when the whole block is more than a voxel away from every solid and unchanged:
+/// most of the grid then costs a 64th of a query per voxel (mesh obstacles are slow to query).
 void clip_field(ParticleField& field, const SolidDistance& solids, Real depth_voxels) {
+    constexpr int kBlock = 4;
     ScalarGrid<float>& g = field.grid;
     const Vec3i n = g.dims();
     const Real h = g.spacing();
     float top = field.iso;
     for (std::size_t i = 0; i < g.size(); ++i) top = std::max(top, g.data()[i]);
     const float a = std::max(top - field.iso, 1e-6f);
+    const Real reach = Real(0.5 * std::sqrt(3.0)) * (kBlock - 1) * h;  // centre to corner voxel
+    const int blocks_z = (n.z() + kBlock - 1) / kBlock;
     parallel_for(
-        0, std::size_t(n.z()),
-        [&](std::size_t k) {
-            for (int j = 0; j < n.y(); ++j)
-                for (int i = 0; i < n.x(); ++i) {
-                    float& v = g(i, j, int(k));
-                    const Real d = solids(g.position(i, j, int(k)));
-                    if (d > h) continue;
-                    v = std::min(v, field.iso + a * float((d + depth_voxels * h) / h));
+        0, std::size_t(blocks_z),
+        [&](std::size_t bk) {
+            const int k0 = int(bk) * kBlock, k1 = std::min(n.z(), k0 + kBlock);
+            for (int j0 = 0; j0 < n.y(); j0 += kBlock)
+                for (int i0 = 0; i0 < n.x(); i0 += kBlock) {
+                    const int j1 = std::min(n.y(), j0 + kBlock), i1 = std::min(n.x(), i0 + kBlock);
+                    const Vec3 centre =
+                        Real(0.5) * (g.position(i0, j0, k0) + g.position(i1 - 1, j1 - 1, k1 - 1));
+                    if (solids(centre) - reach > h) continue;
+                    for (int k = k0; k < k1; ++k)
+                        for (int j = j0; j < j1; ++j)
+                            for (int i = i0; i < i1; ++i) {
+                                const Real d = solids(g.position(i, j, k));
+                                if (d > h) continue;
+                                float& v = g(i, j, k);
+                                v = std::min(v, field.iso + a * float((d + depth_voxels * h) / h));
+                            }
                 }
         },
         1);
