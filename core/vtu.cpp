@@ -116,6 +116,7 @@ ParticleSet read_particles_vtu(const std::filesystem::path& path) {
     std::smatch m;
     if (!std::regex_search(xml, m, piece))
         throw IoError(path.string() + ": not a VTU file (no Piece)");
+    if (m[1].length() > 12) throw IoError(path.string() + ": NumberOfPoints too large");
     const std::size_t n = std::stoull(m[1].str());
     auto section = [&](const std::string& name) {
         const auto a = xml.find("<" + name + ">"), b = xml.find("</" + name + ">");

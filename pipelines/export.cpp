@@ -19,7 +19,13 @@ int export_shot(const std::filesystem::path& shot_dir, const ExportOptions& o) {
     std::vector<std::string> fluids;
     if (const Json* sim = manifest.stage_data_if("simulate"); sim && sim->contains("fluids"))
         fluids = (*sim)["fluids"].get<std::vector<std::string>>();
-    const double fps = manifest.json().value("/scene/time/fps"_json_pointer, 24.0);
+    const Json& time = manifest.json()["scene"].value("time", Json::object());
+    const double fps =
+        time.contains("fps") && time["fps"].is_number() ? time["fps"].get<double>() : 0;
+    if (!(fps > 0))
+        throw IoError((shot_dir / "manifest.json").string() +
+                      ": /scene/time/fps is not a positive "
+                      "number");
 
     const auto dir = shot_dir / "export";
     ensure_directory(dir);

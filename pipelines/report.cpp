@@ -46,6 +46,12 @@ double tick_step(double range) {
     return 10 * power;
 }
 
+/// obj[key] when it is a string, else "" (the manifest's scene keys are free-form).
+std::string text(const Json& obj, const char* key) {
+    const auto it = obj.is_object() ? obj.find(key) : obj.end();
+    return it != obj.end() && it->is_string() ? it->get<std::string>() : std::string();
+}
+
 const char* kColors[] = {"#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b"};
 
 /// Frames 1..n of a stage with their records, in frame order.
@@ -72,7 +78,9 @@ Series stat_series(const Json& doc, const std::string& name, const std::string& 
     for (const auto& [f, record] : frames_of(doc, "simulate")) {
         if (!record->contains("stats")) continue;
         const Json& stats = (*record)["stats"];
-        if (stepped && stats.value("substeps", 0) == 0) continue;
+        if (stepped && !(stats.contains("substeps") && stats["substeps"].is_number() &&
+                         stats["substeps"].get<double>() > 0))
+            continue;
         if (stats.contains(p) && stats[p].is_number())
             s.points.emplace_back(f, stats[p].get<double>());
     }
@@ -102,6 +110,8 @@ std::string plot_svg(const Plot& plot) {
                       "\" xmlns=\"http://www.w3.org/2000/svg\">\n<text x=\"" + number(L) +
                       "\" y=\"18\" class=\"title\">" + escape(plot.title) + "</text>\n";
     if (x0 > x1) return svg + "<text x=\"" + number(L) + "\" y=\"100\">no data</text>\n</svg>\n";
+    if (!std::isfinite(y1 - y0) || !std::isfinite(x1 - x0))
+        return svg + "<text x=\"" + number(L) + "\" y=\"100\">values out of range</text>\n</svg>\n";
     if (x1 == x0) x1 = x0 + 1;
     if (y1 - y0 < 1e-12 * std::max(1.0, std::abs(y1))) {  // a constant: centre it
         const double pad = std::max(std::abs(y0) * 0.05, 1e-9);
@@ -113,14 +123,22 @@ std::string plot_svg(const Plot& plot) {
     auto sy = [&](double y) { return H - B - (y - y0) / (y1 - y0) * (H - T - B); };
     svg += "<rect x=\"" + number(L) + "\" y=\"" + number(T) + "\" width=\"" + number(W - L - R) +
            "\" height=\"" + number(H - T - B) + "\" class=\"frame\"/>\n";
-    for (double y = y0; y <= y1 + ystep / 2; y += ystep)
+    // Ticks by count, not by adding steps (a step below the values' precision adds nothing).
+    const int yticks = int(std::min(20.0, std::round((y1 - y0) / ystep)));
+    for (int t = 0; t <= yticks; ++t) {
+        const double y = y0 + t * ystep;
         svg += "<line x1=\"" + number(L) + "\" x2=\"" + number(W - R) + "\" y1=\"" + number(sy(y)) +
                "\" y2=\"" + number(sy(y)) + "\" class=\"grid\"/><text x=\"" + number(L - 6) +
                "\" y=\"" + number(sy(y) + 4) + "\" class=\"ytick\">" +
                number(std::abs(y) < ystep * 1e-6 ? 0 : y) + "</text>\n";
-    for (double x = std::ceil(x0 / xstep) * xstep; x <= x1; x += xstep)
+    }
+    const double first_x = std::ceil(x0 / xstep) * xstep;
+    const int xticks = int(std::min(20.0, std::floor((x1 - first_x) / xstep)));
+    for (int t = 0; t <= xticks; ++t) {
+        const double x = first_x + t * xstep;
         svg += "<text x=\"" + number(sx(x)) + "\" y=\"" + number(H - B + 16) +
                "\" class=\"xtick\">" + number(x) + "</text>\n";
+    }
     svg += "<text x=\"" + number((L + W - R) / 2) + "\" y=\"" + number(H - 6) +
            "\" class=\"xlabel\">frame</text><text x=\"14\" y=\"" + number((T + H - B) / 2) +
            "\" class=\"ylabel\" transform=\"rotate(-90 14 " + number((T + H - B) / 2) + ")\">" +
@@ -183,7 +201,7 @@ fs::path write_report(const fs::path& shot_dir) {
     const Json doc = Manifest(shot_dir).json();
     const Json scene = doc.value("scene", Json::object());
     const std::string name = scene.value("name", shot_dir.filename().string());
-    const Json ref = scene.value("reference", Json::object());
+    const Json ref = scene.contains("reference") ? scene["reference"] : Json::object();
 
     std::string html =
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>" + escape(name) +
@@ -200,11 +218,10 @@ fs::path write_report(const fs::path& shot_dir) {
         "svg .xtick{font-size:11px;text-anchor:middle}svg .xlabel,svg .ylabel{font-size:12px;"
         "text-anchor:middle;fill:#555}svg .legend{font-size:12px;text-anchor:end}"
         "img,video{max-width:100%;border:1px solid #ddd}\n</style></head>\n<body>\n<h1>" +
-        escape(name) + "</h1>\n<p class=\"sub\">" + escape(scene.value("description", "")) +
-        "</p>\n";
-    if (!ref.value("paper", "").empty())
-        html += "<p>Reproduces " + escape(ref.value("figure", "")) + " of " +
-                escape(ref.value("paper", "")) + ".</p>\n";
+        escape(name) + "</h1>\n<p class=\"sub\">" + escape(text(scene, "description")) + "</p>\n";
+    if (!text(ref, "paper").empty())
+        html += "<p>Reproduces " + escape(text(ref, "figure")) + " of " +
+                escape(text(ref, "paper")) + ".</p>\n";
 
     html +=
         "<table><tr><th>stage</th><th>frames done</th><th>seconds in all</th>"

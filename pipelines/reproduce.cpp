@@ -64,7 +64,8 @@ double seconds_per_frame(const Manifest& m, const char* stage, int frames) {
 double max_sim_stat(const Manifest& m, const char* key, int frames) {
     double best = -1;
     for (int f = 1; f <= frames; ++f)
-        if (auto r = m.frame("simulate", f); r && r->stats.contains(key))
+        if (auto r = m.frame("simulate", f);
+            r && r->stats.contains(key) && r->stats[key].is_number())
             best = std::max(best, r->stats[key].get<double>());
     return best;
 }
@@ -87,8 +88,8 @@ std::string format(double value, const char* spec) {
     return text;
 }
 
-/// One line of the summary table for a shot, as far as it has got.
-std::string summary_row(const Shot& shot) {
+/// One line of the summary table for a shot, as far as it has got; links relative to `dir`.
+std::string summary_row(const Shot& shot, const std::filesystem::path& dir) {
     const Manifest& m = shot.manifest();
     const Scene& s = shot.scene();
     const int frames = s.time.frames;
@@ -96,7 +97,7 @@ std::string summary_row(const Shot& shot) {
     const double sim = seconds_per_frame(m, "simulate", frames),
                  surf = seconds_per_frame(m, "surface", frames),
                  rend = seconds_per_frame(m, "render", frames);
-    const bool movie = std::filesystem::exists(shot.dir() / (s.name + ".mp4"));
+    const auto movie = shot.dir() / (s.name + ".mp4");
     return "| `" + s.name + "` | " + s.figure + " | " +
            format(max_sim_stat(m, "particles", frames), "%.0f") + " | " +
            (cells ? std::to_string(cells) : std::string("-")) + " | " +
@@ -105,8 +106,9 @@ std::string summary_row(const Shot& shot) {
            " | " + (s.paper_particles ? std::to_string(s.paper_particles) : std::string("-")) +
            " | " + format(s.paper_seconds_per_frame > 0 ? s.paper_seconds_per_frame : -1, "%.1f") +
            " | " +
-           (movie ? "[" + s.name + ".mp4](" + (shot.dir() / (s.name + ".mp4")).string() + ")"
-                  : std::string("-")) +
+           (std::filesystem::exists(movie)
+                ? "[" + s.name + ".mp4](" + std::filesystem::relative(movie, dir).string() + ")"
+                : std::string("-")) +
            " |\n";
 }
 
@@ -147,7 +149,10 @@ std::vector<Figure> list_figures() {
         const std::string id =
             p.file.parent_path().filename().string() + "-" + figure_slug(scene.figure);
         Figure& fig = by_id[natural_key(id)];
-        if (fig.id.empty()) fig = {id, scene.paper, scene.figure, {}, {}};
+        if (fig.id.empty())
+            fig = {id, scene.paper, scene.figure, {}, {}};
+        else if (fig.figure.find(scene.figure) == std::string::npos)
+            fig.figure += ", " + scene.figure;  // "Fig. 6(a), Fig. 6(b)"
         fig.presets.push_back(p.name);
         fig.final_presets.push_back(names.count(p.name + kFinalSuffix) ? p.name + kFinalSuffix
                                                                        : p.name);
@@ -179,8 +184,13 @@ std::filesystem::path reproduce(const ReproduceOptions& o) {
     auto shot_options = [&](const std::string& preset) {
         CommonOptions c = o.common;
         c.scene = preset;
-        c.sets = o.sets;
-        c.out = (o.out / preset).string();
+        // A preview runs at the preset's preview quality; a --set quality=... still wins.
+        if (!final_quality) {
+            const Real q = load_scene(preset).preview_quality;
+            if (q != 1) c.sets.push_back("quality=" + std::to_string(double(q)));
+        }
+        c.sets.insert(c.sets.end(), o.sets.begin(), o.sets.end());
+        c.out = (o.out / o.quality / preset).string();
         return c;
     };
     // Every shot must be a valid scene before the first one runs for minutes.
@@ -190,7 +200,7 @@ std::filesystem::path reproduce(const ReproduceOptions& o) {
             Shot(load_scene(c.scene, c.sets), c.out);
         }
 
-    const auto dir = o.out / "reproduce" / o.quality;
+    const auto dir = o.out / o.quality;
     ensure_directory(dir);
     std::string summary = "# Reproduced figures (" + o.quality + ")\n\n" + kTableHead;
     for (const auto& fig : figures) {
@@ -201,7 +211,7 @@ std::filesystem::path reproduce(const ReproduceOptions& o) {
             Session session(shot_options(preset));
             session.shot.run_all(session.stage);
             rows.push_back(shot_row(session.shot, 6));
-            table += summary_row(session.shot);
+            table += summary_row(session.shot, dir);
         }
         write_png(dir / (fig.id + ".png"), contact_sheet(rows, 240));
         write_text_atomic(dir / (fig.id + ".md"),

@@ -25,19 +25,21 @@ struct Figure {
 std::vector<Figure> list_figures();
 
 struct ReproduceOptions {
-    std::string target = "all";           ///< a figure id, a paper ("kim2000"), or "all"
-    std::string quality = "preview";      ///< preview | final
-    std::vector<std::string> sets;        ///< --set overrides applied to every preset
-    std::filesystem::path out = "shots";  ///< shots go in out/<preset>, sheets in out/reproduce
-    CommonOptions common;                 ///< threads, quiet, progress, force
+    std::string target = "all";                     ///< a figure id, a paper ("kim2000"), or "all"
+    std::string quality = "preview";                ///< preview | final
+    std::vector<std::string> sets;                  ///< --set overrides applied to every preset
+    std::filesystem::path out = "shots/reproduce";  ///< shots and sheets go in out/<quality>/
+    CommonOptions common;                           ///< threads, quiet, progress, force
 };
 
 /// The figures `target` names; ConfigError listing the ids when it names none.
 std::vector<Figure> select_figures(const std::string& target);
 
-/// Runs every selected figure's shots (each resumes, so a second call only finishes what is
-/// missing), then writes out/reproduce/<quality>/<id>.png (a row per preset), the summary
-/// <id>.md per figure and summary.md with every figure; returns the summary's path.
+/// Runs every selected figure's shots into out/<quality>/<preset> (each resumes, so a second
+/// call only finishes what is missing), then writes out/<quality>/<id>.png (a row per preset),
+/// the summary <id>.md per figure and summary.md with every figure; returns the summary's
+/// path. `preview` runs each preset at its reference.preview_quality; `final` runs X_final
+/// where it exists and X as authored otherwise.
 std::filesystem::path reproduce(const ReproduceOptions& options);
 
 }  // namespace tide::pipelines

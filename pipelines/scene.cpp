@@ -108,6 +108,9 @@ Scene load_scene(const std::string& name_or_file, const std::vector<std::string>
     ref.read("seconds_per_frame", s.paper_seconds_per_frame, Range::non_negative(),
              "simulation seconds per frame the paper reports, surfacing and rendering excluded "
              "(0 = not given) [s]");
+    ref.read("preview_quality", s.preview_quality, Range::closed(0.25, 4),
+             "the quality `tide reproduce --quality preview` runs this preset at, so that every "
+             "figure previews in under 30 minutes [-]");
     ref.finish();
     r.read("quality", s.quality, Range::closed(0.25, 4),
            "resolution scale: particle spacing, cell and voxel sizes are divided by it, so "

@@ -40,6 +40,8 @@ struct Scene {
     /// Table 1): particles, and simulation seconds per frame on its hardware; 0 = not given.
     int paper_particles = 0;
     Real paper_seconds_per_frame = 0;
+    /// The quality `tide reproduce --quality preview` runs this figure at (1 = as authored).
+    Real preview_quality = 1;
     TimeParams time;
     LimitParams limits;
     Aabb domain{Vec3::Zero(), Vec3::Ones()};

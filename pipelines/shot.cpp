@@ -1,6 +1,7 @@
 #include "pipelines/shot.h"
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <regex>
 #include <sstream>
@@ -204,7 +205,7 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
     // Each block is read strictly with its own schema: the stage keys hash the parameters as
     // resolved (defaults filled in), so spelling out a default changes nothing.
     Schema obstacle_schema, sim_schema, surface_schema, render_schema;
-    read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema);
+    read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema, scene_.quality == 1);
     if (scene_.quality != 1) {
         // The resolution lengths as resolved (defaults included) are written back divided by
         // the quality, and the blocks read again: every stage then sees the scaled scene.
@@ -214,7 +215,7 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
                     scene_.doc[Json::json_pointer(p.path)] =
                         p.resolved.get<double>() / double(scene_.quality);
         obstacle_schema = sim_schema = surface_schema = render_schema = Schema{};
-        read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema);
+        read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema, true);
     }
     for (const Schema* schema :
          {&scene_.schema, &obstacle_schema, &sim_schema, &surface_schema, &render_schema})
@@ -223,6 +224,7 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
     Json sim = resolved_json(sim_schema), surf = resolved_json(surface_schema),
          rend = resolved_json(render_schema);
     resolved_ = top;
+    resolved_["quality"] = 1.0;  // the lengths below are already divided by it
     if (obst.contains("obstacles")) resolved_["obstacles"] = obst["obstacles"];
     resolved_["simulate"] = sim.value("simulate", Json::object());
     resolved_["surface"] = surf.value("surface", Json::object());
@@ -245,7 +247,7 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
     render_key_ = hash_string(render_inputs.dump());
 }
 
-void Shot::read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& render) {
+void Shot::read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& render, bool make) {
     const std::string file = scene_.file.string();
     {
         JsonReader root(scene_.doc, file, "", &obstacles);
@@ -254,7 +256,10 @@ void Shot::read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& 
     {
         Json doc = block(scene_.doc, kSim);
         JsonReader r(doc, file, "/simulate", &sim);
-        solvers::make_simulation(r, context_);  // validates; the stage makes its own
+        if (make)
+            solvers::make_simulation(r, context_);  // validates; the stage makes its own
+        else
+            solvers::read_simulation_params(r);
     }
     {
         Json doc = block(scene_.doc, kSurface);
@@ -290,6 +295,66 @@ static void check_interrupt(const Progress& progress, const char* stage, int fra
                           std::to_string(frames_done) +
                           " frames of this run; every finished frame is kept and the next run "
                           "resumes from there");
+}
+
+std::vector<std::string> Shot::warnings() const {
+    std::vector<std::string> out;
+    const std::string file = scene_.file.filename().string() + ": ";
+    auto number = [](double v) {
+        char text[32];
+        std::snprintf(text, sizeof text, "%.3g", v);
+        return std::string(text);
+    };
+    const Json& sim = resolved_["simulate"];
+    const Json& render = resolved_["render"];
+    if (scene_.time.dt_max > 1 / scene_.time.fps)
+        out.push_back(file + "/time/dt_max: " + number(scene_.time.dt_max) +
+                      " s is longer than a frame (1/fps = " + number(1 / scene_.time.fps) +
+                      " s); a substep never spans more than a frame, so it has no effect");
+    if (render.value("backend", "") == "osmesa" && render.value("samples", 0) > 64)
+        out.push_back(file + "/render/samples: the osmesa preview caps samples at 64; more " +
+                      "need backend embree");
+    const double g = scene_.gravity.norm();
+    if (g > 50 || (g > 0 && g < 0.5))
+        out.push_back(file + "/gravity: |g| = " + number(g) + " m/s^2 is " + number(g / 9.81) +
+                      " times Earth's; gravity is in m/s^2");
+    if (sim.value("solver", "") == "sph_mao2006" && sim.value("pressure", "") == "eos") {
+        // The fastest flow to expect: a region's speed, or its fall to the domain's floor.
+        double v = 0;
+        for (const auto& f : sim.value("fluids", Json::array()))
+            for (const auto& r : f.value("regions", Json::array())) {
+                const Json& at = r.contains("center") ? r["center"] : r.value("max", Json());
+                const double drop =
+                    at.is_array() ? at[1].get<double>() - double(scene_.domain.min.y()) : 0;
+                double speed = 0;
+                if (r.contains("velocity"))
+                    for (int a = 0; a < 3; ++a)
+                        speed += r["velocity"][a].get<double>() * r["velocity"][a].get<double>();
+                v = std::max({v, std::sqrt(speed), std::sqrt(2 * g * std::max(0.0, drop))});
+            }
+        // Compression goes as (v / c)^2: 5 times the speed is about 4 %.
+        const double c = sim.value("sound_speed", 0.0);
+        if (c < 5 * v)
+            out.push_back(file + "/simulate/sound_speed: " + number(c) +
+                          " m/s is under 5 times the fastest flow to expect (" + number(v) +
+                          " m/s, a region's speed or its fall to the floor): the fluid will "
+                          "compress by more than 4 %; raise it, or use pressure dfsph");
+    }
+    const double voxel = resolved_["surface"].value("voxel_size", 0.0);
+    const double spacing = sim.value("spacing", 0.0);
+    if (voxel > 0 && spacing > 0 && voxel > spacing)
+        out.push_back(file + "/surface/voxel_size: " + number(voxel) +
+                      " m is coarser than the particle spacing (" + number(spacing) +
+                      " m): thin sheets and drops will vanish from the surface");
+    for (const char* list : {"fluids", "solids"})
+        for (std::size_t i = 0; i < sim.value(list, Json::array()).size(); ++i) {
+            const double rho = sim[list][i].value("density", 1000.0);
+            if (rho < 10)
+                out.push_back(file + "/simulate/" + list + "/" + std::to_string(i) +
+                              "/density: " + number(rho) +
+                              " kg/m^3 is lighter than air; density is in kg/m^3 (water 1000)");
+        }
+    return out;
 }
 
 int Shot::last_frame(const StageOptions& o) const {
@@ -518,6 +583,7 @@ void Shot::render(const StageOptions& o) {
     Json& used = manifest_.stage_data(kRender)["materials"];
     for (const auto& name : names) used[name] = material_json(rp.material_for(name, false));
     for (const auto& name : solids()) used[name] = material_json(rp.material_for(name, false));
+    manifest_.save();                             // also when every frame is up to date
     rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
 
     std::vector<TriangleMesh> obstacle_meshes;  // made once, on the first frame that needs them

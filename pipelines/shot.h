@@ -65,6 +65,9 @@ class Shot {
     /// `tide params` and scenes/README.md).
     const std::vector<ParamDoc>& params() const { return params_; }
     int last_frame(const StageOptions& o) const;
+    /// Values that are valid but likely wrong, each with its JSON path and the reason
+    /// (`tide validate` and `tide run` print them).
+    std::vector<std::string> warnings() const;
 
     void simulate(const StageOptions& options);
     void surface(const StageOptions& options);
@@ -91,8 +94,8 @@ class Shot {
     /// atomically and recorded by a merging manifest save).
     void lock_stage(const std::string& stage, FileLock::Mode mode);
     /// Reads every block strictly into its schema: obstacles, simulation (validated by
-    /// making one), surface and render parameters.
-    void read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& render);
+    /// making one when `make` is set, else only read), surface and render parameters.
+    void read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& render, bool make);
     std::vector<std::string> fluids() const;
     /// The fluids' names once a simulation has recorded them, else empty.
     std::vector<std::string> fluids_if_known() const;

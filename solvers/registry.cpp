@@ -20,7 +20,8 @@ SolverInfo entry(std::string name, std::string description) {
             [](JsonReader& block, const SceneContext& context) -> std::unique_ptr<Simulation> {
                 return std::make_unique<SolverSimulation<Solver>>(
                     Solver(Solver::read_params(block), context));
-            }};
+            },
+            [](JsonReader& block) { (void)Solver::read_params(block); }};
 }
 
 }  // namespace
@@ -85,6 +86,14 @@ std::vector<std::string> solver_names() {
     std::vector<std::string> names;
     for (const auto& s : solver_registry()) names.push_back(s.name);
     return names;
+}
+
+void read_simulation_params(JsonReader& block) {
+    std::string name = solver_names().front();
+    block.read_choice("solver", name, solver_names(), "simulation method");
+    for (const auto& s : solver_registry())
+        if (s.name == name) s.read_params(block);
+    block.finish();
 }
 
 std::unique_ptr<Simulation> make_simulation(JsonReader& block, const SceneContext& context) {

@@ -118,6 +118,8 @@ struct SolverInfo {
     std::string name;
     std::string description;
     std::function<std::unique_ptr<Simulation>(JsonReader& block, const SceneContext& context)> make;
+    /// Reads the block strictly without setting anything up.
+    std::function<void(JsonReader& block)> read_params;
 };
 
 /// Every solver this build has, by name.
@@ -127,5 +129,8 @@ std::vector<std::string> solver_names();
 /// Reads `solver` from the block, then the solver's own parameters (strictly: unknown keys
 /// throw ConfigError), and initialises its state.
 std::unique_ptr<Simulation> make_simulation(JsonReader& block, const SceneContext& context);
+/// Reads a `simulate` block strictly (every key, default and range) without making anything:
+/// what a scene's parameters are before they are final.
+void read_simulation_params(JsonReader& block);
 
 }  // namespace tide::solvers

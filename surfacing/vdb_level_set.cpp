@@ -1,6 +1,7 @@
 // The only translation unit that includes OpenVDB (its headers are slow to compile).
 #include "surfacing/vdb_level_set.h"
 
+#include <openvdb/io/Stream.h>
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/LevelSetFilter.h>
@@ -8,8 +9,10 @@
 
 #include <cmath>
 #include <mutex>
+#include <sstream>
 
 #include "core/error.h"
+#include "core/files.h"
 
 namespace tide::surfacing {
 namespace {
@@ -65,7 +68,8 @@ void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet
             list.position.emplace_back(double(x.x()), double(x.y()), double(x.z()));
             // particlesToSdf skips spheres under 1.5 voxels; a particle is at least that.
             const double r = radius ? double((*radius)[i]) * radius_scale : voxel_size;
-            list.radius.push_back(std::max(r, 1.5 * voxel_size));
+            // (a hair above: OpenVDB compares r / voxel with 1.5 after rounding)
+            list.radius.push_back(std::max(r, 1.5 * (1 + 1e-6) * voxel_size));
         }
         auto grid = openvdb::createLevelSet<openvdb::FloatGrid>(voxel_size, 3.0);
         grid->setName(fluids[f]);
@@ -76,19 +80,14 @@ void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet
         }
         grids.push_back(grid);
     }
-    const auto tmp = path.parent_path() / ("." + path.filename().string() + ".tmp");
+    // Encoded in memory, then written like every tide file (temporary name, fsync, rename).
+    std::ostringstream bytes;
     try {
-        openvdb::io::File file(tmp.string());
-        file.write(grids);
-        file.close();
+        openvdb::io::Stream(bytes).write(grids);
     } catch (const openvdb::Exception& e) {
-        std::error_code ignore;
-        std::filesystem::remove(tmp, ignore);
-        throw IoError(path.string() + ": cannot write: " + e.what());
+        throw IoError(path.string() + ": cannot encode: " + e.what());
     }
-    std::error_code ec;
-    std::filesystem::rename(tmp, path, ec);
-    if (ec) throw IoError(path.string() + ": cannot write: " + ec.message());
+    write_text_atomic(path, bytes.str());
 }
 
 std::vector<VdbGridInfo> read_vdb_grids(const std::filesystem::path& path) {

@@ -20,7 +20,8 @@ struct VdbGridInfo {
 /// `radius_scale` (openvdb::tools::particlesToSdf), smoothed by `smoothing` passes of
 /// LevelSetFilter::mean, on voxels of `voxel_size` [m] with a band of 3 voxels either side.
 /// `fluids[p]` names the particles whose `phase` is p; a fluid without particles gets an
-/// empty grid. Written to a temporary file and renamed, so a reader never sees half a file.
+/// empty grid. Written atomically (temporary file, fsync, rename), so a reader never sees
+/// half a file.
 void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet& particles,
                             const std::vector<std::string>& fluids, double voxel_size,
                             double radius_scale = 1.5, int smoothing = 1);

@@ -14,6 +14,16 @@ out=scenes/README.md
   echo "| preset | description |"
   echo "|---|---|"
   "$tide" list | while read -r name desc; do echo "| \`$name\` | $desc |"; done
+  echo
+  echo "## Figures"
+  echo
+  echo "\`tide reproduce FIGURE\` runs a figure's presets (\`tide reproduce --list\`):"
+  echo
+  echo "| figure | paper's figure | presets |"
+  echo "|---|---|---|"
+  "$tide" reproduce --list | while read -r id rest; do
+    echo "| \`$id\` | ${rest%%: *} | ${rest#*: } |"
+  done
   for preset in $("$tide" list | awk '{print $1}'); do
     echo
     echo "## Parameters of \`$preset\`"

@@ -25,9 +25,11 @@ packages=(
   libgtest-dev libgmock-dev
   ffmpeg
 )
-# The farm tests start a private Slurm on this host.
-# The report test loads a shot report in headless Chromium.
-if [ "$mode" = test ]; then packages+=(slurm-wlm slurmctld slurmd slurm-client munge chromium); fi
+# The farm tests start a private Slurm on this host; the report test loads a report in
+# headless Chromium; the Blender import script is run in Blender.
+if [ "$mode" = test ]; then
+  packages+=(slurm-wlm slurmctld slurmd slurm-client munge chromium blender)
+fi
 # Fuzzing and the sanitizers with clang: libFuzzer and the sanitizer runtimes.
 case "${CMAKE_ARGS:-}" in *TIDE_FUZZ=ON*) packages+=(clang libclang-rt-14-dev) ;; esac
 

@@ -41,7 +41,7 @@ int main(int argc, char** argv) {
     add_farm_options(*sweep, sweep_farm_options);
 
     ReproduceOptions repro;
-    std::string repro_out = "shots";
+    std::string repro_out = "shots/reproduce";
     auto* reproduce_cmd = app.add_subcommand(
         "reproduce", "run the papers' figures: movies, a contact sheet and a summary per figure");
     reproduce_cmd->add_option("figure", repro.target,
@@ -50,7 +50,8 @@ int main(int argc, char** argv) {
     reproduce_cmd->add_flag("--list", list_figures_flag, "list the figures and their presets");
     reproduce_cmd->add_option("--quality", repro.quality, "preview (quick) or final (gallery)")
         ->check(CLI::IsMember({"preview", "final"}));
-    reproduce_cmd->add_option("-o,--out", repro_out, "shots go in OUT/<preset> (default: shots)");
+    reproduce_cmd->add_option("-o,--out", repro_out,
+                              "shots and sheets go in OUT/<quality> (default: shots/reproduce)");
     reproduce_cmd->add_option("-s,--set", repro.sets, "override a value in every preset")
         ->take_all();
     reproduce_cmd->add_option("-j,--threads", repro.common.threads, "worker threads")
@@ -107,6 +108,7 @@ int main(int argc, char** argv) {
                 submit_to_slurm(session.shot, run_options, session.stage, farm_options).c_str());
         } else if (run->parsed()) {
             Session session(run_options);
+            for (const auto& w : session.shot.warnings()) tide::log::warn("{}", w);
             session.shot.run_all(session.stage);
         } else if (sweep->parsed()) {
             setup_logging(sweep_options.quiet ? tide::Verbosity::quiet : tide::Verbosity::normal);
@@ -120,8 +122,8 @@ int main(int argc, char** argv) {
         } else if (reproduce_cmd->parsed() && list_figures_flag) {
             for (const auto& f : list_figures()) {
                 std::string presets;
-                for (const auto& p : f.presets) presets += " " + p;
-                std::printf("%-30s %-12s%s\n", f.id.c_str(), f.figure.c_str(), presets.c_str());
+                for (const auto& p : f.presets) presets += (presets.empty() ? "" : ", ") + p;
+                std::printf("%-28s %s: %s\n", f.id.c_str(), f.figure.c_str(), presets.c_str());
             }
         } else if (reproduce_cmd->parsed()) {
             setup_logging(repro.common.quiet ? tide::Verbosity::quiet : tide::Verbosity::normal);
@@ -133,6 +135,7 @@ int main(int argc, char** argv) {
             session.shot.write_contact_sheet();
         } else if (validate->parsed()) {
             Session session(validate_options);
+            for (const auto& w : session.shot.warnings()) tide::log::warn("{}", w);
             std::printf("%s\n", session.shot.resolved().dump(2).c_str());
         } else if (params->parsed()) {
             Session session(params_options);

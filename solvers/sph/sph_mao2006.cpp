@@ -20,7 +20,6 @@ using Mat3 = Eigen::Matrix<Real, 3, 3>;
 
 SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
     : params_(std::move(params)), context_(context) {
-    params_.spacing /= std::cbrt(params_.particle_scale);
     h_ = params_.support * params_.spacing;
     for (const SphFluid& f : params_.fluids) {
         elastic_ |= f.shear_modulus > 0;
@@ -117,8 +116,6 @@ SphParams SphMao2006::read_params(JsonReader& b) {
     b.read("tensile_correction", p.tensile_correction, Range::closed(0, 1),
            "epsilon of the artificial stress against clumping and fracture of elastic fluids "
            "(Gray et al. 2001); 0 = off");
-    b.read("particle_scale", p.particle_scale, Range::closed(0.01, 1000),
-           "particle count multiplier: the spacing shrinks by its cube root [-]");
     b.read("collision", p.collision,
            "the Mao & Yang collision model between fluids; false lets them pass through");
     b.read("alternate_order", p.alternate_order,

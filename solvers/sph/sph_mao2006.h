@@ -52,7 +52,6 @@ struct SphParams {
     /// epsilon of the Monaghan 2000 / Gray et al. 2001 artificial stress against the tensile
     /// instability of the elastic stress; 0 = off
     Real tensile_correction = 0.3;
-    Real particle_scale = 1;      ///< particle count multiplier: spacing / cbrt(scale)
     bool collision = true;        ///< the Mao & Yang model; off: fluids pass through each other
     bool alternate_order = true;  ///< §2.6: alternate which fluid is projected first
     HullMethod hull = HullMethod::small;

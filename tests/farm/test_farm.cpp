@@ -264,7 +264,7 @@ TEST_F(Slurm, AFailedSimulationCancelsTheDependentArrays) {
 TEST_F(Slurm, TheTimeLimitWarningCheckpointsRequeuesAndResumesExactly) {
     // An SPH shot of a few seconds a frame, so the warning arrives mid-simulation.
     const std::string scene = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
-    const std::string sets = " --set simulate.particle_scale=3";
+    const std::string sets = " --set quality=1.45";
     auto local = temp_dir("slurm_requeue_local"), farm = temp_dir("slurm_requeue");
     ASSERT_EQ(run("tide", "run " + scene + " --out " + local.string() + sets).code, 0);
     Result r = run("tide", "run " + scene + " --out " + farm.string() + sets +

@@ -67,11 +67,19 @@ TEST(Quality, DividesEveryResolutionLengthIncludingDefaults) {
     const double n2 = double(coarse.make_simulation()->frame_particles().size());
     EXPECT_NEAR(n2 / n1, 0.125, 0.05);  // particle counts go as quality^3
 
-    // The MAC cell of a scene that leaves it at its default is scaled too.
-    Shot mac(load_scene(test::kTinyMac), dir / "c");
-    Shot fine(load_scene(test::kTinyMac, {"quality=2"}), dir / "d");
-    EXPECT_DOUBLE_EQ(fine.resolved()["simulate"]["cell_size"].get<double>(),
-                     mac.resolved()["simulate"]["cell_size"].get<double>() / 2);
+    // Lengths left at their defaults are scaled too: the MAC cell (default 0.02 m), a solid's
+    // node lattice (0.02 m); a voxel given in the file as well.
+    const auto mac = dir / "mac.json", solid = dir / "solid.json";
+    write_text_atomic(mac, R"({"simulate": {"solver": "mac_liquid_genevaux2003", "liquid": [{}]},
+                               "surface": {"voxel_size": 0.01}})");
+    write_text_atomic(solid, R"({"simulate": {"solver": "spring_mass",
+                                              "solids": [{"shape": "ball"}]}})");
+    Shot fine(load_scene(mac.string(), {"quality=2"}), dir / "c");
+    EXPECT_DOUBLE_EQ(fine.resolved()["simulate"]["cell_size"].get<double>(), 0.01);
+    EXPECT_DOUBLE_EQ(fine.resolved()["surface"]["voxel_size"].get<double>(), 0.005);
+    EXPECT_DOUBLE_EQ(fine.resolved()["quality"].get<double>(), 1);  // applied once only
+    Shot nodes(load_scene(solid.string(), {"quality=2"}), dir / "d");
+    EXPECT_DOUBLE_EQ(nodes.resolved()["simulate"]["solids"][0]["spacing"].get<double>(), 0.01);
     EXPECT_THROW(load_scene("two_blobs", {"quality=0"}), ConfigError);
 }
 
@@ -83,12 +91,12 @@ std::string reproduce_small(const std::string& figure, const std::vector<std::st
     const auto r = run("tide", "reproduce " + figure + " --out " + out.string() +
                                    " --set time.frames=4 --set quality=0.5 -q");
     EXPECT_EQ(r.code, 0) << r.err;
-    const auto dir = out / "reproduce" / "preview";
+    const auto dir = out / "preview";
     EXPECT_TRUE(fs::exists(dir / (figure + ".png")));
     const std::string table = read_text_file(dir / (figure + ".md"));
     const std::string summary = read_text_file(dir / "summary.md");
     for (const auto& shot : shots) {
-        EXPECT_TRUE(fs::exists(out / shot / (shot + ".mp4"))) << shot;
+        EXPECT_TRUE(fs::exists(dir / shot / (shot + ".mp4"))) << shot;
         // The shot's row: every frame rendered, seconds per frame measured.
         EXPECT_TRUE(std::regex_search(table, std::regex("\\| `" + shot + "` \\|[^\n]*\\| 4/4 \\|")))
             << table;
@@ -115,6 +123,11 @@ TEST(Report, PlotsDrawTheirCurvesAndSayWhenThereIsNoData) {
     EXPECT_NE(svg.find("<polyline"), std::string::npos);
     EXPECT_EQ(svg.find("<polyline", svg.find("<polyline") + 1), std::string::npos);  // b empty
     EXPECT_NE(plot_svg({"q", "T", "y", {}}).find("no data"), std::string::npos);
+    // Values finer than their own precision, or spanning all of double, still end.
+    EXPECT_NE(plot_svg({"r", "T", "y", {{"a", {{1, 1e17}, {2, 1e17 + 16}}}}}).find("<polyline"),
+              std::string::npos);
+    EXPECT_NE(plot_svg({"s", "T", "y", {{"a", {{1, -1e308}, {2, 1e308}}}}}).find("out of range"),
+              std::string::npos);
 }
 
 /// A rendered tiny two-fluid shot, made once for the report, export and Blender tests.
@@ -135,7 +148,10 @@ TEST(Report, OnePageWithMovieSheetAndPlotsThatChromiumRenders) {
     const std::string html = read_text_file(page);
     EXPECT_NE(html.find("data:video/mp4;base64,"), std::string::npos);
     EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos);
-    EXPECT_EQ(html.find("src=\"shots/"), std::string::npos);  // nothing outside the page
+    // Nothing outside the page: every source is a data URI.
+    for (std::size_t at = html.find("src=\""); at != std::string::npos;
+         at = html.find("src=\"", at + 1))
+        EXPECT_EQ(html.compare(at + 5, 5, "data:"), 0) << html.substr(at, 40);
     if (!have("chromium")) GTEST_SKIP() << "chromium is not installed (apt-get install chromium)";
     const auto dom = temp_dir("report_dom") / "dom.html";
     const std::string cmd =
@@ -187,6 +203,31 @@ TEST(Blender, TheImportScriptLoadsEveryMeshOfTheShot) {
     EXPECT_NE(out.find("\"sequences\": {\"white\": 6, \"yolk\": 6}"), std::string::npos) << out;
     EXPECT_NE(out.find("\"materials\": [\"white\", \"yolk\"]"), std::string::npos) << out;
     EXPECT_TRUE(fs::exists(log.parent_path() / "shot.blend"));
+}
+
+}  // namespace
+}  // namespace tide::pipelines
+
+namespace tide::pipelines {
+namespace {
+
+TEST(Warnings, EveryPresetIsQuietAndLikelyMistakesAreExplained) {
+    for (const auto& preset : list_presets()) {
+        Shot shot(load_scene(preset.name), test::temp_dir("warn_" + preset.name));
+        EXPECT_TRUE(shot.warnings().empty()) << preset.name << ": " << shot.warnings().front();
+    }
+    Shot odd(
+        load_scene(kTinySph, {"simulate.sound_speed=1", "time.dt_max=0.5", "gravity=[0,-98.1,0]",
+                              "surface.voxel_size=0.05", "simulate.fluids[0].density=1"}),
+        test::temp_dir("warn_odd"));
+    std::string all;
+    for (const auto& w : odd.warnings()) all += w + "\n";
+    for (const char* path : {"/simulate/sound_speed", "/time/dt_max", "/gravity",
+                             "/surface/voxel_size", "/simulate/fluids/0/density"})
+        EXPECT_NE(all.find(std::string("tiny_sph.json: ") + path), std::string::npos)
+            << path << " in\n"
+            << all;
+    EXPECT_NE(all.find("10 times Earth's"), std::string::npos) << all;
 }
 
 }  // namespace

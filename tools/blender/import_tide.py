@@ -91,7 +91,9 @@ def material(name, spec):
     bsdf.inputs["Roughness"].default_value = spec.get("roughness", 0.5)
     bsdf.inputs["IOR"].default_value = spec.get("ior", 1.45)
     if spec.get("type") == "dielectric":
-        bsdf.inputs["Transmission"].default_value = 1.0
+        # Blender 4 renamed the input.
+        transmission = bsdf.inputs.get("Transmission Weight") or bsdf.inputs["Transmission"]
+        transmission.default_value = 1.0
         bsdf.inputs["Base Color"].default_value = (*spec.get("absorption_color", [1, 1, 1]), 1.0)
     opacity = spec.get("opacity", 1.0)
     if opacity < 1:
@@ -112,11 +114,11 @@ def show_only_on(obj, frame):
             key.interpolation = "CONSTANT"
 
 
-def import_sequence(root, name, pattern, frames, mat):
-    """One object per frame file found; returns how many frames were imported."""
+def import_sequence(root, name, folder, stem, frames, mat):
+    """One object per frame file folder/stem_NNNN.ply found; returns how many were imported."""
     count = 0
     for f in range(1, frames + 1):
-        path = pattern % f
+        path = os.path.join(folder, "%s_%04d.ply" % (stem, f))
         if not os.path.exists(path):
             continue
         verts, faces = read_ply(path)
@@ -198,13 +200,12 @@ def main(argv):
                  if spec.get("visible", True)}
     summary = {"frames": frames, "sequences": {}, "materials": sorted(materials)}
     for name in fluids:
-        pattern = os.path.join(shot, "surface", name + "_%04d.ply")
         summary["sequences"][name] = import_sequence(
-            root, name, pattern, frames, materials.get(name, materials.get("liquid")))
+            root, name, os.path.join(shot, "surface"), name, frames,
+            materials.get(name, materials.get("liquid")))
     for name in solids:
-        pattern = os.path.join(shot, "sim", "solid_" + name + "_%04d.ply")
-        summary["sequences"][name] = import_sequence(root, name, pattern, frames,
-                                                     materials.get(name))
+        summary["sequences"][name] = import_sequence(
+            root, name, os.path.join(shot, "sim"), "solid_" + name, frames, materials.get(name))
     camera(root, render.get("camera", {}))
     for i, light in enumerate(render.get("lights", [])):
         kind = {"point": "POINT", "area": "AREA", "directional": "SUN"}[light.get("type", "point")]

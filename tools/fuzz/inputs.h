@@ -19,6 +19,7 @@
 #include "core/ply.h"
 #include "pipelines/info.h"
 #include "pipelines/manifest.h"
+#include "pipelines/report.h"
 #include "pipelines/scene.h"
 #include "pipelines/shot.h"
 
@@ -83,6 +84,7 @@ inline void scene_input(const std::uint8_t* data, std::size_t size) {
     expect_tide_errors_only([&] {
         pipelines::Shot shot(pipelines::load_scene(file.string(), sets), scratch() / "shot");
         (void)shot.resolved().dump();
+        (void)shot.warnings();
     });
 }
 
@@ -111,6 +113,8 @@ inline void manifest_input(const std::uint8_t* data, std::size_t size) {
     });
     write_input(dir / "manifest.json", data, size);
     expect_tide_errors_only([&] { (void)pipelines::describe_shot(dir); });
+    write_input(dir / "manifest.json", data, size);
+    expect_tide_errors_only([&] { (void)pipelines::write_report(dir); });
 }
 
 }  // namespace tide::fuzz
