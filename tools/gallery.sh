@@ -11,7 +11,7 @@ mkdir -p "$out"
 while read -r figure preset frame; do
   src=$(printf "%s/%s/render/frame_%04d.png" "$shots" "$preset" "$frame")
   if [ ! -f "$src" ]; then echo "gallery: $src missing; skipped" >&2; continue; fi
-  ffmpeg -loglevel error -y -i "$src" -vf "scale=480:-2:flags=area" "$out/$figure.png"
+  ffmpeg -nostdin -loglevel error -y -i "$src" -vf "scale=480:-2:flags=area" "$out/$figure.png"
   echo "gallery: $out/$figure.png from $src"
 done <<'LIST'
 genevaux2003-fig1 ball_in_tank_final 14
@@ -21,7 +21,7 @@ genevaux2003-fig8 ricochet 18
 genevaux2003-fig9 jet_cube 30
 genevaux2003-fig10 jet_cube_solid_only 30
 genevaux2003-fig11 u_tube 19
-maoyang2006-fig6 two_blobs 18
+maoyang2006-fig6 two_blobs 4
 maoyang2006-fig7 crossing_bars 5
 maoyang2006-fig8 ball_through_disk 5
 maoyang2006-fig9a egg_floor 30
