@@ -4,6 +4,8 @@
 #include <cctype>
 #include <map>
 
+#include "core/files.h"
+
 namespace tide {
 namespace {
 
@@ -129,6 +131,28 @@ Image contact_sheet(const std::vector<SheetRow>& rows, int cell_width) {
         }
     }
     return sheet;
+}
+
+SheetRow rendered_frames_row(const std::filesystem::path& render_dir, int columns,
+                             int* rendered_count) {
+    std::vector<int> rendered;
+    std::error_code ec;
+    for (const auto& e : std::filesystem::directory_iterator(render_dir, ec)) {
+        const std::string name = e.path().filename().string();
+        if (name.size() == 14 && name.rfind("frame_", 0) == 0 && e.path().extension() == ".png" &&
+            name.find_first_not_of("0123456789", 6) == 10)
+            rendered.push_back(std::stoi(name.substr(6, 4)));
+    }
+    std::sort(rendered.begin(), rendered.end());
+    if (rendered_count) *rendered_count = int(rendered.size());
+    SheetRow row;
+    const int n = int(rendered.size()), shown = std::min(columns, n);
+    for (int k = 0; k < shown; ++k) {
+        const int f = rendered[std::size_t(shown > 1 ? k * (n - 1) / (shown - 1) : 0)];
+        row.frames.push_back(read_png(frame_path(render_dir, "frame", f, "png")));
+        row.captions.push_back("f " + std::to_string(f));
+    }
+    return row;
 }
 
 }  // namespace tide

@@ -3,6 +3,7 @@
 /// glance. Text is a built-in 5x7 pixel font, so sheets need no font files.
 #include <array>
 #include <cstdint>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,12 @@ struct SheetRow {
     std::vector<Image> frames;          ///< tiled left to right
     std::vector<std::string> captions;  ///< one per frame, drawn on it (may be empty)
 };
+
+/// A row of up to `columns` frames spread evenly over the frame_NNNN.png files in
+/// `render_dir` (the first and the last included), each captioned with its number; no frames
+/// when none is there. `rendered` (optional) receives how many frames the folder holds.
+SheetRow rendered_frames_row(const std::filesystem::path& render_dir, int columns,
+                             int* rendered_count = nullptr);
 
 /// The rows stacked top to bottom on a dark background, every frame scaled to `cell_width`.
 Image contact_sheet(const std::vector<SheetRow>& rows, int cell_width);

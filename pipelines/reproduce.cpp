@@ -117,21 +117,10 @@ const char* kTableHead =
     "s/frame | render s/frame | paper: particles | paper: simulate s/frame | movie |\n"
     "|---|---|---|---|---|---|---|---|---|---|---|\n";
 
-/// A row of frames spread over what the shot has rendered, first and last included.
 SheetRow shot_row(const Shot& shot, int columns) {
-    SheetRow row;
-    row.label = shot.scene().name + "  (" + shot.scene().figure + ")";
-    std::vector<int> rendered;
-    for (int f = 1; f <= shot.scene().time.frames; ++f)
-        if (std::filesystem::exists(frame_path(shot.dir() / "render", "frame", f, "png")))
-            rendered.push_back(f);
-    const int n = int(rendered.size()), shown = std::min(columns, n);
-    for (int k = 0; k < shown; ++k) {
-        const int f = rendered[std::size_t(shown > 1 ? k * (n - 1) / (shown - 1) : 0)];
-        row.frames.push_back(read_png(frame_path(shot.dir() / "render", "frame", f, "png")));
-        row.captions.push_back("f " + std::to_string(f));
-    }
-    if (rendered.empty()) row.label += "  (not rendered)";
+    SheetRow row = rendered_frames_row(shot.dir() / "render", columns);
+    row.label = shot.scene().name + "  (" + shot.scene().figure + ")" +
+                (row.frames.empty() ? "  (not rendered)" : "");
     return row;
 }
 

@@ -97,21 +97,10 @@ std::filesystem::path write_sweep_sheet(const Sweep& sweep) {
     Json list = Json::array();
     for (const auto& variant : sweep.variants()) {
         const auto shot = sweep.dir / variant.name;
-        SheetRow row;
+        int n = 0;
+        SheetRow row = rendered_frames_row(shot / "render", kColumns, &n);
         for (const auto& s : variant.sets) row.label += (row.label.empty() ? "" : "  ") + s;
-        std::vector<int> rendered;
-        for (int f = 1; std::filesystem::exists(frame_path(shot / "render", "frame", f, "png"));
-             ++f)
-            rendered.push_back(f);
-        // Frames spread evenly over what is rendered, first and last included.
-        const int n = int(rendered.size());
-        for (int k = 0; k < std::min(kColumns, n); ++k) {
-            const int f = rendered[std::size_t(
-                kColumns > 1 && n > 1 ? k * (n - 1) / (std::min(kColumns, n) - 1) : 0)];
-            row.frames.push_back(read_png(frame_path(shot / "render", "frame", f, "png")));
-            row.captions.push_back("f " + std::to_string(f));
-        }
-        if (rendered.empty()) row.label += "  (not rendered)";
+        if (n == 0) row.label += "  (not rendered)";
         rows.push_back(row);
         list.push_back({{"name", variant.name},
                         {"set", variant.sets},
