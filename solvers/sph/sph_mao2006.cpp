@@ -21,6 +21,12 @@ using Mat3 = Eigen::Matrix<Real, 3, 3>;
 SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
     : params_(std::move(params)), context_(context) {
     h_ = params_.support * params_.spacing;
+    // Room for 1.5 times a lattice's neighbour count (4/3 pi support^3) plus 8: more than a
+    // splash compresses to; a fuller neighbourhood is queried from the grid again.
+    const Real lattice_neighbors =
+        Real(4.0 / 3.0 * std::numbers::pi) * std::pow(params_.support, 3);
+    listed_capacity_ = 8 * int(std::ceil((Real(1.5) * lattice_neighbors + 8) / 8));
+    bulk_neighbors_ = int(Real(0.6) * lattice_neighbors);
     for (const SphFluid& f : params_.fluids) {
         elastic_ |= f.shear_modulus > 0;
         cohesive_ |= f.surface_tension > 0;
@@ -40,8 +46,9 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
         const SphFluid& fluid = params_.fluids[f];
         for (const Region& r : fluid.regions) {
             const Aabb b = r.bounds();
-            check_lattice_budget(context_, kName, b.max - b.min, dp,
-                                 80.0 * sizeof(Real) + 64 + Work::kListed * (4.0 + sizeof(Real)));
+            check_lattice_budget(
+                context_, kName, b.max - b.min, dp,
+                80.0 * sizeof(Real) + 64 + listed_capacity_ * (4.0 + sizeof(float)));
             const Vec3i n = ((b.max - b.min) / dp).array().floor().cast<int>() + 1;
             for (int k = 0; k < n.z(); ++k)
                 for (int j = 0; j < n.y(); ++j)
@@ -90,7 +97,7 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
         throw ConfigError(std::string(kName) + ": no particle: the fluids' regions are empty");
     // State, forces, stress and its rate, and the per-step neighbour lists.
     const double bytes = double(initial_x_.size()) *
-                         (80.0 * sizeof(Real) + 64 + Work::kListed * (4.0 + sizeof(Real)));
+                         (80.0 * sizeof(Real) + 64 + listed_capacity_ * (4.0 + sizeof(float)));
     check_memory_budget(context_, kName, bytes, std::to_string(initial_x_.size()) + " particles");
 }
 
@@ -112,7 +119,13 @@ SphParams SphMao2006::read_params(JsonReader& b) {
     b.read("density_tolerance", p.density_tolerance, Range{0, 0.1, true},
            "dfsph: mean compression left after the density solve, relative to rho_0 [-]");
     b.read("max_iterations", p.max_iterations, Range::closed(1, 10000),
-           "dfsph: density-solve iterations per step at most");
+           "dfsph: iterations per step of each solve (density, divergence) at most");
+    b.read("divergence_solve", p.divergence_solve,
+           "dfsph: make the velocities divergence-free before the forces (Bender & Koschier "
+           "2017); false runs the density solve alone, with more iterations");
+    b.read("divergence_tolerance", p.divergence_tolerance, Range{0, 0.1, true},
+           "dfsph: mean compression rate left after the divergence solve, times the step, "
+           "relative to rho_0 [-]");
     b.read("tensile_correction", p.tensile_correction, Range::closed(0, 1),
            "epsilon of the artificial stress against clumping and fracture of elastic fluids "
            "(Gray et al. 2001); 0 = off");
@@ -165,6 +178,8 @@ void SphMao2006::init(State& s) const {
     s.x = initial_x_;
     s.v = initial_v_;
     s.stress.assign(s.x.size(), Mat3::Zero());
+    s.stiffness.assign(s.x.size(), 0);
+    s.stiffness_v.assign(s.x.size(), 0);
 }
 
 Real SphMao2006::max_stable_dt(const State& s) const {
@@ -226,9 +241,14 @@ void SphMao2006::gather(const State& s) {
     w.particle.assign(order.begin(), order.end());
     w.fluid.resize(n), w.mass.resize(n), w.rho.resize(n), w.p.resize(n);
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
-    w.v.resize(n), w.a.resize(n), w.normal.resize(n);
-    w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
-    w.list.resize(n * Work::kListed), w.slope.resize(n * Work::kListed);
+    w.v.resize(n), w.a.resize(n), w.normal.resize(n), w.wall.resize(n);
+    if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
+    const bool dfsph = params_.pressure == PressureSolver::dfsph;
+    if (dfsph) {
+        w.alpha.resize(n), w.kappa.resize(n), w.scaled.resize(n), w.excess.resize(n);
+        w.stiffness.resize(n), w.stiffness_v.resize(n);
+    }
+    w.list.resize(n * listed_capacity_), w.slope.resize(n * listed_capacity_);
     w.listed.resize(n), w.other.resize(n);
     parallel_for(
         0, n,
@@ -237,7 +257,8 @@ void SphMao2006::gather(const State& s) {
             w.fluid[k] = fluid_[i];
             w.mass[k] = mass_[i];
             w.v[k] = s.v[i];
-            w.stress[k] = s.stress[i];
+            if (elastic_) w.stress[k] = s.stress[i];
+            if (dfsph) w.stiffness[k] = s.stiffness[i], w.stiffness_v[k] = s.stiffness_v[i];
         },
         4096);
 }
@@ -259,10 +280,11 @@ void SphMao2006::densities() {
     parallel_for(
         0, x.size(),
         [&](std::size_t i) {
-            Real sum = 0;
+            Real sum = 0, squares = 0;  // dfsph: alpha's sums (see solve_pressure)
+            Vec3 gradient = Vec3::Zero();
             int count = 0;
-            std::uint32_t* list = w.list.data() + i * Work::kListed;
-            Real* slope = w.slope.data() + i * Work::kListed;
+            std::uint32_t* list = w.list.data() + i * listed_capacity_;
+            float* slope = w.slope.data() + i * listed_capacity_;
             const std::uint32_t mine = w.fluid[i];
             std::int32_t other = -1;
             grid_->for_each_neighbor_slot(x[i], h_, [&](std::uint32_t j, Real d2) {
@@ -271,10 +293,15 @@ void SphMao2006::densities() {
                     return;
                 }
                 const Real r = std::sqrt(d2);
-                sum += w.mass[j] * W.value(r);
-                if (count < Work::kListed) {
+                const Real mj = w.mass[j], slope_ij = W.slope(r);
+                sum += mj * W.value(r);
+                if (dfsph) {
+                    gradient += (mj * slope_ij) * (x[i] - x[j]);
+                    squares += mj * mj * slope_ij * slope_ij * d2;
+                }
+                if (count < listed_capacity_) {
                     list[count] = j;
-                    slope[count] = W.slope(r);
+                    slope[count] = float(slope_ij);
                 }
                 ++count;
             });
@@ -283,12 +310,27 @@ void SphMao2006::densities() {
             Real wd[4];
             Vec3 wn[4];
             const int walls = walls_near(x[i], wd, wn);
-            for (int k = 0; k < walls; ++k) sum += w.mass[i] * wall_table(wall_density_, wd[k]);
+            const Real mi = w.mass[i];
+            Vec3 wall = Vec3::Zero();
+            for (int k = 0; k < walls; ++k) {
+                sum += mi * wall_table(wall_density_, wd[k]);
+                wall += mi * wall_table(wall_gradient_, wd[k]) * wn[k];
+                squares += mi * mi * wall_table(wall_square_, wd[k]);
+            }
+            w.wall[i] = wall;
+            if (dfsph) {
+                // The wall's lattice rows: their gradient sum along the normal, and the sum
+                // of their squared gradients (not the square of the sum: that would
+                // overstate alpha and over-correct next to walls).
+                const Real denominator = (gradient - wall).squaredNorm() + squares;
+                w.alpha[i] = denominator > 0 ? sum * sum / denominator : Real(0);
+            }
             w.rho[i] = sum;
             w.inv_rho[i] = 1 / sum;
             // (dfsph: the density solve replaces the state equation's pressure)
             w.p[i] = dfsph ? Real(0) : std::max(Real(0), c2 * (sum - rest_[mine]));
             w.p_over_rho2[i] = w.p[i] / (sum * sum);
+            if (!elastic_) return;
             w.artificial[i].setZero();
             if (eps > 0 && params_.fluids[mine].shear_modulus > 0) {
                 const Mat3 sigma = w.stress[i] - w.p[i] * Mat3::Identity();
@@ -311,12 +353,12 @@ void SphMao2006::for_each_listed(std::size_t i, F&& f) const {
     const Work& w = w_;
     const auto& x = grid_->points_sorted();
     const int listed = w.listed[i];
-    if (listed <= Work::kListed) {
-        const std::uint32_t* list = w.list.data() + i * Work::kListed;
-        const Real* slope = w.slope.data() + i * Work::kListed;
+    if (listed <= listed_capacity_) {
+        const std::uint32_t* list = w.list.data() + i * listed_capacity_;
+        const float* slope = w.slope.data() + i * listed_capacity_;
         for (int k = 0; k < listed; ++k) {
             const Vec3 d = x[i] - x[list[k]];
-            f(list[k], d.squaredNorm(), Vec3(slope[k] * d));
+            f(list[k], d.squaredNorm(), Vec3(Real(slope[k]) * d));
         }
         return;
     }
@@ -391,12 +433,7 @@ void SphMao2006::accelerations() {
                 }
             });
             // The walls push back with the particle's own pressure (a mirror particle).
-            Real wd[4];
-            Vec3 wn[4];
-            const int walls = walls_near(x[i], wd, wn);
-            for (int k = 0; k < walls; ++k)
-                acc += w.mass[i] * 2 * pi * wall_table(wall_gradient_, wd[k]) * wn[k];
-            w.a[i] = acc;
+            w.a[i] = acc + 2 * pi * w.wall[i];
         },
         256);
 }
@@ -427,97 +464,89 @@ void SphMao2006::advance_stress(Real dt) {
         if (params_.fluids[w.fluid[i]].shear_modulus > 0) w.stress[i] += dt * w.rate[i];
 }
 
-int SphMao2006::solve_density(Real dt) {
-    // Bender & Koschier 2015, Algorithm 3, per fluid (each its own density): kappa_i =
-    // (rho*_i - rho_0) alpha_i / dt^2 with the predicted density rho*_i = rho_i + dt
-    // sum m_j (v_i - v_j).grad W_ij and alpha_i = rho_i^2 / (|sum m_j grad W_ij|^2 +
-    // sum |m_j grad W_ij|^2); then v_i -= dt sum m_j (kappa_i / rho_i^2 + kappa_j / rho_j^2)
-    // grad W_ij, until the mean compression is below density_tolerance. Only compression is
-    // corrected (kappa >= 0), as the state equation clamps tension at a free surface. A wall
-    // is one mirror particle: its density m D(d), whose rate is -m G(d) (v.n), and its push
-    // 2 kappa_i / rho_i^2 m G(d) n (G the tabulated gradient sum).
+Real SphMao2006::density_rate(std::size_t i) const {
+    // D rho_i / Dt = sum_j m_j (v_i - v_j).grad W_ij (i itself adds 0); a wall, as a mirror
+    // particle at rest, adds -m G(d) (v_i.n).
+    const Work& w = w_;
+    Real rate = 0;
+    for_each_listed(i, [&](std::uint32_t j, Real, const Vec3& g) {
+        rate += w.mass[j] * (w.v[i] - w.v[j]).dot(g);
+    });
+    return rate - w.v[i].dot(w.wall[i]);
+}
+
+void SphMao2006::apply_stiffness(Real dt) {
+    // v_i -= dt sum_j m_j (kappa_i / rho_i^2 + kappa_j / rho_j^2) grad W_ij, with the
+    // wall's push 2 kappa_i / rho_i^2 m G(d) n (w.scaled = kappa / rho^2).
     Work& w = w_;
-    const auto& x = grid_->points_sorted();
-    const std::size_t n = x.size();
-    w.alpha.resize(n), w.kappa.resize(n), w.excess.resize(n);
-    auto walls_of = [&](std::size_t i, Real* g, Vec3* normal) {
-        Real d[4];
-        const int count = walls_near(x[i], d, normal);
-        for (int k = 0; k < count; ++k) g[k] = w.mass[i] * wall_table(wall_gradient_, d[k]);
-        return count;
-    };
+    parallel_for(
+        0, w.v.size(),
+        [&](std::size_t i) {
+            const Real ki = w.scaled[i];
+            Vec3 dv = 2 * ki * w.wall[i];
+            for_each_listed(i, [&](std::uint32_t j, Real, const Vec3& g) {
+                dv -= w.mass[j] * (ki + w.scaled[j]) * g;
+            });
+            w.v[i] += dt * dv;
+        },
+        512);
+}
+
+int SphMao2006::solve_pressure(Real dt, bool divergence) {
+    // Bender & Koschier 2017, Algorithms 2 (divergence) and 3 (density), per fluid (each its
+    // own density): kappa_i = e_i alpha_i / dt^2, with e_i the compression predicted after dt
+    // (density: rho_i + dt D rho_i/Dt - rho_0; divergence: dt D rho_i/Dt) and alpha_i =
+    // rho_i^2 / (|sum m_j grad W_ij|^2 + sum |m_j grad W_ij|^2); then v_i -= dt sum m_j
+    // (kappa_i / rho_i^2 + kappa_j / rho_j^2) grad W_ij, until the mean e_i / rho_0 is below
+    // the tolerance. Only compression is corrected (kappa >= 0), as the state equation
+    // clamps tension at a free surface; the divergence solve leaves out particles with a
+    // deficient neighbourhood (under 60 % of a lattice's), whose rate is not a compression.
+    // Warm start: the stiffness applied in the last step (kappa dt^2, which does not depend
+    // on dt), where the particle is compressed now (only there: a particle leaving the
+    // bulk would otherwise be thrown out by a push nothing answers).
+    Work& w = w_;
+    const std::size_t n = w.v.size();
+    std::vector<Real>& stiffness = divergence ? w.stiffness_v : w.stiffness;
+    const Real inv_dt2 = 1 / (dt * dt);
+    const Real tolerance = divergence ? params_.divergence_tolerance : params_.density_tolerance;
     parallel_for(
         0, n,
         [&](std::size_t i) {
-            Vec3 sum = Vec3::Zero();
-            Real squares = 0;
-            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
-                if (j == i) return;
-                const Vec3 mg = w.mass[j] * g;
-                sum += mg;
-                squares += mg.squaredNorm();
-            });
-            // The wall's lattice rows: their gradient sum along the normal, and the sum of
-            // their squared gradients (not the square of the sum: that would overstate
-            // alpha and over-correct next to walls).
-            Real d[4];
-            Vec3 normal[4];
-            const int walls = walls_near(x[i], d, normal);
-            const Real m = w.mass[i];
-            for (int k = 0; k < walls; ++k) {
-                sum -= m * wall_table(wall_gradient_, d[k]) * normal[k];
-                squares += m * m * wall_table(wall_square_, d[k]);
-            }
-            const Real denominator = sum.squaredNorm() + squares;
-            w.alpha[i] = denominator > 0 ? w.rho[i] * w.rho[i] / denominator : Real(0);
+            const Real rho0 = rest_[w.fluid[i]];
+            const Real rate = density_rate(i);
+            const bool warm = divergence ? w.listed[i] >= bulk_neighbors_ && rate > 0
+                                         : w.rho[i] + dt * rate > rho0;
+            stiffness[i] = warm ? Real(0.5) * stiffness[i] : Real(0);
+            w.scaled[i] = stiffness[i] * inv_dt2 / (w.rho[i] * w.rho[i]);
         },
-        512);
-    // Velocities corrected by a pressure-like kappa (reads kappa only).
-    auto correct = [&](const std::vector<Real>& kappa) {
-        parallel_for(
-            0, n,
-            [&](std::size_t i) {
-                const Real ki = kappa[i] / (w.rho[i] * w.rho[i]);
-                Vec3 dv = Vec3::Zero();
-                for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
-                    if (j == i) return;
-                    dv -= w.mass[j] * (ki + kappa[j] / (w.rho[j] * w.rho[j])) * g;
-                });
-                Real g[4];
-                Vec3 normal[4];
-                const int walls = walls_of(i, g, normal);
-                for (int k = 0; k < walls; ++k) dv += 2 * ki * g[k] * normal[k];
-                w.v[i] += dt * dv;
-            },
-            512);
-    };
-    const Real inv_dt2 = 1 / (dt * dt);
+        4096);
+    apply_stiffness(dt);
     int iteration = 0;
-    while (iteration < params_.max_iterations) {
-        // Predicted densities and kappa from the current velocities.
+    while (true) {
         parallel_for(
             0, n,
             [&](std::size_t i) {
-                Real rate = 0;
-                for_each_listed(i, [&](std::uint32_t j, Real, const Vec3& g) {
-                    if (j == i) return;
-                    rate += w.mass[j] * (w.v[i] - w.v[j]).dot(g);
-                });
-                Real g[4];
-                Vec3 normal[4];
-                const int walls = walls_of(i, g, normal);
-                for (int k = 0; k < walls; ++k) rate -= g[k] * w.v[i].dot(normal[k]);
                 const Real rho0 = rest_[w.fluid[i]];
-                const Real excess = std::max(Real(0), w.rho[i] + dt * rate - rho0);
-                w.kappa[i] = excess * w.alpha[i] * inv_dt2;
-                w.excess[i] = excess / rho0;
+                const Real rate = density_rate(i);
+                const Real e =
+                    divergence
+                        ? (w.listed[i] >= bulk_neighbors_ ? dt * std::max(Real(0), rate) : Real(0))
+                        : std::max(Real(0), w.rho[i] + dt * rate - rho0);
+                w.kappa[i] = e * w.alpha[i] * inv_dt2;
+                w.scaled[i] = w.kappa[i] / (w.rho[i] * w.rho[i]);
+                w.excess[i] = e / rho0;
             },
             512);
-        double compression = 0;  // summed in order: the same on any thread schedule
-        for (Real e : w.excess) compression += double(e);
-        if (iteration > 0 && compression / double(n) < double(params_.density_tolerance)) break;
+        double error = 0;  // summed in order: the same on any thread schedule
+        for (Real e : w.excess) error += double(e);
+        // At least one correction: the mean hides a few strongly compressed particles (an
+        // impact) when most are at rest.
+        if ((iteration > 0 && error / double(n) < double(tolerance)) ||
+            iteration >= params_.max_iterations)
+            break;
         ++iteration;
-        correct(w.kappa);
+        for (std::size_t i = 0; i < n; ++i) stiffness[i] += w.kappa[i] * dt * dt;
+        apply_stiffness(dt);
     }
     return iteration;
 }
@@ -532,6 +561,18 @@ void SphMao2006::step(State& s, Real dt) {
     {
         auto t = timers_.time("forces");
         densities();
+    }
+    measure_compression();
+    const bool dfsph = params_.pressure == PressureSolver::dfsph;
+    if (dfsph && params_.divergence_solve) {
+        // DFSPH: the velocities made divergence-free at the current positions first, so the
+        // density solve after the forces has only the new compression to remove.
+        auto t = timers_.time("pressure");
+        last_divergence_iterations_ = solve_pressure(dt, true);
+        divergence_iterations_ += last_divergence_iterations_;
+    }
+    {
+        auto t = timers_.time("forces");
         if (cohesive_) surface_normals();
         accelerations();
     }
@@ -539,9 +580,9 @@ void SphMao2006::step(State& s, Real dt) {
     // the particles' order.
     Work& w = w_;
     for (std::size_t k = 0; k < n; ++k) w.v[k] += dt * w.a[k];
-    if (params_.pressure == PressureSolver::dfsph) {
+    if (dfsph) {
         auto t = timers_.time("pressure");
-        last_iterations_ = solve_density(dt);
+        last_iterations_ = solve_pressure(dt, false);
         iterations_ += last_iterations_;
     }
     if (elastic_) {
@@ -554,7 +595,8 @@ void SphMao2006::step(State& s, Real dt) {
         [&](std::size_t k) {
             const std::uint32_t i = w.particle[k];
             s.v[i] = w.v[k];
-            s.stress[i] = w.stress[k];
+            if (elastic_) s.stress[i] = w.stress[k];
+            if (dfsph) s.stiffness[i] = w.stiffness[k], s.stiffness_v[i] = w.stiffness_v[k];
             s.x[i] = x[k] + dt * w.v[k];
         },
         4096);
@@ -569,6 +611,19 @@ void SphMao2006::step(State& s, Real dt) {
     }
     s.time += dt;
     ++s.steps;
+}
+
+void SphMao2006::measure_compression() {
+    // Compression at the step's start (rho above rho_0; a free surface's deficit is not an
+    // error), the figure DFSPH's tolerance bounds, kept for the statistics.
+    double sum = 0, worst = 0;
+    for (std::size_t k = 0; k < w_.rho.size(); ++k) {
+        const double e = std::max(0.0, double(w_.rho[k] / rest_[w_.fluid[k]]) - 1);
+        sum += e;
+        worst = std::max(worst, e);
+    }
+    mean_compression_ = sum / double(w_.rho.size());
+    max_compression_ = worst;
 }
 
 void SphMao2006::check(const State& s) const {
@@ -789,7 +844,12 @@ Json SphMao2006::stats(const State& s) const {
         out["kinetic_energy_j"] = out["kinetic_energy_j"].get<double>() + energy[f];
         out["fluids"][names[f]] = {{"mass_kg", mass[f]}, {"kinetic_energy_j", energy[f]}};
     }
-    if (params_.pressure == PressureSolver::dfsph) out["pressure_iterations"] = last_iterations_;
+    out["mean_compression"] = mean_compression_;
+    out["max_compression"] = max_compression_;
+    if (params_.pressure == PressureSolver::dfsph) {
+        out["pressure_iterations"] = last_iterations_;
+        out["divergence_iterations"] = last_divergence_iterations_;
+    }
     return out;
 }
 
@@ -802,6 +862,8 @@ void SphMao2006::save(const State& s, std::ostream& out) const {
     w.array(s.x);
     w.array(s.v);
     w.array(s.stress);
+    w.array(s.stiffness);
+    w.array(s.stiffness_v);
 }
 
 SphMao2006::State SphMao2006::load(std::istream& in) const {
@@ -814,7 +876,11 @@ SphMao2006::State SphMao2006::load(std::istream& in) const {
     s.x = r.array<Vec3>();
     s.v = r.array<Vec3>();
     s.stress = r.array<Mat3>();
-    if (s.x.size() != fluid_.size() || s.v.size() != s.x.size() || s.stress.size() != s.x.size())
+    s.stiffness = r.array<Real>();
+    s.stiffness_v = r.array<Real>();
+    const std::size_t n = fluid_.size();
+    if (s.x.size() != n || s.v.size() != n || s.stress.size() != n || s.stiffness.size() != n ||
+        s.stiffness_v.size() != n)
         throw IoError(std::string(kName) + " checkpoint has another particle count than the scene");
     return s;
 }

@@ -46,9 +46,11 @@ struct SphParams {
     Real sound_speed = 20;  ///< c_0 [m/s]: p = max(0, c_0^2 (rho - rho_0))
     Real cfl = 0.3;         ///< of the acoustic/elastic bound (PHYSICS §2.9)
     PressureSolver pressure = PressureSolver::eos;
-    Real flow_cfl = 0.4;            ///< dfsph: dt <= flow_cfl spacing / |v|max
-    Real density_tolerance = 1e-3;  ///< dfsph: mean compression left, relative to rho_0
-    int max_iterations = 100;       ///< dfsph: iterations of the density solve per step
+    Real flow_cfl = 0.4;               ///< dfsph: dt <= flow_cfl spacing / |v|max
+    Real density_tolerance = 1e-3;     ///< dfsph: mean compression left, relative to rho_0
+    int max_iterations = 100;          ///< dfsph: iterations of each solve per step
+    bool divergence_solve = false;     ///< dfsph: the divergence-free solve before the forces
+    Real divergence_tolerance = 1e-3;  ///< dfsph: mean dt D rho/Dt left, relative to rho_0
     /// epsilon of the Monaghan 2000 / Gray et al. 2001 artificial stress against the tensile
     /// instability of the elastic stress; 0 = off
     Real tensile_correction = 0.3;
@@ -66,6 +68,9 @@ class SphMao2006 {
         Real time = 0;
         std::uint64_t steps = 0;    ///< alternates the collision order
         Real max_acceleration = 0;  ///< of the last step, for the force bound
+        /// dfsph: the stiffness kappa dt^2 each solve (density, divergence) applied last
+        /// step, its warm start
+        std::vector<Real> stiffness, stiffness_v;
     };
 
     SphMao2006(SphParams params, const SceneContext& context);
@@ -84,6 +89,12 @@ class SphMao2006 {
     const StageTimers& timers() const { return timers_; }
     /// dfsph: density-solve iterations summed over the steps so far (for benchmarks).
     long pressure_iterations() const { return iterations_; }
+    /// dfsph: divergence-solve iterations summed over the steps so far.
+    long divergence_iterations() const { return divergence_iterations_; }
+    /// Mean and largest compression rho / rho_0 - 1 (0 where below rest) at the last step's
+    /// start.
+    double mean_compression() const { return mean_compression_; }
+    double max_compression() const { return max_compression_; }
 
     const std::vector<std::uint32_t>& fluid_of() const { return fluid_; }
     const std::vector<Real>& masses() const { return mass_; }
@@ -147,14 +158,17 @@ class SphMao2006 {
         std::vector<std::uint32_t> particle;  ///< slot -> particle index
         std::vector<std::uint32_t> fluid;
         std::vector<Real> mass, rho, p, inv_rho, p_over_rho2;
-        std::vector<Real> alpha, kappa, excess;  ///< dfsph: stiffness, kappa, compression
+        /// dfsph: alpha, kappa, kappa / rho^2, compression, the warm starts
+        std::vector<Real> alpha, kappa, scaled, excess, stiffness, stiffness_v;
         std::vector<Vec3> v, a, normal;
+        std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
-        static constexpr int kListed = 96;  ///< own-fluid neighbours kept per slot
-        std::vector<std::uint32_t> list;    ///< per slot, its own-fluid neighbour slots
-        std::vector<Real> slope;            ///< of each listed pair: grad W_ij = slope (x_i - x_j)
-        std::vector<int> listed;            ///< their count (> kListed: query the grid again)
-        std::vector<std::int32_t> other;    ///< a fluid with a particle within h, or -1
+        std::vector<std::uint32_t> list;  ///< per slot, its own-fluid neighbour slots
+        /// of each listed pair: grad W_ij = slope (x_i - x_j), in single precision (half the
+        /// memory traffic of the pressure passes; 1e-7 relative)
+        std::vector<float> slope;
+        std::vector<int> listed;  ///< their count (> listed_capacity_: query the grid again)
+        std::vector<std::int32_t> other;  ///< a fluid with a particle within h, or -1
     };
     template <class F>
     void for_each_listed(std::size_t i, F&& f) const;
@@ -164,10 +178,18 @@ class SphMao2006 {
     void accelerations();
     void advance_stress(Real dt);
     /// dfsph: corrects the velocities so that the predicted densities reach the rest
-    /// density (Bender & Koschier 2015, Algorithm 3); returns the iterations taken.
-    int solve_density(Real dt);
+    /// density (divergence = false) or the density stops growing (true), Bender & Koschier
+    /// 2017, Algorithms 3 and 2; returns the iterations taken.
+    int solve_pressure(Real dt, bool divergence);
+    Real density_rate(std::size_t slot) const;
+    void apply_stiffness(Real dt);  ///< the velocity change of the kappas in w_.scaled
+    void measure_compression();
     Work w_;
+    int listed_capacity_ = 0;  ///< own-fluid neighbours kept per slot
+    int bulk_neighbors_ = 0;   ///< fewer own-fluid neighbours: a surface particle
     long iterations_ = 0, last_iterations_ = 0;
+    long divergence_iterations_ = 0, last_divergence_iterations_ = 0;
+    double mean_compression_ = 0, max_compression_ = 0;
     bool elastic_ = false, cohesive_ = false;  ///< any fluid with Ms > 0, gamma > 0
 };
 

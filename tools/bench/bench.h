@@ -12,6 +12,7 @@ struct Args {
     int fluids = 1;      ///< sph_step: the block split into this many fluids
     double seconds = 0;  ///< simulated seconds, where a case runs a simulation; 0 = its default
     std::string pressure = "eos";  ///< sph_step: eos or dfsph
+    bool divergence = false;       ///< sph_step, dfsph: the divergence solve too
 };
 
 struct Result {

@@ -158,6 +158,7 @@ Result bench_sph_step(const Args& args) {
     p.sound_speed = 45;  // 10 x the front speed sqrt(2 g H)
     p.support = 2;       // 2 spacings, as SPlisHSPlasH (4 particle radii): about 33 neighbours
     if (args.pressure == "dfsph") p.pressure = solvers::PressureSolver::dfsph;
+    p.divergence_solve = args.divergence;
     solvers::SphFluid water;
     water.name = "water";
     water.viscosity = 0.01;
@@ -176,12 +177,15 @@ Result bench_sph_step(const Args& args) {
     sph.init(s);
     const double particles = double(s.x.size());
     long steps = 0;
+    double compression = 0, worst = 0;  // mean over the steps of the mean; the largest
     Timer timer;
     const Real duration = args.seconds > 0 ? Real(args.seconds) : Real(1);
     while (s.time < duration) {
         // At most 5 ms, the cap a scene's time.dt_max would set (dfsph starts at rest).
         sph.step(s, std::min({sph.max_stable_dt(s), Real(0.005), duration - s.time + Real(1e-9)}));
         ++steps;
+        compression += sph.mean_compression();
+        worst = std::max(worst, sph.max_compression());
     }
     const double wall = timer.seconds();
     const auto& t = sph.timers();
@@ -196,6 +200,9 @@ Result bench_sph_step(const Args& args) {
              {"mean_dt", double(duration) / double(steps)},
              {"simulated_s", double(duration)},
              {"mean_pressure_iterations", double(sph.pressure_iterations()) / double(steps)},
+             {"mean_divergence_iterations", double(sph.divergence_iterations()) / double(steps)},
+             {"mean_compression", compression / double(steps)},
+             {"max_compression", worst},
              {"pressure_share", seconds("pressure") / wall},
              {"wall_s_per_simulated_s", wall / double(duration)},
              {"neighbors_share", seconds("neighbors") / wall},

@@ -44,6 +44,8 @@ int main(int argc, char** argv) {
     app.add_option("-j,--threads", args.threads, "worker threads (default: all cores)");
     app.add_option("--fluids", args.fluids, "sph_step: split the block into this many fluids")
         ->check(CLI::Range(1, 8));
+    app.add_flag("--divergence", args.divergence,
+                 "sph_step --pressure dfsph: also the divergence-free solve before the forces");
     app.add_option("--pressure", args.pressure, "sph_step: eos (weakly compressible) or dfsph")
         ->check(CLI::IsMember({"eos", "dfsph"}));
     app.add_option("--seconds", args.seconds,
