@@ -46,17 +46,21 @@ void NeighborGrid::build(const std::vector<Vec3>& points, Real cell_size) {
 
     sorted_.resize(points.size());
     points_.resize(points.size());
-    cell_start_.assign(cells + 1, 0);
+    cell_start_.resize(cells + 1);
+    // cell_start_[c] = first sorted slot of cell c or after it: slot s starts the cells
+    // after the previous slot's cell up to its own (each cell written once, in parallel).
+    const std::uint32_t n = std::uint32_t(keys.size());
     parallel_for(
         0, keys.size(),
         [&](std::size_t s) {
             sorted_[s] = std::uint32_t(keys[s] & 0xffffffffu);
             points_[s] = points[sorted_[s]];
+            const std::uint64_t cell = keys[s] >> 32;
+            const std::uint64_t first = s == 0 ? 0 : (keys[s - 1] >> 32) + 1;
+            for (std::uint64_t c = first; c <= cell; ++c) cell_start_[c] = std::uint32_t(s);
         },
         4096);
-    // cell_start_[c] = first sorted slot of cell c: count per cell, then a prefix sum.
-    for (std::uint64_t k : keys) ++cell_start_[(k >> 32) + 1];
-    for (std::size_t c = 0; c < cells; ++c) cell_start_[c + 1] += cell_start_[c];
+    for (std::uint64_t c = (keys.back() >> 32) + 1; c <= cells; ++c) cell_start_[c] = n;
 }
 
 }  // namespace tide

@@ -292,12 +292,12 @@ void SphMao2006::densities() {
                     if (other < 0) other = std::int32_t(w.fluid[j]);
                     return;
                 }
-                const Real r = std::sqrt(d2);
-                const Real mj = w.mass[j], slope_ij = W.slope(r);
-                sum += mj * W.value(r);
+                // (own-fluid neighbours have i's mass: the sums leave it out)
+                const Real r = std::sqrt(d2), slope_ij = W.slope(r);
+                sum += W.value(r);
                 if (dfsph) {
-                    gradient += (mj * slope_ij) * (x[i] - x[j]);
-                    squares += mj * mj * slope_ij * slope_ij * d2;
+                    gradient += slope_ij * (x[i] - x[j]);
+                    squares += slope_ij * slope_ij * d2;
                 }
                 if (count < listed_capacity_) {
                     list[count] = j;
@@ -311,6 +311,7 @@ void SphMao2006::densities() {
             Vec3 wn[4];
             const int walls = walls_near(x[i], wd, wn);
             const Real mi = w.mass[i];
+            sum *= mi, gradient *= mi, squares *= mi * mi;
             Vec3 wall = Vec3::Zero();
             for (int k = 0; k < walls; ++k) {
                 sum += mi * wall_table(wall_density_, wd[k]);
@@ -379,7 +380,7 @@ void SphMao2006::surface_normals() {
             Vec3 n = Vec3::Zero();
             for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
                 if (j == i) return;
-                n += (w.mass[j] / w.rho[j]) * g;
+                n += (w.mass[i] / w.rho[j]) * g;  // j has i's mass
             });
             w.normal[i] = h_ * n;
         },
@@ -408,32 +409,32 @@ void SphMao2006::accelerations() {
             const bool cohesive = fl.surface_tension > 0;
             const Real rho0 = rest_[w.fluid[i]];
             const Real pi = w.p_over_rho2[i], visc = 2 * fl.viscosity * w.inv_rho[i];
-            Vec3 acc = context_.gravity;
+            const Real m = w.mass[i];  // every own-fluid neighbour's mass
+            Vec3 pressure = Vec3::Zero(), viscous = Vec3::Zero(), other = Vec3::Zero();
             for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
                 if (j == i) return;
                 const Vec3 d = x[i] - x[j];
-                const Real r = std::sqrt(d2);
-                const Real mj = w.mass[j];
-                acc -= mj * (pi + w.p_over_rho2[j]) * g;
+                pressure += (pi + w.p_over_rho2[j]) * g;
                 // Morris 1997 with mu_i = mu_j = mu.
-                acc += (mj * visc * w.inv_rho[j] * d.dot(g) / (d2 + eta2)) * (w.v[i] - w.v[j]);
+                viscous += (w.inv_rho[j] * d.dot(g) / (d2 + eta2)) * (w.v[i] - w.v[j]);
                 if (elastic) {
-                    const Real f = W.value(r) * inv_w_dp, f4 = (f * f) * (f * f);
-                    acc +=
-                        mj *
+                    const Real f = W.value(std::sqrt(d2)) * inv_w_dp, f4 = (f * f) * (f * f);
+                    other +=
+                        m *
                         (w.stress[i] / (w.rho[i] * w.rho[i]) + w.stress[j] / (w.rho[j] * w.rho[j]) +
                          f4 * (w.artificial[i] + w.artificial[j])) *
                         g;
                 }
-                if (cohesive && r > 0) {
+                if (cohesive && d2 > 0) {
                     // Akinci 2013 eqs. 1, 7, 9 per unit mass; K_ij = 2 rho0 / (rho_i + rho_j).
-                    const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
-                    acc -= fl.surface_tension * k *
-                           (mj * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
+                    const Real r = std::sqrt(d2), k = 2 * rho0 / (w.rho[i] + w.rho[j]);
+                    other -= fl.surface_tension * k *
+                             (m * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
                 }
             });
             // The walls push back with the particle's own pressure (a mirror particle).
-            w.a[i] = acc + 2 * pi * w.wall[i];
+            w.a[i] =
+                context_.gravity + m * (visc * viscous - pressure) + other + 2 * pi * w.wall[i];
         },
         256);
 }
@@ -452,7 +453,7 @@ void SphMao2006::advance_stress(Real dt) {
             Mat3 L = Mat3::Zero();  // L_ab = d v_a / d x_b
             for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
                 if (j == i) return;
-                L += (w.mass[j] * w.inv_rho[j]) * (w.v[j] - w.v[i]) * g.transpose();
+                L += (w.mass[i] * w.inv_rho[j]) * (w.v[j] - w.v[i]) * g.transpose();  // j: i's mass
             });
             const Mat3 D = (L + L.transpose()) / 2, Wr = (L - L.transpose()) / 2;
             const Mat3 Dd = D - D.trace() / 3 * Mat3::Identity();
@@ -469,10 +470,9 @@ Real SphMao2006::density_rate(std::size_t i) const {
     // particle at rest, adds -m G(d) (v_i.n).
     const Work& w = w_;
     Real rate = 0;
-    for_each_listed(i, [&](std::uint32_t j, Real, const Vec3& g) {
-        rate += w.mass[j] * (w.v[i] - w.v[j]).dot(g);
-    });
-    return rate - w.v[i].dot(w.wall[i]);
+    for_each_listed(
+        i, [&](std::uint32_t j, Real, const Vec3& g) { rate += (w.v[i] - w.v[j]).dot(g); });
+    return w.mass[i] * rate - w.v[i].dot(w.wall[i]);
 }
 
 void SphMao2006::apply_stiffness(Real dt) {
@@ -483,11 +483,10 @@ void SphMao2006::apply_stiffness(Real dt) {
         0, w.v.size(),
         [&](std::size_t i) {
             const Real ki = w.scaled[i];
-            Vec3 dv = 2 * ki * w.wall[i];
-            for_each_listed(i, [&](std::uint32_t j, Real, const Vec3& g) {
-                dv -= w.mass[j] * (ki + w.scaled[j]) * g;
-            });
-            w.v[i] += dt * dv;
+            Vec3 dv = Vec3::Zero();
+            for_each_listed(
+                i, [&](std::uint32_t j, Real, const Vec3& g) { dv += (ki + w.scaled[j]) * g; });
+            w.v[i] += dt * (2 * ki * w.wall[i] - w.mass[i] * dv);
         },
         512);
 }
