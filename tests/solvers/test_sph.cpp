@@ -475,20 +475,90 @@ TEST(Sph, AlternatingOrderRemovesTheDeformationBias) {
 }
 
 TEST(Sph, ResumeFromACheckpointIsBitIdentical) {
-    SphMao2006 sph(two_blobs(true, 1e3), open_space());
-    SphMao2006::State a;
-    sph.init(a);
-    for (int n = 0; n < 30; ++n) sph.step(a, sph.max_stable_dt(a));
-    std::stringstream buffer;
-    sph.save(a, buffer);
-    SphMao2006 other(two_blobs(true, 1e3), open_space());
-    SphMao2006::State b = other.load(buffer);
-    for (int n = 0; n < 20; ++n) {
-        sph.step(a, sph.max_stable_dt(a));
-        other.step(b, other.max_stable_dt(b));
+    // eos, and dfsph with both solves: their warm starts are part of the state.
+    for (int variant = 0; variant < 2; ++variant) {
+        SphParams p = two_blobs(true, 1e3);
+        if (variant == 1) p.pressure = PressureSolver::dfsph, p.divergence_solve = true;
+        SphMao2006 sph(p, open_space());
+        SphMao2006::State a;
+        sph.init(a);
+        for (int n = 0; n < 30; ++n) sph.step(a, sph.max_stable_dt(a));
+        if (variant == 1) {
+            EXPECT_GT(*std::max_element(a.stiffness.begin(), a.stiffness.end()), 0);
+            EXPECT_GT(*std::max_element(a.stiffness_v.begin(), a.stiffness_v.end()), 0);
+        }
+        std::stringstream buffer;
+        sph.save(a, buffer);
+        SphMao2006 other(p, open_space());
+        SphMao2006::State b = other.load(buffer);
+        for (int n = 0; n < 20; ++n) {
+            sph.step(a, sph.max_stable_dt(a));
+            other.step(b, other.max_stable_dt(b));
+        }
+        EXPECT_EQ(a.x, b.x) << variant;
+        EXPECT_EQ(a.v, b.v) << variant;
     }
-    EXPECT_EQ(a.x, b.x);
-    EXPECT_EQ(a.v, b.v);
+}
+
+/// A small dam break (a 15 cm block in a 60 x 30 x 15 cm tank, 1 cm lattice) under dfsph
+/// for 0.3 s: the mean and largest compression over the steps and the mean iterations.
+struct DamBreak {
+    double mean_compression = 0, max_compression = 0, density_iterations = 0,
+           divergence_iterations = 0;
+};
+DamBreak dfsph_dam_break(bool divergence) {
+    SceneContext c;
+    c.domain = {Vec3::Zero(), Vec3(0.6, 0.3, 0.15)};
+    c.gravity = Vec3(0, -9.81, 0);
+    Region block;
+    block.min = Vec3::Zero();
+    block.max = Vec3::Constant(0.15);
+    SphParams p;
+    p.spacing = 0.01;
+    p.support = 2;
+    p.pressure = PressureSolver::dfsph;
+    p.divergence_solve = divergence;
+    p.fluids = {fluid("water", block)};
+    p.fluids[0].viscosity = 0.01;
+    SphMao2006 sph(p, c);
+    SphMao2006::State s;
+    sph.init(s);
+    DamBreak r;
+    long steps = 0;
+    while (s.time < 0.3) {
+        sph.step(s, std::min(sph.max_stable_dt(s), Real(2e-3)));
+        ++steps;
+        r.mean_compression += sph.mean_compression();
+        r.max_compression = std::max(r.max_compression, sph.max_compression());
+    }
+    r.mean_compression /= double(steps);
+    r.density_iterations = double(sph.pressure_iterations()) / double(steps);
+    r.divergence_iterations = double(sph.divergence_iterations()) / double(steps);
+    return r;
+}
+
+TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
+    // The density solve stops at a mean predicted compression of 0.1 %; the compression
+    // found at the next step's start stays near it. The divergence solve, which takes the
+    // compression rate out first, leaves the density solve less to do.
+    const DamBreak alone = dfsph_dam_break(false), both = dfsph_dam_break(true);
+    for (const DamBreak& r : {alone, both}) {
+        EXPECT_LT(r.mean_compression, 2e-3);
+        // The largest, 10 to 13 %, is at the wave's front where it meets the far wall at the
+        // floor: there the two walls' lattice continuations overlap and overstate the
+        // density (a known limit of the wall model).
+        EXPECT_LT(r.max_compression, 0.2);
+        EXPECT_GE(r.density_iterations, 1.0);  // at least one correction per step
+    }
+    EXPECT_GE(both.divergence_iterations, 1.0);
+    EXPECT_LE(both.density_iterations, alone.density_iterations);
+    std::printf(
+        "[ info ] dfsph dam break, density solve alone / with the divergence solve: "
+        "mean compression %.3g / %.3g %%, largest %.3g / %.3g %%, iterations %.2f / "
+        "%.2f + %.2f\n",
+        100 * alone.mean_compression, 100 * both.mean_compression, 100 * alone.max_compression,
+        100 * both.max_compression, alone.density_iterations, both.density_iterations,
+        both.divergence_iterations);
 }
 
 }  // namespace
