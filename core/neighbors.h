@@ -2,6 +2,7 @@
 /// Fixed-radius neighbour search on a uniform grid: points are sorted by cell (a parallel
 /// sort of (cell, index) keys, so the order is deterministic), and a query visits the 27
 /// cells around it. Exact: it finds every point within the radius, as brute force would.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -39,6 +40,15 @@ class NeighborGrid {
         const Real r2 = radius * radius;
         const int reach = radius <= cell_size_ ? 1 : int(std::ceil(radius / cell_size_));
         Vec3i c = cell_of(p);
+        // About a quarter of the candidates lie within the radius, a branch the CPU cannot
+        // predict: they are filtered without a branch into a buffer, then visited in order.
+        std::uint32_t slot[kBuffer];
+        Real dist2[kBuffer];
+        std::uint32_t found = 0;
+        auto flush = [&] {
+            for (std::uint32_t k = 0; k < found; ++k) f(slot[k], dist2[k]);
+            found = 0;
+        };
         for (int z = std::max(c.z() - reach, 0); z <= std::min(c.z() + reach, dims_.z() - 1); ++z)
             for (int y = std::max(c.y() - reach, 0); y <= std::min(c.y() + reach, dims_.y() - 1);
                  ++y) {
@@ -46,14 +56,23 @@ class NeighborGrid {
                 if (x0 > x1) continue;
                 // Cells of one row are contiguous in the sorted order: one range per row.
                 std::size_t row = (std::size_t(z) * dims_.y() + y) * dims_.x();
-                for (std::uint32_t s = cell_start_[row + x0]; s < cell_start_[row + x1 + 1]; ++s) {
-                    const Real d2 = (points_[s] - p).squaredNorm();
-                    if (d2 <= r2) f(s, d2);
+                const std::uint32_t begin = cell_start_[row + x0], end = cell_start_[row + x1 + 1];
+                for (std::uint32_t s0 = begin; s0 < end; s0 += kBuffer) {
+                    const std::uint32_t s1 = std::min(end, s0 + kBuffer);
+                    if (found + (s1 - s0) > kBuffer) flush();
+                    for (std::uint32_t s = s0; s < s1; ++s) {
+                        const Real d2 = (points_[s] - p).squaredNorm();
+                        slot[found] = s;
+                        dist2[found] = d2;
+                        found += d2 <= r2;
+                    }
                 }
             }
+        flush();
     }
 
   private:
+    static constexpr std::uint32_t kBuffer = 256;  ///< candidates filtered before a visit
     Vec3i cell_of(const Vec3& p) const {
         Vec3 g = (p - origin_) / cell_size_;
         return {int(std::floor(g.x())), int(std::floor(g.y())), int(std::floor(g.z()))};
