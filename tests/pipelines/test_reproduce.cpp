@@ -228,6 +228,12 @@ TEST(Warnings, EveryPresetIsQuietAndLikelyMistakesAreExplained) {
             << path << " in\n"
             << all;
     EXPECT_NE(all.find("10 times Earth's"), std::string::npos) << all;
+    Shot colliding(load_scene("two_blobs", {"simulate.pressure=dfsph"}),
+                   test::temp_dir("warn_dfsph"));
+    ASSERT_EQ(colliding.warnings().size(), 1u);
+    EXPECT_NE(colliding.warnings()[0].find("two_blobs.json: /simulate/pressure: dfsph"),
+              std::string::npos)
+        << colliding.warnings()[0];
 }
 
 }  // namespace
