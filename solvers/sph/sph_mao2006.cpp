@@ -508,14 +508,17 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
     std::vector<Real>& stiffness = divergence ? w.stiffness_v : w.stiffness;
     const Real inv_dt2 = 1 / (dt * dt);
     const Real tolerance = divergence ? params_.divergence_tolerance : params_.density_tolerance;
+    // e_i [kg/m^3] from the current velocities.
+    auto compression = [&](std::size_t i) {
+        const Real rate = density_rate(i);
+        if (divergence)
+            return w.listed[i] >= bulk_neighbors_ ? dt * std::max(Real(0), rate) : Real(0);
+        return std::max(Real(0), w.rho[i] + dt * rate - rest_[w.fluid[i]]);
+    };
     parallel_for(
         0, n,
         [&](std::size_t i) {
-            const Real rho0 = rest_[w.fluid[i]];
-            const Real rate = density_rate(i);
-            const bool warm = divergence ? w.listed[i] >= bulk_neighbors_ && rate > 0
-                                         : w.rho[i] + dt * rate > rho0;
-            stiffness[i] = warm ? Real(0.5) * stiffness[i] : Real(0);
+            stiffness[i] = compression(i) > 0 ? Real(0.5) * stiffness[i] : Real(0);
             w.scaled[i] = stiffness[i] * inv_dt2 / (w.rho[i] * w.rho[i]);
         },
         4096);
@@ -525,15 +528,10 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
         parallel_for(
             0, n,
             [&](std::size_t i) {
-                const Real rho0 = rest_[w.fluid[i]];
-                const Real rate = density_rate(i);
-                const Real e =
-                    divergence
-                        ? (w.listed[i] >= bulk_neighbors_ ? dt * std::max(Real(0), rate) : Real(0))
-                        : std::max(Real(0), w.rho[i] + dt * rate - rho0);
+                const Real e = compression(i);
                 w.kappa[i] = e * w.alpha[i] * inv_dt2;
                 w.scaled[i] = w.kappa[i] / (w.rho[i] * w.rho[i]);
-                w.excess[i] = e / rho0;
+                w.excess[i] = e / rest_[w.fluid[i]];
             },
             512);
         double error = 0;  // summed in order: the same on any thread schedule
