@@ -241,7 +241,7 @@ void SphMao2006::gather(const State& s) {
     w.particle.assign(order.begin(), order.end());
     w.fluid.resize(n), w.mass.resize(n), w.rho.resize(n), w.p.resize(n);
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
-    w.v.resize(n), w.a.resize(n), w.normal.resize(n), w.wall.resize(n);
+    w.v.resize(n), w.a.resize(n), w.push.resize(n), w.normal.resize(n), w.wall.resize(n);
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     if (dfsph) {
@@ -432,9 +432,9 @@ void SphMao2006::accelerations() {
                              (m * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
                 }
             });
+            w.a[i] = context_.gravity + m * visc * viscous + other;
             // The walls push back with the particle's own pressure (a mirror particle).
-            w.a[i] =
-                context_.gravity + m * (visc * viscous - pressure) + other + 2 * pi * w.wall[i];
+            w.push[i] = 2 * pi * w.wall[i] - m * pressure;
         },
         256);
 }
@@ -491,6 +491,23 @@ void SphMao2006::apply_stiffness(Real dt) {
         512);
 }
 
+void SphMao2006::warm_start(std::vector<Real>& stiffness, Real dt, std::vector<Real>& scaled) {
+    // Half the stiffness applied in the last step (kappa dt^2, which does not depend on dt),
+    // where the particle is compressed now: a particle leaving the bulk would otherwise be
+    // thrown out by a push nothing answers, and the full stiffness blows a dam break up in
+    // the tank's corners, where the wall model overstates the density.
+    Work& w = w_;
+    const Real inv_dt2 = 1 / (dt * dt);
+    parallel_for(
+        0, w.v.size(),
+        [&](std::size_t i) {
+            const bool compressed = w.rho[i] > rest_[w.fluid[i]];
+            stiffness[i] = compressed ? Real(0.5) * stiffness[i] : Real(0);
+            scaled[i] = stiffness[i] * inv_dt2 / (w.rho[i] * w.rho[i]);
+        },
+        4096);
+}
+
 int SphMao2006::solve_pressure(Real dt, bool divergence) {
     // Bender & Koschier 2017, Algorithms 2 (divergence) and 3 (density), per fluid (each its
     // own density): kappa_i = e_i alpha_i / dt^2, with e_i the compression predicted after dt
@@ -500,9 +517,8 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
     // the tolerance. Only compression is corrected (kappa >= 0), as the state equation
     // clamps tension at a free surface; the divergence solve leaves out particles with a
     // deficient neighbourhood (under 60 % of a lattice's), whose rate is not a compression.
-    // Warm start: the stiffness applied in the last step (kappa dt^2, which does not depend
-    // on dt), where the particle is compressed now (only there: a particle leaving the
-    // bulk would otherwise be thrown out by a push nothing answers).
+    // Each starts warm (warm_start): the divergence solve here, the density solve through
+    // the force pass.
     Work& w = w_;
     const std::size_t n = w.v.size();
     std::vector<Real>& stiffness = divergence ? w.stiffness_v : w.stiffness;
@@ -515,14 +531,10 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
             return w.listed[i] >= bulk_neighbors_ ? dt * std::max(Real(0), rate) : Real(0);
         return std::max(Real(0), w.rho[i] + dt * rate - rest_[w.fluid[i]]);
     };
-    parallel_for(
-        0, n,
-        [&](std::size_t i) {
-            stiffness[i] = compression(i) > 0 ? Real(0.5) * stiffness[i] : Real(0);
-            w.scaled[i] = stiffness[i] * inv_dt2 / (w.rho[i] * w.rho[i]);
-        },
-        4096);
-    apply_stiffness(dt);
+    if (divergence) {
+        warm_start(stiffness, dt, w.scaled);
+        apply_stiffness(dt);
+    }
     int iteration = 0;
     while (true) {
         parallel_for(
@@ -561,6 +573,9 @@ void SphMao2006::step(State& s, Real dt) {
     }
     measure_compression();
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
+    // dfsph: the density solve's warm start acts as a pressure in the force pass (the same
+    // push as a correction, without its own pass over the neighbours).
+    if (dfsph) warm_start(w_.stiffness, dt, w_.p_over_rho2);
     if (dfsph && params_.divergence_solve) {
         // DFSPH: the velocities made divergence-free at the current positions first, so the
         // density solve after the forces has only the new compression to remove.
@@ -576,7 +591,7 @@ void SphMao2006::step(State& s, Real dt) {
     // Symplectic Euler: velocity, then stress and position from the new velocity; back into
     // the particles' order.
     Work& w = w_;
-    for (std::size_t k = 0; k < n; ++k) w.v[k] += dt * w.a[k];
+    for (std::size_t k = 0; k < n; ++k) w.v[k] += dt * (w.a[k] + w.push[k]);
     if (dfsph) {
         auto t = timers_.time("pressure");
         last_iterations_ = solve_pressure(dt, false);
@@ -597,8 +612,11 @@ void SphMao2006::step(State& s, Real dt) {
             s.x[i] = x[k] + dt * w.v[k];
         },
         4096);
+    // The force bound counts the explicit forces: all of them with the state equation, all
+    // but the solve's pressure (its warm start included) with dfsph.
     Real amax = 0;
-    for (const Vec3& a : w.a) amax = std::max(amax, a.squaredNorm());
+    for (std::size_t k = 0; k < n; ++k)
+        amax = std::max(amax, (dfsph ? w.a[k] : Vec3(w.a[k] + w.push[k])).squaredNorm());
     s.max_acceleration = std::sqrt(amax);
     boundaries(s);
     check(s);  // before the collision's neighbour search sees a runaway particle

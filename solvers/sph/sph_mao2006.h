@@ -161,6 +161,7 @@ class SphMao2006 {
         /// dfsph: alpha, kappa, kappa / rho^2, compression, the warm starts
         std::vector<Real> alpha, kappa, scaled, excess, stiffness, stiffness_v;
         std::vector<Vec3> v, a, normal;
+        std::vector<Vec3> push;  ///< the pressure's acceleration (a: the other forces')
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
         std::vector<std::uint32_t> list;  ///< per slot, its own-fluid neighbour slots
@@ -181,6 +182,9 @@ class SphMao2006 {
     /// density (divergence = false) or the density stops growing (true), Bender & Koschier
     /// 2017, Algorithms 3 and 2; returns the iterations taken.
     int solve_pressure(Real dt, bool divergence);
+    /// dfsph: halves the stiffness where the particle is not compressed now, zeroes it
+    /// elsewhere, and gives its kappa / rho^2 in `scaled`.
+    void warm_start(std::vector<Real>& stiffness, Real dt, std::vector<Real>& scaled);
     Real density_rate(std::size_t slot) const;
     void apply_stiffness(Real dt);  ///< the velocity change of the kappas in w_.scaled
     void measure_compression();
