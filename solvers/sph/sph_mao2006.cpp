@@ -347,51 +347,67 @@ void SphMao2006::densities() {
         512);
 }
 
-/// Calls f(j, d2, grad W_ij) for the own-fluid neighbour slots j of slot i (including i):
-/// from the density pass's list and gradients when they fit, else from the grid.
-template <class F>
-void SphMao2006::for_each_listed(std::size_t i, F&& f) const {
+/// The sum over the own-fluid neighbour slots j of slot i of term(j, d, grad W_ij), d = x_i
+/// - x_j (i itself included: d = 0 and grad W = 0, so its terms vanish), from the density
+/// pass's list and slopes when they fit, else from the grid. The sum is a local the
+/// compiler keeps in a register: an accumulator captured by reference went through memory
+/// at every neighbour, and that chain bounded the passes.
+template <class T, class F>
+T SphMao2006::sum_listed(std::size_t i, T sum, F&& term) const {
     const Work& w = w_;
-    const auto& x = grid_->points_sorted();
+    const Vec3* x = grid_->points_sorted().data();
+    const Vec3 xi = x[i];
     const int listed = w.listed[i];
     if (listed <= listed_capacity_) {
-        const std::uint32_t* list = w.list.data() + i * listed_capacity_;
-        const float* slope = w.slope.data() + i * listed_capacity_;
+        const std::uint32_t* list = w.list.data() + i * std::size_t(listed_capacity_);
+        const float* slope = w.slope.data() + i * std::size_t(listed_capacity_);
         for (int k = 0; k < listed; ++k) {
-            const Vec3 d = x[i] - x[list[k]];
-            f(list[k], d.squaredNorm(), Vec3(Real(slope[k]) * d));
+            const Vec3 d = xi - x[list[k]];
+            sum += term(list[k], d, Vec3(Real(slope[k]) * d));
         }
-        return;
+        return sum;
     }
     const CubicKernel W(h_);
-    grid_->for_each_neighbor_slot(x[i], h_, [&](std::uint32_t j, Real d2) {
-        if (w.fluid[j] == w.fluid[i]) f(j, d2, W.gradient(x[i] - x[j], std::sqrt(d2)));
+    T queried = sum;
+    grid_->for_each_neighbor_slot(xi, h_, [&](std::uint32_t j, Real d2) {
+        if (w.fluid[j] != w.fluid[i]) return;
+        const Vec3 d = xi - x[j];
+        queried += term(j, d, W.gradient(d, std::sqrt(d2)));
     });
+    return queried;
 }
 
 void SphMao2006::surface_normals() {
     // Akinci et al. 2013, eq. 8: n_i = h sum_j (m_j / rho_j) grad W_ij, large at the surface
     // and about zero inside.
     Work& w = w_;
-    const auto& x = grid_->points_sorted();
     parallel_for(
-        0, x.size(),
+        0, w.v.size(),
         [&](std::size_t i) {
-            Vec3 n = Vec3::Zero();
-            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
-                if (j == i) return;
-                n += (w.mass[i] / w.rho[j]) * g;  // j has i's mass
-            });
-            w.normal[i] = h_ * n;
+            const Real m = w.mass[i];  // every own-fluid neighbour's mass
+            w.normal[i] = h_ * sum_listed(i, Vec3(Vec3::Zero()),
+                                          [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Vec3 {
+                                              return (m / w.rho[j]) * g;
+                                          });
         },
         512);
 }
+
+namespace {
+/// The pressure and Morris viscosity sums of one particle's force.
+struct PressureViscosity {
+    Vec3 pressure = Vec3::Zero(), viscous = Vec3::Zero();
+    PressureViscosity& operator+=(const PressureViscosity& o) {
+        pressure += o.pressure, viscous += o.viscous;
+        return *this;
+    }
+};
+}  // namespace
 
 void SphMao2006::accelerations() {
     // §2.2: symmetric pressure and stress terms, Morris viscosity, gravity; the artificial
     // stress; Akinci cohesion and curvature; the walls.
     Work& w = w_;
-    const auto& x = grid_->points_sorted();
     const CubicKernel W(h_);
     const Real inv_w_dp = 1 / W.value(params_.spacing), eta2 = Real(0.01) * h_ * h_;
     // Akinci et al. 2013, eq. 2: C(r) = 32/(pi h^9) {(h-r)^3 r^3 for r > h/2; 2 (h-r)^3 r^3 -
@@ -402,39 +418,48 @@ void SphMao2006::accelerations() {
         return c0 * (2 * r > h_ ? t : 2 * t - h6);
     };
     parallel_for(
-        0, x.size(),
+        0, w.v.size(),
         [&](std::size_t i) {
             const SphFluid& fl = params_.fluids[w.fluid[i]];
-            const bool elastic = fl.shear_modulus > 0;  // else T stays 0
-            const bool cohesive = fl.surface_tension > 0;
             const Real rho0 = rest_[w.fluid[i]];
             const Real pi = w.p_over_rho2[i], visc = 2 * fl.viscosity * w.inv_rho[i];
             const Real m = w.mass[i];  // every own-fluid neighbour's mass
-            Vec3 pressure = Vec3::Zero(), viscous = Vec3::Zero(), other = Vec3::Zero();
-            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
-                if (j == i) return;
-                const Vec3 d = x[i] - x[j];
-                pressure += (pi + w.p_over_rho2[j]) * g;
-                // Morris 1997 with mu_i = mu_j = mu.
-                viscous += (w.inv_rho[j] * d.dot(g) / (d2 + eta2)) * (w.v[i] - w.v[j]);
-                if (elastic) {
-                    const Real f = W.value(std::sqrt(d2)) * inv_w_dp, f4 = (f * f) * (f * f);
-                    other +=
-                        m *
-                        (w.stress[i] / (w.rho[i] * w.rho[i]) + w.stress[j] / (w.rho[j] * w.rho[j]) +
-                         f4 * (w.artificial[i] + w.artificial[j])) *
-                        g;
-                }
-                if (cohesive && d2 > 0) {
-                    // Akinci 2013 eqs. 1, 7, 9 per unit mass; K_ij = 2 rho0 / (rho_i + rho_j).
-                    const Real r = std::sqrt(d2), k = 2 * rho0 / (w.rho[i] + w.rho[j]);
-                    other -= fl.surface_tension * k *
-                             (m * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
-                }
-            });
-            w.a[i] = context_.gravity + m * visc * viscous + other;
+            const Vec3 vi = w.v[i];
+            const PressureViscosity pv = sum_listed(
+                i, PressureViscosity{},
+                [&](std::uint32_t j, const Vec3& d, const Vec3& g) -> PressureViscosity {
+                    // Morris 1997 with mu_i = mu_j = mu.
+                    return {(pi + w.p_over_rho2[j]) * g,
+                            (w.inv_rho[j] * d.dot(g) / (d.squaredNorm() + eta2)) * (vi - w.v[j])};
+                });
+            Vec3 other = Vec3::Zero();
+            if (fl.shear_modulus > 0) {  // else T stays 0
+                const Mat3 ti = w.stress[i] / (w.rho[i] * w.rho[i]);
+                other += sum_listed(i, Vec3(Vec3::Zero()),
+                                    [&](std::uint32_t j, const Vec3& d, const Vec3& g) -> Vec3 {
+                                        const Real f = W.value(d.norm()) * inv_w_dp,
+                                                   f4 = (f * f) * (f * f);
+                                        return m *
+                                               (ti + w.stress[j] / (w.rho[j] * w.rho[j]) +
+                                                f4 * (w.artificial[i] + w.artificial[j])) *
+                                               g;
+                                    });
+            }
+            if (fl.surface_tension > 0) {
+                // Akinci 2013 eqs. 1, 7, 9 per unit mass; K_ij = 2 rho0 / (rho_i + rho_j).
+                other -= fl.surface_tension *
+                         sum_listed(
+                             i, Vec3(Vec3::Zero()),
+                             [&](std::uint32_t j, const Vec3& d, const Vec3&) -> Vec3 {
+                                 const Real r = d.norm();
+                                 if (!(r > 0)) return Vec3::Zero();
+                                 const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
+                                 return k * (m * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
+                             });
+            }
+            w.a[i] = context_.gravity + m * visc * pv.viscous + other;
             // The walls push back with the particle's own pressure (a mirror particle).
-            w.push[i] = 2 * pi * w.wall[i] - m * pressure;
+            w.push[i] = 2 * pi * w.wall[i] - m * pv.pressure;
         },
         256);
 }
@@ -444,35 +469,38 @@ void SphMao2006::advance_stress(Real dt) {
     // stress would both step explicitly, an elastic oscillator under forward Euler, which
     // grows at every Ms (at 10^5 Pa a resting blob blew up within 0.1 s).
     Work& w = w_;
-    const auto& x = grid_->points_sorted();
+    const std::size_t n = w.v.size();
     parallel_for(
-        0, x.size(),
+        0, n,
         [&](std::size_t i) {
             const SphFluid& fl = params_.fluids[w.fluid[i]];
             if (!(fl.shear_modulus > 0)) return;
-            Mat3 L = Mat3::Zero();  // L_ab = d v_a / d x_b
-            for_each_listed(i, [&](std::uint32_t j, Real d2, const Vec3& g) {
-                if (j == i) return;
-                L += (w.mass[i] * w.inv_rho[j]) * (w.v[j] - w.v[i]) * g.transpose();  // j: i's mass
-            });
+            const Real m = w.mass[i];  // every own-fluid neighbour's mass
+            const Vec3 vi = w.v[i];
+            // L_ab = d v_a / d x_b
+            const Mat3 L = sum_listed(i, Mat3(Mat3::Zero()),
+                                      [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Mat3 {
+                                          return (m * w.inv_rho[j]) * (w.v[j] - vi) * g.transpose();
+                                      });
             const Mat3 D = (L + L.transpose()) / 2, Wr = (L - L.transpose()) / 2;
             const Mat3 Dd = D - D.trace() / 3 * Mat3::Identity();
             const Mat3& T = w.stress[i];
             w.rate[i] = 2 * fl.shear_modulus * Dd - T / fl.relaxation_time + Wr * T - T * Wr;
         },
         256);
-    for (std::size_t i = 0; i < x.size(); ++i)
+    for (std::size_t i = 0; i < n; ++i)
         if (params_.fluids[w.fluid[i]].shear_modulus > 0) w.stress[i] += dt * w.rate[i];
 }
 
 Real SphMao2006::density_rate(std::size_t i) const {
-    // D rho_i / Dt = sum_j m_j (v_i - v_j).grad W_ij (i itself adds 0); a wall, as a mirror
-    // particle at rest, adds -m G(d) (v_i.n).
+    // D rho_i / Dt = sum_j m_j (v_i - v_j).grad W_ij; a wall, as a mirror particle at rest,
+    // adds -m G(d) (v_i.n).
     const Work& w = w_;
-    Real rate = 0;
-    for_each_listed(
-        i, [&](std::uint32_t j, Real, const Vec3& g) { rate += (w.v[i] - w.v[j]).dot(g); });
-    return w.mass[i] * rate - w.v[i].dot(w.wall[i]);
+    const Vec3 vi = w.v[i];
+    const Real rate = sum_listed(
+        i, Real(0),
+        [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Real { return (vi - w.v[j]).dot(g); });
+    return w.mass[i] * rate - vi.dot(w.wall[i]);
 }
 
 void SphMao2006::apply_stiffness(Real dt) {
@@ -483,9 +511,10 @@ void SphMao2006::apply_stiffness(Real dt) {
         0, w.v.size(),
         [&](std::size_t i) {
             const Real ki = w.scaled[i];
-            Vec3 dv = Vec3::Zero();
-            for_each_listed(
-                i, [&](std::uint32_t j, Real, const Vec3& g) { dv += (ki + w.scaled[j]) * g; });
+            const Vec3 dv = sum_listed(i, Vec3(Vec3::Zero()),
+                                       [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Vec3 {
+                                           return (ki + w.scaled[j]) * g;
+                                       });
             w.v[i] += dt * (2 * ki * w.wall[i] - w.mass[i] * dv);
         },
         512);

@@ -171,8 +171,8 @@ class SphMao2006 {
         std::vector<int> listed;  ///< their count (> listed_capacity_: query the grid again)
         std::vector<std::int32_t> other;  ///< a fluid with a particle within h, or -1
     };
-    template <class F>
-    void for_each_listed(std::size_t i, F&& f) const;
+    template <class T, class F>
+    T sum_listed(std::size_t i, T sum, F&& term) const;
     void gather(const State& s);
     void densities();
     void surface_normals();
