@@ -15,6 +15,7 @@ option(TIDE_WITH_OSMESA "Build the OSMesa (llvmpipe) preview render backend" ON)
 option(TIDE_WITH_EMBREE "Build the Embree path-tracing render backend" ON)
 option(TIDE_BUILD_TESTS "Build the test suite" ON)
 option(TIDE_FUZZ "Build the libFuzzer targets of tools/fuzz (clang; implies TIDE_SANITIZE)" OFF)
+option(TIDE_NATIVE "Optimise for this machine's CPU (-march=native; the binaries may not run on another CPU)" ON)
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/tools/cmake)
 include(TideDependencies)
@@ -28,6 +29,11 @@ add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
     # GCC 12 reports false -Wrestrict positives inside std::string (GCC bug 105329).
     add_compile_options(-Wno-restrict)
+endif()
+if(TIDE_NATIVE)
+    # The solvers' loops gain about a fifth from the CPU's vector width and fused multiply-add
+    # (the SPH dam break: 1.07 M -> 1.25 M particle-steps/s on this machine's AVX-512).
+    add_compile_options(-march=native)
 endif()
 if(TIDE_FUZZ)
     if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")

@@ -353,7 +353,7 @@ void SphMao2006::densities() {
 /// compiler keeps in a register: an accumulator captured by reference went through memory
 /// at every neighbour, and that chain bounded the passes.
 template <class T, class F>
-T SphMao2006::sum_listed(std::size_t i, T sum, F&& term) const {
+T SphMao2006::sum_listed(std::size_t i, T zero, F&& term) const {
     const Work& w = w_;
     const Vec3* x = grid_->points_sorted().data();
     const Vec3 xi = x[i];
@@ -361,14 +361,20 @@ T SphMao2006::sum_listed(std::size_t i, T sum, F&& term) const {
     if (listed <= listed_capacity_) {
         const std::uint32_t* list = w.list.data() + i * std::size_t(listed_capacity_);
         const float* slope = w.slope.data() + i * std::size_t(listed_capacity_);
-        for (int k = 0; k < listed; ++k) {
+        auto at = [&](int k) {
             const Vec3 d = xi - x[list[k]];
-            sum += term(list[k], d, Vec3(Real(slope[k]) * d));
-        }
-        return sum;
+            return term(list[k], d, Vec3(Real(slope[k]) * d));
+        };
+        // Two sums, even and odd neighbours: each addition waits for the one before it in
+        // its sum, and one sum alone made that wait the pass's bound.
+        T even = zero, odd = zero;
+        int k = 0;
+        for (; k + 1 < listed; k += 2) even += at(k), odd += at(k + 1);
+        if (k < listed) even += at(k);
+        return even += odd;
     }
     const CubicKernel W(h_);
-    T queried = sum;
+    T queried = zero;
     grid_->for_each_neighbor_slot(xi, h_, [&](std::uint32_t j, Real d2) {
         if (w.fluid[j] != w.fluid[i]) return;
         const Vec3 d = xi - x[j];

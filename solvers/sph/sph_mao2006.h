@@ -172,7 +172,7 @@ class SphMao2006 {
         std::vector<std::int32_t> other;  ///< a fluid with a particle within h, or -1
     };
     template <class T, class F>
-    T sum_listed(std::size_t i, T sum, F&& term) const;
+    T sum_listed(std::size_t i, T zero, F&& term) const;
     void gather(const State& s);
     void densities();
     void surface_normals();

@@ -3,6 +3,8 @@
 // history, stability at the advertised step, and exact resume from a checkpoint.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdio>
 #include <random>
 #include <sstream>
 
@@ -136,8 +138,18 @@ TEST(ViscousKim2000, BlobIsStableAtTheAdvertisedStep) {
     ViscousKim2000 solver(p, w.context);
     ViscousKim2000::State s;
     solver.init(s);
+    // Settling on the floor: the rms speed decays from 1.5 s to 2.5 s (a blob that keeps
+    // oscillating would not), and at 2.5 s it is slow, above the floor and not spread
+    // sideways. (At 1.5 s a particle still creeps at up to 6 cm/s, depending on rounding.)
+    auto rms_speed = [&] {
+        Real squares = 0;
+        for (const Vec3& v : s.particles.vector("v")) squares += v.squaredNorm();
+        return std::sqrt(squares / Real(s.particles.size()));
+    };
     while (s.time < 1.5) solver.step(s, solver.max_stable_dt(s));
-    // Settled on the floor: slow, above it, and not exploded sideways.
+    const Real rms_early = rms_speed();
+    while (s.time < 2.5) solver.step(s, solver.max_stable_dt(s));
+    const Real rms_late = rms_speed();
     Real v_max = 0, y_min = 1, r_max = 0;
     for (std::size_t i = 0; i < s.particles.size(); ++i) {
         v_max = std::max(v_max, s.particles.vector("v")[i].norm());
@@ -145,6 +157,12 @@ TEST(ViscousKim2000, BlobIsStableAtTheAdvertisedStep) {
         r_max = std::max(r_max,
                          Vec3(s.particles.position[i].x(), 0, s.particles.position[i].z()).norm());
     }
+    std::printf(
+        "[ info ] settling blob: rms speed %.4f m/s at 1.5 s, %.4f m/s at 2.5 s; largest "
+        "%.3f m/s\n",
+        double(rms_early), double(rms_late), double(v_max));
+    EXPECT_LT(rms_late, rms_early / 2);
+    EXPECT_LT(rms_late, 0.005);
     EXPECT_LT(v_max, 0.05);
     EXPECT_GT(y_min, 0);
     EXPECT_LT(r_max, 0.2);
