@@ -719,15 +719,15 @@ void SphMao2006::boundaries(State& s) const {
         1024);
 }
 
-bool SphMao2006::immersed(const State& s, const Vec3& x, std::uint32_t other,
-                          Immersion& out) const {
+bool SphMao2006::immersed(const State& s, const Vec3& x, std::uint32_t other, Immersion& out,
+                          Real lag) const {
     // §2.4: x is inside `other` when it lies strictly inside the convex hull of its
     // neighbours of that fluid (at least 4, not flat). A crowded neighbourhood keeps its 64
     // nearest (ties by index), not the first ones in grid order, which would all lie on one
     // side.
     std::array<std::pair<Real, std::uint32_t>, 512> found;
     std::size_t n = 0;
-    grid_->for_each_neighbor(x, h_, [&](std::uint32_t j, Real) {
+    grid_->for_each_neighbor(x, h_ + lag, [&](std::uint32_t j, Real) {
         const Real d2 = (s.x[j] - x).squaredNorm();  // current positions, not the grid's
         if (fluid_[j] == other && d2 < h_ * h_ && n < found.size()) found[n++] = {d2, j};
     });
@@ -738,8 +738,18 @@ bool SphMao2006::immersed(const State& s, const Vec3& x, std::uint32_t other,
     out.count = int(keep);
     for (std::size_t k = 0; k < keep; ++k) out.neighbors[k] = found[k].second;
     if (out.count < 4) return false;
-    Vec3 points[SmallHull::kMaxPoints];
-    for (int k = 0; k < out.count; ++k) points[k] = s.x[out.neighbors[std::size_t(k)]];
+    Vec3 points[SmallHull::kMaxPoints], centroid = Vec3::Zero();
+    for (int k = 0; k < out.count; ++k) {
+        points[k] = s.x[out.neighbors[std::size_t(k)]];
+        centroid += points[k];
+    }
+    // Every point strictly beyond the plane through x normal to their centroid's direction:
+    // x is outside their hull, with no hull to build. This is the common case, a particle at
+    // the interface with the other fluid all on one side.
+    const Vec3 towards = centroid / Real(out.count) - x;
+    bool separated = true;
+    for (int k = 0; k < out.count && separated; ++k) separated = (points[k] - x).dot(towards) > 0;
+    if (separated) return false;
     return build_hull(points, out.count, out.hull) && out.hull.contains(x, Real(1e-9) * h_);
 }
 
@@ -780,17 +790,17 @@ bool SphMao2006::collide(State& s, std::size_t i, std::uint32_t other) const {
     return true;
 }
 
-Vec3 SphMao2006::projection(const State& s, std::size_t i, std::uint32_t other) const {
+Vec3 SphMao2006::projection(const State& s, std::size_t i, std::uint32_t other, Real lag) const {
     Immersion im;
-    if (!immersed(s, s.x[i], other, im)) return Vec3::Zero();
+    if (!immersed(s, s.x[i], other, im, lag)) return Vec3::Zero();
     const SmallHull& hull = im.hull;
     // Interface normal from B towards A: the colour-field gradients, grad c_A - grad c_B.
     const CubicKernel W(h_);
     const std::uint32_t mine = fluid_[i];
     Vec3 n = Vec3::Zero();
-    grid_->for_each_neighbor(s.x[i], h_, [&](std::uint32_t j, Real) {
+    grid_->for_each_neighbor(s.x[i], h_ + lag, [&](std::uint32_t j, Real) {
         if (j == i) return;
-        const Vec3 d = s.x[i] - s.x[j];  // current positions, not the grid's
+        const Vec3 d = s.x[i] - s.x[j];  // current positions, not the grid's (0 beyond h)
         const Vec3 g = W.gradient(d, d.norm()) * (mass_[j] / rest_[fluid_[j]]);
         // grad_i W_ij points from i towards j (the kernel falls with distance): grad c_A
         // points towards A's particles, -grad c_B away from B's.
@@ -836,21 +846,36 @@ void SphMao2006::handle_collisions(State& s) {
         if (inside[i]) collide(s, i, std::uint32_t(other[i]));
     // A fluid's projections move only its own particles out of the other's hulls, so they
     // are computed together from the same positions and then applied (deterministic on
-    // any thread schedule).
+    // any thread schedule). A particle can need one only if it was inside at detection or
+    // a particle an earlier fluid's projections moved came within h of it (its hull
+    // changed); the rest are skipped. The grid keeps the positions of detection: queries
+    // reach past h by the largest move so far and measure at the current positions.
     const bool odd = params_.alternate_order && s.steps % 2 == 1;
     std::vector<Vec3> move(n, Vec3::Zero());
+    std::vector<std::uint8_t> candidate = inside;
+    Real lag = 0;
     for (std::uint32_t k = 0; k < fluids; ++k) {
         const std::uint32_t f = odd ? fluids - 1 - k : k;
-        if (k > 0) build_neighbors(s);  // re-detect with the positions the first fluid took
         parallel_for(
             0, n,
             [&](std::size_t i) {
-                move[i] = fluid_[i] == f && other[i] >= 0
-                              ? projection(s, i, std::uint32_t(other[i]))
+                move[i] = fluid_[i] == f && candidate[i]
+                              ? projection(s, i, std::uint32_t(other[i]), lag)
                               : Vec3::Zero();
             },
             64);
-        for (std::size_t i = 0; i < n; ++i) s.x[i] += move[i];
+        std::vector<std::size_t> moved;
+        Real step_lag = 0;
+        for (std::size_t i = 0; i < n; ++i)
+            if (move[i] != Vec3::Zero()) {
+                moved.push_back(i);
+                step_lag = std::max(step_lag, move[i].norm());
+            }
+        for (std::size_t i : moved)  // from where it was: within h of its old or new place
+            grid_->for_each_neighbor(s.x[i], h_ + lag + step_lag,
+                                     [&](std::uint32_t j, Real) { candidate[j] = other[j] >= 0; });
+        for (std::size_t i : moved) s.x[i] += move[i];
+        lag += step_lag;
     }
 }
 

@@ -110,7 +110,8 @@ class SphMao2006 {
     bool collide(State& s, std::size_t i, std::uint32_t other) const;
     /// The projection of §2.6: the move that takes i out of the hull of its `other`
     /// neighbours, or zero when i is not inside.
-    Vec3 projection(const State& s, std::size_t i, std::uint32_t other) const;
+    /// `lag`: how far the particles may have moved since the neighbour grid was built.
+    Vec3 projection(const State& s, std::size_t i, std::uint32_t other, Real lag = 0) const;
 
     /// Indexes the positions of s for the neighbour queries of collide(), project() and
     /// count_inside() (step() does it itself).
@@ -128,7 +129,8 @@ class SphMao2006 {
         int count = 0;
         SmallHull hull;
     };
-    bool immersed(const State& s, const Vec3& x, std::uint32_t other, Immersion& out) const;
+    bool immersed(const State& s, const Vec3& x, std::uint32_t other, Immersion& out,
+                  Real lag = 0) const;
 
     SphParams params_;
     SceneContext context_;

@@ -238,6 +238,41 @@ TEST(Sph, CollidingFluidsDoNotMix) {
         100 * with, 100 * without);
 }
 
+TEST(Sph, InsideTestAgreesWithTheHullOfEveryNeighbourhood) {
+    // The solver rejects a particle whose other-fluid neighbours all lie beyond one plane
+    // through it before building their hull: on two fluids scattered at random through one
+    // box, it counts exactly the particles a hull of each neighbourhood contains.
+    SphParams p = two_blobs(true);
+    SphMao2006 sph(p, open_space());
+    SphMao2006::State s;
+    sph.init(s);
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<Real> u(-0.06, 0.06);
+    for (Vec3& x : s.x) x = Vec3(u(rng), u(rng), u(rng));
+    const Real h = sph.support();
+    std::size_t expected = 0;
+    for (std::size_t i = 0; i < s.x.size(); ++i) {
+        const std::uint32_t other = 1 - sph.fluid_of()[i];
+        std::vector<std::pair<Real, std::uint32_t>> near;
+        for (std::uint32_t j = 0; j < s.x.size(); ++j) {
+            const Real d2 = (s.x[j] - s.x[i]).squaredNorm();
+            if (sph.fluid_of()[j] == other && d2 < h * h) near.push_back({d2, j});
+        }
+        std::sort(near.begin(), near.end());
+        near.resize(std::min<std::size_t>(near.size(), SmallHull::kMaxPoints));
+        if (near.size() < 4) continue;
+        std::vector<Vec3> points;
+        for (const auto& [d2, j] : near) points.push_back(s.x[j]);
+        SmallHull hull;
+        expected +=
+            hull.build(points.data(), int(points.size())) && hull.contains(s.x[i], Real(1e-9) * h);
+    }
+    const std::size_t counted = sph.count_inside(s);
+    EXPECT_EQ(counted, expected);
+    EXPECT_GT(expected, s.x.size() / 4);  // the test has cases of both kinds
+    EXPECT_LT(expected, s.x.size());
+}
+
 TEST(Sph, MassIsKeptAndTheInteriorStaysAtRestDensity) {
     // PHYSICS T13: no particle is lost or changes mass through a collision, and the mean
     // density of the interior (particles with at least 75 % of a full lattice's neighbours
