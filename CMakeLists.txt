@@ -26,6 +26,9 @@ if(CCACHE_PROGRAM)
 endif()
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# `#pragma omp simd` marks the loops whose sums may be vectorised (a vector sum adds in
+# another order than the loop); no OpenMP runtime. sqrt never sets errno, so it vectorises.
+add_compile_options(-fopenmp-simd -fno-math-errno)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
     # GCC 12 reports false -Wrestrict positives inside std::string (GCC bug 105329).
     add_compile_options(-Wno-restrict)

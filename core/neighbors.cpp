@@ -16,6 +16,7 @@ void NeighborGrid::build(const std::vector<Vec3>& points, Real cell_size) {
     cell_size_ = cell_size;
     sorted_.clear();
     points_.clear();
+    xs_.clear(), ys_.clear(), zs_.clear();
     cell_start_.assign(1, 0);
     dims_ = Vec3i::Zero();
     if (points.empty()) return;
@@ -46,6 +47,7 @@ void NeighborGrid::build(const std::vector<Vec3>& points, Real cell_size) {
 
     sorted_.resize(points.size());
     points_.resize(points.size());
+    xs_.resize(points.size()), ys_.resize(points.size()), zs_.resize(points.size());
     cell_start_.resize(cells + 1);
     // cell_start_[c] = first sorted slot of cell c or after it: slot s starts the cells
     // after the previous slot's cell up to its own (each cell written once, in parallel).
@@ -55,6 +57,7 @@ void NeighborGrid::build(const std::vector<Vec3>& points, Real cell_size) {
         [&](std::size_t s) {
             sorted_[s] = std::uint32_t(keys[s] & 0xffffffffu);
             points_[s] = points[sorted_[s]];
+            xs_[s] = points_[s].x(), ys_[s] = points_[s].y(), zs_[s] = points_[s].z();
             const std::uint64_t cell = keys[s] >> 32;
             const std::uint64_t first = s == 0 ? 0 : (keys[s - 1] >> 32) + 1;
             for (std::uint64_t c = first; c <= cell; ++c) cell_start_[c] = std::uint32_t(s);

@@ -5,7 +5,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <type_traits>
 #include <vector>
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+#include <immintrin.h>
+#endif
 
 #include "core/types.h"
 
@@ -36,19 +40,28 @@ class NeighborGrid {
     /// that keep their per-point data in that order, for locality).
     template <class F>
     void for_each_neighbor_slot(const Vec3& p, Real radius, F&& f) const {
+        for_each_neighbor_batch(p, radius,
+                                [&](const std::uint32_t* slot, const Real* d2, std::uint32_t n) {
+                                    for (std::uint32_t k = 0; k < n; ++k) f(slot[k], d2[k]);
+                                });
+    }
+
+    /// Most neighbours a batch holds.
+    static constexpr std::uint32_t kBatch = 256;
+
+    /// As for_each_neighbor_slot, in batches: f(slots, distances_squared, count) with
+    /// count <= kBatch, in ascending slot order, so that the caller's loop over them can
+    /// vectorise. Usually one batch; a dense neighbourhood takes more.
+    template <class F>
+    void for_each_neighbor_batch(const Vec3& p, Real radius, F&& f) const {
         if (sorted_.empty()) return;
         const Real r2 = radius * radius;
         const int reach = radius <= cell_size_ ? 1 : int(std::ceil(radius / cell_size_));
         Vec3i c = cell_of(p);
-        // About a quarter of the candidates lie within the radius, a branch the CPU cannot
-        // predict: they are filtered without a branch into a buffer, then visited in order.
-        std::uint32_t slot[kBuffer];
-        Real dist2[kBuffer];
+        // (room past kBatch: the vector filter stores whole vectors)
+        alignas(64) std::uint32_t slot[kBatch + kLanes];
+        alignas(64) Real dist2[kBatch + kLanes];
         std::uint32_t found = 0;
-        auto flush = [&] {
-            for (std::uint32_t k = 0; k < found; ++k) f(slot[k], dist2[k]);
-            found = 0;
-        };
         for (int z = std::max(c.z() - reach, 0); z <= std::min(c.z() + reach, dims_.z() - 1); ++z)
             for (int y = std::max(c.y() - reach, 0); y <= std::min(c.y() + reach, dims_.y() - 1);
                  ++y) {
@@ -57,22 +70,63 @@ class NeighborGrid {
                 // Cells of one row are contiguous in the sorted order: one range per row.
                 std::size_t row = (std::size_t(z) * dims_.y() + y) * dims_.x();
                 const std::uint32_t begin = cell_start_[row + x0], end = cell_start_[row + x1 + 1];
-                for (std::uint32_t s0 = begin; s0 < end; s0 += kBuffer) {
-                    const std::uint32_t s1 = std::min(end, s0 + kBuffer);
-                    if (found + (s1 - s0) > kBuffer) flush();
-                    for (std::uint32_t s = s0; s < s1; ++s) {
-                        const Real d2 = (points_[s] - p).squaredNorm();
-                        slot[found] = s;
-                        dist2[found] = d2;
-                        found += d2 <= r2;
+                for (std::uint32_t s0 = begin; s0 < end; s0 += kBatch) {
+                    const std::uint32_t s1 = std::min(end, s0 + kBatch);
+                    if (found + (s1 - s0) > kBatch) {
+                        f(static_cast<const std::uint32_t*>(slot), static_cast<const Real*>(dist2),
+                          found);
+                        found = 0;
                     }
+                    found += filter(p, r2, s0, s1, slot + found, dist2 + found);
                 }
             }
-        flush();
+        if (found > 0)
+            f(static_cast<const std::uint32_t*>(slot), static_cast<const Real*>(dist2), found);
     }
 
   private:
-    static constexpr std::uint32_t kBuffer = 256;  ///< candidates filtered before a visit
+    static constexpr std::uint32_t kLanes = 8;  ///< of the vector filter
+    /// Writes the slots s in [s0, s1) with |x_s - p|^2 <= r2, and those distances, to slot
+    /// and dist2; returns their count.
+    std::uint32_t filter(const Vec3& p, Real r2, std::uint32_t s0, std::uint32_t s1,
+                         std::uint32_t* slot, Real* dist2) const {
+        std::uint32_t n = 0;
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+        if constexpr (std::is_same_v<Real, double>) {
+            // Eight candidates a vector, the row's tail masked; the hits are compressed
+            // within registers and stored whole (a compressing store to memory is slow on
+            // some CPUs), each store overwritten by the next from the hit count on.
+            const __m512d px = _mm512_set1_pd(p.x()), py = _mm512_set1_pd(p.y()),
+                          pz = _mm512_set1_pd(p.z()), radius2 = _mm512_set1_pd(r2);
+            const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            for (std::uint32_t s = s0; s < s1; s += kLanes) {
+                const __mmask8 live =
+                    s1 - s >= kLanes ? __mmask8(0xff) : __mmask8((1u << (s1 - s)) - 1);
+                const __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, xs_.data() + s), px);
+                const __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, ys_.data() + s), py);
+                const __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, zs_.data() + s), pz);
+                const __m512d d2 =
+                    _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
+                const __mmask8 hit = _mm512_mask_cmp_pd_mask(live, d2, radius2, _CMP_LE_OQ);
+                const __m256i index = _mm256_add_epi32(_mm256_set1_epi32(int(s)), lane);
+                _mm256_storeu_si256(reinterpret_cast<__m256i*>(slot + n),
+                                    _mm256_maskz_compress_epi32(hit, index));
+                _mm512_storeu_pd(dist2 + n, _mm512_maskz_compress_pd(hit, d2));
+                n += std::uint32_t(__builtin_popcount(hit));
+            }
+            return n;
+        }
+#endif
+        // About a quarter of the candidates are hits, a branch the CPU cannot predict: each
+        // is written, and the count advances by whether it is one.
+        for (std::uint32_t s = s0; s < s1; ++s) {
+            const Real d2 = (points_[s] - p).squaredNorm();
+            slot[n] = s;
+            dist2[n] = d2;
+            n += d2 <= r2;
+        }
+        return n;
+    }
     Vec3i cell_of(const Vec3& p) const {
         Vec3 g = (p - origin_) / cell_size_;
         return {int(std::floor(g.x())), int(std::floor(g.y())), int(std::floor(g.z()))};
@@ -83,7 +137,8 @@ class NeighborGrid {
     Vec3i dims_ = Vec3i::Zero();
     std::vector<std::uint32_t> cell_start_;  ///< size cells + 1
     std::vector<std::uint32_t> sorted_;
-    std::vector<Vec3> points_;  ///< positions in sorted order (cache-friendly queries)
+    std::vector<Vec3> points_;        ///< positions in sorted order (cache-friendly queries)
+    std::vector<Real> xs_, ys_, zs_;  ///< the same, one array per axis (the vector filter)
 };
 
 }  // namespace tide

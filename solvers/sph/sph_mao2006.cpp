@@ -241,7 +241,8 @@ void SphMao2006::gather(const State& s) {
     w.particle.assign(order.begin(), order.end());
     w.fluid.resize(n), w.mass.resize(n), w.rho.resize(n), w.p.resize(n);
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
-    w.v.resize(n), w.a.resize(n), w.push.resize(n), w.normal.resize(n), w.wall.resize(n);
+    w.x.resize(n), w.v.resize(n), w.a.resize(n), w.push.resize(n), w.normal.resize(n),
+        w.wall.resize(n);
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     if (dfsph) {
@@ -256,7 +257,8 @@ void SphMao2006::gather(const State& s) {
             const std::uint32_t i = order[k];
             w.fluid[k] = fluid_[i];
             w.mass[k] = mass_[i];
-            w.v[k] = s.v[i];
+            w.x[k] << grid_->points_sorted()[k], 0;
+            w.v[k] << s.v[i], 0;
             if (elastic_) w.stress[k] = s.stress[i];
             if (dfsph) w.stiffness[k] = s.stiffness[i], w.stiffness_v[k] = s.stiffness_v[i];
         },
@@ -280,31 +282,49 @@ void SphMao2006::densities() {
     parallel_for(
         0, x.size(),
         [&](std::size_t i) {
-            Real sum = 0, squares = 0;  // dfsph: alpha's sums (see solve_pressure)
-            Vec3 gradient = Vec3::Zero();
+            const Vec3 xi = x[i];
+            Real sum = 0, squares = 0;  // dfsph: alpha's sums, with gradient4
+            Vec4 gradient4 = Vec4::Zero();
             int count = 0;
             std::uint32_t* list = w.list.data() + i * listed_capacity_;
             float* slope = w.slope.data() + i * listed_capacity_;
             const std::uint32_t mine = w.fluid[i];
             std::int32_t other = -1;
-            grid_->for_each_neighbor_slot(x[i], h_, [&](std::uint32_t j, Real d2) {
-                if (w.fluid[j] != mine) {
-                    if (other < 0) other = std::int32_t(w.fluid[j]);
-                    return;
-                }
-                // (own-fluid neighbours have i's mass: the sums leave it out)
-                const Real r = std::sqrt(d2), slope_ij = W.slope(r);
-                sum += W.value(r);
-                if (dfsph) {
-                    gradient += slope_ij * (x[i] - x[j]);
-                    squares += slope_ij * slope_ij * d2;
-                }
-                if (count < listed_capacity_) {
-                    list[count] = j;
-                    slope[count] = float(slope_ij);
-                }
-                ++count;
-            });
+            grid_->for_each_neighbor_batch(
+                xi, h_, [&](const std::uint32_t* hit, const Real* d2, std::uint32_t hits) {
+                    // The own fluid's neighbours (another fluid's only marks i for the collision
+                    // test; own-fluid neighbours have i's mass: the sums leave it out).
+                    std::uint32_t own[NeighborGrid::kBatch];
+                    Real own_d2[NeighborGrid::kBatch], slopes[NeighborGrid::kBatch];
+                    std::uint32_t n = 0;
+                    for (std::uint32_t k = 0; k < hits; ++k) {
+                        const std::uint32_t j = hit[k];
+                        const bool same = w.fluid[j] == mine;
+                        if (!same && other < 0) other = std::int32_t(w.fluid[j]);
+                        own[n] = j, own_d2[n] = d2[k];
+                        n += same;
+                    }
+            // (no branch and no dependence between neighbours: these loops vectorise)
+#pragma omp simd reduction(+ : sum)
+                    for (std::uint32_t k = 0; k < n; ++k) {
+                        const Real r = std::sqrt(own_d2[k]);
+                        sum += W.value(r);
+                        slopes[k] = W.slope(r);
+                    }
+                    if (dfsph) {
+                        // (the padded positions: one vector a neighbour)
+                        for (std::uint32_t k = 0; k < n; ++k) {
+                            const Real s = slopes[k];
+                            gradient4 += s * (w.x[i] - w.x[own[k]]);
+                            squares += s * s * own_d2[k];
+                        }
+                    }
+                    const int kept = std::clamp(listed_capacity_ - count, 0, int(n));
+                    for (int k = 0; k < kept; ++k)
+                        list[count + k] = own[k], slope[count + k] = float(slopes[k]);
+                    count += int(n);
+                });
+            Vec3 gradient = gradient4.head<3>();
             w.listed[i] = count;
             w.other[i] = other;
             Real wd[4];
@@ -348,22 +368,23 @@ void SphMao2006::densities() {
 }
 
 /// The sum over the own-fluid neighbour slots j of slot i of term(j, d, grad W_ij), d = x_i
-/// - x_j (i itself included: d = 0 and grad W = 0, so its terms vanish), from the density
+/// - x_j (both padded Vec4; i itself included: d = 0 and grad W = 0, so its terms vanish),
+/// from the density
 /// pass's list and slopes when they fit, else from the grid. The sum is a local the
 /// compiler keeps in a register: an accumulator captured by reference went through memory
 /// at every neighbour, and that chain bounded the passes.
 template <class T, class F>
 T SphMao2006::sum_listed(std::size_t i, T zero, F&& term) const {
     const Work& w = w_;
-    const Vec3* x = grid_->points_sorted().data();
-    const Vec3 xi = x[i];
+    const Vec4* x = w.x.data();
+    const Vec4 xi = x[i];
     const int listed = w.listed[i];
     if (listed <= listed_capacity_) {
         const std::uint32_t* list = w.list.data() + i * std::size_t(listed_capacity_);
         const float* slope = w.slope.data() + i * std::size_t(listed_capacity_);
         auto at = [&](int k) {
-            const Vec3 d = xi - x[list[k]];
-            return term(list[k], d, Vec3(Real(slope[k]) * d));
+            const Vec4 d = xi - x[list[k]];
+            return term(list[k], d, Vec4(Real(slope[k]) * d));
         };
         // Two sums, even and odd neighbours: each addition waits for the one before it in
         // its sum, and one sum alone made that wait the pass's bound.
@@ -375,10 +396,10 @@ T SphMao2006::sum_listed(std::size_t i, T zero, F&& term) const {
     }
     const CubicKernel W(h_);
     T queried = zero;
-    grid_->for_each_neighbor_slot(xi, h_, [&](std::uint32_t j, Real d2) {
+    grid_->for_each_neighbor_slot(xi.head<3>(), h_, [&](std::uint32_t j, Real d2) {
         if (w.fluid[j] != w.fluid[i]) return;
-        const Vec3 d = xi - x[j];
-        queried += term(j, d, W.gradient(d, std::sqrt(d2)));
+        const Vec4 d = xi - x[j];
+        queried += term(j, d, Vec4(W.slope(std::sqrt(d2)) * d));
     });
     return queried;
 }
@@ -391,10 +412,11 @@ void SphMao2006::surface_normals() {
         0, w.v.size(),
         [&](std::size_t i) {
             const Real m = w.mass[i];  // every own-fluid neighbour's mass
-            w.normal[i] = h_ * sum_listed(i, Vec3(Vec3::Zero()),
-                                          [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Vec3 {
-                                              return (m / w.rho[j]) * g;
-                                          });
+            const Vec4 n = sum_listed(i, Vec4(Vec4::Zero()),
+                                      [&](std::uint32_t j, const Vec4&, const Vec4& g) -> Vec4 {
+                                          return (m / w.rho[j]) * g;
+                                      });
+            w.normal[i] = h_ * n.head<3>();
         },
         512);
 }
@@ -402,7 +424,7 @@ void SphMao2006::surface_normals() {
 namespace {
 /// The pressure and Morris viscosity sums of one particle's force.
 struct PressureViscosity {
-    Vec3 pressure = Vec3::Zero(), viscous = Vec3::Zero();
+    Vec4 pressure = Vec4::Zero(), viscous = Vec4::Zero();
     PressureViscosity& operator+=(const PressureViscosity& o) {
         pressure += o.pressure, viscous += o.viscous;
         return *this;
@@ -430,10 +452,10 @@ void SphMao2006::accelerations() {
             const Real rho0 = rest_[w.fluid[i]];
             const Real pi = w.p_over_rho2[i], visc = 2 * fl.viscosity * w.inv_rho[i];
             const Real m = w.mass[i];  // every own-fluid neighbour's mass
-            const Vec3 vi = w.v[i];
+            const Vec4 vi = w.v[i];
             const PressureViscosity pv = sum_listed(
                 i, PressureViscosity{},
-                [&](std::uint32_t j, const Vec3& d, const Vec3& g) -> PressureViscosity {
+                [&](std::uint32_t j, const Vec4& d, const Vec4& g) -> PressureViscosity {
                     // Morris 1997 with mu_i = mu_j = mu.
                     return {(pi + w.p_over_rho2[j]) * g,
                             (w.inv_rho[j] * d.dot(g) / (d.squaredNorm() + eta2)) * (vi - w.v[j])};
@@ -442,30 +464,30 @@ void SphMao2006::accelerations() {
             if (fl.shear_modulus > 0) {  // else T stays 0
                 const Mat3 ti = w.stress[i] / (w.rho[i] * w.rho[i]);
                 other += sum_listed(i, Vec3(Vec3::Zero()),
-                                    [&](std::uint32_t j, const Vec3& d, const Vec3& g) -> Vec3 {
+                                    [&](std::uint32_t j, const Vec4& d, const Vec4& g) -> Vec3 {
                                         const Real f = W.value(d.norm()) * inv_w_dp,
                                                    f4 = (f * f) * (f * f);
                                         return m *
                                                (ti + w.stress[j] / (w.rho[j] * w.rho[j]) +
                                                 f4 * (w.artificial[i] + w.artificial[j])) *
-                                               g;
+                                               g.head<3>();
                                     });
             }
             if (fl.surface_tension > 0) {
                 // Akinci 2013 eqs. 1, 7, 9 per unit mass; K_ij = 2 rho0 / (rho_i + rho_j).
                 other -= fl.surface_tension *
-                         sum_listed(
-                             i, Vec3(Vec3::Zero()),
-                             [&](std::uint32_t j, const Vec3& d, const Vec3&) -> Vec3 {
-                                 const Real r = d.norm();
-                                 if (!(r > 0)) return Vec3::Zero();
-                                 const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
-                                 return k * (m * cohesion(r) / r * d + (w.normal[i] - w.normal[j]));
-                             });
+                         sum_listed(i, Vec3(Vec3::Zero()),
+                                    [&](std::uint32_t j, const Vec4& d, const Vec4&) -> Vec3 {
+                                        const Real r = d.norm();
+                                        if (!(r > 0)) return Vec3::Zero();
+                                        const Real k = 2 * rho0 / (w.rho[i] + w.rho[j]);
+                                        return k * (m * cohesion(r) / r * d.head<3>() +
+                                                    (w.normal[i] - w.normal[j]));
+                                    });
             }
-            w.a[i] = context_.gravity + m * visc * pv.viscous + other;
+            w.a[i] = context_.gravity + m * visc * pv.viscous.head<3>() + other;
             // The walls push back with the particle's own pressure (a mirror particle).
-            w.push[i] = 2 * pi * w.wall[i] - m * pv.pressure;
+            w.push[i] = 2 * pi * w.wall[i] - m * pv.pressure.head<3>();
         },
         256);
 }
@@ -482,12 +504,12 @@ void SphMao2006::advance_stress(Real dt) {
             const SphFluid& fl = params_.fluids[w.fluid[i]];
             if (!(fl.shear_modulus > 0)) return;
             const Real m = w.mass[i];  // every own-fluid neighbour's mass
-            const Vec3 vi = w.v[i];
+            const Vec4 vi = w.v[i];
             // L_ab = d v_a / d x_b
-            const Mat3 L = sum_listed(i, Mat3(Mat3::Zero()),
-                                      [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Mat3 {
-                                          return (m * w.inv_rho[j]) * (w.v[j] - vi) * g.transpose();
-                                      });
+            const Mat3 L = sum_listed(
+                i, Mat3(Mat3::Zero()), [&](std::uint32_t j, const Vec4&, const Vec4& g) -> Mat3 {
+                    return (m * w.inv_rho[j]) * (w.v[j] - vi).head<3>() * g.head<3>().transpose();
+                });
             const Mat3 D = (L + L.transpose()) / 2, Wr = (L - L.transpose()) / 2;
             const Mat3 Dd = D - D.trace() / 3 * Mat3::Identity();
             const Mat3& T = w.stress[i];
@@ -502,11 +524,14 @@ Real SphMao2006::density_rate(std::size_t i) const {
     // D rho_i / Dt = sum_j m_j (v_i - v_j).grad W_ij; a wall, as a mirror particle at rest,
     // adds -m G(d) (v_i.n).
     const Work& w = w_;
-    const Vec3 vi = w.v[i];
-    const Real rate = sum_listed(
-        i, Real(0),
-        [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Real { return (vi - w.v[j]).dot(g); });
-    return w.mass[i] * rate - vi.dot(w.wall[i]);
+    const Vec4 vi = w.v[i];
+    // (summed per component, one sum at the end: a dot product per neighbour would add
+    // across the vector at each)
+    const Vec4 rate =
+        sum_listed(i, Vec4(Vec4::Zero()), [&](std::uint32_t j, const Vec4&, const Vec4& g) -> Vec4 {
+            return (vi - w.v[j]).cwiseProduct(g);
+        });
+    return w.mass[i] * rate.sum() - vi.head<3>().dot(w.wall[i]);
 }
 
 void SphMao2006::apply_stiffness(Real dt) {
@@ -517,11 +542,11 @@ void SphMao2006::apply_stiffness(Real dt) {
         0, w.v.size(),
         [&](std::size_t i) {
             const Real ki = w.scaled[i];
-            const Vec3 dv = sum_listed(i, Vec3(Vec3::Zero()),
-                                       [&](std::uint32_t j, const Vec3&, const Vec3& g) -> Vec3 {
+            const Vec4 dv = sum_listed(i, Vec4(Vec4::Zero()),
+                                       [&](std::uint32_t j, const Vec4&, const Vec4& g) -> Vec4 {
                                            return (ki + w.scaled[j]) * g;
                                        });
-            w.v[i] += dt * (2 * ki * w.wall[i] - w.mass[i] * dv);
+            w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv.head<3>());
         },
         512);
 }
@@ -626,7 +651,7 @@ void SphMao2006::step(State& s, Real dt) {
     // Symplectic Euler: velocity, then stress and position from the new velocity; back into
     // the particles' order.
     Work& w = w_;
-    for (std::size_t k = 0; k < n; ++k) w.v[k] += dt * (w.a[k] + w.push[k]);
+    for (std::size_t k = 0; k < n; ++k) w.v[k].head<3>() += dt * (w.a[k] + w.push[k]);
     if (dfsph) {
         auto t = timers_.time("pressure");
         last_iterations_ = solve_pressure(dt, false);
@@ -641,10 +666,10 @@ void SphMao2006::step(State& s, Real dt) {
         0, n,
         [&](std::size_t k) {
             const std::uint32_t i = w.particle[k];
-            s.v[i] = w.v[k];
+            s.v[i] = w.v[k].head<3>();
             if (elastic_) s.stress[i] = w.stress[k];
             if (dfsph) s.stiffness[i] = w.stiffness[k], s.stiffness_v[i] = w.stiffness_v[k];
-            s.x[i] = x[k] + dt * w.v[k];
+            s.x[i] = x[k] + dt * w.v[k].head<3>();
         },
         4096);
     // The force bound counts the explicit forces: all of them with the state equation, all

@@ -21,6 +21,10 @@
 
 namespace tide::solvers {
 
+/// A position or velocity padded to four components (the last 0): one neighbour's is one
+/// vector register, so the neighbour passes take half the instructions of three scalars.
+using Vec4 = Eigen::Matrix<Real, 4, 1>;
+
 struct SphFluid {
     std::string name = "fluid";
     std::vector<Region> regions;  ///< where its particles start, with their velocity
@@ -162,7 +166,8 @@ class SphMao2006 {
         std::vector<Real> mass, rho, p, inv_rho, p_over_rho2;
         /// dfsph: alpha, kappa, kappa / rho^2, compression, the warm starts
         std::vector<Real> alpha, kappa, scaled, excess, stiffness, stiffness_v;
-        std::vector<Vec3> v, a, normal;
+        std::vector<Vec4> x, v;  ///< the grid's sorted positions, the velocities
+        std::vector<Vec3> a, normal;
         std::vector<Vec3> push;  ///< the pressure's acceleration (a: the other forces')
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;

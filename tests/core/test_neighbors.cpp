@@ -22,12 +22,14 @@ std::vector<Vec3> random_points(std::size_t n, unsigned seed, Real extent) {
 }
 
 TEST(NeighborGrid, MatchesBruteForceExactly) {
+    // Cells of the radius (27 visited), of half of it (125, as SPH uses) and of a third.
     for (unsigned seed : {1u, 2u, 3u}) {
         auto pts = random_points(3000, seed, 1);
         pts.push_back(pts[5]);  // a duplicate point
         const Real radius = 0.07;
+        const Real cell = radius / Real(seed);
         NeighborGrid grid;
-        grid.build(pts, radius);
+        grid.build(pts, cell);
         std::vector<std::vector<std::uint32_t>> found(pts.size());
         parallel_for(0, pts.size(), [&](std::size_t i) {
             grid.for_each_neighbor(pts[i], radius,
@@ -42,6 +44,34 @@ TEST(NeighborGrid, MatchesBruteForceExactly) {
             ASSERT_EQ(found[i], brute) << "point " << i << " seed " << seed;
         }
     }
+}
+
+TEST(NeighborGrid, BatchesAreAscendingSlotsWithTheirDistances) {
+    // A dense cluster, so that some neighbourhoods take more than one batch.
+    auto pts = random_points(4000, 7, Real(0.3));
+    const Real radius = 0.1;  // about 600 neighbours
+    NeighborGrid grid;
+    grid.build(pts, radius / 2);
+    const auto& sorted = grid.points_sorted();
+    std::size_t batches = 0, queries = 0;
+    for (std::size_t i = 0; i < pts.size(); i += 37, ++queries) {
+        std::vector<std::uint32_t> slots;
+        grid.for_each_neighbor_batch(
+            pts[i], radius, [&](const std::uint32_t* slot, const Real* d2, std::uint32_t n) {
+                ASSERT_LE(n, NeighborGrid::kBatch);
+                ++batches;
+                for (std::uint32_t k = 0; k < n; ++k) {
+                    EXPECT_NEAR(d2[k], (sorted[slot[k]] - pts[i]).squaredNorm(),
+                                8 * kEps * radius * radius);
+                    slots.push_back(slot[k]);
+                }
+            });
+        EXPECT_TRUE(std::is_sorted(slots.begin(), slots.end()));
+        std::size_t brute = 0;
+        for (const Vec3& q : pts) brute += (q - pts[i]).squaredNorm() <= radius * radius;
+        EXPECT_EQ(slots.size(), brute) << "point " << i;
+    }
+    EXPECT_GT(batches, queries);  // the dense case was exercised
 }
 
 TEST(NeighborGrid, QueriesOutsideTheBoundsAndEmptySets) {
