@@ -11,6 +11,7 @@
 #include <immintrin.h>
 #endif
 
+#include "core/parallel.h"
 #include "core/types.h"
 
 namespace tide {
@@ -84,8 +85,111 @@ class NeighborGrid {
             f(static_cast<const std::uint32_t*>(slot), static_cast<const Real*>(dist2), found);
     }
 
+    /// Calls f(s, slots, distances_squared, count) once for every point, s its slot, with
+    /// all the points within `radius` of it (itself included) in ascending slot order; in
+    /// parallel over rows of cells. The points of up to kGroupCells neighbouring cells of a
+    /// row are queried together: the cell ranges are looked up once for all of them, and
+    /// each candidate loaded once.
+    template <class F>
+    void for_each_point_neighbors(Real radius, F&& f) const {
+        if (sorted_.empty()) return;
+        const Real r2 = radius * radius;
+        const int reach = radius <= cell_size_ ? 1 : int(std::ceil(radius / cell_size_));
+        const std::size_t rows = std::size_t(dims_.y()) * dims_.z();
+        parallel_for_ranges(
+            0, rows,
+            [&](std::size_t row0, std::size_t row1) {
+                std::vector<std::uint32_t> slot;
+                std::vector<Real> dist2;
+                std::vector<std::pair<std::uint32_t, std::uint32_t>> ranges;
+                for (std::size_t row = row0; row < row1; ++row) {
+                    const std::uint32_t a = cell_start_[row * dims_.x()],
+                                        b = cell_start_[(row + 1) * dims_.x()];
+                    const int z = int(row / std::size_t(dims_.y())),
+                              y = int(row % std::size_t(dims_.y()));
+                    for (std::uint32_t g0 = a; g0 < b;) {
+                        const int x0 = cell_x(g0);
+                        std::uint32_t g1 = g0 + 1;
+                        while (g1 < b && g1 - g0 < kGroup && cell_x(g1) - x0 < kGroupCells) ++g1;
+                        // The group's candidates: the rows of cells around it, each one range.
+                        const int xa = std::max(x0 - reach, 0),
+                                  xb = std::min(cell_x(g1 - 1) + reach, dims_.x() - 1);
+                        ranges.clear();
+                        std::size_t total = 0;
+                        for (int zz = std::max(z - reach, 0);
+                             zz <= std::min(z + reach, dims_.z() - 1); ++zz)
+                            for (int yy = std::max(y - reach, 0);
+                                 yy <= std::min(y + reach, dims_.y() - 1); ++yy) {
+                                const std::size_t r =
+                                    (std::size_t(zz) * dims_.y() + yy) * dims_.x();
+                                const std::uint32_t s0 = cell_start_[r + xa],
+                                                    s1 = cell_start_[r + xb + 1];
+                                if (s0 < s1) ranges.emplace_back(s0, s1), total += s1 - s0;
+                            }
+                        const std::size_t stride = total + kLanes;
+                        if (slot.size() < kGroup * stride)
+                            slot.resize(kGroup * stride), dist2.resize(kGroup * stride);
+                        std::uint32_t found[kGroup] = {};
+                        for (const auto& [s0, s1] : ranges)
+                            filter_group(g0, g1, r2, s0, s1, slot.data(), dist2.data(), stride,
+                                         found);
+                        for (std::uint32_t g = g0; g < g1; ++g)
+                            f(std::size_t(g),
+                              static_cast<const std::uint32_t*>(slot.data()) + (g - g0) * stride,
+                              static_cast<const Real*>(dist2.data()) + (g - g0) * stride,
+                              found[g - g0]);
+                        g0 = g1;
+                    }
+                }
+            },
+            1);
+    }
+
   private:
     static constexpr std::uint32_t kLanes = 8;  ///< of the vector filter
+    static constexpr std::uint32_t kGroup = 8;  ///< points queried together, at most
+    static constexpr int kGroupCells = 3;       ///< cells of a row they span, at most
+    int cell_x(std::uint32_t slot) const {
+        return std::min(int(std::floor((xs_[slot] - origin_.x()) / cell_size_)), dims_.x() - 1);
+    }
+    /// filter() for the points of slots [g0, g1) at once: point g's hits go to slot and
+    /// dist2 from (g - g0) stride + found[g - g0] on, its count advancing.
+    void filter_group(std::uint32_t g0, std::uint32_t g1, Real r2, std::uint32_t s0,
+                      std::uint32_t s1, std::uint32_t* slot, Real* dist2, std::size_t stride,
+                      std::uint32_t* found) const {
+        const std::uint32_t group = g1 - g0;
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+        if constexpr (std::is_same_v<Real, double>) {
+            const __m512d radius2 = _mm512_set1_pd(r2);
+            const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            for (std::uint32_t s = s0; s < s1; s += kLanes) {
+                const __mmask8 live =
+                    s1 - s >= kLanes ? __mmask8(0xff) : __mmask8((1u << (s1 - s)) - 1);
+                const __m512d cx = _mm512_maskz_loadu_pd(live, xs_.data() + s),
+                              cy = _mm512_maskz_loadu_pd(live, ys_.data() + s),
+                              cz = _mm512_maskz_loadu_pd(live, zs_.data() + s);
+                const __m256i index = _mm256_add_epi32(_mm256_set1_epi32(int(s)), lane);
+                for (std::uint32_t g = 0; g < group; ++g) {
+                    const __m512d dx = _mm512_sub_pd(cx, _mm512_set1_pd(xs_[g0 + g])),
+                                  dy = _mm512_sub_pd(cy, _mm512_set1_pd(ys_[g0 + g])),
+                                  dz = _mm512_sub_pd(cz, _mm512_set1_pd(zs_[g0 + g]));
+                    const __m512d d2 =
+                        _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
+                    const __mmask8 hit = _mm512_mask_cmp_pd_mask(live, d2, radius2, _CMP_LE_OQ);
+                    const std::size_t at = g * stride + found[g];
+                    _mm256_storeu_si256(reinterpret_cast<__m256i*>(slot + at),
+                                        _mm256_maskz_compress_epi32(hit, index));
+                    _mm512_storeu_pd(dist2 + at, _mm512_maskz_compress_pd(hit, d2));
+                    found[g] += std::uint32_t(__builtin_popcount(hit));
+                }
+            }
+            return;
+        }
+#endif
+        for (std::uint32_t g = 0; g < group; ++g)
+            found[g] += filter(points_[g0 + g], r2, s0, s1, slot + g * stride + found[g],
+                               dist2 + g * stride + found[g]);
+    }
     /// Writes the slots s in [s0, s1) with |x_s - p|^2 <= r2, and those distances, to slot
     /// and dist2; returns their count.
     std::uint32_t filter(const Vec3& p, Real r2, std::uint32_t s0, std::uint32_t s1,

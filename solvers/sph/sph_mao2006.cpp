@@ -279,92 +279,91 @@ void SphMao2006::densities() {
     // direction in tension (sigma = -p I + T, positive in tension), scaled per pair by
     // (W(r) / W(spacing))^4 in the force pass.
     const Real eps = params_.tensile_correction;
-    parallel_for(
-        0, x.size(),
-        [&](std::size_t i) {
-            const Vec3 xi = x[i];
-            Real sum = 0, squares = 0;  // dfsph: alpha's sums, with gradient4
-            Vec4 gradient4 = Vec4::Zero();
-            int count = 0;
-            std::uint32_t* list = w.list.data() + i * listed_capacity_;
-            float* slope = w.slope.data() + i * listed_capacity_;
-            const std::uint32_t mine = w.fluid[i];
-            std::int32_t other = -1;
-            grid_->for_each_neighbor_batch(
-                xi, h_, [&](const std::uint32_t* hit, const Real* d2, std::uint32_t hits) {
-                    // The own fluid's neighbours (another fluid's only marks i for the collision
-                    // test; own-fluid neighbours have i's mass: the sums leave it out).
-                    std::uint32_t own[NeighborGrid::kBatch];
-                    Real own_d2[NeighborGrid::kBatch], slopes[NeighborGrid::kBatch];
-                    std::uint32_t n = 0;
-                    for (std::uint32_t k = 0; k < hits; ++k) {
-                        const std::uint32_t j = hit[k];
-                        const bool same = w.fluid[j] == mine;
-                        if (!same && other < 0) other = std::int32_t(w.fluid[j]);
-                        own[n] = j, own_d2[n] = d2[k];
-                        n += same;
-                    }
+    grid_->for_each_point_neighbors(h_, [&](std::size_t i, const std::uint32_t* neighbor,
+                                            const Real* neighbor_d2, std::uint32_t neighbors) {
+        Real sum = 0, squares = 0;  // dfsph: alpha's sums, with gradient4
+        Vec4 gradient4 = Vec4::Zero();
+        int count = 0;
+        std::uint32_t* list = w.list.data() + i * listed_capacity_;
+        float* slope = w.slope.data() + i * listed_capacity_;
+        const std::uint32_t mine = w.fluid[i];
+        std::int32_t other = -1;
+        // (a lambda a batch: within a loop, the kernel loop below does not vectorise)
+        auto batch = [&](const std::uint32_t* hit, const Real* d2, std::uint32_t hits) {
+            // The own fluid's neighbours (another fluid's only marks i for the collision
+            // test; own-fluid neighbours have i's mass: the sums leave it out).
+            std::uint32_t own[NeighborGrid::kBatch];
+            Real own_d2[NeighborGrid::kBatch], slopes[NeighborGrid::kBatch];
+            std::uint32_t n = 0;
+            for (std::uint32_t k = 0; k < hits; ++k) {
+                const std::uint32_t j = hit[k];
+                const bool same = w.fluid[j] == mine;
+                if (!same && other < 0) other = std::int32_t(w.fluid[j]);
+                own[n] = j, own_d2[n] = d2[k];
+                n += same;
+            }
             // (no branch and no dependence between neighbours: these loops vectorise)
 #pragma omp simd reduction(+ : sum)
-                    for (std::uint32_t k = 0; k < n; ++k) {
-                        const Real r = std::sqrt(own_d2[k]);
-                        sum += W.value(r);
-                        slopes[k] = W.slope(r);
-                    }
-                    if (dfsph) {
-                        // (the padded positions: one vector a neighbour)
-                        for (std::uint32_t k = 0; k < n; ++k) {
-                            const Real s = slopes[k];
-                            gradient4 += s * (w.x[i] - w.x[own[k]]);
-                            squares += s * s * own_d2[k];
-                        }
-                    }
-                    const int kept = std::clamp(listed_capacity_ - count, 0, int(n));
-                    for (int k = 0; k < kept; ++k)
-                        list[count + k] = own[k], slope[count + k] = float(slopes[k]);
-                    count += int(n);
-                });
-            Vec3 gradient = gradient4.head<3>();
-            w.listed[i] = count;
-            w.other[i] = other;
-            Real wd[4];
-            Vec3 wn[4];
-            const int walls = walls_near(x[i], wd, wn);
-            const Real mi = w.mass[i];
-            sum *= mi, gradient *= mi, squares *= mi * mi;
-            Vec3 wall = Vec3::Zero();
-            for (int k = 0; k < walls; ++k) {
-                sum += mi * wall_table(wall_density_, wd[k]);
-                wall += mi * wall_table(wall_gradient_, wd[k]) * wn[k];
-                squares += mi * mi * wall_table(wall_square_, wd[k]);
+            for (std::uint32_t k = 0; k < n; ++k) {
+                const Real r = std::sqrt(own_d2[k]);
+                sum += W.value(r);
+                slopes[k] = W.slope(r);
             }
-            w.wall[i] = wall;
             if (dfsph) {
-                // The wall's lattice rows: their gradient sum along the normal, and the sum
-                // of their squared gradients (not the square of the sum: that would
-                // overstate alpha and over-correct next to walls).
-                const Real denominator = (gradient - wall).squaredNorm() + squares;
-                w.alpha[i] = denominator > 0 ? sum * sum / denominator : Real(0);
+                // (the padded positions: one vector a neighbour)
+                for (std::uint32_t k = 0; k < n; ++k) {
+                    const Real s = slopes[k];
+                    gradient4 += s * (w.x[i] - w.x[own[k]]);
+                    squares += s * s * own_d2[k];
+                }
             }
-            w.rho[i] = sum;
-            w.inv_rho[i] = 1 / sum;
-            // (dfsph: the density solve replaces the state equation's pressure)
-            w.p[i] = dfsph ? Real(0) : std::max(Real(0), c2 * (sum - rest_[mine]));
-            w.p_over_rho2[i] = w.p[i] / (sum * sum);
-            if (!elastic_) return;
-            w.artificial[i].setZero();
-            if (eps > 0 && params_.fluids[mine].shear_modulus > 0) {
-                const Mat3 sigma = w.stress[i] - w.p[i] * Mat3::Identity();
-                Eigen::SelfAdjointEigenSolver<Mat3> eig;
-                eig.computeDirect(sigma);
-                const Vec3 tension = eig.eigenvalues().cwiseMax(0);
-                if (tension.maxCoeff() > 0)
-                    w.artificial[i] = eig.eigenvectors() *
-                                      (-eps / (sum * sum) * tension).asDiagonal() *
-                                      eig.eigenvectors().transpose();
-            }
-        },
-        512);
+            const int kept = std::clamp(listed_capacity_ - count, 0, int(n));
+            for (int k = 0; k < kept; ++k)
+                list[count + k] = own[k], slope[count + k] = float(slopes[k]);
+            count += int(n);
+        };
+        for (std::uint32_t first = 0; first < neighbors; first += NeighborGrid::kBatch)
+            batch(neighbor + first, neighbor_d2 + first,
+                  std::min(NeighborGrid::kBatch, neighbors - first));
+        Vec3 gradient = gradient4.head<3>();
+        w.listed[i] = count;
+        w.other[i] = other;
+        Real wd[4];
+        Vec3 wn[4];
+        const int walls = walls_near(x[i], wd, wn);
+        const Real mi = w.mass[i];
+        sum *= mi, gradient *= mi, squares *= mi * mi;
+        Vec3 wall = Vec3::Zero();
+        for (int k = 0; k < walls; ++k) {
+            sum += mi * wall_table(wall_density_, wd[k]);
+            wall += mi * wall_table(wall_gradient_, wd[k]) * wn[k];
+            squares += mi * mi * wall_table(wall_square_, wd[k]);
+        }
+        w.wall[i] = wall;
+        if (dfsph) {
+            // The wall's lattice rows: their gradient sum along the normal, and the sum
+            // of their squared gradients (not the square of the sum: that would
+            // overstate alpha and over-correct next to walls).
+            const Real denominator = (gradient - wall).squaredNorm() + squares;
+            w.alpha[i] = denominator > 0 ? sum * sum / denominator : Real(0);
+        }
+        w.rho[i] = sum;
+        w.inv_rho[i] = 1 / sum;
+        // (dfsph: the density solve replaces the state equation's pressure)
+        w.p[i] = dfsph ? Real(0) : std::max(Real(0), c2 * (sum - rest_[mine]));
+        w.p_over_rho2[i] = w.p[i] / (sum * sum);
+        if (!elastic_) return;
+        w.artificial[i].setZero();
+        if (eps > 0 && params_.fluids[mine].shear_modulus > 0) {
+            const Mat3 sigma = w.stress[i] - w.p[i] * Mat3::Identity();
+            Eigen::SelfAdjointEigenSolver<Mat3> eig;
+            eig.computeDirect(sigma);
+            const Vec3 tension = eig.eigenvalues().cwiseMax(0);
+            if (tension.maxCoeff() > 0)
+                w.artificial[i] = eig.eigenvectors() * (-eps / (sum * sum) * tension).asDiagonal() *
+                                  eig.eigenvectors().transpose();
+        }
+    });
 }
 
 /// The sum over the own-fluid neighbour slots j of slot i of term(j, d, grad W_ij), d = x_i

@@ -74,6 +74,42 @@ TEST(NeighborGrid, BatchesAreAscendingSlotsWithTheirDistances) {
     EXPECT_GT(batches, queries);  // the dense case was exercised
 }
 
+TEST(NeighborGrid, EveryPointsNeighboursAtOnceMatchBruteForce) {
+    // Sparse and dense sets, cells of the radius and of half of it: each point is reported
+    // once, with exactly its neighbours, ascending, and their distances.
+    for (Real extent : {Real(1), Real(0.3)}) {
+        auto pts = random_points(3000, 11, extent);
+        pts.push_back(pts[9]);  // a duplicate point
+        const Real radius = 0.07;
+        for (Real cell : {radius, radius / 2}) {
+            NeighborGrid grid;
+            grid.build(pts, cell);
+            const auto& sorted = grid.points_sorted();
+            std::vector<std::vector<std::uint32_t>> found(pts.size());
+            std::vector<int> calls(pts.size(), 0);
+            grid.for_each_point_neighbors(radius, [&](std::size_t s, const std::uint32_t* slot,
+                                                      const Real* d2, std::uint32_t n) {
+                ++calls[s];
+                for (std::uint32_t k = 0; k < n; ++k) {
+                    EXPECT_NEAR(d2[k], (sorted[slot[k]] - sorted[s]).squaredNorm(),
+                                8 * kEps * radius * radius)
+                        << "slot " << s;
+                    found[s].push_back(slot[k]);
+                }
+            });
+            for (std::size_t s = 0; s < pts.size(); ++s) {
+                ASSERT_EQ(calls[s], 1) << "slot " << s;
+                ASSERT_TRUE(std::is_sorted(found[s].begin(), found[s].end()));
+                std::vector<std::uint32_t> brute;
+                for (std::size_t t = 0; t < pts.size(); ++t)
+                    if ((sorted[s] - sorted[t]).squaredNorm() <= radius * radius)
+                        brute.push_back(std::uint32_t(t));
+                ASSERT_EQ(found[s], brute) << "slot " << s << " extent " << extent;
+            }
+        }
+    }
+}
+
 TEST(NeighborGrid, QueriesOutsideTheBoundsAndEmptySets) {
     NeighborGrid grid;
     grid.build({}, 0.1);
