@@ -288,34 +288,43 @@ void SphMao2006::densities() {
         float* slope = w.slope.data() + i * listed_capacity_;
         const std::uint32_t mine = w.fluid[i];
         std::int32_t other = -1;
+        const std::size_t fluids = params_.fluids.size();
         // (a lambda a batch: within a loop, the kernel loop below does not vectorise)
         auto batch = [&](const std::uint32_t* hit, const Real* d2, std::uint32_t hits) {
             // The own fluid's neighbours (another fluid's only marks i for the collision
-            // test; own-fluid neighbours have i's mass: the sums leave it out).
-            std::uint32_t own[NeighborGrid::kBatch];
-            Real own_d2[NeighborGrid::kBatch], slopes[NeighborGrid::kBatch];
-            std::uint32_t n = 0;
-            for (std::uint32_t k = 0; k < hits; ++k) {
-                const std::uint32_t j = hit[k];
-                const bool same = w.fluid[j] == mine;
-                if (!same && other < 0) other = std::int32_t(w.fluid[j]);
-                own[n] = j, own_d2[n] = d2[k];
-                n += same;
+            // test; own-fluid neighbours have i's mass: the sums leave it out). With one
+            // fluid, all of them.
+            std::uint32_t own_buffer[NeighborGrid::kBatch];
+            Real own_d2_buffer[NeighborGrid::kBatch], slopes[NeighborGrid::kBatch];
+            const std::uint32_t* own = hit;
+            const Real* own_d2 = d2;
+            std::uint32_t n = hits;
+            if (fluids > 1) {
+                n = 0;
+                for (std::uint32_t k = 0; k < hits; ++k) {
+                    const std::uint32_t j = hit[k];
+                    const bool same = w.fluid[j] == mine;
+                    if (!same && other < 0) other = std::int32_t(w.fluid[j]);
+                    own_buffer[n] = j, own_d2_buffer[n] = d2[k];
+                    n += same;
+                }
+                own = own_buffer, own_d2 = own_d2_buffer;
             }
-            // (no branch and no dependence between neighbours: these loops vectorise)
-#pragma omp simd reduction(+ : sum)
+            // (no branch and no dependence between neighbours: this loop vectorises)
+#pragma omp simd reduction(+ : sum, squares)
             for (std::uint32_t k = 0; k < n; ++k) {
-                const Real r = std::sqrt(own_d2[k]);
+                const Real r = std::sqrt(own_d2[k]), s = W.slope(r);
                 sum += W.value(r);
-                slopes[k] = W.slope(r);
+                squares += s * s * own_d2[k];
+                slopes[k] = s;
             }
             if (dfsph) {
-                // (the padded positions: one vector a neighbour)
-                for (std::uint32_t k = 0; k < n; ++k) {
-                    const Real s = slopes[k];
-                    gradient4 += s * (w.x[i] - w.x[own[k]]);
-                    squares += s * s * own_d2[k];
-                }
+                // The padded positions, one vector a neighbour, into four sums: one alone
+                // waits for its previous addition at each neighbour.
+                Vec4 g[4] = {Vec4::Zero(), Vec4::Zero(), Vec4::Zero(), Vec4::Zero()};
+                for (std::uint32_t k = 0; k < n; ++k)
+                    g[k % 4] += slopes[k] * (w.x[i] - w.x[own[k]]);
+                gradient4 += (g[0] + g[1]) + (g[2] + g[3]);
             }
             const int kept = std::clamp(listed_capacity_ - count, 0, int(n));
             for (int k = 0; k < kept; ++k)

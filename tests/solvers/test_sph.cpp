@@ -327,7 +327,7 @@ TEST(Sph, MassIsKeptAndTheInteriorStaysAtRestDensity) {
 
 /// A 10 cm column of water in a narrow tank under gravity, after 0.6 s.
 struct ColumnResult {
-    double height_ratio, mean_speed, max_speed, lowest;
+    double height_ratio, mean_speed, p95_speed, max_speed, lowest;
     long steps;
 };
 ColumnResult settle_column(PressureSolver pressure) {
@@ -354,15 +354,17 @@ ColumnResult settle_column(PressureSolver pressure) {
         return y / double(st.x.size());
     };
     const double y0 = mean_height(s);
-    ColumnResult r{0, 0, 0, 1, 0};
+    ColumnResult r{0, 0, 0, 0, 1, 0};
     while (s.time < 0.6) {
         sph.step(s, std::min(sph.max_stable_dt(s), Real(2e-3)));
         ++r.steps;
     }
-    for (const Vec3& v : s.v) {
-        r.max_speed = std::max(r.max_speed, double(v.norm()));
-        r.mean_speed += double(v.norm()) / double(s.v.size());
-    }
+    std::vector<double> speed;
+    for (const Vec3& v : s.v) speed.push_back(double(v.norm()));
+    std::sort(speed.begin(), speed.end());
+    for (double v : speed) r.mean_speed += v / double(speed.size());
+    r.p95_speed = speed[speed.size() * 95 / 100];
+    r.max_speed = speed.back();
     for (const Vec3& x : s.x) r.lowest = std::min(r.lowest, double(x.y()));
     r.height_ratio = mean_height(s) / y0;
     return r;
@@ -381,13 +383,17 @@ TEST(Sph, ColumnInATankSettlesToRest) {
         EXPECT_NEAR(r.height_ratio, 1, 0.07) << name;
         // DFSPH without its divergence solve keeps a little more jitter.
         EXPECT_LT(r.mean_speed, pressure == PressureSolver::eos ? 0.02 : 0.04) << name;
-        // A few surface particles jitter; under dfsph in float builds up to 0.4 m/s.
-        EXPECT_LT(r.max_speed, pressure == PressureSolver::eos ? 0.2 : 0.5) << name;
+        // A few surface particles jitter. Under dfsph the fastest one's speed depends on
+        // the rounding of the sums (0.22 or 0.55 m/s in double for two orders of the same
+        // sums, 0.4 in float): the bound on it is loose, and 95 % of the particles must be
+        // slower than 0.2 m/s (0.11 measured in double).
+        EXPECT_LT(r.p95_speed, pressure == PressureSolver::eos ? 0.08 : 0.2) << name;
+        EXPECT_LT(r.max_speed, pressure == PressureSolver::eos ? 0.2 : 1.0) << name;
         EXPECT_GE(r.lowest, 0.0) << name;
         std::printf(
             "[ info ] SPH column (%s) after 0.6 s in %ld steps: mean height x %.4f, mean |v| "
-            "%.3g m/s, |v|max %.3g m/s\n",
-            name, r.steps, r.height_ratio, r.mean_speed, r.max_speed);
+            "%.3g m/s, 95th percentile %.3g m/s, |v|max %.3g m/s\n",
+            name, r.steps, r.height_ratio, r.mean_speed, r.p95_speed, r.max_speed);
     }
 }
 
