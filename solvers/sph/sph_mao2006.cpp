@@ -856,9 +856,13 @@ void SphMao2006::handle_collisions(State& s) {
     // §2.7: detect every particle of each fluid against every other fluid and respond in
     // index order; then move the immersed particles out, one fluid after the other, the
     // order alternating with the step parity (re-detecting the second after the first
-    // moved).
-    build_neighbors(s);
+    // moved). The queries use the step's grid, of the positions at its start: they reach
+    // past h by the largest move since (`lag`) and measure at the current positions.
     const std::size_t n = s.x.size();
+    Real lag = 0;
+    for (std::size_t k = 0; k < n; ++k)
+        lag = std::max(lag, (s.x[w_.particle[k]] - grid_->points_sorted()[k]).squaredNorm());
+    lag = std::sqrt(lag);
     const std::uint32_t fluids = std::uint32_t(params_.fluids.size());
     // Candidates: particles that had a neighbour of another fluid in the density pass (and
     // which one, the first found): a step moves a particle a fraction of h, too little to
@@ -872,7 +876,7 @@ void SphMao2006::handle_collisions(State& s) {
         0, n,
         [&](std::size_t i) {
             Immersion im;
-            inside[i] = other[i] >= 0 && immersed(s, s.x[i], std::uint32_t(other[i]), im);
+            inside[i] = other[i] >= 0 && immersed(s, s.x[i], std::uint32_t(other[i]), im, lag);
         },
         64);
     for (std::size_t i = 0; i < n; ++i)
@@ -881,12 +885,10 @@ void SphMao2006::handle_collisions(State& s) {
     // are computed together from the same positions and then applied (deterministic on
     // any thread schedule). A particle can need one only if it was inside at detection or
     // a particle an earlier fluid's projections moved came within h of it (its hull
-    // changed); the rest are skipped. The grid keeps the positions of detection: queries
-    // reach past h by the largest move so far and measure at the current positions.
+    // changed); the rest are skipped.
     const bool odd = params_.alternate_order && s.steps % 2 == 1;
     std::vector<Vec3> move(n, Vec3::Zero());
     std::vector<std::uint8_t> candidate = inside;
-    Real lag = 0;
     for (std::uint32_t k = 0; k < fluids; ++k) {
         const std::uint32_t f = odd ? fluids - 1 - k : k;
         parallel_for(
