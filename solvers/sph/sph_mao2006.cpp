@@ -758,18 +758,24 @@ bool SphMao2006::immersed(const State& s, const Vec3& x, std::uint32_t other, Im
     // neighbours of that fluid (at least 4, not flat). A crowded neighbourhood keeps its 64
     // nearest (ties by index), not the first ones in grid order, which would all lie on one
     // side.
-    std::array<std::pair<Real, std::uint32_t>, 512> found;
+    struct Found {  // (trivial: the buffer is not zeroed at each call)
+        Real d2;
+        std::uint32_t j;
+    };
+    constexpr std::size_t kFound = 512;
+    Found found[kFound];
     std::size_t n = 0;
     grid_->for_each_neighbor(x, h_ + lag, [&](std::uint32_t j, Real) {
         const Real d2 = (s.x[j] - x).squaredNorm();  // current positions, not the grid's
-        if (fluid_[j] == other && d2 < h_ * h_ && n < found.size()) found[n++] = {d2, j};
+        if (fluid_[j] == other && d2 < h_ * h_ && n < kFound) found[n++] = {d2, j};
     });
     const std::size_t keep = std::min<std::size_t>(n, SmallHull::kMaxPoints);
     if (n > keep)
-        std::nth_element(found.begin(), found.begin() + std::ptrdiff_t(keep),
-                         found.begin() + std::ptrdiff_t(n));
+        std::nth_element(found, found + keep, found + n, [](const Found& a, const Found& b) {
+            return a.d2 < b.d2 || (a.d2 == b.d2 && a.j < b.j);
+        });
     out.count = int(keep);
-    for (std::size_t k = 0; k < keep; ++k) out.neighbors[k] = found[k].second;
+    for (std::size_t k = 0; k < keep; ++k) out.neighbors[k] = found[k].j;
     if (out.count < 4) return false;
     Vec3 points[SmallHull::kMaxPoints], centroid = Vec3::Zero();
     for (int k = 0; k < out.count; ++k) {
@@ -875,8 +881,9 @@ void SphMao2006::handle_collisions(State& s) {
     parallel_for(
         0, n,
         [&](std::size_t i) {
-            Immersion im;
-            inside[i] = other[i] >= 0 && immersed(s, s.x[i], std::uint32_t(other[i]), im, lag);
+            if (other[i] < 0) return;
+            Immersion im;  // (about 7 kB, set up only where needed)
+            inside[i] = immersed(s, s.x[i], std::uint32_t(other[i]), im, lag);
         },
         64);
     for (std::size_t i = 0; i < n; ++i)
