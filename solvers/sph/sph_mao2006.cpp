@@ -528,7 +528,7 @@ void SphMao2006::advance_stress(Real dt) {
         if (params_.fluids[w.fluid[i]].shear_modulus > 0) w.stress[i] += dt * w.rate[i];
 }
 
-Real SphMao2006::density_rate(std::size_t i) const {
+inline Real SphMao2006::density_rate(std::size_t i) const {
     // D rho_i / Dt = sum_j m_j (v_i - v_j).grad W_ij; a wall, as a mirror particle at rest,
     // adds -m G(d) (v_i.n).
     const Work& w = w_;
