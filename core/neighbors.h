@@ -78,7 +78,7 @@ class NeighborGrid {
                           found);
                         found = 0;
                     }
-                    found += filter(p, r2, s0, s1, slot + found, dist2 + found);
+                    filter(&p, 1, r2, s0, s1, slot, dist2, 0, &found);
                 }
             }
         if (found > 0)
@@ -131,8 +131,8 @@ class NeighborGrid {
                             slot.resize(kGroup * stride), dist2.resize(kGroup * stride);
                         std::uint32_t found[kGroup] = {};
                         for (const auto& [s0, s1] : ranges)
-                            filter_group(g0, g1, r2, s0, s1, slot.data(), dist2.data(), stride,
-                                         found);
+                            filter(points_.data() + g0, g1 - g0, r2, s0, s1, slot.data(),
+                                   dist2.data(), stride, found);
                         for (std::uint32_t g = g0; g < g1; ++g)
                             f(std::size_t(g),
                               static_cast<const std::uint32_t*>(slot.data()) + (g - g0) * stride,
@@ -152,14 +152,16 @@ class NeighborGrid {
     int cell_x(std::uint32_t slot) const {
         return std::min(int(std::floor((xs_[slot] - origin_.x()) / cell_size_)), dims_.x() - 1);
     }
-    /// filter() for the points of slots [g0, g1) at once: point g's hits go to slot and
-    /// dist2 from (g - g0) stride + found[g - g0] on, its count advancing.
-    void filter_group(std::uint32_t g0, std::uint32_t g1, Real r2, std::uint32_t s0,
-                      std::uint32_t s1, std::uint32_t* slot, Real* dist2, std::size_t stride,
-                      std::uint32_t* found) const {
-        const std::uint32_t group = g1 - g0;
+    /// For each of the `queries` points q[g]: writes the slots s in [s0, s1) with |x_s -
+    /// q[g]|^2 <= r2, and those distances, to slot and dist2 from g stride + found[g] on,
+    /// advancing found[g]. Each candidate is loaded once for all the queries.
+    void filter(const Vec3* q, std::uint32_t queries, Real r2, std::uint32_t s0, std::uint32_t s1,
+                std::uint32_t* slot, Real* dist2, std::size_t stride, std::uint32_t* found) const {
 #if defined(__AVX512F__) && defined(__AVX512VL__)
         if constexpr (std::is_same_v<Real, double>) {
+            // Eight candidates a vector, the row's tail masked; the hits are compressed
+            // within registers and stored whole (a compressing store to memory is slow on
+            // some CPUs), each store overwritten by the next from the hit count on.
             const __m512d radius2 = _mm512_set1_pd(r2);
             const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
             for (std::uint32_t s = s0; s < s1; s += kLanes) {
@@ -169,10 +171,10 @@ class NeighborGrid {
                               cy = _mm512_maskz_loadu_pd(live, ys_.data() + s),
                               cz = _mm512_maskz_loadu_pd(live, zs_.data() + s);
                 const __m256i index = _mm256_add_epi32(_mm256_set1_epi32(int(s)), lane);
-                for (std::uint32_t g = 0; g < group; ++g) {
-                    const __m512d dx = _mm512_sub_pd(cx, _mm512_set1_pd(xs_[g0 + g])),
-                                  dy = _mm512_sub_pd(cy, _mm512_set1_pd(ys_[g0 + g])),
-                                  dz = _mm512_sub_pd(cz, _mm512_set1_pd(zs_[g0 + g]));
+                for (std::uint32_t g = 0; g < queries; ++g) {
+                    const __m512d dx = _mm512_sub_pd(cx, _mm512_set1_pd(q[g].x())),
+                                  dy = _mm512_sub_pd(cy, _mm512_set1_pd(q[g].y())),
+                                  dz = _mm512_sub_pd(cz, _mm512_set1_pd(q[g].z()));
                     const __m512d d2 =
                         _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
                     const __mmask8 hit = _mm512_mask_cmp_pd_mask(live, d2, radius2, _CMP_LE_OQ);
@@ -186,50 +188,16 @@ class NeighborGrid {
             return;
         }
 #endif
-        for (std::uint32_t g = 0; g < group; ++g)
-            found[g] += filter(points_[g0 + g], r2, s0, s1, slot + g * stride + found[g],
-                               dist2 + g * stride + found[g]);
-    }
-    /// Writes the slots s in [s0, s1) with |x_s - p|^2 <= r2, and those distances, to slot
-    /// and dist2; returns their count.
-    std::uint32_t filter(const Vec3& p, Real r2, std::uint32_t s0, std::uint32_t s1,
-                         std::uint32_t* slot, Real* dist2) const {
-        std::uint32_t n = 0;
-#if defined(__AVX512F__) && defined(__AVX512VL__)
-        if constexpr (std::is_same_v<Real, double>) {
-            // Eight candidates a vector, the row's tail masked; the hits are compressed
-            // within registers and stored whole (a compressing store to memory is slow on
-            // some CPUs), each store overwritten by the next from the hit count on.
-            const __m512d px = _mm512_set1_pd(p.x()), py = _mm512_set1_pd(p.y()),
-                          pz = _mm512_set1_pd(p.z()), radius2 = _mm512_set1_pd(r2);
-            const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-            for (std::uint32_t s = s0; s < s1; s += kLanes) {
-                const __mmask8 live =
-                    s1 - s >= kLanes ? __mmask8(0xff) : __mmask8((1u << (s1 - s)) - 1);
-                const __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, xs_.data() + s), px);
-                const __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, ys_.data() + s), py);
-                const __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, zs_.data() + s), pz);
-                const __m512d d2 =
-                    _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
-                const __mmask8 hit = _mm512_mask_cmp_pd_mask(live, d2, radius2, _CMP_LE_OQ);
-                const __m256i index = _mm256_add_epi32(_mm256_set1_epi32(int(s)), lane);
-                _mm256_storeu_si256(reinterpret_cast<__m256i*>(slot + n),
-                                    _mm256_maskz_compress_epi32(hit, index));
-                _mm512_storeu_pd(dist2 + n, _mm512_maskz_compress_pd(hit, d2));
-                n += std::uint32_t(__builtin_popcount(hit));
-            }
-            return n;
-        }
-#endif
         // About a quarter of the candidates are hits, a branch the CPU cannot predict: each
         // is written, and the count advances by whether it is one.
-        for (std::uint32_t s = s0; s < s1; ++s) {
-            const Real d2 = (points_[s] - p).squaredNorm();
-            slot[n] = s;
-            dist2[n] = d2;
-            n += d2 <= r2;
-        }
-        return n;
+        for (std::uint32_t g = 0; g < queries; ++g)
+            for (std::uint32_t s = s0; s < s1; ++s) {
+                const Real d2 = (points_[s] - q[g]).squaredNorm();
+                const std::size_t at = g * stride + found[g];
+                slot[at] = s;
+                dist2[at] = d2;
+                found[g] += d2 <= r2;
+            }
     }
     Vec3i cell_of(const Vec3& p) const {
         Vec3 g = (p - origin_) / cell_size_;
