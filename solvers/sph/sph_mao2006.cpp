@@ -377,10 +377,9 @@ void SphMao2006::densities() {
 
 /// The sum over the own-fluid neighbour slots j of slot i of term(j, d, grad W_ij), d = x_i
 /// - x_j (both padded Vec4; i itself included: d = 0 and grad W = 0, so its terms vanish),
-/// from the density
-/// pass's list and slopes when they fit, else from the grid. The sum is a local the
-/// compiler keeps in a register: an accumulator captured by reference went through memory
-/// at every neighbour, and that chain bounded the passes.
+/// from the density pass's list and slopes when they fit, else from the grid. The sum is a
+/// local the compiler keeps in a register: an accumulator captured by reference went
+/// through memory at every neighbour, and that chain bounded the passes.
 template <class T, class F>
 T SphMao2006::sum_listed(std::size_t i, T zero, F&& term) const {
     const Work& w = w_;
