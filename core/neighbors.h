@@ -22,6 +22,8 @@ class NeighborGrid {
     void build(const std::vector<Vec3>& points, Real cell_size);
 
     Real cell_size() const { return cell_size_; }
+    /// The least corner of the points' bounds (the first cell's corner).
+    const Vec3& origin() const { return origin_; }
     /// Point indices in cell order; points of one cell are contiguous and ascending.
     const std::vector<std::uint32_t>& sorted() const { return sorted_; }
 

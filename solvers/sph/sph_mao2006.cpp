@@ -1,7 +1,10 @@
 #include "solvers/sph/sph_mao2006.h"
 
+#include <tbb/task_arena.h>
+
 #include <Eigen/Eigenvalues>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <set>
 
@@ -248,16 +251,17 @@ void SphMao2006::gather(const State& s) {
     if (dfsph) {
         w.alpha.resize(n), w.kappa.resize(n), w.scaled.resize(n), w.excess.resize(n);
         w.stiffness.resize(n), w.stiffness_v.resize(n);
+        w.gradient.resize(n), w.rate_terms.resize(n), w.push_terms.resize(n);
     }
     w.list.resize(n * listed_capacity_), w.slope.resize(n * listed_capacity_);
-    w.listed.resize(n), w.other.resize(n);
+    w.listed.resize(n), w.first.resize(n), w.other.resize(n);
     parallel_for(
         0, n,
         [&](std::size_t k) {
             const std::uint32_t i = order[k];
             w.fluid[k] = fluid_[i];
             w.mass[k] = mass_[i];
-            w.x[k] << grid_->points_sorted()[k], 0;
+            w.x[k] << grid_->points_sorted()[k] - grid_->origin(), 0;
             w.v[k] << s.v[i], 0;
             if (elastic_) w.stress[k] = s.stress[i];
             if (dfsph) w.stiffness[k] = s.stiffness[i], w.stiffness_v[k] = s.stiffness_v[i];
@@ -279,13 +283,24 @@ void SphMao2006::densities() {
     // direction in tension (sigma = -p I + T, positive in tension), scaled per pair by
     // (W(r) / W(spacing))^4 in the force pass.
     const Real eps = params_.tensile_correction;
+    // The lists of a run of consecutive slots one thread visits follow one another from the
+    // run's first slot's share on (slot i's share: from i listed_capacity_ on), so they stay
+    // in the run's shares and the later passes stream no unused room (8 % of a step). The
+    // lists do not depend on where they are kept.
+    struct alignas(64) Run {
+        std::size_t next = std::numeric_limits<std::size_t>::max(), at = 0;
+    };
+    std::vector<Run> runs(std::size_t(tbb::this_task_arena::max_concurrency()));
     grid_->for_each_point_neighbors(h_, [&](std::size_t i, const std::uint32_t* neighbor,
                                             const Real* neighbor_d2, std::uint32_t neighbors) {
         Real sum = 0, squares = 0;  // dfsph: alpha's sums, with gradient4
         Vec4 gradient4 = Vec4::Zero();
         int count = 0;
-        std::uint32_t* list = w.list.data() + i * listed_capacity_;
-        float* slope = w.slope.data() + i * listed_capacity_;
+        Run& run = runs[std::size_t(tbb::this_task_arena::current_thread_index())];
+        if (i != run.next) run.at = i * std::size_t(listed_capacity_);
+        w.first[i] = run.at;
+        std::uint32_t* list = w.list.data() + run.at;
+        float* slope = w.slope.data() + run.at;
         const std::uint32_t mine = w.fluid[i];
         std::int32_t other = -1;
         const std::size_t fluids = params_.fluids.size();
@@ -334,8 +349,10 @@ void SphMao2006::densities() {
         for (std::uint32_t first = 0; first < neighbors; first += NeighborGrid::kBatch)
             batch(neighbor + first, neighbor_d2 + first,
                   std::min(NeighborGrid::kBatch, neighbors - first));
+        if (dfsph) w.gradient[i] = gradient4;
         Vec3 gradient = gradient4.head<3>();
         w.listed[i] = count;
+        run.at += std::size_t(std::min(count, listed_capacity_)), run.next = i + 1;
         w.other[i] = other;
         Real wd[4];
         Vec3 wn[4];
@@ -387,8 +404,8 @@ T SphMao2006::sum_listed(std::size_t i, T zero, F&& term) const {
     const Vec4 xi = x[i];
     const int listed = w.listed[i];
     if (listed <= listed_capacity_) {
-        const std::uint32_t* list = w.list.data() + i * std::size_t(listed_capacity_);
-        const float* slope = w.slope.data() + i * std::size_t(listed_capacity_);
+        const std::uint32_t* list = w.list.data() + w.first[i];
+        const float* slope = w.slope.data() + w.first[i];
         auto at = [&](int k) {
             const Vec4 d = xi - x[list[k]];
             return term(list[k], d, Vec4(Real(slope[k]) * d));
@@ -527,33 +544,73 @@ void SphMao2006::advance_stress(Real dt) {
         if (params_.fluids[w.fluid[i]].shear_modulus > 0) w.stress[i] += dt * w.rate[i];
 }
 
+Vec4 SphMao2006::sum_slopes(std::size_t i, const std::vector<Vec4>& terms) const {
+    const Work& w = w_;
+    const int listed = w.listed[i];
+    if (listed <= listed_capacity_) {
+        const std::uint32_t* list = w.list.data() + w.first[i];
+        const float* slope = w.slope.data() + w.first[i];
+        // (two sums, as in sum_listed)
+        Vec4 even = Vec4::Zero(), odd = Vec4::Zero();
+        int k = 0;
+        for (; k + 1 < listed; k += 2)
+            even += Real(slope[k]) * terms[list[k]], odd += Real(slope[k + 1]) * terms[list[k + 1]];
+        if (k < listed) even += Real(slope[k]) * terms[list[k]];
+        return even + odd;
+    }
+    const CubicKernel W(h_);
+    Vec4 queried = Vec4::Zero();
+    grid_->for_each_neighbor_slot(w.x[i].head<3>() + grid_->origin(), h_,
+                                  [&](std::uint32_t j, Real d2) {
+                                      if (w.fluid[j] == w.fluid[i])
+                                          queried += W.slope(std::sqrt(d2)) * terms[j];
+                                  });
+    return queried;
+}
+
+// The solve's two sums over the neighbours are expanded so that each neighbour adds one
+// vector of its own terms: with G_i = sum_j s_ij (x_i - x_j) from the density pass (the
+// positions and slopes do not change within the step),
+//   sum_j s_ij (v_i - v_j).(x_i - x_j) = v_i.G_i - x_i.sum_j s_ij v_j + sum_j s_ij v_j.x_j,
+//   sum_j s_ij (k_i + k_j) (x_i - x_j) = k_i G_i + x_i sum_j s_ij k_j - sum_j s_ij k_j x_j:
+// one multiply-add a neighbour, where the differences took four more instructions. The
+// positions are relative to the grid's origin, so the products cancel no more digits than
+// the fluid's extent over h (about 80 on the dam break: 1e-14 in double, 5e-6 in float).
+inline void SphMao2006::set_rate_terms(std::size_t i) {
+    Work& w = w_;
+    w.rate_terms[i] << w.v[i].head<3>(), w.v[i].head<3>().dot(w.x[i].head<3>());
+}
+
+inline void SphMao2006::set_push_terms(std::size_t i, Real scaled) {
+    Work& w = w_;
+    w.push_terms[i] << scaled * w.x[i].head<3>(), scaled;
+}
+
 inline Real SphMao2006::density_rate(std::size_t i) const {
     // D rho_i / Dt = sum_j m_j (v_i - v_j).grad W_ij; a wall, as a mirror particle at rest,
     // adds -m G(d) (v_i.n).
     const Work& w = w_;
-    const Vec4 vi = w.v[i];
-    // (summed per component, one sum at the end: a dot product per neighbour would add
-    // across the vector at each)
-    const Vec4 rate =
-        sum_listed(i, Vec4(Vec4::Zero()), [&](std::uint32_t j, const Vec4&, const Vec4& g) -> Vec4 {
-            return (vi - w.v[j]).cwiseProduct(g);
-        });
-    return w.mass[i] * rate.sum() - vi.head<3>().dot(w.wall[i]);
+    const Vec3 vi = w.v[i].head<3>();
+    const Vec4 sum = sum_slopes(i, w.rate_terms);
+    return w.mass[i] *
+               (vi.dot(w.gradient[i].head<3>()) - w.x[i].head<3>().dot(sum.head<3>()) + sum.w()) -
+           vi.dot(w.wall[i]);
 }
 
 void SphMao2006::apply_stiffness(Real dt) {
     // v_i -= dt sum_j m_j (kappa_i / rho_i^2 + kappa_j / rho_j^2) grad W_ij, with the
-    // wall's push 2 kappa_i / rho_i^2 m G(d) n (w.scaled = kappa / rho^2).
+    // wall's push 2 kappa_i / rho_i^2 m G(d) n (w.scaled = kappa / rho^2, and the push terms
+    // from it).
     Work& w = w_;
     parallel_for(
         0, w.v.size(),
         [&](std::size_t i) {
             const Real ki = w.scaled[i];
-            const Vec4 dv = sum_listed(i, Vec4(Vec4::Zero()),
-                                       [&](std::uint32_t j, const Vec4&, const Vec4& g) -> Vec4 {
-                                           return (ki + w.scaled[j]) * g;
-                                       });
-            w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv.head<3>());
+            const Vec4 sum = sum_slopes(i, w.push_terms);
+            const Vec3 dv =
+                ki * w.gradient[i].head<3>() + sum.w() * w.x[i].head<3>() - sum.head<3>();
+            w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv);
+            set_rate_terms(i);
         },
         512);
 }
@@ -571,6 +628,7 @@ void SphMao2006::warm_start(std::vector<Real>& stiffness, Real dt, std::vector<R
             const bool compressed = w.rho[i] > rest_[w.fluid[i]];
             stiffness[i] = compressed ? Real(0.5) * stiffness[i] : Real(0);
             scaled[i] = stiffness[i] * inv_dt2 / (w.rho[i] * w.rho[i]);
+            set_push_terms(i, scaled[i]);
         },
         4096);
 }
@@ -609,7 +667,8 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
             [&](std::size_t i) {
                 const Real e = compression(i);
                 w.kappa[i] = e * w.alpha[i] * inv_dt2;
-                w.scaled[i] = w.kappa[i] / (w.rho[i] * w.rho[i]);
+                w.scaled[i] = w.kappa[i] * (w.inv_rho[i] * w.inv_rho[i]);
+                set_push_terms(i, w.scaled[i]);
                 w.excess[i] = e / rest_[w.fluid[i]];
             },
             512);
@@ -658,7 +717,13 @@ void SphMao2006::step(State& s, Real dt) {
     // Symplectic Euler: velocity, then stress and position from the new velocity; back into
     // the particles' order.
     Work& w = w_;
-    for (std::size_t k = 0; k < n; ++k) w.v[k].head<3>() += dt * (w.a[k] + w.push[k]);
+    parallel_for(
+        0, n,
+        [&](std::size_t k) {
+            w.v[k].head<3>() += dt * (w.a[k] + w.push[k]);
+            if (dfsph) set_rate_terms(k);
+        },
+        4096);
     if (dfsph) {
         auto t = timers_.time("pressure");
         last_iterations_ = solve_pressure(dt, false);

@@ -166,16 +166,26 @@ class SphMao2006 {
         std::vector<Real> mass, rho, p, inv_rho, p_over_rho2;
         /// dfsph: alpha, kappa, kappa / rho^2, compression, the warm starts
         std::vector<Real> alpha, kappa, scaled, excess, stiffness, stiffness_v;
-        std::vector<Vec4> x, v;  ///< the grid's sorted positions, the velocities
+        /// the grid's sorted positions (relative to its origin: the solve's sums below take
+        /// differences of products of them), the velocities
+        std::vector<Vec4> x, v;
+        /// dfsph: G_i = sum_j s_ij (x_i - x_j) over the own fluid (grad W_ij = s_ij (x_i -
+        /// x_j)), and each particle's terms of the solve's two sums over its neighbours:
+        /// (v, v.x) for the density rate, (k x, k) for the correction (k = kappa / rho^2);
+        /// see density_rate and apply_stiffness
+        std::vector<Vec4> gradient, rate_terms, push_terms;
         std::vector<Vec3> a, normal;
         std::vector<Vec3> push;  ///< the pressure's acceleration (a: the other forces')
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
-        std::vector<std::uint32_t> list;  ///< per slot, its own-fluid neighbour slots
+        /// per slot, its own-fluid neighbour slots (from first[slot] on; at most
+        /// listed_capacity_)
+        std::vector<std::uint32_t> list;
         /// of each listed pair: grad W_ij = slope (x_i - x_j), in single precision (half the
         /// memory traffic of the pressure passes; 1e-7 relative)
         std::vector<float> slope;
-        std::vector<int> listed;  ///< their count (> listed_capacity_: query the grid again)
+        std::vector<int> listed;         ///< their count (> listed_capacity_: query the grid again)
+        std::vector<std::size_t> first;  ///< where a slot's list starts in list and slope
         std::vector<std::int32_t> other;  ///< a fluid with a particle within h, or -1
     };
     template <class T, class F>
@@ -190,9 +200,15 @@ class SphMao2006 {
     /// 2017, Algorithms 3 and 2; returns the iterations taken.
     int solve_pressure(Real dt, bool divergence);
     /// dfsph: halves the stiffness where the particle is not compressed now, zeroes it
-    /// elsewhere, and gives its kappa / rho^2 in `scaled`.
+    /// elsewhere, and gives its kappa / rho^2 in `scaled` (and the push terms).
     void warm_start(std::vector<Real>& stiffness, Real dt, std::vector<Real>& scaled);
+    /// sum_j s_ij terms[j] over the own-fluid neighbours j of slot i (grad W_ij = s_ij (x_i -
+    /// x_j)), from the density pass's list when it fits, else from the grid.
+    Vec4 sum_slopes(std::size_t i, const std::vector<Vec4>& terms) const;
     Real density_rate(std::size_t slot) const;
+    /// dfsph: slot i's terms of the solve's sums, from its velocity or its kappa / rho^2.
+    void set_rate_terms(std::size_t i);
+    void set_push_terms(std::size_t i, Real scaled);
     void apply_stiffness(Real dt);  ///< the velocity change of the kappas in w_.scaled
     void measure_compression();
     Work w_;

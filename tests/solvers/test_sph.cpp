@@ -7,6 +7,7 @@
 #include <random>
 #include <sstream>
 
+#include "core/parallel.h"
 #include "solvers/sph/hull.h"
 #include "solvers/sph/kernel.h"
 #include "solvers/sph/sph_mao2006.h"
@@ -547,7 +548,7 @@ struct DamBreak {
     double mean_compression = 0, max_compression = 0, density_iterations = 0,
            divergence_iterations = 0;
 };
-DamBreak dfsph_dam_break(bool divergence) {
+SphMao2006 dfsph_dam_break_solver(bool divergence) {
     SceneContext c;
     c.domain = {Vec3::Zero(), Vec3(0.6, 0.3, 0.15)};
     c.gravity = Vec3(0, -9.81, 0);
@@ -561,7 +562,11 @@ DamBreak dfsph_dam_break(bool divergence) {
     p.divergence_solve = divergence;
     p.fluids = {fluid("water", block)};
     p.fluids[0].viscosity = 0.01;
-    SphMao2006 sph(p, c);
+    return SphMao2006(p, c);
+}
+
+DamBreak dfsph_dam_break(bool divergence) {
+    SphMao2006 sph = dfsph_dam_break_solver(divergence);
     SphMao2006::State s;
     sph.init(s);
     DamBreak r;
@@ -600,6 +605,23 @@ TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
         100 * alone.mean_compression, 100 * both.mean_compression, 100 * alone.max_compression,
         100 * both.max_compression, alone.density_iterations, both.density_iterations,
         both.divergence_iterations);
+}
+
+TEST(Sph, DfsphStepsAlikeOnOneThreadAndOnAll) {
+    // Where the density pass keeps each particle's neighbour list depends on how the threads
+    // share the particles; the sums over the lists, and so the steps, must not.
+    auto run = [](int threads) {
+        ThreadLimit limit(threads);
+        SphMao2006 sph = dfsph_dam_break_solver(true);
+        SphMao2006::State s;
+        sph.init(s);
+        for (int k = 0; k < 60; ++k) sph.step(s, std::min(sph.max_stable_dt(s), Real(2e-3)));
+        return s;
+    };
+    const SphMao2006::State one = run(1), all = run(0);
+    EXPECT_EQ(one.x, all.x);
+    EXPECT_EQ(one.v, all.v);
+    EXPECT_EQ(one.stiffness, all.stiffness);
 }
 
 }  // namespace
