@@ -11,6 +11,8 @@
 #include <immintrin.h>
 #endif
 
+#include <tbb/enumerable_thread_specific.h>
+
 #include "core/parallel.h"
 #include "core/types.h"
 
@@ -98,12 +100,18 @@ class NeighborGrid {
         const Real r2 = radius * radius;
         const int reach = radius <= cell_size_ ? 1 : int(std::ceil(radius / cell_size_));
         const std::size_t rows = std::size_t(dims_.y()) * dims_.z();
+        // One set of buffers a thread, not a range: the ranges are many, and zeroing new
+        // buffers for each was a few per cent of an SPH step.
+        struct Scratch {
+            std::vector<std::uint32_t> slot;
+            std::vector<Real> dist2;
+            std::vector<std::pair<std::uint32_t, std::uint32_t>> ranges;
+        };
+        tbb::enumerable_thread_specific<Scratch> scratch;
         parallel_for_ranges(
             0, rows,
             [&](std::size_t row0, std::size_t row1) {
-                std::vector<std::uint32_t> slot;
-                std::vector<Real> dist2;
-                std::vector<std::pair<std::uint32_t, std::uint32_t>> ranges;
+                auto& [slot, dist2, ranges] = scratch.local();
                 for (std::size_t row = row0; row < row1; ++row) {
                     const std::uint32_t a = cell_start_[row * dims_.x()],
                                         b = cell_start_[(row + 1) * dims_.x()];
@@ -206,13 +214,16 @@ class NeighborGrid {
         return {int(std::floor(g.x())), int(std::floor(g.y())), int(std::floor(g.z()))};
     }
 
+    void clear();  ///< no points
+
     Real cell_size_ = 1;
     Vec3 origin_ = Vec3::Zero();
     Vec3i dims_ = Vec3i::Zero();
     std::vector<std::uint32_t> cell_start_;  ///< size cells + 1
     std::vector<std::uint32_t> sorted_;
-    std::vector<Vec3> points_;        ///< positions in sorted order (cache-friendly queries)
-    std::vector<Real> xs_, ys_, zs_;  ///< the same, one array per axis (the vector filter)
+    std::vector<Vec3> points_;         ///< positions in sorted order (cache-friendly queries)
+    std::vector<Real> xs_, ys_, zs_;   ///< the same, one array per axis (the vector filter)
+    std::vector<std::uint64_t> keys_;  ///< build()'s sort keys, kept for the next build
 };
 
 }  // namespace tide

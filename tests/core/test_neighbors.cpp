@@ -134,10 +134,40 @@ TEST(NeighborGrid, SortedOrderIsIndependentOfThreadCount) {
     EXPECT_EQ(a.sorted(), b.sorted());
 }
 
+TEST(NeighborGrid, RebuildingAfterAMoveEqualsAFreshBuild) {
+    // A rebuild over as many points starts from the last order: its result must not.
+    auto pts = random_points(20000, 4, 2);
+    NeighborGrid kept;
+    kept.build(pts, 0.05);
+    std::mt19937 rng(5);
+    std::normal_distribution<Real> step(0, 0.03);
+    for (int round = 0; round < 3; ++round) {
+        for (auto& x : pts) x += Vec3(step(rng), step(rng), step(rng));
+        pts[round] = Vec3::Constant(3);  // one point far out: the bounds grow
+        kept.build(pts, 0.05);
+        NeighborGrid fresh;
+        fresh.build(pts, 0.05);
+        EXPECT_EQ(kept.sorted(), fresh.sorted()) << round;
+        EXPECT_EQ(kept.points_sorted(), fresh.points_sorted()) << round;
+        for (std::size_t i = 0; i < pts.size(); i += 97) {
+            std::vector<std::uint32_t> a, b;
+            kept.for_each_neighbor(pts[i], 0.05, [&](std::uint32_t j, Real) { a.push_back(j); });
+            fresh.for_each_neighbor(pts[i], 0.05, [&](std::uint32_t j, Real) { b.push_back(j); });
+            EXPECT_EQ(a, b) << round << " " << i;
+        }
+    }
+}
+
 TEST(NeighborGrid, NonFinitePointIsANumericalError) {
     NeighborGrid grid;
+    grid.build(random_points(100, 6, 1), 0.1);
     std::vector<Vec3> pts{Vec3::Zero(), Vec3(std::nan(""), 0, 0)};
     EXPECT_THROW(grid.build(pts, 0.1), NumericalError);
+    // and the grid is left empty, not half built
+    EXPECT_TRUE(grid.sorted().empty());
+    int n = 0;
+    grid.for_each_neighbor(Vec3::Zero(), 0.1, [&](std::uint32_t, Real) { ++n; });
+    EXPECT_EQ(n, 0);
 }
 
 TEST(ScalarGrid, TrilinearSampleReproducesLinearFields) {
