@@ -1,5 +1,6 @@
 #include "solvers/sph/sph_mao2006.h"
 
+#include <tbb/parallel_reduce.h>
 #include <tbb/task_arena.h>
 
 #include <Eigen/Eigenvalues>
@@ -249,7 +250,7 @@ void SphMao2006::gather(const State& s) {
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     if (dfsph) {
-        w.alpha.resize(n), w.kappa.resize(n), w.scaled.resize(n), w.excess.resize(n);
+        w.alpha.resize(n), w.kappa.resize(n), w.scaled.resize(n);
         w.stiffness.resize(n), w.stiffness_v.resize(n);
         w.gradient.resize(n), w.rate_terms.resize(n), w.push_terms.resize(n);
     }
@@ -597,7 +598,7 @@ inline Real SphMao2006::density_rate(std::size_t i) const {
            vi.dot(w.wall[i]);
 }
 
-void SphMao2006::apply_stiffness(Real dt) {
+void SphMao2006::apply_stiffness(Real dt, std::vector<Real>* stiffness) {
     // v_i -= dt sum_j m_j (kappa_i / rho_i^2 + kappa_j / rho_j^2) grad W_ij, with the
     // wall's push 2 kappa_i / rho_i^2 m G(d) n (w.scaled = kappa / rho^2, and the push terms
     // from it).
@@ -611,6 +612,7 @@ void SphMao2006::apply_stiffness(Real dt) {
                 ki * w.gradient[i].head<3>() + sum.w() * w.x[i].head<3>() - sum.head<3>();
             w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv);
             set_rate_terms(i);
+            if (stiffness) (*stiffness)[i] += w.kappa[i] * dt * dt;
         },
         512);
 }
@@ -662,26 +664,28 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
     }
     int iteration = 0;
     while (true) {
-        parallel_for(
-            0, n,
-            [&](std::size_t i) {
-                const Real e = compression(i);
-                w.kappa[i] = e * w.alpha[i] * inv_dt2;
-                w.scaled[i] = w.kappa[i] * (w.inv_rho[i] * w.inv_rho[i]);
-                set_push_terms(i, w.scaled[i]);
-                w.excess[i] = e / rest_[w.fluid[i]];
+        // The summed compression relative to rho_0, over blocks of particles fixed by n
+        // alone and then over the blocks' sums: the same on any number of threads.
+        const double error = tbb::parallel_deterministic_reduce(
+            tbb::blocked_range<std::size_t>(0, n, 1024), 0.0,
+            [&](const tbb::blocked_range<std::size_t>& r, double sum) {
+                for (std::size_t i = r.begin(); i != r.end(); ++i) {
+                    const Real e = compression(i);
+                    w.kappa[i] = e * w.alpha[i] * inv_dt2;
+                    w.scaled[i] = w.kappa[i] * (w.inv_rho[i] * w.inv_rho[i]);
+                    set_push_terms(i, w.scaled[i]);
+                    sum += double(e / rest_[w.fluid[i]]);
+                }
+                return sum;
             },
-            512);
-        double error = 0;  // summed in order: the same on any thread schedule
-        for (Real e : w.excess) error += double(e);
+            std::plus<>());
         // At least one correction: the mean hides a few strongly compressed particles (an
         // impact) when most are at rest.
         if ((iteration > 0 && error / double(n) < double(tolerance)) ||
             iteration >= params_.max_iterations)
             break;
         ++iteration;
-        for (std::size_t i = 0; i < n; ++i) stiffness[i] += w.kappa[i] * dt * dt;
-        apply_stiffness(dt);
+        apply_stiffness(dt, &stiffness);
     }
     return iteration;
 }

@@ -164,8 +164,8 @@ class SphMao2006 {
         std::vector<std::uint32_t> particle;  ///< slot -> particle index
         std::vector<std::uint32_t> fluid;
         std::vector<Real> mass, rho, p, inv_rho, p_over_rho2;
-        /// dfsph: alpha, kappa, kappa / rho^2, compression, the warm starts
-        std::vector<Real> alpha, kappa, scaled, excess, stiffness, stiffness_v;
+        /// dfsph: alpha, kappa, kappa / rho^2, the warm starts
+        std::vector<Real> alpha, kappa, scaled, stiffness, stiffness_v;
         /// the grid's sorted positions (relative to its origin: the solve's sums below take
         /// differences of products of them), the velocities
         std::vector<Vec4> x, v;
@@ -209,7 +209,9 @@ class SphMao2006 {
     /// dfsph: slot i's terms of the solve's sums, from its velocity or its kappa / rho^2.
     void set_rate_terms(std::size_t i);
     void set_push_terms(std::size_t i, Real scaled);
-    void apply_stiffness(Real dt);  ///< the velocity change of the kappas in w_.scaled
+    /// The velocity change of the kappas in w_.scaled; adds kappa dt^2 to `stiffness` when
+    /// given (the next step's warm start).
+    void apply_stiffness(Real dt, std::vector<Real>* stiffness = nullptr);
     void measure_compression();
     Work w_;
     int listed_capacity_ = 0;  ///< own-fluid neighbours kept per slot
