@@ -5,6 +5,7 @@
 
 #include <Eigen/Eigenvalues>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <numbers>
 #include <set>
@@ -286,7 +287,7 @@ void SphMao2006::densities() {
     const Real eps = params_.tensile_correction;
     // The lists of a run of consecutive slots one thread visits follow one another from the
     // run's first slot's share on (slot i's share: from i listed_capacity_ on), so they stay
-    // in the run's shares and the later passes stream no unused room (8 % of a step). The
+    // in the run's shares and the later passes stream no unused room (2-5 % of a step). The
     // lists do not depend on where they are kept.
     struct alignas(64) Run {
         std::size_t next = std::numeric_limits<std::size_t>::max(), at = 0;
@@ -574,9 +575,10 @@ Vec4 SphMao2006::sum_slopes(std::size_t i, const std::vector<Vec4>& terms) const
 // positions and slopes do not change within the step),
 //   sum_j s_ij (v_i - v_j).(x_i - x_j) = v_i.G_i - x_i.sum_j s_ij v_j + sum_j s_ij v_j.x_j,
 //   sum_j s_ij (k_i + k_j) (x_i - x_j) = k_i G_i + x_i sum_j s_ij k_j - sum_j s_ij k_j x_j:
-// one multiply-add a neighbour, where the differences took four more instructions. The
-// positions are relative to the grid's origin, so the products cancel no more digits than
-// the fluid's extent over h (about 80 on the dam break: 1e-14 in double, 5e-6 in float).
+// one multiply-add a neighbour and no load of its position (the passes are bound by the
+// bytes they stream). The positions are relative to the grid's origin, so the products
+// cancel no more digits than the fluid's extent over h (about 80 on the dam break: 1e-14
+// in double, 5e-6 in float).
 inline void SphMao2006::set_rate_terms(std::size_t i) {
     Work& w = w_;
     w.rate_terms[i] << w.v[i].head<3>(), w.v[i].head<3>().dot(w.x[i].head<3>());
