@@ -292,7 +292,7 @@ void SphMao2006::densities() {
     struct alignas(64) Run {
         std::size_t next = std::numeric_limits<std::size_t>::max(), at = 0;
     };
-    std::vector<Run> runs(std::size_t(tbb::this_task_arena::max_concurrency()));
+    std::vector<Run> runs(static_cast<std::size_t>(tbb::this_task_arena::max_concurrency()));
     grid_->for_each_point_neighbors(h_, [&](std::size_t i, const std::uint32_t* neighbor,
                                             const Real* neighbor_d2, std::uint32_t neighbors) {
         Real sum = 0, squares = 0;  // dfsph: alpha's sums, with gradient4
