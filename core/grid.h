@@ -75,6 +75,35 @@ class ScalarGrid {
         return c0 * (1 - f[2]) + c1 * f[2];
     }
 
+    /// The adjoint of sample(): adds `value` to the 8 nodes around p with the weights sample()
+    /// reads them with, so that sum(grid * g) after splatting equals value * g.sample(p) for
+    /// any g (what is splatted and gathered back conserves its total).
+    void splat(const Vec3& p, const T& value) {
+        int i0[3];
+        Real f[3];
+        for (int a = 0; a < 3; ++a) {
+            const int n = dims_[a];
+            if (n == 1) {
+                i0[a] = 0;
+                f[a] = 0;
+                continue;
+            }
+            const Real g = std::clamp((p[a] - origin_[a]) / spacing_, Real(0), Real(n - 1));
+            i0[a] = std::min(int(g), n - 2);
+            f[a] = g - Real(i0[a]);
+        }
+        for (int corner = 0; corner < 8; ++corner) {
+            Real w = 1;
+            int q[3];
+            for (int a = 0; a < 3; ++a) {
+                const int up = corner >> a & 1;
+                w *= up ? f[a] : 1 - f[a];
+                q[a] = i0[a] + (dims_[a] > 1 ? up : 0);
+            }
+            if (w != 0) (*this)(q[0], q[1], q[2]) += value * w;
+        }
+    }
+
   private:
     Vec3i dims_ = Vec3i::Zero();
     Vec3 origin_ = Vec3::Zero();

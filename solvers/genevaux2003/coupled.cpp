@@ -125,8 +125,36 @@ void Genevaux2003::exclude_solid_cells(const State& s) {
     }
 }
 
+void Genevaux2003::immerse_solids(const std::vector<Vec3>& x, const std::vector<Vec3>& v) {
+    ImmersedSolids& im = fluid_.immersed_solids();
+    const MacGrid& g = fluid_.external_acceleration();  // the liquid's layout
+    if (im.empty()) {
+        im.mass = im.volume = im.momentum = MacGrid(g.cells(), g.origin(), g.cell_size());
+        im.cell_volume.assign(g.cell_count(), Real(0));
+    }
+    for (MacGrid* grid : {&im.mass, &im.volume, &im.momentum})
+        for (int a = 0; a < 3; ++a)
+            std::fill(grid->face(a).values().begin(), grid->face(a).values().end(), Real(0));
+    ScalarGrid<Real> cells = g.make_cell_grid<Real>();
+    const auto& solids = params_.solids.solids;
+    for (std::size_t n = 0; n < x.size(); ++n) {
+        const Real m = solid_.masses()[n];
+        const Real volume = m / solids[solid_.solid_of()[n]].density;
+        for (int a = 0; a < 3; ++a) {
+            im.mass.face(a).splat(x[n], m);
+            im.volume.face(a).splat(x[n], volume);
+            im.momentum.face(a).splat(x[n], m * v[n][a]);
+        }
+        cells.splat(x[n], volume);
+    }
+    im.cell_volume = std::move(cells.values());
+}
+
 void Genevaux2003::step(State& s, Real dt) {
     exchange_ = Exchange();
+    // The nodes where the step starts: the liquid's cells are labelled from its markers there,
+    // so the solids enter its pressure solve there too.
+    const std::vector<Vec3> start = s.solid.x;
     std::vector<Vec3> x, v, node_force, marker_force, marker_sum;
     {
         auto t = timers_.time("coupling");
@@ -204,7 +232,20 @@ void Genevaux2003::step(State& s, Real dt) {
             for (Real acc : ext.face(a).values()) exchange_.face_force[a] += acc / inv_mass;
         exclude_solid_cells(s);
     }
+    immerse_solids(start, s.solid.v);
     fluid_.step(s.fluid, dt);
+    {
+        // The pressure's impulse on the solids' share of the faces, gathered with the weights
+        // it was splatted with: the nodes receive exactly the momentum their share did. (It
+        // reaches their positions in the next step's substeps: moving them by it here too
+        // made the lattice's short waves grow.)
+        auto t = timers_.time("coupling");
+        const MacGrid& change = fluid_.solid_velocity_change();
+        for (std::size_t n = 0; n < start.size(); ++n) {
+            const Vec3 dv = change.velocity(start[n]);
+            s.solid.v[n] += dv;
+        }
+    }
     s.time += dt;
     // The shared clock is the fluid's; the solid's substeps sum to the same up to round-off.
     s.solid.time = s.time;

@@ -74,6 +74,8 @@ class Genevaux2003 {
                      std::vector<Vec3>& marker_force, std::size_t* pairs,
                      std::vector<std::uint32_t>* per_node) const;
     void exclude_solid_cells(const State& s);
+    /// The nodes at x moving at v, splatted as the liquid's immersed solids.
+    void immerse_solids(const std::vector<Vec3>& x, const std::vector<Vec3>& v);
 
     Genevaux2003Params params_;
     MacLiquid fluid_;

@@ -329,7 +329,8 @@ void MacLiquid::step(State& s, Real dt) {
     }
     {
         auto t = timers_.time("project_pressure");
-        project_pressure(s, dt);  // §1.3d, eq. (2): MIC(0) PCG, ghost-fluid surface
+        share_faces_with_immersed_solids(s);  // moving solids join the incompressible body
+        project_pressure(s, dt);              // §1.3d, eq. (2): MIC(0) PCG, ghost-fluid surface
     }
     {
         auto t = timers_.time("extrapolate_velocity");
@@ -383,6 +384,10 @@ void MacLiquid::label_cells(State& s) const {
     s.labels.assign(s.grid.cell_count(), kAir);
     for (std::size_t c = 0; c < solid_.size(); ++c)
         s.labels[c] = solid_[c] ? kSolid : s.counts[c] > 0 ? kFluid : kAir;
+    // A cell an immersed solid reaches is part of the incompressible body too, markers or not.
+    if (immersed_.cell_volume.size() == s.labels.size())
+        for (std::size_t c = 0; c < solid_.size(); ++c)
+            if (s.labels[c] == kAir && immersed_.cell_volume[c] > 0) s.labels[c] = kFluid;
     // An open nozzle is a solid boundary whose faces move at its velocity: it pushes liquid
     // into its neighbours without being a pressure unknown itself.
     for (std::size_t e = 0; e < inflow_cells_.size(); ++e)
@@ -394,10 +399,18 @@ Real MacLiquid::surface_theta(const State& s, std::size_t cell) const {
     // phi = 1/2 - fill: -1/2 in a full cell, +1/2 in an AIR cell, so a full cell beside an
     // empty one puts the surface on their shared face (theta = 1/2), where a hydrostatic
     // column that fills whole cells has it.
-    const Real fill = std::min(Real(1), Real(s.counts[cell]) / Real(params_.markers_per_cell));
-    const Real phi = Real(0.5) - fill;
+    const Real phi = Real(0.5) - cell_fill(s, cell);
     if (!(phi < 0)) return kThetaMin;
     return std::max(kThetaMin, phi / (phi - Real(0.5)));
+}
+
+Real MacLiquid::cell_fill(const State& s, std::size_t cell) const {
+    Real fill = Real(s.counts[cell]) / Real(params_.markers_per_cell);
+    if (immersed_.cell_volume.size() == s.counts.size()) {
+        const Real h = params_.cell_size;
+        fill += immersed_.cell_volume[cell] / (h * h * h);
+    }
+    return std::min(Real(1), fill);
 }
 
 Real MacLiquid::liquid_volume(const State& s) const {
@@ -630,20 +643,22 @@ void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
         // Bridson 2015 §5.3: a FLUID neighbour adds scale to the diagonal and couples with
         // -scale. An AIR neighbour is the ghost-fluid surface (Gibou et al. 2002): p = 0 at
         // the fraction theta of the way, so it adds scale / theta. SOLID neighbours add
-        // nothing: their faces already carry the wall velocity, which -div includes.
+        // nothing: their faces already carry the wall velocity, which -div includes. Each
+        // face's term is weighted by its mobility (1 but where a solid is immersed).
         Real diag = 0;
         const Real air = scale / surface_theta(s, c);
         for (int a = 0; a < 3; ++a)
             for (int side : {-1, 1}) {
                 const Vec3i q = Vec3i(i, j, k) + side * unit(a);
                 const std::uint8_t l = label(q.x(), q.y(), q.z());
-                if (l == kFluid) diag += scale;
-                if (l == kAir) diag += air;
+                const Real w = face_weight(s, a, side > 0 ? q : Vec3i(i, j, k));
+                if (l == kFluid) diag += scale * w;
+                if (l == kAir) diag += air * w;
             }
         A.diag[c] = diag;
-        if (label(i + 1, j, k) == kFluid) A.plus_x[c] = -scale;
-        if (label(i, j + 1, k) == kFluid) A.plus_y[c] = -scale;
-        if (label(i, j, k + 1) == kFluid) A.plus_z[c] = -scale;
+        if (label(i + 1, j, k) == kFluid) A.plus_x[c] = -scale * face_weight(s, 0, {i + 1, j, k});
+        if (label(i, j + 1, k) == kFluid) A.plus_y[c] = -scale * face_weight(s, 1, {i, j + 1, k});
+        if (label(i, j, k + 1) == kFluid) A.plus_z[c] = -scale * face_weight(s, 2, {i, j, k + 1});
         rhs[c] = -s.grid.divergence(i, j, k);
     });
 }
@@ -741,6 +756,46 @@ void MacLiquid::apply_viscosity(State& s, Real dt) {
     check_finite(s, "apply_viscosity");
 }
 
+Real MacLiquid::face_weight(const State& s, int axis, const Vec3i& face) const {
+    if (face_weight_[axis].empty()) return 1;
+    return face_weight_[axis][s.grid.face(axis).index(face.x(), face.y(), face.z())];
+}
+
+void MacLiquid::share_faces_with_immersed_solids(State& s) {
+    for (auto& w : face_weight_) w.clear();
+    if (immersed_.empty()) return;
+    if (immersed_.cell_volume.size() != s.grid.cell_count())
+        throw Error(std::string(kName) + ": immersed solids on another grid than the liquid's");
+    const Real h3 = params_.cell_size * params_.cell_size * params_.cell_size;
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    for (int a = 0; a < 3; ++a) {
+        ScalarGrid<Real>& f = s.grid.face(a);
+        const std::vector<Real>& mass = immersed_.mass.face(a).values();
+        const std::vector<Real>& volume = immersed_.volume.face(a).values();
+        const std::vector<Real>& momentum = immersed_.momentum.face(a).values();
+        face_weight_[a].assign(f.size(), Real(1));
+        liquid_velocity_[a].resize(f.size());
+        for_each_node(f.dims(), [&](int i, int j, int k) {
+            const std::size_t n = f.index(i, j, k);
+            if (!(mass[n] > 0)) return;
+            // The faces the projection acts on: a FLUID side, no SOLID side.
+            const Vec3i hi(i, j, k), lo = hi - unit(a);
+            if (!cell.in_bounds(lo.x(), lo.y(), lo.z()) || !cell.in_bounds(i, j, k)) return;
+            const std::uint8_t ll = s.labels[cell.index(lo.x(), lo.y(), lo.z())];
+            const std::uint8_t lh = s.labels[cell.index(i, j, k)];
+            if (ll == kSolid || lh == kSolid || (ll != kFluid && lh != kFluid)) return;
+            // A fraction phi of the face is the solid's: the face carries the volume flux
+            // (1 - phi) u_liquid + phi u_solid, and the pressure accelerates each share by
+            // its own density, so the face's term is (1 - phi) + phi rho_liquid / rho_solid.
+            const Real phi = std::min(Real(1), volume[n] / h3);
+            const Real ratio = params_.density * volume[n] / mass[n];
+            liquid_velocity_[a][n] = f.values()[n];
+            f.values()[n] = (1 - phi) * f.values()[n] + phi * momentum[n] / mass[n];
+            face_weight_[a][n] = (1 - phi) + phi * ratio;
+        });
+    }
+}
+
 void MacLiquid::project_pressure(State& s, Real dt) {
     PoissonSystem& A = system_;
     std::vector<Real>& rhs = rhs_;
@@ -764,9 +819,13 @@ void MacLiquid::project_pressure(State& s, Real dt) {
         }
     // u -= dt / (rho h) grad p on every face with a FLUID side and no SOLID side.
     const Real k_grad = dt / (params_.density * params_.cell_size);
+    const Real h3 = params_.cell_size * params_.cell_size * params_.cell_size;
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    const bool immersed = !immersed_.empty();
+    if (immersed) solid_change_ = MacGrid(cells_, origin_, params_.cell_size);
     for (int a = 0; a < 3; ++a) {
         ScalarGrid<Real>& f = s.grid.face(a);
+        ScalarGrid<Real>& change = solid_change_.face(a);
         for_each_node(f.dims(), [&](int i, int j, int k) {
             const Vec3i hi(i, j, k), lo = hi - unit(a);
             if (!cell.in_bounds(lo.x(), lo.y(), lo.z()) || !cell.in_bounds(i, j, k)) return;
@@ -779,7 +838,22 @@ void MacLiquid::project_pressure(State& s, Real dt) {
                 ll == kFluid ? s.pressure[cl] : s.pressure[ch] * (1 - 1 / surface_theta(s, ch));
             const Real ph =
                 lh == kFluid ? s.pressure[ch] : s.pressure[cl] * (1 - 1 / surface_theta(s, cl));
-            f(i, j, k) -= k_grad * (ph - pl);
+            const Real du = -k_grad * (ph - pl);  // of liquid; a solid's share: rho_l / rho_s du
+            const std::size_t n = f.index(i, j, k);
+            if (!immersed || !(immersed_.mass.face(a).values()[n] > 0)) {
+                f.values()[n] += face_weight(s, a, hi) * du;
+                return;
+            }
+            // A face shared with a solid: the liquid keeps its own velocity, changed by the
+            // pressure alone (no exchange but the pressure's, so the pair conserves momentum
+            // and the solid slips past the liquid); where the solid fills the face, the face
+            // takes the solid's velocity.
+            const Real mass = immersed_.mass.face(a).values()[n];
+            const Real volume = immersed_.volume.face(a).values()[n];
+            const Real ratio = params_.density * volume / mass;
+            change(i, j, k) = ratio * du;
+            const Real solid = immersed_.momentum.face(a).values()[n] / mass + ratio * du;
+            f.values()[n] = volume < h3 ? liquid_velocity_[a][n] + du : solid;
         });
     }
     check_finite(s, "project_pressure");

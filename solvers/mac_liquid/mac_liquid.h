@@ -45,6 +45,21 @@ struct MacShake {
     Vec3 at(Real t) const;
 };
 
+/// Solids moving in the liquid as the pressure projection sees them: their mass [kg], volume
+/// [m^3] and momentum [kg m/s] splatted onto the faces (ScalarGrid::splat), and their volume
+/// per cell [m^3]. A cell a solid reaches is a pressure unknown like a liquid one; a face a
+/// solid fills a fraction phi of carries the volume flux (1 - phi) u_liquid + phi u_solid,
+/// and the pressure gradient accelerates each share by its own density. Liquid and solid are
+/// made incompressible together, so the liquid flows round a moving solid instead of into it,
+/// and the impulse the pressure gives the solid (buoyancy, added mass, pressure drag) comes
+/// from the same solve (the variational coupling of Batty, Bertails & Bridson 2007 on the
+/// faces' solid fractions, for a lattice of nodes instead of a rigid body).
+struct ImmersedSolids {
+    MacGrid mass, volume, momentum;
+    std::vector<Real> cell_volume;
+    bool empty() const { return cell_volume.empty(); }
+};
+
 struct MacLiquidParams {
     Real cell_size = 0.02;      ///< h [m], edge of the cubic MAC cells
     Real density = 1000;        ///< rho [kg/m^3]
@@ -126,6 +141,13 @@ class MacLiquid {
     /// occupies, which the coupling force keeps free of liquid. Empty = none.
     std::vector<std::uint8_t>& reseed_exclusion() { return reseed_exclusion_; }
     const MacGrid& external_acceleration() const { return external_; }
+    /// The solids of the next step (coupled driver); empty = none. Read by step().
+    ImmersedSolids& immersed_solids() { return immersed_; }
+    /// Per face, how the last projection changed the velocity of the immersed solids' share
+    /// of the face [m/s] (rho_l / rho_s times the liquid's change: the pressure's impulse),
+    /// zero on the faces it did not act on. What a coupled driver gathers back onto the nodes
+    /// (with sample(), the adjoint of the splat). Kept only while immersed_solids() is set.
+    const MacGrid& solid_velocity_change() const { return solid_change_; }
 
     /// Assembles Bridson's Poisson matrix scaled by dt / (rho h^2) for the FLUID cells of
     /// `labels`, and the right-hand side -div u.
@@ -149,6 +171,14 @@ class MacLiquid {
     /// Fractional distance from a FLUID cell's centre to the surface towards an AIR
     /// neighbour, from its fill: phi = 1/2 - fill at both centres, AIR having fill 0.
     Real surface_theta(const State& s, std::size_t cell) const;
+    /// min(1, markers / markers_per_cell + immersed solid volume / h^3) of a cell.
+    Real cell_fill(const State& s, std::size_t cell) const;
+    /// On each face an immersed solid reaches: the face's velocity becomes the volume flux of
+    /// its liquid and solid shares, face_weight_ their mobility (1 - phi) + phi rho_l / rho_s,
+    /// and liquid_velocity_ keeps the liquid's own velocity for after the projection.
+    void share_faces_with_immersed_solids(State& s);
+    /// face_weight_ of a face (1 with no immersed solid).
+    Real face_weight(const State& s, int axis, const Vec3i& face) const;
     void count_markers(State& s) const;
     void sort_markers(State& s) const;
     /// The viscous system (I - dt nu L) u = b of the faces of one axis that touch the liquid
@@ -169,6 +199,12 @@ class MacLiquid {
     std::vector<std::uint8_t> face_boundary_[3];
     std::vector<std::vector<std::uint32_t>> inflow_cells_;  ///< per nozzle
     MacGrid external_;
+    ImmersedSolids immersed_;
+    MacGrid solid_change_;
+    /// Per face its mobility over the liquid's, (1 - phi) + phi rho_l / rho_s, the factor of
+    /// the face's term in the pressure solve and its gradient; empty = 1 everywhere.
+    std::vector<Real> face_weight_[3];
+    std::vector<Real> liquid_velocity_[3];
     std::vector<std::uint8_t> reseed_exclusion_;
     PcgStats pcg_, viscosity_pcg_;
     // Reused by every solve (pressure and viscosity): no per-step allocation of grid arrays.

@@ -257,6 +257,128 @@ TEST(Coupling, LightBallFloatsHeavyBallSinks) {
         light.y(), light_inside, heavy.y());
 }
 
+/// A ball of radius 0.1 m released at rest with its centre at start_y in a 0.4 x 0.8 x 0.4 m
+/// tank of water 0.7 m deep, with cells and lattice of h (0.02 m is the `buoyancy` preset's
+/// quality 1): its centre's height and mean vertical speed, sampled every 10 ms.
+struct Release {
+    std::vector<double> t, y, v;
+    int markers_inside = 0;  ///< liquid markers within 0.8 R of the centre at the end
+    /// First time the ball's top reaches the resting surface (0.7 m); infinity if never.
+    double breach() const {
+        for (std::size_t n = 0; n < t.size(); ++n)
+            if (y[n] + 0.1 >= 0.7) return t[n];
+        return std::numeric_limits<double>::infinity();
+    }
+    /// Fastest |speed| while the ball is more than a radius clear of the surface and the
+    /// floor: its terminal speed once it has had the room to reach it.
+    double top_speed() const {
+        double best = 0;
+        for (std::size_t n = 0; n < t.size(); ++n)
+            if (y[n] + 0.2 < 0.7 && y[n] > 0.2) best = std::max(best, std::abs(v[n]));
+        return best;
+    }
+};
+
+Release release_ball(Real density, Real h, double seconds, Real start_y, bool until_breach) {
+    Tank tank(Vec3(0.4, 0.8, 0.4));
+    Genevaux2003Params p;
+    p.liquid.cell_size = h;
+    p.liquid.cfl = 2;
+    Region water;
+    water.min = Vec3::Zero();
+    water.max = Vec3(0.4, 0.7, 0.4);
+    p.liquid.liquid = {water};
+    SolidSpec ball;
+    ball.name = "ball";
+    ball.center = Vec3(0.2, start_y, 0.2);
+    ball.radius = 0.1;
+    ball.spacing = h;
+    ball.density = density;
+    ball.youngs_modulus = 1e5;
+    ball.damping_ratio = 0.2;
+    p.solids.solids = {ball};
+    Genevaux2003 g(p, tank.context);
+    Genevaux2003::State s;
+    g.init(s);
+    Release r;
+    double next = 0;
+    while (s.time < seconds && !(until_breach && r.breach() < seconds)) {
+        g.step(s, std::min(g.max_stable_dt(s), Real(1) / 240));
+        if (s.time < next) continue;
+        next += 0.01;
+        Vec3 v = Vec3::Zero();
+        for (const Vec3& u : s.solid.v) v += u;
+        r.t.push_back(double(s.time));
+        r.y.push_back(double(centre(s.solid).y()));
+        r.v.push_back(double(v.y()) / double(s.solid.v.size()));
+    }
+    const Vec3 c = centre(s.solid);
+    for (const Vec3& x : s.fluid.markers.position) r.markers_inside += (x - c).norm() < 0.08;
+    return r;
+}
+
+/// The drag coefficient of a ball of density ratio s moving at speed u in this tank: u is
+/// first corrected for the tank's walls (a ball of d = D/2 in a tank of width D moves at
+/// 1 - (d/D)^1.5 = 0.65 of its free terminal speed in the Newton regime, Munroe 1889, as
+/// quoted by Chhabra et al., Powder Technology 2003), then u = sqrt(8 g R |1 - s| / (3 C_d)).
+double drag_coefficient(double ratio, double speed) {
+    const double free_speed = speed / (1 - std::pow(0.5, 1.5));
+    return 8 * 9.81 * 0.1 * std::abs(1 - ratio) / (3 * free_speed * free_speed);
+}
+
+TEST(Coupling, SubmergedLightBallsRiseAtTheirTerminalSpeed) {
+    // Buoyancy, added mass and drag all come from the pressure solve that the ball shares
+    // with the liquid: it rises like a sphere with a drag coefficient of order one (0.3 to
+    // 1.5) at any density ratio, and reaches the surface. (Ratio 0.5 is in the next test.)
+    for (Real ratio : {Real(0.25), Real(0.75)}) {
+        const Release r = release_ball(1000 * ratio, Real(0.02), 1.5, Real(0.2), true);
+        const double cd = drag_coefficient(ratio, r.top_speed());
+        std::printf(
+            "[ info ] density ratio %.2f: top speed %.3f m/s (C_d %.2f), breach at %.3f s\n",
+            double(ratio), r.top_speed(), cd, r.breach());
+        EXPECT_GT(cd, 0.3) << "ratio " << ratio;
+        EXPECT_LT(cd, 1.5) << "ratio " << ratio;
+        EXPECT_LT(r.breach(), 1.5) << "ratio " << ratio;
+        EXPECT_EQ(r.markers_inside, 0) << "ratio " << ratio;
+    }
+}
+
+TEST(Coupling, ABallBreachesAtTheSameTimeAtEveryQuality) {
+    // The buoyancy preset's ball (ratio 0.5) at quality 0.75, 1 and 1.5 of its cells and
+    // lattice: the rise does not depend on the resolution (it did when the coupling force
+    // alone carried the pressure to the ball, whose stiffness does not scale with h).
+    std::vector<double> breach;
+    for (Real quality : {Real(0.75), Real(1), Real(1.5)}) {
+        const Release r = release_ball(500, Real(0.02) / quality, 1.5, Real(0.2), true);
+        const double cd = drag_coefficient(0.5, r.top_speed());
+        breach.push_back(r.breach());
+        std::printf("[ info ] quality %.2f: top speed %.3f m/s (C_d %.2f), breach at %.3f s\n",
+                    double(quality), r.top_speed(), cd, r.breach());
+        EXPECT_GT(cd, 0.3) << "quality " << quality;
+        EXPECT_LT(cd, 1.5) << "quality " << quality;
+    }
+    const auto [lo, hi] = std::minmax_element(breach.begin(), breach.end());
+    EXPECT_LT(*hi, 1.0);
+    EXPECT_LT(*hi / *lo, 1.15);
+}
+
+TEST(Coupling, AHeavyBallSinksWithoutFillingWithLiquid) {
+    // Density ratio 2, released just under the surface (its centre at 0.58 m): it sinks at a speed
+    // of the order of its terminal velocity and comes to rest on the floor, the liquid flowing
+    // round it, not into it (of the ~2100 markers that would fill 0.8 R, fewer than 2 %).
+    const Release r = release_ball(2000, Real(0.02), 1.2, Real(0.58), false);
+    const double cd = drag_coefficient(2, r.top_speed());
+    std::printf(
+        "[ info ] density ratio 2: top speed %.3f m/s (C_d %.2f), rests at y = %.3f m, "
+        "%d markers inside\n",
+        r.top_speed(), cd, r.y.back(), r.markers_inside);
+    EXPECT_GT(cd, 0.3);
+    EXPECT_LT(cd, 1.5);
+    EXPECT_LT(r.y.back(), 0.1);  // on the floor (y = 0), a little pressed in
+    EXPECT_LT(std::abs(r.v.back()), 0.05);
+    EXPECT_LT(r.markers_inside, 40);
+}
+
 TEST(Coupling, ResumeFromACheckpointIsBitIdentical) {
     Tank tank(Vec3(0.6, 0.6, 0.6));
     Genevaux2003 g(pool(500, 0.45), tank.context);
