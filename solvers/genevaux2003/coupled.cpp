@@ -1,5 +1,6 @@
 #include "solvers/genevaux2003/coupled.h"
 
+#include <Eigen/Eigenvalues>
 #include <cmath>
 
 #include "core/checkpoint.h"
@@ -9,6 +10,19 @@ namespace tide::solvers {
 namespace {
 
 constexpr const char* kName = "genevaux2003";
+
+using Mat3 = Eigen::Matrix<Real, 3, 3>;
+
+/// The inverse of a symmetric positive semi-definite matrix on its range (a flat lattice of
+/// one layer has no spread across it, and gets no affine motion across it).
+Mat3 pseudo_inverse(const Mat3& m) {
+    const Eigen::SelfAdjointEigenSolver<Mat3> eigen(m);
+    const Vec3 values = eigen.eigenvalues();
+    Vec3 inverse = Vec3::Zero();
+    for (int a = 0; a < 3; ++a)
+        if (values[a] > Real(1e-6) * values.maxCoeff()) inverse[a] = 1 / values[a];
+    return eigen.eigenvectors() * inverse.asDiagonal() * eigen.eigenvectors().transpose();
+}
 
 }  // namespace
 
@@ -150,6 +164,47 @@ void Genevaux2003::immerse_solids(const std::vector<Vec3>& x, const std::vector<
     im.cell_volume = std::move(cells.values());
 }
 
+void Genevaux2003::apply_pressure_impulse(const std::vector<Vec3>& x, std::vector<Vec3>& v) const {
+    // Per node, the pressure's impulse on the solids' share of the faces, gathered with the
+    // weights it was splatted with. Per solid, only its affine part is applied (the mass-
+    // weighted least-squares fit dv = dV + A (x - c)): a projection in the mass inner product
+    // onto a space that holds the translations and rotations, so the solid receives exactly
+    // the impulse and the angular impulse of the pressure, and a uniform squeeze or shear,
+    // while the lattice's node-scale modes, which the grid cannot resolve, are left alone
+    // (applied node by node, its noise kept them ringing and crumpled a floating ball).
+    const MacGrid& change = fluid_.solid_velocity_change();
+    const auto& masses = solid_.masses();
+    const auto& solid_of = solid_.solid_of();
+    const std::size_t solids = params_.solids.solids.size();
+    std::vector<Real> mass(solids, 0);
+    std::vector<Vec3> centre(solids, Vec3::Zero()), mean(solids, Vec3::Zero());
+    std::vector<Vec3> dv(x.size());
+    for (std::size_t n = 0; n < x.size(); ++n) {
+        dv[n] = change.velocity(x[n]);
+        const std::uint32_t b = solid_of[n];
+        mass[b] += masses[n];
+        centre[b] += masses[n] * x[n];
+        mean[b] += masses[n] * dv[n];
+    }
+    std::vector<Mat3> spread(solids, Mat3::Zero()), moment(solids, Mat3::Zero());
+    for (std::size_t b = 0; b < solids; ++b) {
+        centre[b] /= mass[b];
+        mean[b] /= mass[b];
+    }
+    for (std::size_t n = 0; n < x.size(); ++n) {
+        const std::uint32_t b = solid_of[n];
+        const Vec3 r = x[n] - centre[b];
+        spread[b] += masses[n] * r * r.transpose();
+        moment[b] += masses[n] * (dv[n] - mean[b]) * r.transpose();
+    }
+    std::vector<Mat3> affine(solids);
+    for (std::size_t b = 0; b < solids; ++b) affine[b] = moment[b] * pseudo_inverse(spread[b]);
+    for (std::size_t n = 0; n < x.size(); ++n) {
+        const std::uint32_t b = solid_of[n];
+        v[n] += mean[b] + affine[b] * (x[n] - centre[b]);
+    }
+}
+
 void Genevaux2003::step(State& s, Real dt) {
     exchange_ = Exchange();
     // The nodes where the step starts: the liquid's cells are labelled from its markers there,
@@ -235,16 +290,8 @@ void Genevaux2003::step(State& s, Real dt) {
     immerse_solids(start, s.solid.v);
     fluid_.step(s.fluid, dt);
     {
-        // The pressure's impulse on the solids' share of the faces, gathered with the weights
-        // it was splatted with: the nodes receive exactly the momentum their share did. (It
-        // reaches their positions in the next step's substeps: moving them by it here too
-        // made the lattice's short waves grow.)
         auto t = timers_.time("coupling");
-        const MacGrid& change = fluid_.solid_velocity_change();
-        for (std::size_t n = 0; n < start.size(); ++n) {
-            const Vec3 dv = change.velocity(start[n]);
-            s.solid.v[n] += dv;
-        }
+        apply_pressure_impulse(start, s.solid.v);
     }
     s.time += dt;
     // The shared clock is the fluid's; the solid's substeps sum to the same up to round-off.

@@ -76,6 +76,9 @@ class Genevaux2003 {
     void exclude_solid_cells(const State& s);
     /// The nodes at x moving at v, splatted as the liquid's immersed solids.
     void immerse_solids(const std::vector<Vec3>& x, const std::vector<Vec3>& v);
+    /// Adds the last projection's impulse to the velocities v of the nodes at x (where they
+    /// were splatted), each solid's affine part of it.
+    void apply_pressure_impulse(const std::vector<Vec3>& x, std::vector<Vec3>& v) const;
 
     Genevaux2003Params params_;
     MacLiquid fluid_;
