@@ -16,7 +16,7 @@ while read -r figure preset frame; do
 done <<'LIST'
 genevaux2003-fig1 ball_in_tank_final 14
 genevaux2003-fig2 dam_break 14
-genevaux2003-fig7 buoyancy 20
+genevaux2003-fig7 buoyancy 16
 genevaux2003-fig8 ricochet 18
 genevaux2003-fig9 jet_cube 30
 genevaux2003-fig10 jet_cube_solid_only 30
