@@ -1,8 +1,10 @@
 #include "pipelines/shot.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <optional>
 #include <regex>
 #include <sstream>
 
@@ -577,6 +579,94 @@ void Shot::surface(const StageOptions& o) {
     progress.end();
 }
 
+Vec3 Shot::CameraPath::offset(int frame) const {
+    if (smoothed.empty()) return Vec3::Zero();
+    return smoothed[std::size_t(frame - 1)] - smoothed[0];
+}
+
+Shot::CameraPath Shot::track_camera(const render::Camera& camera) const {
+    CameraPath path;
+    if (camera.track.empty()) return path;
+    const auto fluid_names = fluids(), solid_names = solids();
+    const auto fluid = std::find(fluid_names.begin(), fluid_names.end(), camera.track);
+    const bool is_solid =
+        std::find(solid_names.begin(), solid_names.end(), camera.track) != solid_names.end();
+    if (fluid == fluid_names.end() && !is_solid) {
+        std::string known;
+        for (const auto& n : fluid_names) known += (known.empty() ? "" : ", ") + n;
+        for (const auto& n : solid_names) known += (known.empty() ? "" : ", ") + n;
+        throw ConfigError(scene_.file.string() + ": /render/camera/track: \"" + camera.track +
+                          "\" is no fluid or solid of the scene; valid: " + known);
+    }
+    // The tracked centroid of every simulated frame (a frame not simulated yet has none).
+    const int frames = scene_.time.frames;
+    std::vector<std::optional<Vec3>> centroid(static_cast<std::size_t>(frames));
+    for (int f = 1; f <= frames; ++f) {
+        Vec3 sum = Vec3::Zero();
+        std::size_t count = 0;
+        if (is_solid) {
+            const auto file = frame_path(dir_ / "sim", "solid_" + camera.track, f, "ply");
+            if (!std::filesystem::exists(file)) continue;
+            const TriangleMesh mesh = read_mesh_ply(file);
+            for (const Vec3f& p : mesh.positions) sum += p.cast<Real>();
+            count = mesh.positions.size();
+        } else {
+            const auto file = frame_path(dir_ / "sim", "particles", f, "ply");
+            if (!std::filesystem::exists(file)) continue;
+            const ParticleSet own =
+                fluid_particles(read_particles_ply(file), std::size_t(fluid - fluid_names.begin()));
+            for (const Vec3& p : own.position) sum += p;
+            count = own.size();
+        }
+        if (count > 0) centroid[std::size_t(f - 1)] = sum / Real(count);
+    }
+    // A centred moving average over track_smoothing on each side: the camera glides where the
+    // object jerks, and a frame's view depends only on the simulation, not on which frames
+    // were rendered before it.
+    const int half = int(std::lround(double(camera.track_smoothing * scene_.time.fps)));
+    path.smoothed.assign(std::size_t(frames), Vec3::Zero());
+    for (int f = 1; f <= frames; ++f) {
+        Vec3 sum = Vec3::Zero();
+        int count = 0;
+        for (int g = std::max(1, f - half); g <= std::min(frames, f + half); ++g)
+            if (centroid[std::size_t(g - 1)]) sum += *centroid[std::size_t(g - 1)], ++count;
+        path.smoothed[std::size_t(f - 1)] =
+            count > 0 ? Vec3(sum / Real(count))
+                      : (f > 1 ? path.smoothed[std::size_t(f - 2)] : Vec3::Zero());
+    }
+    return path;
+}
+
+void Shot::warn_if_nothing_in_view(const render::RenderScene& rs,
+                                   const render::RenderSettings& settings, std::size_t subjects,
+                                   int frame) {
+    // The liquids and solids (the first `subjects` objects), their particles or implicit
+    // layers: a frame that shows none of them has lost its story.
+    std::vector<Vec3f> points;
+    for (std::size_t i = 0; i < subjects && i < rs.objects.size(); ++i)
+        if (rs.objects[i].mesh)
+            points.insert(points.end(), rs.objects[i].mesh->positions.begin(),
+                          rs.objects[i].mesh->positions.end());
+    for (const auto& set : rs.spheres)
+        points.insert(points.end(), set.centers.begin(), set.centers.end());
+    for (const auto& imp : rs.implicits)
+        points.insert(points.end(), imp.particles.begin(), imp.particles.end());
+    const Real aspect = Real(settings.width) / Real(settings.height);
+    const bool seen = points.empty() || render::any_in_view(rs.camera, aspect, points);
+    Json& out = manifest_.stage_data(kRender)["frames_out_of_view"];
+    if (!out.is_array()) out = Json::array();
+    const auto listed = std::find(out.begin(), out.end(), frame);
+    if (seen) {
+        if (listed != out.end()) out.erase(listed);
+        return;
+    }
+    log::warn(
+        "render: frame {}: no liquid or solid is in the camera's view; move the camera or "
+        "follow an object with render.camera.track",
+        frame);
+    if (listed == out.end()) out.push_back(frame);
+}
+
 void Shot::render(const StageOptions& o) {
     const int last = last_frame(o);
     lock_stage(kRender, FileLock::Mode::shared);
@@ -603,6 +693,7 @@ void Shot::render(const StageOptions& o) {
                           " does not exist");
         environment_hash = hash_file(file);
     }
+    const CameraPath camera_path = track_camera(rp.camera);
     std::unique_ptr<render::Backend> backend;
     Progress silent;
     Progress& progress = o.progress ? *o.progress : silent;
@@ -640,7 +731,12 @@ void Shot::render(const StageOptions& o) {
                 inputs += hash_file(file);
                 mesh_files.push_back(file);
             }
-            inputs = hash_string(inputs);
+            const Vec3 camera_offset = camera_path.offset(f);
+            char offset_text[96];
+            std::snprintf(offset_text, sizeof offset_text, "%.9g %.9g %.9g",
+                          double(camera_offset.x()), double(camera_offset.y()),
+                          double(camera_offset.z()));
+            inputs = hash_string(inputs + offset_text);
             const auto png = frame_path(out_dir, "frame", f, "png");
             auto done = manifest_.frame(kRender, f);
             if (!o.force && done && done->inputs == inputs && std::filesystem::exists(png)) {
@@ -657,6 +753,8 @@ void Shot::render(const StageOptions& o) {
             std::vector<TriangleMesh> meshes;
             for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
             render::RenderScene rs = rp.scene();
+            rs.camera.eye += camera_offset;
+            rs.camera.look_at += camera_offset;
             rs.environment = environment.rgb.empty() ? nullptr : &environment;
             // Liquids (marching cubes meshes are closed) or their particles, then the solids'
             // closed surfaces.
@@ -709,6 +807,7 @@ void Shot::render(const StageOptions& o) {
                           [](const render::SphereSet& s) { return !s.material.visible; });
             std::erase_if(rs.implicits,
                           [](const render::ImplicitObject& s) { return !s.material.visible; });
+            warn_if_nothing_in_view(rs, rp.settings, liquid_meshes + solid_names.size(), f);
             const Image image = backend->render(rs, rp.settings);
             if (rp.exr) {
                 const render::LinearImage* linear = backend->linear();

@@ -89,6 +89,20 @@ class Shot {
     void lock_shot(FileLock::Mode mode);
 
   private:
+    /// The tracked camera's smoothed centroid per frame (empty: a fixed camera).
+    struct CameraPath {
+        std::vector<Vec3> smoothed;
+        /// How far the camera has moved at `frame` since frame 1.
+        Vec3 offset(int frame) const;
+    };
+    CameraPath track_camera(const render::Camera& camera) const;
+    /// Warns, and lists the frame in the manifest's frames_out_of_view, when none of the
+    /// scene's first `subjects` objects (its liquids and solids), spheres or implicit layers
+    /// is in the camera's view.
+    void warn_if_nothing_in_view(const render::RenderScene& rs,
+                                 const render::RenderSettings& settings, std::size_t subjects,
+                                 int frame);
+
     /// Also takes the stage's own lock: the simulation and the movie exclusively, surfacing
     /// and rendering shared (frame tasks of one stage run at once, each frame written
     /// atomically and recorded by a merging manifest save).

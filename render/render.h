@@ -20,7 +20,16 @@ struct Camera {
     Real fov_deg = 40;        ///< vertical field of view
     Real aperture = 0;        ///< lens radius [m]; 0 is a pinhole (everything sharp)
     Real focus_distance = 0;  ///< [m]; 0 focuses on look_at
+    /// A fluid or solid the camera follows: eye and look_at move with its centroid (smoothed),
+    /// so the first frame shows the view as written. Empty = a fixed camera.
+    std::string track;
+    /// Half-width of the centred moving average of the tracked centroid [s].
+    Real track_smoothing = 0.25;
 };
+
+/// Whether any of the points is inside the camera's view for an image of width / height
+/// aspect (in front of the eye, within the vertical and horizontal field of view).
+bool any_in_view(const Camera& camera, Real aspect, const std::vector<Vec3f>& points);
 
 /// Point lights are what the preview draws; the path tracer also has soft lights. Every type
 /// casts shadows in the path tracer; the preview shadows the first light only.

@@ -1,6 +1,7 @@
 #include "render/render_params.h"
 
 #include <cmath>
+#include <numbers>
 
 namespace tide::render {
 namespace {
@@ -59,6 +60,23 @@ Light read_light(JsonReader& l) {
 
 }  // namespace
 
+bool any_in_view(const Camera& camera, Real aspect, const std::vector<Vec3f>& points) {
+    const Vec3 forward = (camera.look_at - camera.eye).normalized();
+    const Vec3 right = forward.cross(camera.up).normalized();
+    const Vec3 up = right.cross(forward);
+    const Real half_height = std::tan(camera.fov_deg * std::numbers::pi_v<Real> / 360);
+    const Real half_width = half_height * aspect;
+    for (const Vec3f& q : points) {
+        const Vec3 d = q.cast<Real>() - camera.eye;
+        const Real depth = d.dot(forward);
+        if (!(depth > 0)) continue;
+        if (std::abs(d.dot(right)) <= half_width * depth &&
+            std::abs(d.dot(up)) <= half_height * depth)
+            return true;
+    }
+    return false;
+}
+
 RenderScene RenderParams::scene() const {
     RenderScene s;
     s.camera = camera;
@@ -114,6 +132,11 @@ RenderParams read_render_params(JsonReader& b) {
              "path tracer: lens radius [m]; 0 is a pinhole");
     cam.read("focus_distance", p.camera.focus_distance, Range::non_negative(),
              "path tracer: distance in focus [m]; 0 focuses on look_at");
+    cam.read("track", p.camera.track,
+             "a fluid or solid the camera follows (eye and look_at move with its smoothed "
+             "centroid; frame 1 shows the view as written); empty = fixed");
+    cam.read("track_smoothing", p.camera.track_smoothing, Range::non_negative(),
+             "half-width of the moving average of the tracked centroid [s]");
     cam.finish();
     if ((p.camera.eye - p.camera.look_at).norm() < 1e-9) cam.fail("look_at", "equals eye");
     if (b.has("lights")) p.lights.clear();

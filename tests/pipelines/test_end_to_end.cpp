@@ -243,6 +243,47 @@ TEST(EndToEnd, TwoFluidShotHasAMeshPerFluidAndResumesExactly) {
     expect_same_files_after_kill(reference, shot);
 }
 
+TEST(EndToEnd, ATrackingCameraFollowsItsFluidFromTheViewAsWritten) {
+    // The white blob moves at 1 m/s: a camera that follows it (no smoothing) shows frame 1 as
+    // the fixed camera does and the later frames from elsewhere; the sim is shared.
+    const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
+    auto fixed = temp_dir("camera_fixed");
+    ASSERT_EQ(run("tide", "run " + tiny + " --out " + fixed.string()).code, 0);
+    auto tracked = temp_dir("camera_tracked");
+    Result r = run("tide", "run " + tiny + " --out " + tracked.string() +
+                               " --set render.camera.track=white" +
+                               " --set render.camera.track_smoothing=0");
+    ASSERT_EQ(r.code, 0) << r.err;
+    auto image = [](const fs::path& shot, int f) {
+        return read_png(frame_path(shot / "render", "frame", f, "png")).rgba;
+    };
+    EXPECT_EQ(image(fixed, 1), image(tracked, 1));
+    EXPECT_NE(image(fixed, 6), image(tracked, 6));
+
+    Result bad = run("tide", "run " + tiny + " --out " + temp_dir("camera_bad").string() +
+                                 " --set render.camera.track=whites");
+    EXPECT_NE(bad.code, 0);
+    EXPECT_NE(bad.err.find("/render/camera/track"), std::string::npos) << bad.err;
+    EXPECT_NE(bad.err.find("white, yolk"), std::string::npos) << bad.err;
+}
+
+TEST(EndToEnd, AFrameThatShowsNoLiquidIsReportedAndListed) {
+    // The camera turned away from the blobs: every frame warns and is listed in the
+    // manifest, so a sheet with nothing on it does not pass unnoticed.
+    const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
+    auto shot = temp_dir("camera_away");
+    Result r = run("tide", "run " + tiny + " --out " + shot.string() +
+                               " --set render.camera.look_at=[0,0.1,1]");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.err.find("no liquid or solid is in the camera's view"), std::string::npos) << r.err;
+    const pipelines::Manifest manifest(shot);
+    const Json* render = manifest.stage_data_if("render");
+    ASSERT_NE(render, nullptr);
+    ASSERT_TRUE(render->contains("frames_out_of_view")) << render->dump();
+    const Json* frames = &(*render)["frames_out_of_view"];
+    EXPECT_EQ(frames->size(), 6u) << frames->dump();
+}
+
 TEST(EndToEnd, SigtermStopsAfterTheFrameAndResumesExactly) {
     auto reference = temp_dir("reference_term");
     ASSERT_EQ(run("tide", "run " + kTiny + " --out " + reference.string()).code, 0);
