@@ -220,7 +220,50 @@ Real SphMao2006::wall_table(const std::vector<Real>& table, Real d) const {
     return table[std::size_t(i)] * (1 - f) + table[std::size_t(i) + 1] * f;
 }
 
-int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal) const {
+void SphMao2006::box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Real& squares) const {
+    // The lattice continued beyond the box's faces within h of x: along an axis with such a
+    // face its sites lie half a spacing and whole spacings beyond the face (as the half-space
+    // table's rows), along the others they are aligned with x. Every site beyond any of the
+    // faces counts once. The tables of two faces summed count the sites beyond their edge
+    // twice (three times beyond a corner): a particle resting in a corner of the start
+    // lattice read 5.6 % compressed and was thrown out at 1.4 m/s in the first millisecond.
+    const CubicKernel W(h_);
+    const Real dp = params_.spacing;
+    const Aabb& box = context_.domain;
+    const int reach = int(std::ceil(h_ / dp)) + 1;
+    Real start[3];
+    int side[3];  // -1: the min face is near, +1: the max face, 0: neither
+    for (int a = 0; a < 3; ++a) {
+        side[a] = x[a] - box.min[a] < h_ ? -1 : box.max[a] - x[a] < h_ ? 1 : 0;
+        const Real first = side[a] < 0   ? box.min[a] + dp / 2
+                           : side[a] > 0 ? box.max[a] - dp / 2
+                                         : x[a];
+        // The site of the axis's lattice nearest x, then reach sites each way.
+        start[a] = first + dp * std::round((x[a] - first) / dp) - dp * Real(reach);
+    }
+    density = 0, squares = 0;
+    gradient = Vec3::Zero();
+    for (int k = 0; k <= 2 * reach; ++k)
+        for (int j = 0; j <= 2 * reach; ++j)
+            for (int i = 0; i <= 2 * reach; ++i) {
+                const Vec3 site(start[0] + dp * Real(i), start[1] + dp * Real(j),
+                                start[2] + dp * Real(k));
+                bool beyond = false;
+                for (int a = 0; a < 3; ++a)
+                    beyond |= (side[a] < 0 && site[a] < box.min[a]) ||
+                              (side[a] > 0 && site[a] > box.max[a]);
+                if (!beyond) continue;
+                const Vec3 rel = site - x;
+                const Real r = rel.norm();
+                if (!(r < h_)) continue;
+                density += W.value(r);
+                const Vec3 g = W.gradient(rel, r);  // into the fluid, as the tables' push
+                gradient += g;
+                squares += g.squaredNorm();
+            }
+}
+
+int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces) const {
     int n = 0;
     if (context_.obstacles && !context_.obstacles->empty()) {
         const ObstacleHit hit = context_.obstacles->closest(x);
@@ -229,6 +272,7 @@ int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal) const {
             normal[n++] = hit.normal;
         }
     }
+    const int obstacles = n;
     const Aabb& d = context_.domain;
     for (int a = 0; a < 3 && n < 4; ++a) {
         if (x[a] - d.min[a] < h_ && n < 4)
@@ -236,6 +280,7 @@ int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal) const {
         if (d.max[a] - x[a] < h_ && n < 4)
             distance[n] = d.max[a] - x[a], normal[n++] = -Vec3::Unit(a);
     }
+    if (box_faces) *box_faces = n - obstacles;
     return n;
 }
 
@@ -358,14 +403,26 @@ void SphMao2006::densities() {
         w.other[i] = other;
         Real wd[4];
         Vec3 wn[4];
-        const int walls = walls_near(x[i], wd, wn);
+        int box_faces = 0;
+        const int walls = walls_near(x[i], wd, wn, &box_faces);
         const Real mi = w.mass[i];
         sum *= mi, gradient *= mi, squares *= mi * mi;
         Vec3 wall = Vec3::Zero();
-        for (int k = 0; k < walls; ++k) {
+        // Near an edge or a corner of the domain box its faces are summed as one continued
+        // lattice; a single face, and an obstacle, by their half-space tables.
+        const int tabled = box_faces >= 2 ? walls - box_faces : walls;
+        for (int k = 0; k < tabled; ++k) {
             sum += mi * wall_table(wall_density_, wd[k]);
             wall += mi * wall_table(wall_gradient_, wd[k]) * wn[k];
             squares += mi * mi * wall_table(wall_square_, wd[k]);
+        }
+        if (box_faces >= 2) {
+            Real density = 0, square = 0;
+            Vec3 push = Vec3::Zero();
+            box_edge_sums(x[i], density, push, square);
+            sum += mi * density;
+            wall += mi * push;
+            squares += mi * mi * square;
         }
         w.wall[i] = wall;
         if (dfsph) {

@@ -148,9 +148,13 @@ class SphMao2006 {
     /// at kWallSamples distances over [0, h].
     static constexpr int kWallSamples = 64;
     std::vector<Real> wall_density_, wall_gradient_, wall_square_;
-    /// Distance and inward normal of the walls within h of x (the nearest obstacle and the
-    /// domain box's faces), at most 4.
-    int walls_near(const Vec3& x, Real* distance, Vec3* normal) const;
+    /// Distance and inward normal of the walls within h of x (the nearest obstacle first,
+    /// then the domain box's faces, of which there are *box_faces), at most 4.
+    int walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces = nullptr) const;
+    /// Per unit mass, the density, push (the gradient sum, into the fluid) and squared-
+    /// gradient sums of the lattice continued beyond the domain box's faces within h of x,
+    /// each site counted once: for edges and corners, where the faces' tables overlap.
+    void box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Real& squares) const;
     Real wall_table(const std::vector<Real>& table, Real d) const;
     /// Neighbour grid of the current positions (rebuilt by build_neighbors; shared so that
     /// const queries can use it and copies of the solver stay cheap).

@@ -590,9 +590,8 @@ TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
     const DamBreak alone = dfsph_dam_break(false), both = dfsph_dam_break(true);
     for (const DamBreak& r : {alone, both}) {
         EXPECT_LT(r.mean_compression, 2e-3);
-        // The largest, 10 to 13 %, is at the wave's front where it meets the far wall at the
-        // floor: there the two walls' lattice continuations overlap and overstate the
-        // density (a known limit of the wall model).
+        // The largest, about 10 %, is at the wave's front on the floor (the particles the
+        // walls keep at half a spacing from them are pressed together there).
         EXPECT_LT(r.max_compression, 0.2);
         EXPECT_GE(r.density_iterations, 1.0);  // at least one correction per step
     }
@@ -605,6 +604,49 @@ TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
         100 * alone.mean_compression, 100 * both.mean_compression, 100 * alone.max_compression,
         100 * both.max_compression, alone.density_iterations, both.density_iterations,
         both.divergence_iterations);
+}
+
+TEST(Sph, ALatticeInACornerOfTheBoxStartsAtRest) {
+    // Martin & Moyce's column (a = 0.1 m wide, 2a high, 20 particles across a) against the
+    // box's left wall, floor and both side walls: its edges and corners lie on two and three
+    // faces. Each site of the lattice continued beyond them counts once, so the start is at
+    // rest density everywhere; summing the faces' half-space tables counted the sites beyond
+    // an edge twice, and the corner particles read 5.6 % compressed and shot out at 1.4 m/s
+    // within the first millisecond, which put the surge front ahead from the start.
+    for (PressureSolver solver : {PressureSolver::eos, PressureSolver::dfsph}) {
+        SceneContext context;
+        const Real a = 0.1;
+        context.domain = {Vec3::Zero(), Vec3(10 * a, 3 * a, 0.04)};
+        SphParams p;
+        p.spacing = a / 20;
+        p.support = 2;
+        p.pressure = solver;
+        SphFluid water;
+        water.viscosity = 0.001;
+        Region column;
+        column.min = Vec3::Zero();
+        column.max = Vec3(a, 2 * a, 0.04);
+        water.regions = {column};
+        p.fluids = {water};
+        SphMao2006 sph(p, context);
+        SphMao2006::State s;
+        sph.init(s);
+        double worst = 0;
+        while (s.time < 0.002) {
+            sph.step(s, std::min(sph.max_stable_dt(s), Real(0.0005)));
+            worst = std::max(worst, sph.max_compression());
+        }
+        double fastest = 0;
+        for (const Vec3& v : s.v) fastest = std::max(fastest, double(v.norm()));
+        std::printf(
+            "[ info ] %s: largest compression %.2g %%, fastest particle %.3g m/s "
+            "after 2 ms (free fall: %.3g m/s)\n",
+            solver == PressureSolver::eos ? "eos" : "dfsph", 100 * worst, fastest, 9.81 * 0.002);
+        // Below the column's hydrostatic compression rho g 2a / c0^2 = 0.5 % (eos), which the
+        // first milliseconds only begin to build.
+        EXPECT_LT(worst, 5e-3);
+        EXPECT_LT(fastest, 2 * 9.81 * 0.002);  // no faster than twice what gravity alone gives
+    }
 }
 
 TEST(Sph, DfsphStepsAlikeOnOneThreadAndOnAll) {
