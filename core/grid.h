@@ -46,23 +46,15 @@ class ScalarGrid {
     T sample(const Vec3& p) const {
         // The hottest function of the grid solvers (every advected face and marker samples
         // it several times): one division-free pass per axis, then the 8 corners by stride.
-        std::size_t offset = 0, step[3];
+        int i0[3];
         Real f[3];
+        locate(p, i0, f);
         const std::size_t stride[3] = {1, std::size_t(dims_.x()),
                                        std::size_t(dims_.x()) * std::size_t(dims_.y())};
-        const Real inv = 1 / spacing_;
+        std::size_t offset = 0, step[3];
         for (int a = 0; a < 3; ++a) {
-            const int n = dims_[a];
-            if (n == 1) {
-                f[a] = 0;
-                step[a] = 0;
-                continue;
-            }
-            const Real g = std::clamp((p[a] - origin_[a]) * inv, Real(0), Real(n - 1));
-            const int i0 = std::min(int(g), n - 2);
-            f[a] = g - Real(i0);
-            offset += std::size_t(i0) * stride[a];
-            step[a] = stride[a];
+            offset += std::size_t(i0[a]) * stride[a];
+            step[a] = dims_[a] == 1 ? 0 : stride[a];
         }
         const T* c = data_.data() + offset;
         const std::size_t x = step[0], y = step[1], z = step[2];
@@ -81,17 +73,7 @@ class ScalarGrid {
     void splat(const Vec3& p, const T& value) {
         int i0[3];
         Real f[3];
-        for (int a = 0; a < 3; ++a) {
-            const int n = dims_[a];
-            if (n == 1) {
-                i0[a] = 0;
-                f[a] = 0;
-                continue;
-            }
-            const Real g = std::clamp((p[a] - origin_[a]) / spacing_, Real(0), Real(n - 1));
-            i0[a] = std::min(int(g), n - 2);
-            f[a] = g - Real(i0[a]);
-        }
+        locate(p, i0, f);
         for (int corner = 0; corner < 8; ++corner) {
             Real w = 1;
             int q[3];
@@ -105,6 +87,23 @@ class ScalarGrid {
     }
 
   private:
+    /// Per axis the lower node of the cell holding p (clamped to the lattice) and p's
+    /// fraction of the way to the next: the weights sample() and splat() share.
+    void locate(const Vec3& p, int* i0, Real* f) const {
+        const Real inv = 1 / spacing_;
+        for (int a = 0; a < 3; ++a) {
+            const int n = dims_[a];
+            if (n == 1) {
+                i0[a] = 0;
+                f[a] = 0;
+                continue;
+            }
+            const Real g = std::clamp((p[a] - origin_[a]) * inv, Real(0), Real(n - 1));
+            i0[a] = std::min(int(g), n - 2);
+            f[a] = g - Real(i0[a]);
+        }
+    }
+
     Vec3i dims_ = Vec3i::Zero();
     Vec3 origin_ = Vec3::Zero();
     Real spacing_ = 1;

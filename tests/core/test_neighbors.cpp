@@ -182,6 +182,27 @@ TEST(ScalarGrid, TrilinearSampleReproducesLinearFields) {
     EXPECT_NEAR(g.sample(p), 2 * 1.7 - 3.1 + 3 * 5.2, 64 * kEps * 16);
 }
 
+TEST(ScalarGrid, SplatIsTheAdjointOfSample) {
+    // What a solid splats onto the faces and gathers back with sample() must conserve its
+    // total: sum(splatted * g) = value * g.sample(p) for any g, inside the lattice and at
+    // points clamped from outside it, and on a flat (one node thick) axis.
+    for (const Vec3i dims : {Vec3i(5, 6, 7), Vec3i(4, 1, 3)}) {
+        ScalarGrid<Real> g(dims, Vec3(1, 2, 3), 0.5), splatted(dims, Vec3(1, 2, 3), 0.5);
+        for (std::size_t n = 0; n < g.size(); ++n) g.values()[n] = std::sin(Real(n) * Real(0.7));
+        for (const Vec3& p : {Vec3(1.7, 3.1, 5.2), Vec3(0.2, 2.6, 3.0), Vec3(3.4, 9.0, 3.7)}) {
+            std::fill(splatted.values().begin(), splatted.values().end(), Real(0));
+            splatted.splat(p, Real(2.5));
+            Real total = 0, dot = 0;
+            for (std::size_t n = 0; n < g.size(); ++n) {
+                total += splatted.values()[n];
+                dot += splatted.values()[n] * g.values()[n];
+            }
+            EXPECT_NEAR(total, 2.5, 16 * kEps);
+            EXPECT_NEAR(dot, 2.5 * g.sample(p), 64 * kEps);
+        }
+    }
+}
+
 TEST(MacGrid, FacesAreStaggeredAndDivergenceOfALinearFieldIsExact) {
     MacGrid mac(Vec3i(4, 4, 4), Vec3::Zero(), 0.25);
     EXPECT_EQ(mac.face(0).dims(), Vec3i(5, 4, 4));

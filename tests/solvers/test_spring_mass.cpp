@@ -186,25 +186,31 @@ struct Tank {
     }
 };
 
-/// A 0.6 m tank, water 0.3 m deep, h = 0.03, and a ball of radius 0.09 m.
-Genevaux2003Params pool(Real ball_density, Real ball_y) {
+/// Water `depth` deep in a tank `width` wide, cells and node lattice of h, and a ball.
+Genevaux2003Params ball_in_water(Real width, Real depth, Real h, Real radius, const Vec3& at,
+                                 Real density) {
     Genevaux2003Params p;
-    p.liquid.cell_size = 0.03;
+    p.liquid.cell_size = h;
     p.liquid.cfl = 2;
     Region water;
     water.min = Vec3::Zero();
-    water.max = Vec3(0.6, 0.3, 0.6);
+    water.max = Vec3(width, depth, width);
     p.liquid.liquid = {water};
     SolidSpec ball;
     ball.name = "ball";
-    ball.center = Vec3(0.3, ball_y, 0.3);
-    ball.radius = 0.09;
-    ball.spacing = 0.03;
-    ball.density = ball_density;
+    ball.center = at;
+    ball.radius = radius;
+    ball.spacing = h;
+    ball.density = density;
     ball.youngs_modulus = 1e5;
     ball.damping_ratio = 0.2;
     p.solids.solids = {ball};
     return p;
+}
+
+/// A 0.6 m tank, water 0.3 m deep, h = 0.03, and a ball of radius 0.09 m.
+Genevaux2003Params pool(Real ball_density, Real ball_y) {
+    return ball_in_water(0.6, 0.3, 0.03, 0.09, Vec3(0.3, ball_y, 0.3), ball_density);
 }
 
 Vec3 centre(const SpringMass::State& s) {
@@ -281,22 +287,7 @@ struct Release {
 
 Release release_ball(Real density, Real h, double seconds, Real start_y, bool until_breach) {
     Tank tank(Vec3(0.4, 0.8, 0.4));
-    Genevaux2003Params p;
-    p.liquid.cell_size = h;
-    p.liquid.cfl = 2;
-    Region water;
-    water.min = Vec3::Zero();
-    water.max = Vec3(0.4, 0.7, 0.4);
-    p.liquid.liquid = {water};
-    SolidSpec ball;
-    ball.name = "ball";
-    ball.center = Vec3(0.2, start_y, 0.2);
-    ball.radius = 0.1;
-    ball.spacing = h;
-    ball.density = density;
-    ball.youngs_modulus = 1e5;
-    ball.damping_ratio = 0.2;
-    p.solids.solids = {ball};
+    const Genevaux2003Params p = ball_in_water(0.4, 0.7, h, 0.1, Vec3(0.2, start_y, 0.2), density);
     Genevaux2003 g(p, tank.context);
     Genevaux2003::State s;
     g.init(s);
