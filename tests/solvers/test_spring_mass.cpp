@@ -16,6 +16,19 @@ namespace {
 
 constexpr double kEps = std::numeric_limits<Real>::epsilon();
 
+// gcc and clang say "built with AddressSanitizer" differently.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kSanitized = true;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr bool kSanitized = true;
+#else
+constexpr bool kSanitized = false;
+#endif
+#else
+constexpr bool kSanitized = false;
+#endif
+
 SceneContext open_space() {
     SceneContext c;
     c.domain = {Vec3::Constant(-10), Vec3::Constant(10)};
@@ -338,8 +351,12 @@ TEST(Coupling, ABallBreachesAtTheSameTimeAtEveryQuality) {
     // The buoyancy preset's ball (ratio 0.5) at quality 0.75, 1 and 1.5 of its cells and
     // lattice: the rise does not depend on the resolution (it did when the coupling force
     // alone carried the pressure to the ball, whose stiffness does not scale with h).
+    // Under the sanitizers, ten times slower, quality 1.5 (two thirds of the cost) is left
+    // out: the other builds check the physics at all three, this one the memory.
+    std::vector<Real> qualities = {Real(0.75), Real(1), Real(1.5)};
+    if (kSanitized) qualities.pop_back();
     std::vector<double> breach;
-    for (Real quality : {Real(0.75), Real(1), Real(1.5)}) {
+    for (Real quality : qualities) {
         const Release r = release_ball(500, Real(0.02) / quality, 1.5, Real(0.2), true);
         const double cd = drag_coefficient(0.5, r.top_speed());
         breach.push_back(r.breach());
