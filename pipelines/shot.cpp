@@ -584,7 +584,7 @@ Vec3 Shot::CameraPath::offset(int frame) const {
     return smoothed[std::size_t(frame - 1)] - smoothed[0];
 }
 
-Shot::CameraPath Shot::track_camera(const render::Camera& camera) const {
+Shot::CameraPath Shot::track_camera(const render::Camera& camera, int first, int last) const {
     CameraPath path;
     if (camera.track.empty()) return path;
     const auto fluid_names = fluids(), solid_names = solids();
@@ -598,10 +598,13 @@ Shot::CameraPath Shot::track_camera(const render::Camera& camera) const {
         throw ConfigError(scene_.file.string() + ": /render/camera/track: \"" + camera.track +
                           "\" is no fluid or solid of the scene; valid: " + known);
     }
-    // The tracked centroid of every simulated frame (a frame not simulated yet has none).
+    // The tracked centroid of each simulated frame that frame 1's average or those of the
+    // frames to render reach (a frame not simulated yet has none).
     const int frames = scene_.time.frames;
+    const int half = int(std::lround(double(camera.track_smoothing * scene_.time.fps)));
     std::vector<std::optional<Vec3>> centroid(static_cast<std::size_t>(frames));
     for (int f = 1; f <= frames; ++f) {
+        if (f > 1 + half && (f < first - half || f > last + half)) continue;
         Vec3 sum = Vec3::Zero();
         std::size_t count = 0;
         if (is_solid) {
@@ -623,7 +626,6 @@ Shot::CameraPath Shot::track_camera(const render::Camera& camera) const {
     // A centred moving average over track_smoothing on each side: the camera glides where the
     // object jerks, and a frame's view depends only on the simulation, not on which frames
     // were rendered before it.
-    const int half = int(std::lround(double(camera.track_smoothing * scene_.time.fps)));
     path.smoothed.assign(std::size_t(frames), Vec3::Zero());
     for (int f = 1; f <= frames; ++f) {
         Vec3 sum = Vec3::Zero();
@@ -638,25 +640,28 @@ Shot::CameraPath Shot::track_camera(const render::Camera& camera) const {
 }
 
 void Shot::warn_if_nothing_in_view(const render::RenderScene& rs,
-                                   const render::RenderSettings& settings, std::size_t subjects,
-                                   int frame) {
-    // The liquids and solids (the first `subjects` objects), their particles or implicit
-    // layers: a frame that shows none of them has lost its story.
-    std::vector<Vec3f> points;
-    for (std::size_t i = 0; i < subjects && i < rs.objects.size(); ++i)
-        if (rs.objects[i].mesh)
-            points.insert(points.end(), rs.objects[i].mesh->positions.begin(),
-                          rs.objects[i].mesh->positions.end());
-    for (const auto& set : rs.spheres)
-        points.insert(points.end(), set.centers.begin(), set.centers.end());
-    for (const auto& imp : rs.implicits)
-        points.insert(points.end(), imp.particles.begin(), imp.particles.end());
+                                   const render::RenderSettings& settings, int frame) {
+    // The visible liquids and solids (by name: the obstacles are not the story), their
+    // particles or implicit layers: a frame that shows none of them has lost its story.
     const Real aspect = Real(settings.width) / Real(settings.height);
-    const bool seen = points.empty() || render::any_in_view(rs.camera, aspect, points);
+    const auto fluid_names = fluids(), solid_names = solids();
+    auto subject = [&](const std::string& name) {
+        return std::find(fluid_names.begin(), fluid_names.end(), name) != fluid_names.end() ||
+               std::find(solid_names.begin(), solid_names.end(), name) != solid_names.end();
+    };
+    bool any = false, seen = false;
+    auto look = [&](const std::vector<Vec3f>& points) {
+        any = any || !points.empty();
+        seen = seen || render::any_in_view(rs.camera, aspect, points);
+    };
+    for (const auto& object : rs.objects)
+        if (object.mesh && subject(object.name)) look(object.mesh->positions);
+    for (const auto& set : rs.spheres) look(set.centers);
+    for (const auto& imp : rs.implicits) look(imp.particles);
     Json& out = manifest_.stage_data(kRender)["frames_out_of_view"];
     if (!out.is_array()) out = Json::array();
     const auto listed = std::find(out.begin(), out.end(), frame);
-    if (seen) {
+    if (seen || !any) {
         if (listed != out.end()) out.erase(listed);
         return;
     }
@@ -693,7 +698,7 @@ void Shot::render(const StageOptions& o) {
                           " does not exist");
         environment_hash = hash_file(file);
     }
-    const CameraPath camera_path = track_camera(rp.camera);
+    const CameraPath camera_path = track_camera(rp.camera, o.first, last);
     std::unique_ptr<render::Backend> backend;
     Progress silent;
     Progress& progress = o.progress ? *o.progress : silent;
@@ -807,7 +812,7 @@ void Shot::render(const StageOptions& o) {
                           [](const render::SphereSet& s) { return !s.material.visible; });
             std::erase_if(rs.implicits,
                           [](const render::ImplicitObject& s) { return !s.material.visible; });
-            warn_if_nothing_in_view(rs, rp.settings, liquid_meshes + solid_names.size(), f);
+            warn_if_nothing_in_view(rs, rp.settings, f);
             const Image image = backend->render(rs, rp.settings);
             if (rp.exr) {
                 const render::LinearImage* linear = backend->linear();

@@ -95,13 +95,13 @@ class Shot {
         /// How far the camera has moved at `frame` since frame 1.
         Vec3 offset(int frame) const;
     };
-    CameraPath track_camera(const render::Camera& camera) const;
+    /// The path of a tracking camera for rendering frames first..last (it reads the sim files
+    /// of those frames' averaging windows and of frame 1's).
+    CameraPath track_camera(const render::Camera& camera, int first, int last) const;
     /// Warns, and lists the frame in the manifest's frames_out_of_view, when none of the
-    /// scene's first `subjects` objects (its liquids and solids), spheres or implicit layers
-    /// is in the camera's view.
+    /// scene's liquids and solids (meshes, spheres or implicit layers) is in the camera's view.
     void warn_if_nothing_in_view(const render::RenderScene& rs,
-                                 const render::RenderSettings& settings, std::size_t subjects,
-                                 int frame);
+                                 const render::RenderSettings& settings, int frame);
 
     /// Also takes the stage's own lock: the simulation and the movie exclusively, surfacing
     /// and rendering shared (frame tasks of one stage run at once, each frame written

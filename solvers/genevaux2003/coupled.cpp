@@ -144,12 +144,12 @@ void Genevaux2003::immerse_solids(const std::vector<Vec3>& x, const std::vector<
     const MacGrid& g = fluid_.external_acceleration();  // the liquid's layout
     if (im.empty()) {
         im.mass = im.volume = im.momentum = MacGrid(g.cells(), g.origin(), g.cell_size());
-        im.cell_volume.assign(g.cell_count(), Real(0));
+        im.cell_volume = g.make_cell_grid<Real>();
     }
     for (MacGrid* grid : {&im.mass, &im.volume, &im.momentum})
         for (int a = 0; a < 3; ++a)
             std::fill(grid->face(a).values().begin(), grid->face(a).values().end(), Real(0));
-    ScalarGrid<Real> cells = g.make_cell_grid<Real>();
+    std::fill(im.cell_volume.values().begin(), im.cell_volume.values().end(), Real(0));
     const auto& solids = params_.solids.solids;
     for (std::size_t n = 0; n < x.size(); ++n) {
         const Real m = solid_.masses()[n];
@@ -159,9 +159,8 @@ void Genevaux2003::immerse_solids(const std::vector<Vec3>& x, const std::vector<
             im.volume.face(a).splat(x[n], volume);
             im.momentum.face(a).splat(x[n], m * v[n][a]);
         }
-        cells.splat(x[n], volume);
+        im.cell_volume.splat(x[n], volume);
     }
-    im.cell_volume = std::move(cells.values());
 }
 
 void Genevaux2003::apply_pressure_impulse(const std::vector<Vec3>& x, std::vector<Vec3>& v) const {

@@ -387,7 +387,7 @@ void MacLiquid::label_cells(State& s) const {
     // A cell an immersed solid reaches is part of the incompressible body too, markers or not.
     if (immersed_.cell_volume.size() == s.labels.size())
         for (std::size_t c = 0; c < solid_.size(); ++c)
-            if (s.labels[c] == kAir && immersed_.cell_volume[c] > 0) s.labels[c] = kFluid;
+            if (s.labels[c] == kAir && immersed_.cell_volume.values()[c] > 0) s.labels[c] = kFluid;
     // An open nozzle is a solid boundary whose faces move at its velocity: it pushes liquid
     // into its neighbours without being a pressure unknown itself.
     for (std::size_t e = 0; e < inflow_cells_.size(); ++e)
@@ -408,7 +408,7 @@ Real MacLiquid::cell_fill(const State& s, std::size_t cell) const {
     Real fill = Real(s.counts[cell]) / Real(params_.markers_per_cell);
     if (immersed_.cell_volume.size() == s.counts.size()) {
         const Real h = params_.cell_size;
-        fill += immersed_.cell_volume[cell] / (h * h * h);
+        fill += immersed_.cell_volume.values()[cell] / (h * h * h);
     }
     return std::min(Real(1), fill);
 }
@@ -822,7 +822,13 @@ void MacLiquid::project_pressure(State& s, Real dt) {
     const Real h3 = params_.cell_size * params_.cell_size * params_.cell_size;
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
     const bool immersed = !immersed_.empty();
-    if (immersed) solid_change_ = MacGrid(cells_, origin_, params_.cell_size);
+    if (immersed) {
+        if (solid_change_.cell_count() != s.grid.cell_count())
+            solid_change_ = MacGrid(cells_, origin_, params_.cell_size);
+        for (int a = 0; a < 3; ++a)
+            std::fill(solid_change_.face(a).values().begin(), solid_change_.face(a).values().end(),
+                      Real(0));
+    }
     for (int a = 0; a < 3; ++a) {
         ScalarGrid<Real>& f = s.grid.face(a);
         ScalarGrid<Real>& change = solid_change_.face(a);

@@ -56,8 +56,8 @@ struct MacShake {
 /// faces' solid fractions, for a lattice of nodes instead of a rigid body).
 struct ImmersedSolids {
     MacGrid mass, volume, momentum;
-    std::vector<Real> cell_volume;
-    bool empty() const { return cell_volume.empty(); }
+    ScalarGrid<Real> cell_volume;  ///< at the cell centres
+    bool empty() const { return cell_volume.size() == 0; }
 };
 
 struct MacLiquidParams {

@@ -232,11 +232,14 @@ void SphMao2006::box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Rea
     const Aabb& box = context_.domain;
     const int reach = int(std::ceil(h_ / dp)) + 1;
     Real start[3];
-    int side[3];  // -1: the min face is near, +1: the max face, 0: neither
+    bool near_min[3], near_max[3];
     for (int a = 0; a < 3; ++a) {
-        side[a] = x[a] - box.min[a] < h_ ? -1 : box.max[a] - x[a] < h_ ? 1 : 0;
-        const Real first = side[a] < 0   ? box.min[a] + dp / 2
-                           : side[a] > 0 ? box.max[a] - dp / 2
+        near_min[a] = x[a] - box.min[a] < h_;
+        near_max[a] = box.max[a] - x[a] < h_;
+        // (Both faces of an axis are near only in a box thinner than 2h; the lattice then
+        // follows the min face.)
+        const Real first = near_min[a]   ? box.min[a] + dp / 2
+                           : near_max[a] ? box.max[a] - dp / 2
                                          : x[a];
         // The site of the axis's lattice nearest x, then reach sites each way.
         start[a] = first + dp * std::round((x[a] - first) / dp) - dp * Real(reach);
@@ -250,8 +253,8 @@ void SphMao2006::box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Rea
                                 start[2] + dp * Real(k));
                 bool beyond = false;
                 for (int a = 0; a < 3; ++a)
-                    beyond |= (side[a] < 0 && site[a] < box.min[a]) ||
-                              (side[a] > 0 && site[a] > box.max[a]);
+                    beyond |= (near_min[a] && site[a] < box.min[a]) ||
+                              (near_max[a] && site[a] > box.max[a]);
                 if (!beyond) continue;
                 const Vec3 rel = site - x;
                 const Real r = rel.norm();
