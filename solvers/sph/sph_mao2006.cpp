@@ -123,6 +123,9 @@ SphParams SphMao2006::read_params(JsonReader& b) {
            "dfsph: the step is at most flow_cfl x spacing / fastest speed [-]");
     b.read("density_tolerance", p.density_tolerance, Range{0, 0.1, true},
            "dfsph: mean compression left after the density solve, relative to rho_0 [-]");
+    b.read("peak_density_tolerance", p.peak_density_tolerance, Range{0, 0.1, true},
+           "dfsph: the largest compression the density solve leaves one particle, relative "
+           "to rho_0 [-]");
     b.read("max_iterations", p.max_iterations, Range::closed(1, 10000),
            "dfsph: iterations per step of each solve (density, divergence) at most");
     b.read("divergence_solve", p.divergence_solve,
@@ -296,6 +299,7 @@ void SphMao2006::gather(const State& s) {
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
     w.x.resize(n), w.v.resize(n), w.a.resize(n), w.push.resize(n), w.normal.resize(n),
         w.wall.resize(n);
+    if (context_.obstacles && !context_.obstacles->empty()) w.obstacle.resize(n);
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     if (dfsph) {
@@ -408,6 +412,10 @@ void SphMao2006::densities() {
         Vec3 wn[4];
         int box_faces = 0;
         const int walls = walls_near(x[i], wd, wn, &box_faces);
+        if (!w.obstacle.empty()) {
+            const bool near = walls > box_faces;  // the obstacle comes first
+            w.obstacle[i] << (near ? wn[0] : Vec3::UnitY()), near ? wd[0] : h_;
+        }
         const Real mi = w.mass[i];
         sum *= mi, gradient *= mi, squares *= mi * mi;
         Vec3 wall = Vec3::Zero();
@@ -673,10 +681,31 @@ void SphMao2006::apply_stiffness(Real dt, std::vector<Real>* stiffness) {
             const Vec3 dv =
                 ki * w.gradient[i].head<3>() + sum.w() * w.x[i].head<3>() - sum.head<3>();
             w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv);
+            hold_off_walls(i, dt);
             set_rate_terms(i);
             if (stiffness) (*stiffness)[i] += w.kappa[i] * dt * dt;
         },
         512);
+}
+
+void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
+    // The walls as a constraint on the velocity, not only a correction of the position
+    // after the step (boundaries()): the solve's predicted densities assume that a
+    // particle pushed towards a wall moves there. A particle whose own density is below
+    // rest (next to a free surface: no pressure of its own holds it off) was pushed into
+    // the floor by a compressed neighbour, the step's clamp put it back, and the neighbour
+    // stayed 5-7 % compressed in the dam break's toe while the solve predicted 0.1 %.
+    Work& w = w_;
+    Vec4& v = w.v[i];
+    const Vec3 x = w.x[i].head<3>() + grid_->origin();
+    const Aabb& box = context_.domain;
+    const Real r = params_.spacing / 2, inv_dt = 1 / dt;
+    for (int a = 0; a < 3; ++a)
+        v[a] = std::clamp(v[a], (box.min[a] + r - x[a]) * inv_dt, (box.max[a] - r - x[a]) * inv_dt);
+    if (w.obstacle.empty()) return;
+    const Vec3 n = w.obstacle[i].head<3>();
+    const Real slowest = (r - w.obstacle[i].w()) * inv_dt, vn = v.head<3>().dot(n);
+    if (vn < slowest) v.head<3>() += (slowest - vn) * n;
 }
 
 void SphMao2006::warm_start(std::vector<Real>& stiffness, Real dt, std::vector<Real>& scaled) {
@@ -728,24 +757,33 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
     while (true) {
         // The summed compression relative to rho_0, over blocks of particles fixed by n
         // alone and then over the blocks' sums: the same on any number of threads.
-        const double error = tbb::parallel_deterministic_reduce(
-            tbb::blocked_range<std::size_t>(0, n, 1024), 0.0,
-            [&](const tbb::blocked_range<std::size_t>& r, double sum) {
+        struct Error {
+            double sum = 0, worst = 0;
+        };
+        const Error error = tbb::parallel_deterministic_reduce(
+            tbb::blocked_range<std::size_t>(0, n, 1024), Error{},
+            [&](const tbb::blocked_range<std::size_t>& r, Error e) {
                 for (std::size_t i = r.begin(); i != r.end(); ++i) {
-                    const Real e = compression(i);
-                    w.kappa[i] = e * w.alpha[i] * inv_dt2;
+                    const Real c = compression(i);
+                    w.kappa[i] = c * w.alpha[i] * inv_dt2;
                     w.scaled[i] = w.kappa[i] * (w.inv_rho[i] * w.inv_rho[i]);
                     set_push_terms(i, w.scaled[i]);
-                    sum += double(e / rest_[w.fluid[i]]);
+                    const double relative = double(c / rest_[w.fluid[i]]);
+                    e.sum += relative;
+                    e.worst = std::max(e.worst, relative);
                 }
-                return sum;
+                return e;
             },
-            std::plus<>());
-        // At least one correction: the mean hides a few strongly compressed particles (an
-        // impact) when most are at rest.
-        if ((iteration > 0 && error / double(n) < double(tolerance)) ||
-            iteration >= params_.max_iterations)
-            break;
+            [](Error a, const Error& b) {
+                a.sum += b.sum, a.worst = std::max(a.worst, b.worst);
+                return a;
+            });
+        // At least one correction, and the worst particle bounded as well as the mean:
+        // the mean hides a few strongly compressed particles (an impact, the dam break's
+        // toe: 5-7 % at a mean of 0.1 %) when most are at rest.
+        const bool converged = error.sum / double(n) < double(tolerance) &&
+                               error.worst < double(params_.peak_density_tolerance);
+        if ((iteration > 0 && converged) || iteration >= params_.max_iterations) break;
         ++iteration;
         apply_stiffness(dt, &stiffness);
     }
@@ -787,6 +825,7 @@ void SphMao2006::step(State& s, Real dt) {
         0, n,
         [&](std::size_t k) {
             w.v[k].head<3>() += dt * (w.a[k] + w.push[k]);
+            hold_off_walls(k, dt);
             if (dfsph) set_rate_terms(k);
         },
         4096);
@@ -804,14 +843,18 @@ void SphMao2006::step(State& s, Real dt) {
         0, n,
         [&](std::size_t k) {
             const std::uint32_t i = w.particle[k];
+            // (dfsph: the step's whole acceleration, the solve's pressure with the rest)
+            if (dfsph) w.a[k] = (w.v[k].head<3>() - s.v[i]) / dt;
             s.v[i] = w.v[k].head<3>();
             if (elastic_) s.stress[i] = w.stress[k];
             if (dfsph) s.stiffness[i] = w.stiffness[k], s.stiffness_v[i] = w.stiffness_v[k];
             s.x[i] = x[k] + dt * w.v[k].head<3>();
         },
         4096);
-    // The force bound counts the explicit forces: all of them with the state equation, all
-    // but the solve's pressure (its warm start included) with dfsph.
+    // The force bound counts every acceleration, the dfsph solve's pressure too: counting
+    // only the explicit forces let the dam break start with 5 ms steps (g alone), in which
+    // the toe's pressure moved particles too far for the solve's linear prediction (5 %
+    // compression left where it predicted none).
     Real amax = 0;
     for (std::size_t k = 0; k < n; ++k)
         amax = std::max(amax, (dfsph ? w.a[k] : Vec3(w.a[k] + w.push[k])).squaredNorm());

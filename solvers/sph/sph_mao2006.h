@@ -50,11 +50,12 @@ struct SphParams {
     Real sound_speed = 20;  ///< c_0 [m/s]: p = max(0, c_0^2 (rho - rho_0))
     Real cfl = 0.3;         ///< of the acoustic/elastic bound (PHYSICS §2.9)
     PressureSolver pressure = PressureSolver::eos;
-    Real flow_cfl = 0.4;               ///< dfsph: dt <= flow_cfl spacing / |v|max
-    Real density_tolerance = 1e-3;     ///< dfsph: mean compression left, relative to rho_0
-    int max_iterations = 100;          ///< dfsph: iterations of each solve per step
-    bool divergence_solve = false;     ///< dfsph: the divergence-free solve before the forces
-    Real divergence_tolerance = 1e-3;  ///< dfsph: mean dt D rho/Dt left, relative to rho_0
+    Real flow_cfl = 0.4;                 ///< dfsph: dt <= flow_cfl spacing / |v|max
+    Real density_tolerance = 1e-3;       ///< dfsph: mean compression left, relative to rho_0
+    Real peak_density_tolerance = 5e-3;  ///< dfsph: largest compression left, relative to rho_0
+    int max_iterations = 100;            ///< dfsph: iterations of each solve per step
+    bool divergence_solve = false;       ///< dfsph: the divergence-free solve before the forces
+    Real divergence_tolerance = 1e-3;    ///< dfsph: mean dt D rho/Dt left, relative to rho_0
     /// epsilon of the Monaghan 2000 / Gray et al. 2001 artificial stress against the tensile
     /// instability of the elastic stress; 0 = off
     Real tensile_correction = 0.3;
@@ -181,6 +182,8 @@ class SphMao2006 {
         std::vector<Vec3> a, normal;
         std::vector<Vec3> push;  ///< the pressure's acceleration (a: the other forces')
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
+        /// with obstacles: the nearest one's inward normal and distance (h when farther)
+        std::vector<Vec4> obstacle;
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
         /// per slot, its own-fluid neighbour slots (from first[slot] on; at most
         /// listed_capacity_)
@@ -216,6 +219,9 @@ class SphMao2006 {
     /// The velocity change of the kappas in w_.scaled; adds kappa dt^2 to `stiffness` when
     /// given (the next step's warm start).
     void apply_stiffness(Real dt, std::vector<Real>* stiffness = nullptr);
+    /// Limits slot i's velocity so that the step leaves it at least half a spacing from the
+    /// walls (see hold_off_walls in the source).
+    void hold_off_walls(std::size_t i, Real dt);
     void measure_compression();
     Work w_;
     int listed_capacity_ = 0;  ///< own-fluid neighbours kept per slot

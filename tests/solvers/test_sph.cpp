@@ -524,7 +524,11 @@ TEST(Sph, ResumeFromACheckpointIsBitIdentical) {
         SphMao2006 sph(p, open_space());
         SphMao2006::State a;
         sph.init(a);
-        for (int n = 0; n < 30; ++n) sph.step(a, sph.max_stable_dt(a));
+        // (until the blobs have met: dfsph's warm starts then hold stiffness)
+        auto met = [&] {
+            return variant == 0 || *std::max_element(a.stiffness.begin(), a.stiffness.end()) > 0;
+        };
+        for (int n = 0; n < 30 || (!met() && n < 1000); ++n) sph.step(a, sph.max_stable_dt(a));
         if (variant == 1) {
             EXPECT_GT(*std::max_element(a.stiffness.begin(), a.stiffness.end()), 0);
             EXPECT_GT(*std::max_element(a.stiffness_v.begin(), a.stiffness_v.end()), 0);
@@ -590,9 +594,9 @@ TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
     const DamBreak alone = dfsph_dam_break(false), both = dfsph_dam_break(true);
     for (const DamBreak& r : {alone, both}) {
         EXPECT_LT(r.mean_compression, 2e-3);
-        // The largest, about 10 %, is at the wave's front on the floor (the particles the
-        // walls keep at half a spacing from them are pressed together there).
-        EXPECT_LT(r.max_compression, 0.2);
+        // The largest, 1.4-2 %, where the wave hits the far wall (10 % before the solve
+        // bounded the worst particle and the walls held the velocities it predicts with).
+        EXPECT_LT(r.max_compression, 0.03);
         EXPECT_GE(r.density_iterations, 1.0);  // at least one correction per step
     }
     EXPECT_GE(both.divergence_iterations, 1.0);
@@ -604,6 +608,93 @@ TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
         100 * alone.mean_compression, 100 * both.mean_compression, 100 * alone.max_compression,
         100 * both.max_compression, alone.density_iterations, both.density_iterations,
         both.divergence_iterations);
+}
+
+/// Least squares Z = intercept + slope T.
+struct Line {
+    double slope = 0, intercept = 0;
+    double time_at(double z) const { return (z - intercept) / slope; }
+};
+Line fit_line(const std::vector<std::pair<double, double>>& points) {
+    double t = 0, z = 0;
+    for (const auto& [ti, zi] : points) t += ti, z += zi;
+    t /= double(points.size()), z /= double(points.size());
+    double tz = 0, tt = 0;
+    for (const auto& [ti, zi] : points) tz += (ti - t) * (zi - z), tt += (ti - t) * (ti - t);
+    Line line;
+    line.slope = tz / tt;
+    line.intercept = z - line.slope * t;
+    return line;
+}
+
+TEST(Sph, ADamBreakSurgeRunsAsInMartinAndMoyce) {
+    // Martin & Moyce 1952 (Fig. 3, n^2 = 2): a column a wide and 2a high collapses along a
+    // dry floor; front Z = x / a against T = t sqrt(2 g / a). Here a = 0.1 m, 20 particles
+    // across a, free-slip walls, water's viscosity, a tank 10a long and 0.04 m deep, dfsph
+    // with both solves. Their run-out (T from 2 to 5.7) lies on a line with an RMS scatter
+    // of 0.10 in T (0.21 at worst: their point at T = 4.03). Tolerances:
+    // - the run-out speed, a clean measurement: within 10 % of the line's slope;
+    // - the time the front reaches mid-run-out (Z = 5): at most 0.45 ahead of the line
+    //   (their clock started as the gate began to rise, which took a part of the first
+    //   T ~ 1; tide's MAC solver, another discretisation of the same inviscid collapse,
+    //   leads by 0.25 too: that and twice the scatter's RMS), and not behind it by more
+    //   than twice the scatter;
+    // - no particle outruns Ritter's inviscid front, 2 sqrt(2 g a) (dZ/dT = 2);
+    // - every particle stays within 1 % of its rest density.
+    const Real a = 0.1, g = 9.81;
+    SceneContext context;
+    context.domain = {Vec3::Zero(), Vec3(10 * a, 3 * a, Real(0.04))};
+    context.gravity = Vec3(0, -g, 0);
+    Region column;
+    column.min = Vec3::Zero();
+    column.max = Vec3(a, 2 * a, Real(0.04));
+    SphParams p;
+    p.spacing = a / 20;
+    p.support = 2;
+    p.pressure = PressureSolver::dfsph;
+    p.divergence_solve = true;
+    p.fluids = {fluid("water", column)};
+    p.fluids[0].viscosity = 0.001;
+    SphMao2006 sph(p, context);
+    SphMao2006::State s;
+    sph.init(s);
+    const double scale = std::sqrt(2 * g / a), ritter = 2 * std::sqrt(2 * g * a);
+    // The front: the foremost particle of the body within a/2 of the floor (a gap over
+    // 0.2 a ends the body), as in the reference measurements.
+    auto front = [&] {
+        std::vector<double> xs;
+        for (const Vec3& x : s.x)
+            if (x.y() < a / 2) xs.push_back(double(x.x()));
+        std::sort(xs.begin(), xs.end());
+        double body = xs.front();
+        for (std::size_t i = 1; i < xs.size() && xs[i] - xs[i - 1] <= 0.2 * a; ++i) body = xs[i];
+        return body / a;
+    };
+    const std::vector<std::pair<double, double>> measured = {
+        {1.997, 2.292}, {2.547, 2.995}, {3.345, 4.134}, {4.034, 4.944},
+        {4.418, 5.881}, {5.091, 6.980}, {5.685, 7.945}};
+    std::vector<std::pair<double, double>> run_out;  // (T, Z) over the same Z
+    double fastest = 0, worst = 0;
+    while (s.time * scale < 6) {
+        sph.step(s, std::min(sph.max_stable_dt(s), Real(0.005)));
+        worst = std::max(worst, sph.max_compression());
+        for (const Vec3& v : s.v) fastest = std::max(fastest, double(v.head<2>().norm()));
+        const double z = front();
+        if (z >= measured.front().second && z <= measured.back().second)
+            run_out.emplace_back(double(s.time) * scale, z);
+    }
+    const Line theirs = fit_line(measured), ours = fit_line(run_out);
+    const double lead = theirs.time_at(5) - ours.time_at(5);
+    EXPECT_NEAR(ours.slope / theirs.slope, 1, 0.1);
+    EXPECT_LE(lead, 0.45);
+    EXPECT_GE(lead, -0.2);
+    EXPECT_LT(fastest, ritter);
+    EXPECT_LE(worst, 0.01);
+    std::printf(
+        "[ info ] dam break: the front leads Martin & Moyce by %.2f in T at Z = 5; run-out "
+        "dZ/dT %.2f (theirs %.2f); fastest particle %.2f of Ritter's front; largest "
+        "compression %.2f %%\n",
+        lead, ours.slope, theirs.slope, fastest / ritter, 100 * worst);
 }
 
 TEST(Sph, ALatticeInACornerOfTheBoxStartsAtRest) {

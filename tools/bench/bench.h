@@ -13,6 +13,9 @@ struct Args {
     double seconds = 0;  ///< simulated seconds, where a case runs a simulation; 0 = its default
     std::string pressure = "eos";  ///< sph_step: eos or dfsph
     bool divergence = false;       ///< sph_step, dfsph: the divergence solve too
+    /// sph_step, dfsph: the solves' tolerances and the flow CFL; < 0: the solver's defaults
+    double density_tolerance = -1, peak_density_tolerance = -1, divergence_tolerance = -1;
+    double flow_cfl = -1;
 };
 
 struct Result {

@@ -159,6 +159,11 @@ Result bench_sph_step(const Args& args) {
     p.support = 2;       // 2 spacings, as SPlisHSPlasH (4 particle radii): about 33 neighbours
     if (args.pressure == "dfsph") p.pressure = solvers::PressureSolver::dfsph;
     p.divergence_solve = args.divergence;
+    if (args.density_tolerance >= 0) p.density_tolerance = Real(args.density_tolerance);
+    if (args.peak_density_tolerance >= 0)
+        p.peak_density_tolerance = Real(args.peak_density_tolerance);
+    if (args.divergence_tolerance >= 0) p.divergence_tolerance = Real(args.divergence_tolerance);
+    if (args.flow_cfl >= 0) p.flow_cfl = Real(args.flow_cfl);
     solvers::SphFluid water;
     water.name = "water";
     water.viscosity = 0.01;

@@ -46,6 +46,18 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(1, 8));
     app.add_flag("--divergence", args.divergence,
                  "sph_step --pressure dfsph: also the divergence-free solve before the forces");
+    app.add_option("--density-tolerance", args.density_tolerance,
+                   "sph_step --pressure dfsph: mean compression the density solve leaves")
+        ->check(CLI::Range(0.0, 0.1));
+    app.add_option("--peak-density-tolerance", args.peak_density_tolerance,
+                   "sph_step --pressure dfsph: largest compression it leaves one particle")
+        ->check(CLI::Range(0.0, 0.1));
+    app.add_option("--divergence-tolerance", args.divergence_tolerance,
+                   "sph_step --pressure dfsph --divergence: mean compression rate x dt left")
+        ->check(CLI::Range(0.0, 0.1));
+    app.add_option("--flow-cfl", args.flow_cfl,
+                   "sph_step --pressure dfsph: the step is at most this x spacing / fastest speed")
+        ->check(CLI::Range(0.0, 1.0));
     app.add_option("--pressure", args.pressure, "sph_step: eos (weakly compressible) or dfsph")
         ->check(CLI::IsMember({"eos", "dfsph"}));
     app.add_option("--seconds", args.seconds,
