@@ -208,6 +208,16 @@ Real SphMao2006::max_stable_dt(const State& s) const {
         if (fl.shear_modulus > 0) dt = std::min(dt, Real(0.1) * fl.relaxation_time);
     }
     if (s.max_acceleration > 0) dt = std::min(dt, Real(0.25) * std::sqrt(sl / s.max_acceleration));
+    // dfsph: the whole acceleration of the last step, the solve's pressure with the rest,
+    // may shorten the step to a quarter of what the flow and the forces allow. Counting
+    // only the explicit forces let the dam break start with 5 ms steps (g alone), in which
+    // the toe's pressure moved particles too far for the solve's linear prediction (5 %
+    // compression left where it predicted none); without the floor the bound collapsed
+    // the step of two colliding fluids, as the push that removes a compression found at a
+    // step's start grows as 1 / dt^2.
+    if (dfsph && s.max_total_acceleration > 0)
+        dt = std::min(
+            dt, std::max(Real(0.25) * std::sqrt(sl / s.max_total_acceleration), Real(0.25) * dt));
     return dt;
 }
 
@@ -700,11 +710,16 @@ void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
     const Vec3 x = w.x[i].head<3>() + grid_->origin();
     const Aabb& box = context_.domain;
     const Real r = params_.spacing / 2, inv_dt = 1 / dt;
+    // (A particle already closer, which a collision's projection can leave, is only kept
+    // from moving closer: the step's clamp moves it out; a push out within the step would
+    // grow as 1 / dt, and with it the speed that bounds the next step.)
     for (int a = 0; a < 3; ++a)
-        v[a] = std::clamp(v[a], (box.min[a] + r - x[a]) * inv_dt, (box.max[a] - r - x[a]) * inv_dt);
+        v[a] = std::clamp(v[a], std::min(Real(0), (box.min[a] + r - x[a]) * inv_dt),
+                          std::max(Real(0), (box.max[a] - r - x[a]) * inv_dt));
     if (w.obstacle.empty()) return;
     const Vec3 n = w.obstacle[i].head<3>();
-    const Real slowest = (r - w.obstacle[i].w()) * inv_dt, vn = v.head<3>().dot(n);
+    const Real slowest = std::min(Real(0), (r - w.obstacle[i].w()) * inv_dt);
+    const Real vn = v.head<3>().dot(n);
     if (vn < slowest) v.head<3>() += (slowest - vn) * n;
 }
 
@@ -843,22 +858,25 @@ void SphMao2006::step(State& s, Real dt) {
         0, n,
         [&](std::size_t k) {
             const std::uint32_t i = w.particle[k];
-            // (dfsph: the step's whole acceleration, the solve's pressure with the rest)
-            if (dfsph) w.a[k] = (w.v[k].head<3>() - s.v[i]) / dt;
+            // (dfsph: the whole acceleration, into w.push, which the force bound reads no more)
+            if (dfsph) w.push[k] = (w.v[k].head<3>() - s.v[i]) / dt;
             s.v[i] = w.v[k].head<3>();
             if (elastic_) s.stress[i] = w.stress[k];
             if (dfsph) s.stiffness[i] = w.stiffness[k], s.stiffness_v[i] = w.stiffness_v[k];
             s.x[i] = x[k] + dt * w.v[k].head<3>();
         },
         4096);
-    // The force bound counts every acceleration, the dfsph solve's pressure too: counting
-    // only the explicit forces let the dam break start with 5 ms steps (g alone), in which
-    // the toe's pressure moved particles too far for the solve's linear prediction (5 %
-    // compression left where it predicted none).
+    // The force bound counts the explicit forces: all of them with the state equation, all
+    // but the solve's pressure (its warm start included) with dfsph.
     Real amax = 0;
     for (std::size_t k = 0; k < n; ++k)
         amax = std::max(amax, (dfsph ? w.a[k] : Vec3(w.a[k] + w.push[k])).squaredNorm());
     s.max_acceleration = std::sqrt(amax);
+    if (dfsph) {
+        Real total = 0;
+        for (std::size_t k = 0; k < n; ++k) total = std::max(total, w.push[k].squaredNorm());
+        s.max_total_acceleration = std::sqrt(total);
+    }
     boundaries(s);
     check(s);  // before the collision's neighbour search sees a runaway particle
     if (params_.collision && params_.fluids.size() > 1) {
@@ -1149,6 +1167,7 @@ void SphMao2006::save(const State& s, std::ostream& out) const {
     w.pod(s.time);
     w.pod(s.steps);
     w.pod(s.max_acceleration);
+    w.pod(s.max_total_acceleration);
     w.array(s.x);
     w.array(s.v);
     w.array(s.stress);
@@ -1163,6 +1182,7 @@ SphMao2006::State SphMao2006::load(std::istream& in) const {
     s.time = r.pod<Real>();
     s.steps = r.pod<std::uint64_t>();
     s.max_acceleration = r.pod<Real>();
+    s.max_total_acceleration = r.pod<Real>();
     s.x = r.array<Vec3>();
     s.v = r.array<Vec3>();
     s.stress = r.array<Mat3>();

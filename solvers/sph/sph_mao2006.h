@@ -71,8 +71,9 @@ class SphMao2006 {
         std::vector<Vec3> x, v;
         std::vector<Eigen::Matrix<Real, 3, 3>> stress;  ///< T, symmetric traceless [Pa]
         Real time = 0;
-        std::uint64_t steps = 0;    ///< alternates the collision order
-        Real max_acceleration = 0;  ///< of the last step, for the force bound
+        std::uint64_t steps = 0;          ///< alternates the collision order
+        Real max_acceleration = 0;        ///< of the last step, for the force bound
+        Real max_total_acceleration = 0;  ///< dfsph: with the solve's pressure, for its bound
         /// dfsph: the stiffness kappa dt^2 each solve (density, divergence) applied last
         /// step, its warm start
         std::vector<Real> stiffness, stiffness_v;
