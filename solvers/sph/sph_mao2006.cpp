@@ -785,7 +785,10 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
                     set_push_terms(i, w.scaled[i]);
                     const double relative = double(c / rest_[w.fluid[i]]);
                     e.sum += relative;
-                    e.worst = std::max(e.worst, relative);
+                    // (a particle another fluid touches is left to the collision model:
+                    // its projections compress, and removing that at once within one step
+                    // flung particles at 1 / dt)
+                    if (w.other[i] < 0) e.worst = std::max(e.worst, relative);
                 }
                 return e;
             },
