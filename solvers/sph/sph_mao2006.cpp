@@ -309,7 +309,9 @@ void SphMao2006::gather(const State& s) {
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
     w.x.resize(n), w.v.resize(n), w.a.resize(n), w.push.resize(n), w.normal.resize(n),
         w.wall.resize(n);
-    if (context_.obstacles && !context_.obstacles->empty()) w.obstacle.resize(n);
+    const bool holds_obstacles = params_.pressure == PressureSolver::dfsph && context_.obstacles &&
+                                 !context_.obstacles->empty();
+    w.obstacle.resize(holds_obstacles ? n : 0);
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     if (dfsph) {
@@ -710,6 +712,9 @@ void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
     const Vec3 x = w.x[i].head<3>() + grid_->origin();
     const Aabb& box = context_.domain;
     const Real r = params_.spacing / 2, inv_dt = 1 / dt;
+    // (eos keeps the clamp after the step alone, where an obstacle's friction acts: held
+    // here, its egg whites lost their grip on the floor and spread into a ring that tore.
+    // With dfsph an obstacle's friction acts only on what the clamp still finds.)
     // (A particle already closer, which a collision's projection can leave, is only kept
     // from moving closer: the step's clamp moves it out; a push out within the step would
     // grow as 1 / dt, and with it the speed that bounds the next step.)
@@ -843,8 +848,7 @@ void SphMao2006::step(State& s, Real dt) {
         0, n,
         [&](std::size_t k) {
             w.v[k].head<3>() += dt * (w.a[k] + w.push[k]);
-            hold_off_walls(k, dt);
-            if (dfsph) set_rate_terms(k);
+            if (dfsph) hold_off_walls(k, dt), set_rate_terms(k);
         },
         4096);
     if (dfsph) {

@@ -183,7 +183,7 @@ class SphMao2006 {
         std::vector<Vec3> a, normal;
         std::vector<Vec3> push;  ///< the pressure's acceleration (a: the other forces')
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
-        /// with obstacles: the nearest one's inward normal and distance (h when farther)
+        /// dfsph with obstacles: the nearest one's inward normal and distance (h when farther)
         std::vector<Vec4> obstacle;
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
         /// per slot, its own-fluid neighbour slots (from first[slot] on; at most
@@ -220,8 +220,8 @@ class SphMao2006 {
     /// The velocity change of the kappas in w_.scaled; adds kappa dt^2 to `stiffness` when
     /// given (the next step's warm start).
     void apply_stiffness(Real dt, std::vector<Real>* stiffness = nullptr);
-    /// Limits slot i's velocity so that the step leaves it at least half a spacing from the
-    /// walls (see hold_off_walls in the source).
+    /// dfsph: limits slot i's velocity so that the step leaves it at least half a spacing
+    /// from the walls (see hold_off_walls in the source).
     void hold_off_walls(std::size_t i, Real dt);
     void measure_compression();
     Work w_;
