@@ -52,7 +52,7 @@ struct SphParams {
     PressureSolver pressure = PressureSolver::eos;
     Real flow_cfl = 0.4;                 ///< dfsph: dt <= flow_cfl spacing / |v|max
     Real density_tolerance = 1e-3;       ///< dfsph: mean compression left, relative to rho_0
-    Real peak_density_tolerance = 5e-3;  ///< dfsph: largest compression left, relative to rho_0
+    Real peak_density_tolerance = 4e-3;  ///< dfsph: largest compression left, relative to rho_0
     int max_iterations = 100;            ///< dfsph: iterations of each solve per step
     bool divergence_solve = false;       ///< dfsph: the divergence-free solve before the forces
     Real divergence_tolerance = 1e-3;    ///< dfsph: mean dt D rho/Dt left, relative to rho_0
