@@ -712,9 +712,8 @@ void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
     const Vec3 x = w.x[i].head<3>() + grid_->origin();
     const Aabb& box = context_.domain;
     const Real r = params_.spacing / 2, inv_dt = 1 / dt;
-    // (eos keeps the clamp after the step alone, where an obstacle's friction acts: held
-    // here, its egg whites lost their grip on the floor and spread into a ring that tore.
-    // With dfsph an obstacle's friction acts only on what the clamp still finds.)
+    // (An obstacle's friction acts only on what the clamp still finds; eos, which keeps
+    // the clamp alone, lost it here: its egg white spread into a ring that tore.)
     // (A particle already closer, which a collision's projection can leave, is only kept
     // from moving closer: the step's clamp moves it out; a push out within the step would
     // grow as 1 / dt, and with it the speed that bounds the next step.)
@@ -875,15 +874,13 @@ void SphMao2006::step(State& s, Real dt) {
         4096);
     // The force bound counts the explicit forces: all of them with the state equation, all
     // but the solve's pressure (its warm start included) with dfsph.
-    Real amax = 0;
-    for (std::size_t k = 0; k < n; ++k)
+    Real amax = 0, total = 0;  // (total: dfsph, from w.push, see above)
+    for (std::size_t k = 0; k < n; ++k) {
         amax = std::max(amax, (dfsph ? w.a[k] : Vec3(w.a[k] + w.push[k])).squaredNorm());
-    s.max_acceleration = std::sqrt(amax);
-    if (dfsph) {
-        Real total = 0;
-        for (std::size_t k = 0; k < n; ++k) total = std::max(total, w.push[k].squaredNorm());
-        s.max_total_acceleration = std::sqrt(total);
+        if (dfsph) total = std::max(total, w.push[k].squaredNorm());
     }
+    s.max_acceleration = std::sqrt(amax);
+    s.max_total_acceleration = std::sqrt(total);
     boundaries(s);
     check(s);  // before the collision's neighbour search sees a runaway particle
     if (params_.collision && params_.fluids.size() > 1) {

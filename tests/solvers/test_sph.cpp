@@ -594,7 +594,7 @@ TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
     const DamBreak alone = dfsph_dam_break(false), both = dfsph_dam_break(true);
     for (const DamBreak& r : {alone, both}) {
         EXPECT_LT(r.mean_compression, 2e-3);
-        // The largest, 1.4-2 %, where the wave hits the far wall (10 % before the solve
+        // The largest, 1-2.8 %, where the wave hits the far wall (10 % before the solve
         // bounded the worst particle and the walls held the velocities it predicts with).
         EXPECT_LT(r.max_compression, 0.03);
         EXPECT_GE(r.density_iterations, 1.0);  // at least one correction per step
