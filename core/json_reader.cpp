@@ -1,5 +1,6 @@
 #include "core/json_reader.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdlib>
@@ -196,8 +197,9 @@ void JsonReader::finish() const {
         if (used_->count(key)) continue;
         std::string known;
         for (const auto& k : *used_) known += (known.empty() ? "" : ", ") + k;
-        fail(key,
-             "unknown key \"" + key + "\"" + (known.empty() ? "" : "; valid keys here: " + known));
+        fail(key, "unknown key \"" + key + "\"" +
+                      did_you_mean(key, std::vector<std::string>(used_->begin(), used_->end())) +
+                      (known.empty() ? "" : "; valid keys here: " + known));
     }
 }
 
@@ -264,6 +266,38 @@ void apply_override(Json& doc, const std::string& assignment) {
         if (pos < path.size() && path[pos] == '.') ++pos;
     }
     *node = value;
+}
+
+std::string closest_name(const std::string& name, const std::vector<std::string>& candidates) {
+    // Optimal string alignment distance (Levenshtein plus adjacent transpositions).
+    auto distance = [](const std::string& a, const std::string& b) {
+        std::vector<std::vector<std::size_t>> d(a.size() + 1,
+                                                std::vector<std::size_t>(b.size() + 1));
+        for (std::size_t i = 0; i <= a.size(); ++i) d[i][0] = i;
+        for (std::size_t j = 0; j <= b.size(); ++j) d[0][j] = j;
+        for (std::size_t i = 1; i <= a.size(); ++i)
+            for (std::size_t j = 1; j <= b.size(); ++j) {
+                const std::size_t cost = a[i - 1] == b[j - 1] ? 0 : 1;
+                d[i][j] = std::min({d[i - 1][j] + 1, d[i][j - 1] + 1, d[i - 1][j - 1] + cost});
+                if (i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1])
+                    d[i][j] = std::min(d[i][j], d[i - 2][j - 2] + 1);
+            }
+        return d[a.size()][b.size()];
+    };
+    std::string best;
+    // Near enough: a third of the name's letters, at least two (ball_in_tnk, stifness).
+    std::size_t best_distance = std::max<std::size_t>(2, name.size() / 3) + 1;
+    for (const auto& c : candidates)
+        if (const std::size_t e = distance(name, c); e < best_distance) {
+            best = c;
+            best_distance = e;
+        }
+    return best;
+}
+
+std::string did_you_mean(const std::string& name, const std::vector<std::string>& candidates) {
+    const std::string best = closest_name(name, candidates);
+    return best.empty() ? "" : "; did you mean \"" + best + "\"?";
 }
 
 }  // namespace tide

@@ -112,4 +112,11 @@ Json load_json_file(const std::string& file);
 /// array index must exist. Throws ConfigError for a malformed assignment.
 void apply_override(Json& doc, const std::string& assignment);
 
+/// The candidate nearest to a misspelt `name` (fewest single-character edits, a swap of two
+/// neighbours counting as one), or "" when none is near enough to be what was meant.
+std::string closest_name(const std::string& name, const std::vector<std::string>& candidates);
+
+/// `; did you mean "x"?` for the closest candidate, or "".
+std::string did_you_mean(const std::string& name, const std::vector<std::string>& candidates);
+
 }  // namespace tide

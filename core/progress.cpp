@@ -20,10 +20,12 @@ std::string format_seconds(double s) {
     return buf;
 }
 
-/// Shared frame counting and ETA; subclasses only format.
+/// Shared frame counting and ETA; subclasses only format. Stages beside the main one report
+/// from their own threads, so every call holds the lock.
 class CountingProgress : public Progress {
   public:
     void begin(const std::string& stage, int total) override {
+        std::lock_guard lock(mutex_);
         stage_ = stage;
         total_ = total;
         done_ = 0;
@@ -32,18 +34,30 @@ class CountingProgress : public Progress {
         show();
     }
     void frame(int done, const std::string& detail) override {
+        std::lock_guard lock(mutex_);
         done_ = done;
         detail_ = detail;
         show();
     }
     void substep(int s) override {
+        std::lock_guard lock(mutex_);
         substep_ = s;
         if (live()) show();
+    }
+    void end() override {
+        std::lock_guard lock(mutex_);
+        finish();
+    }
+    void beside(const std::string& stage, int done, int total) override {
+        std::lock_guard lock(mutex_);
+        show_beside(stage, done, total);
     }
 
   protected:
     virtual bool live() const { return false; }
     virtual void show() = 0;
+    virtual void finish() {}
+    virtual void show_beside(const std::string& stage, int done, int total) = 0;
     double elapsed() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
     std::string eta() const {
         if (done_ == 0) return "--";
@@ -53,6 +67,7 @@ class CountingProgress : public Progress {
     std::string stage_, detail_;
     int total_ = 0, done_ = 0, substep_ = 0;
     Clock::time_point start_;
+    std::mutex mutex_;
 };
 
 class BarProgress final : public CountingProgress {
@@ -65,15 +80,22 @@ class BarProgress final : public CountingProgress {
         int filled = total_ > 0 ? width * done_ / total_ : width;
         std::string bar(filled, '#');
         bar.resize(width, '-');
-        std::fprintf(stderr, "\r%-8s [%s] frame %d/%d  substep %d  %s  ETA %s\033[K",
+        std::fprintf(stderr, "\r%-8s [%s] frame %d/%d  substep %d  %s  ETA %s%s\033[K",
                      stage_.c_str(), bar.c_str(), done_, total_, substep_, detail_.c_str(),
-                     eta().c_str());
+                     eta().c_str(), beside_.c_str());
         std::fflush(stderr);
     }
-    void end() override {
+    void show_beside(const std::string& stage, int done, int total) override {
+        beside_ = "  | " + stage + " " + std::to_string(done) + "/" + std::to_string(total);
+        last_ = {};
+        show();
+    }
+    void finish() override {
+        beside_.clear();
         std::fprintf(stderr, "\n");
         std::fflush(stderr);
     }
+    std::string beside_;
     Clock::time_point last_{};
 };
 
@@ -85,6 +107,11 @@ class PlainProgress final : public CountingProgress {
             std::fprintf(stderr, "%s: frame %d/%d %s (elapsed %s, ETA %s)\n", stage_.c_str(), done_,
                          total_, detail_.c_str(), format_seconds(elapsed()).c_str(), eta().c_str());
         }
+        std::fflush(stderr);
+    }
+    void show_beside(const std::string& stage, int done, int total) override {
+        std::fprintf(stderr, "%s: frame %d/%d beside the %s\n", stage.c_str(), done, total,
+                     stage_.c_str());
         std::fflush(stderr);
     }
 };

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <chrono>
 #include <memory>
+#include <mutex>
 #include <string>
 
 namespace tide {
@@ -18,6 +19,10 @@ class Progress {
     /// Inside a frame: substep counter (for the bar only).
     virtual void substep(int substep) {}
     virtual void end() {}
+    /// Another stage working beside this one (frames surfaced and rendered while the
+    /// simulation runs) has `done` of `total` frames: shown with this stage's line. Callable
+    /// from any thread.
+    virtual void beside(const std::string& stage, int done, int total) {}
 
     /// Set by a signal handler or a caller; long loops check it between frames.
     void request_cancel() { cancelled_ = true; }

@@ -304,36 +304,6 @@ bool FarmTask::in_flight() const {
 
 bool FarmTask::failed() const { return state != "COMPLETED" && state != "GONE" && !in_flight(); }
 
-std::string frame_spec(const std::vector<int>& frames) {
-    std::string spec;
-    for (std::size_t i = 0; i < frames.size();) {
-        std::size_t j = i;
-        while (j + 1 < frames.size() && frames[j + 1] == frames[j] + 1) ++j;
-        spec += (spec.empty() ? "" : ",") + std::to_string(frames[i]);
-        if (j > i) spec += "-" + std::to_string(frames[j]);
-        i = j + 1;
-    }
-    return spec;
-}
-
-std::vector<int> parse_frame_spec(const std::string& spec) {
-    std::vector<int> frames;
-    std::istringstream parts(spec.substr(0, spec.find('%')));
-    for (std::string part; std::getline(parts, part, ',');) {
-        if (part.empty()) continue;
-        const auto dash = part.find('-');
-        try {
-            const int a = std::stoi(part.substr(0, dash));
-            const int b = dash == std::string::npos ? a : std::stoi(part.substr(dash + 1));
-            if (a < 0 || b < a || b - a > 1000000) throw std::out_of_range(part);
-            for (int f = a; f <= b; ++f) frames.push_back(f);
-        } catch (const std::exception&) {
-            throw IoError("frame list '" + spec + "': expected A-B,C,...");
-        }
-    }
-    return frames;
-}
-
 void add_farm_options(CLI::App& app, FarmOptions& o) {
     const char* group = "Slurm (--farm slurm)";
     app.add_option("--partition", o.partition, "sbatch --partition")->group(group);

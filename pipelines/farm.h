@@ -57,8 +57,4 @@ struct FarmTask {
 /// when jobs were recorded but Slurm cannot be asked.
 std::vector<FarmTask> farm_tasks(const Manifest& manifest);
 
-/// "1-5,8,10-12" from sorted frames, and back (a trailing "%N" throttle is ignored).
-std::string frame_spec(const std::vector<int>& frames);
-std::vector<int> parse_frame_spec(const std::string& spec);
-
 }  // namespace tide::pipelines

@@ -1,5 +1,7 @@
 #include "pipelines/manifest.h"
 
+#include <sstream>
+
 #include "core/error.h"
 #include "core/files.h"
 
@@ -55,7 +57,7 @@ void check_manifest(const Json& doc, const std::filesystem::path& file) {
                     frame.find_first_not_of("0123456789") != std::string::npos)
                     throw bad(at, "keyed by a frame number");
                 if (!entry.is_object()) throw bad(at, "an object");
-                for (const char* key : {"status", "inputs", "output", "error"})
+                for (const char* key : {"status", "inputs", "output", "error", "key"})
                     expect(entry, at, key, &Json::is_string, "a string");
                 expect(entry, at, "wall_s", &Json::is_number, "a number");
                 expect(entry, at, "stats", &Json::is_object, "an object");
@@ -141,6 +143,16 @@ void Manifest::begin_stage(const std::string& stage, const std::string& key) {
     if (!s.contains("frames")) s["frames"] = Json::object();
 }
 
+void Manifest::begin_frame_stage(const std::string& stage) {
+    Json& s = stage_data(stage);
+    if (!s.contains("frames")) s["frames"] = Json::object();
+}
+
+bool Manifest::frame_current(const std::string& stage, int f, const std::string& key) const {
+    const auto record = frame(stage, f);
+    return record && record->key == key;
+}
+
 const Json* Manifest::frame_entry(const std::string& stage, int frame) const {
     const Json* s = stage_data_if(stage);
     if (!s || !s->contains("frames")) return nullptr;
@@ -152,13 +164,14 @@ std::optional<FrameRecord> Manifest::frame(const std::string& stage, int frame) 
     const Json* f = frame_entry(stage, frame);
     if (!f || f->value("status", "") != "done") return std::nullopt;
     return FrameRecord{f->value("inputs", ""), f->value("output", ""), f->value("wall_s", 0.0),
-                       f->value("stats", Json::object())};
+                       f->value("stats", Json::object()), f->value("key", "")};
 }
 
 void Manifest::set_frame(const std::string& stage, int frame, const FrameRecord& r) {
     Json entry = {
         {"status", "done"}, {"inputs", r.inputs}, {"output", r.output}, {"wall_s", r.wall_s}};
     if (!r.stats.empty()) entry["stats"] = r.stats;
+    if (!r.key.empty()) entry["key"] = r.key;
     const std::string key = std::to_string(frame);
     doc_["stages"][stage]["frames"][key] = entry;
     frame_changes_[{stage, key}] = entry;
@@ -242,6 +255,36 @@ void Manifest::save() {
     reset_stages_.clear();
     touched_stages_.clear();
     frame_changes_.clear();
+}
+
+std::string frame_spec(const std::vector<int>& frames) {
+    std::string spec;
+    for (std::size_t i = 0; i < frames.size();) {
+        std::size_t j = i;
+        while (j + 1 < frames.size() && frames[j + 1] == frames[j] + 1) ++j;
+        spec += (spec.empty() ? "" : ",") + std::to_string(frames[i]);
+        if (j > i) spec += "-" + std::to_string(frames[j]);
+        i = j + 1;
+    }
+    return spec;
+}
+
+std::vector<int> parse_frame_spec(const std::string& spec) {
+    std::vector<int> frames;
+    std::istringstream parts(spec.substr(0, spec.find('%')));
+    for (std::string part; std::getline(parts, part, ',');) {
+        if (part.empty()) continue;
+        const auto dash = part.find('-');
+        try {
+            const int a = std::stoi(part.substr(0, dash));
+            const int b = dash == std::string::npos ? a : std::stoi(part.substr(dash + 1));
+            if (a < 0 || b < a || b - a > 1000000) throw std::out_of_range(part);
+            for (int f = a; f <= b; ++f) frames.push_back(f);
+        } catch (const std::exception&) {
+            throw IoError("frame list '" + spec + "': expected A-B,C,...");
+        }
+    }
+    return frames;
 }
 
 }  // namespace tide::pipelines

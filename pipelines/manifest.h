@@ -12,6 +12,7 @@
 #include <optional>
 #include <set>
 #include <string>
+#include <vector>
 
 #include "core/json_reader.h"
 
@@ -22,6 +23,9 @@ struct FrameRecord {
     std::string output;  ///< hash of the files it wrote
     double wall_s = 0;
     Json stats = Json::object();  ///< per-frame figures of the stage (substeps, ...)
+    /// The parameters the frame was made with (a frame stage's key; empty for the simulation,
+    /// whose stage key covers every frame).
+    std::string key = "";
 };
 
 class Manifest {
@@ -33,9 +37,15 @@ class Manifest {
     const std::filesystem::path& shot_dir() const { return dir_; }
     void set_scene(const Json& resolved_scene);
 
-    /// Makes `stage` belong to parameters `key`; a different key than recorded drops the
-    /// stage's frame records (they were made from other parameters).
+    /// A sequential stage (the simulation: every frame follows from the one before) belongs
+    /// to parameters `key`; a different key than recorded drops the stage's frame records.
     void begin_stage(const std::string& stage, const std::string& key);
+    /// A frame stage (surfacing, rendering): each frame's record carries the key it was made
+    /// with, so a trial on a frame range with other parameters redoes just those frames and
+    /// the others' records stay true to their files.
+    void begin_frame_stage(const std::string& stage);
+    /// Whether `frame` of a frame stage is done with parameters `key`.
+    bool frame_current(const std::string& stage, int frame, const std::string& key) const;
     std::optional<FrameRecord> frame(const std::string& stage, int frame) const;
     void set_frame(const std::string& stage, int frame, const FrameRecord& record);
     /// Records that making `frame` failed, and why (`tide status` shows it).
@@ -74,5 +84,9 @@ class Manifest {
     /// (stage, frame) -> the new record, or null where it was removed.
     std::map<std::pair<std::string, std::string>, Json> frame_changes_;
 };
+
+/// "1-5,8,10-12" from sorted frames, and back (a trailing "%N" throttle is ignored).
+std::string frame_spec(const std::vector<int>& frames);
+std::vector<int> parse_frame_spec(const std::string& spec);
 
 }  // namespace tide::pipelines

@@ -78,11 +78,15 @@ fs::path find_preset(const std::string& name_or_file) {
         return p;
     }
     std::string names;
+    std::vector<std::string> known;
     for (const auto& preset : list_presets()) {
         if (preset.name == name_or_file) return preset.file;
         names += (names.empty() ? "" : ", ") + preset.name;
+        known.push_back(preset.name);
     }
-    throw ConfigError("unknown preset \"" + name_or_file + "\"; presets in " +
+    const std::string hint = did_you_mean(name_or_file, known);
+    throw ConfigError("unknown preset \"" + name_or_file + "\"" +
+                      (hint.empty() ? "; presets" : hint + " Presets") + " in " +
                       scenes_dir().string() + ": " + names + " (or give a path to a .json file)");
 }
 

@@ -15,6 +15,7 @@
 #include "core/parallel.h"
 #include "core/ply.h"
 #include "core/timer.h"
+#include "pipelines/follower.h"
 #include "pipelines/process.h"
 #include "surfacing/marching_cubes.h"
 
@@ -195,7 +196,9 @@ std::filesystem::path default_shot_dir(const Scene& scene) {
     return std::filesystem::path("shots") / scene.name;
 }
 
-Shot::Shot(Scene scene, std::filesystem::path dir)
+Shot::Shot(Scene scene, std::filesystem::path dir) : Shot(std::move(scene), std::move(dir), true) {}
+
+Shot::Shot(Scene scene, std::filesystem::path dir, bool validate)
     : scene_(std::move(scene)),
       dir_(dir.empty() ? default_shot_dir(scene_) : std::move(dir)),
       manifest_(dir_) {
@@ -207,7 +210,8 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
     // Each block is read strictly with its own schema: the stage keys hash the parameters as
     // resolved (defaults filled in), so spelling out a default changes nothing.
     Schema obstacle_schema, sim_schema, surface_schema, render_schema;
-    read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema, scene_.quality == 1);
+    read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema,
+                validate && scene_.quality == 1);
     if (scene_.quality != 1) {
         // The resolution lengths as resolved (defaults included) are written back divided by
         // the quality, and the blocks read again: every stage then sees the scaled scene.
@@ -217,7 +221,7 @@ Shot::Shot(Scene scene, std::filesystem::path dir)
                     scene_.doc[Json::json_pointer(p.path)] =
                         p.resolved.get<double>() / double(scene_.quality);
         obstacle_schema = sim_schema = surface_schema = render_schema = Schema{};
-        read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema, true);
+        read_blocks(obstacle_schema, sim_schema, surface_schema, render_schema, validate);
     }
     for (const Schema* schema :
          {&scene_.schema, &obstacle_schema, &sim_schema, &surface_schema, &render_schema})
@@ -276,8 +280,23 @@ void Shot::read_blocks(Schema& obstacles, Schema& sim, Schema& surface, Schema& 
     }
 }
 
+std::unique_ptr<Shot> Shot::worker() const {
+    Scene scene = scene_;
+    scene.quality = 1;  // its lengths are divided already
+    std::unique_ptr<Shot> w(new Shot(std::move(scene), dir_, false));
+    if (w->sim_key_ != sim_key_ || w->surface_key_ != surface_key_ || w->render_key_ != render_key_)
+        throw std::logic_error("Shot::worker: the scene read again has other parameter keys");
+    w->lock_borrowed_ = true;
+    return w;
+}
+
+int Shot::render_lookahead() const {
+    if (render_params_.camera.track.empty()) return 0;
+    return int(std::lround(double(render_params_.camera.track_smoothing * scene_.time.fps)));
+}
+
 void Shot::lock_shot(FileLock::Mode mode) {
-    if (shot_lock_) return;
+    if (shot_lock_ || lock_borrowed_) return;
     ensure_directory(dir_);
     shot_lock_ = std::make_unique<FileLock>(dir_ / ".lock", mode);
     // Another process may have advanced the shot while this one was reading the scene.
@@ -412,18 +431,20 @@ void Shot::simulate(const StageOptions& o) {
     manifest_.set_scene(resolved_);
     manifest_.begin_stage(kSim, sim_key_);
 
-    // Resume from the latest frame k <= last whose frames 1..k are done and whose checkpoint
-    // is on disk; the simulation is sequential, so everything after k is recomputed.
+    // Frames 1..last done with these parameters need nothing, whichever checkpoints are kept:
+    // a trial on an early frame range must not simulate again, nor forget the later frames.
     int done = 0;
     while (done < last && manifest_.frame(kSim, done + 1)) ++done;
+    if (!o.force && done == last) {
+        log::info("simulate: frames 1-{} up to date", last);
+        return;
+    }
+    // Else resume from the latest frame k <= done whose checkpoint is on disk; the simulation
+    // is sequential, so everything after k is recomputed.
     int start = 0;
     if (!o.force)
         for (int k = done; k >= 1 && start == 0; --k)
             if (std::filesystem::exists(ckpt_dir / checkpoint_name(k))) start = k;
-    if (start == last) {
-        log::info("simulate: frames 1-{} up to date", last);
-        return;
-    }
     manifest_.drop_frames_after(kSim, start);
 
     auto sim = make_simulation();
@@ -510,6 +531,7 @@ void Shot::simulate(const StageOptions& o) {
             std::error_code ignore;
             std::filesystem::remove(ckpt_dir / checkpoint_name(f - 2), ignore);
             progress.frame(f - start, "substeps " + std::to_string(substeps));
+            if (o.frame_simulated) o.frame_simulated(f);
         });
     }
     // Where the solver's time went in this run (seconds per named stage of its step).
@@ -525,7 +547,7 @@ void Shot::surface(const StageOptions& o) {
     const auto names = fluids();
     const auto out_dir = dir_ / "surface";
     ensure_directory(out_dir);
-    manifest_.begin_stage(kSurface, surface_key_);
+    manifest_.begin_frame_stage(kSurface);
     if (implicit_surface()) {
         log::info(
             "surface: implicit_kim2000 has no meshes; the render stage ray traces the "
@@ -548,6 +570,7 @@ void Shot::surface(const StageOptions& o) {
             for (const auto& n : names)
                 present &= std::filesystem::exists(frame_path(out_dir, n, f, "ply"));
             if (!o.force && done && done->inputs == inputs && present) {
+                keep_frame(kSurface, f, *done, surface_key_);
                 progress.frame(f - o.first + 1, "up to date");
                 return;
             }
@@ -571,7 +594,8 @@ void Shot::surface(const StageOptions& o) {
                 write_mesh_ply(file, mesh);
                 output += hash_file(file);
             }
-            manifest_.set_frame(kSurface, f, {inputs, hash_string(output), timer.seconds()});
+            manifest_.set_frame(kSurface, f,
+                                {inputs, hash_string(output), timer.seconds(), {}, surface_key_});
             manifest_.save();
             progress.frame(f - o.first + 1, "");
         });
@@ -601,7 +625,7 @@ Shot::CameraPath Shot::track_camera(const render::Camera& camera, int first, int
     // The tracked centroid of each simulated frame that frame 1's average or those of the
     // frames to render reach (a frame not simulated yet has none).
     const int frames = scene_.time.frames;
-    const int half = int(std::lround(double(camera.track_smoothing * scene_.time.fps)));
+    const int half = render_lookahead();
     std::vector<std::optional<Vec3>> centroid(static_cast<std::size_t>(frames));
     for (int f = 1; f <= frames; ++f) {
         if (f > 1 + half && (f < first - half || f > last + half)) continue;
@@ -678,7 +702,7 @@ void Shot::render(const StageOptions& o) {
     const auto names = fluids();
     const auto out_dir = dir_ / "render";
     ensure_directory(out_dir);
-    manifest_.begin_stage(kRender, render_key_);
+    manifest_.begin_frame_stage(kRender);
     render::RenderParams rp = render_params_;
     // Every object's material as the renderer uses it, for tools that rebuild the shot
     // elsewhere (tools/blender/import_tide.py).
@@ -745,6 +769,7 @@ void Shot::render(const StageOptions& o) {
             const auto png = frame_path(out_dir, "frame", f, "png");
             auto done = manifest_.frame(kRender, f);
             if (!o.force && done && done->inputs == inputs && std::filesystem::exists(png)) {
+                keep_frame(kRender, f, *done, render_key_);
                 progress.frame(f - o.first + 1, "up to date");
                 return;
             }
@@ -823,7 +848,8 @@ void Shot::render(const StageOptions& o) {
                           linear->rgb.data());
             }
             write_png(png, image);
-            manifest_.set_frame(kRender, f, {inputs, hash_file(png), timer.seconds()});
+            manifest_.set_frame(kRender, f,
+                                {inputs, hash_file(png), timer.seconds(), {}, render_key_});
             manifest_.save();
             progress.frame(f - o.first + 1, backend->summary());
         });
@@ -831,14 +857,33 @@ void Shot::render(const StageOptions& o) {
     progress.end();
 }
 
+void Shot::keep_frame(const char* stage, int frame, FrameRecord record, const std::string& key) {
+    // The inputs hash covers the key, so equal inputs were made with these parameters; a
+    // record from before frames carried keys learns its key here.
+    if (record.key == key) return;
+    record.key = key;
+    manifest_.set_frame(stage, frame, record);
+    manifest_.save();
+}
+
+std::vector<int> Shot::frames_not_rendered() const {
+    std::vector<int> frames;
+    for (int f = 1; f <= scene_.time.frames; ++f)
+        if (!manifest_.frame_current(kRender, f, render_key_) ||
+            !std::filesystem::exists(frame_path(dir_ / "render", "frame", f, "png")))
+            frames.push_back(f);
+    return frames;
+}
+
 void Shot::encode_movie(const StageOptions& o) {
     if (!scene_.output.movie) return;
     lock_stage(kMovie, FileLock::Mode::exclusive);
-    const std::string inputs = movie_inputs();
-    if (inputs.empty()) {
-        log::info("movie: skipped until all {} frames are rendered", scene_.time.frames);
+    if (const auto missing = frames_not_rendered(); !missing.empty()) {
+        log::info("movie: skipped while frames {} are not rendered with these render parameters",
+                  frame_spec(missing));
         return;
     }
+    const std::string inputs = movie_inputs();
     const auto movie = dir_ / (scene_.name + ".mp4");
     const Json* m = manifest_.stage_data_if(kMovie);
     if (!o.force && m && m->value("inputs", "") == inputs && std::filesystem::exists(movie)) {
@@ -870,8 +915,7 @@ void Shot::encode_movie(const StageOptions& o) {
 std::filesystem::path Shot::write_contact_sheet() const {
     constexpr int kFrames = 12, kColumns = 4, kCellWidth = 320;
     const int frames = scene_.time.frames;
-    for (int f = 1; f <= frames; ++f)
-        if (!std::filesystem::exists(frame_path(dir_ / "render", "frame", f, "png"))) return {};
+    if (!frames_not_rendered().empty()) return {};
     // Frames spread evenly over the shot, the first and the last included.
     std::vector<SheetRow> rows;
     const int shown = std::min(kFrames, frames);
@@ -892,13 +936,9 @@ std::filesystem::path Shot::write_contact_sheet() const {
 }
 
 std::string Shot::movie_inputs() const {
+    if (!frames_not_rendered().empty()) return "";
     std::string inputs = std::to_string(scene_.time.fps) + "/" + std::to_string(scene_.output.crf);
-    for (int f = 1; f <= scene_.time.frames; ++f) {
-        auto r = manifest_.frame(kRender, f);
-        if (!r || !std::filesystem::exists(frame_path(dir_ / "render", "frame", f, "png")))
-            return "";
-        inputs += r->output;
-    }
+    for (int f = 1; f <= scene_.time.frames; ++f) inputs += manifest_.frame(kRender, f)->output;
     return hash_string(inputs);
 }
 
@@ -921,7 +961,7 @@ WorkPlan Shot::plan(const StageOptions& o) const {
     // the current parameters, or their file is gone. (The tasks still compare input hashes.)
     auto missing = [&](const char* stage, const std::string& key, int f,
                        const std::vector<std::filesystem::path>& files) {
-        if (o.force || manifest_.stage_key(stage) != key || !manifest_.frame(stage, f)) return true;
+        if (o.force || !manifest_.frame_current(stage, f, key)) return true;
         for (const auto& file : files)
             if (!std::filesystem::exists(file)) return true;
         return false;
@@ -954,7 +994,14 @@ WorkPlan Shot::plan(const StageOptions& o) const {
 
 void Shot::run_all(const StageOptions& o) {
     lock_shot(FileLock::Mode::exclusive);
-    simulate(o);
+    if (o.force) {
+        simulate(o);  // every stage redoes every frame: nothing to make beside the simulation
+    } else {
+        FrameFollower follower(*this, o);
+        StageOptions sim = o;
+        sim.frame_simulated = [&](int f) { follower.simulated(f); };
+        simulate(sim);
+    }
     surface(o);
     render(o);
     encode_movie(o);

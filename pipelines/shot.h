@@ -9,6 +9,7 @@
 /// Each stage skips frames whose inputs are unchanged since they were made, and redoes
 /// exactly the frames whose inputs changed. Every file is written atomically.
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 
@@ -35,6 +36,8 @@ struct StageOptions {
     int last = 0;                  ///< last frame; 0 = the scene's last
     bool force = false;            ///< recompute even frames that are up to date
     Progress* progress = nullptr;  ///< nullptr: silent
+    /// Called by the simulation once frame N is on disk and recorded (frames 1..N are done).
+    std::function<void(int)> frame_simulated;
 };
 
 /// What a run still has to make, from the manifest's records: the farm submits exactly this.
@@ -77,7 +80,19 @@ class Shot {
     /// Writes <shot>/<name>_sheet.png, twelve frames spread over the shot with their numbers,
     /// when every frame is rendered; returns its path, or empty.
     std::filesystem::path write_contact_sheet() const;
+    /// Every stage: the simulation, each frame surfaced and rendered beside it as soon as it
+    /// is simulated, then what is left of surfacing and rendering, the movie and the sheet.
     void run_all(const StageOptions& options);
+    /// A second Shot of this scene and folder, for a thread of this process that works beside
+    /// this one: it reads the scene as this one resolved it and shares the lock this one holds.
+    std::unique_ptr<Shot> worker() const;
+    /// Frames the renderer needs simulated beyond the one it renders (a tracking camera's
+    /// averaging window reaches ahead).
+    int render_lookahead() const;
+    /// Reads manifest.json again (what other processes and threads have recorded).
+    void reload_manifest() { manifest_ = Manifest(dir_); }
+    /// Kim 2000's implicit layer: no meshes, the renderer ray traces the particles' field.
+    bool implicit_surface() const { return surface_params_.method == "implicit_kim2000"; }
     /// What run_all(options) would still make (nothing it has made and recorded is redone).
     WorkPlan plan(const StageOptions& options) const;
     /// A fresh simulation of the scene, initialised (the simulate stage's, for tools).
@@ -89,6 +104,8 @@ class Shot {
     void lock_shot(FileLock::Mode mode);
 
   private:
+    /// `validate`: make a simulation once to check the scene (a worker skips it).
+    Shot(Scene scene, std::filesystem::path dir, bool validate);
     /// The tracked camera's smoothed centroid per frame (empty: a fixed camera).
     struct CameraPath {
         std::vector<Vec3> smoothed;
@@ -115,6 +132,10 @@ class Shot {
     std::vector<std::string> fluids_if_known() const;
     /// Hash of the rendered frames the movie is made of; "" until every frame is rendered.
     std::string movie_inputs() const;
+    /// The frames of the shot not rendered with the current render parameters (or gone).
+    std::vector<int> frames_not_rendered() const;
+    /// An up-to-date frame of a frame stage: records its key where the record lacks it.
+    void keep_frame(const char* stage, int frame, FrameRecord record, const std::string& key);
     /// Names of the simulated solids (their meshes are sim/solid_<name>_NNNN.ply).
     std::vector<std::string> solids() const;
 
@@ -122,12 +143,11 @@ class Shot {
     std::filesystem::path dir_;
     Manifest manifest_;
     std::unique_ptr<FileLock> shot_lock_;
+    bool lock_borrowed_ = false;  ///< a worker(): the Shot it came from holds the lock
     std::map<std::string, std::unique_ptr<FileLock>> stage_locks_;
     ObstacleSet obstacles_;
     solvers::SceneContext context_;
     surfacing::SurfaceParams surface_params_;
-    /// Kim 2000's implicit layer: no meshes, the renderer ray traces the particles' field.
-    bool implicit_surface() const { return surface_params_.method == "implicit_kim2000"; }
     render::RenderParams render_params_;
     Json resolved_;
     std::vector<ParamDoc> params_;

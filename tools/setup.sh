@@ -3,9 +3,10 @@
 # builds (Release, Ninja, ccache when present, -j2), then either renders the default preset
 # or runs the whole test suite.
 #
-#   tools/setup.sh render [PRESET]   build, then `tide run PRESET` (default: ball_in_tank)
-#   tools/setup.sh test              build, then run every test (ctest)
-#   tools/setup.sh build             install and build only
+#   tools/setup.sh render [PRESET]   build the driver and the stages, then `tide run PRESET`
+#                                    (default: ball_in_tank)
+#   tools/setup.sh test              build everything, then run every test (ctest)
+#   tools/setup.sh build             install and build everything only
 #
 # Environment: BUILD_DIR (default build), JOBS (default 2), CMAKE_ARGS (extra -D options),
 # CXX (the compiler of a new build folder, e.g. clang++ for -DTIDE_FUZZ=ON).
@@ -51,7 +52,10 @@ fi
 export CCACHE_BASEDIR="$PWD"
 # shellcheck disable=SC2086
 cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-}
-cmake --build "$build_dir" -j "$jobs"
+# A shot needs the driver and the stage executables only; the tests are built for `test`.
+targets=()
+[ "$mode" = render ] && targets=(--target tide tide-sim tide-surface tide-render)
+cmake --build "$build_dir" -j "$jobs" "${targets[@]}"
 
 case "$mode" in
   build) ;;

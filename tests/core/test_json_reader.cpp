@@ -57,6 +57,17 @@ TEST(JsonReader, UnknownKeyNamesFilePathAndValidKeys) {
     EXPECT_NE(e.find("/sim/radiuss"), std::string::npos) << e;
     EXPECT_NE(e.find("unknown key"), std::string::npos) << e;
     EXPECT_NE(e.find("radius"), std::string::npos) << e;
+    EXPECT_NE(e.find("did you mean \"radius\"?"), std::string::npos) << e;
+}
+
+TEST(JsonReader, ClosestNameSuggestsOnlyWhatIsNear) {
+    const std::vector<std::string> presets = {"ball_in_tank", "buoyancy", "dam_break", "egg_floor"};
+    EXPECT_EQ(closest_name("ball_in_tnk", presets), "ball_in_tank");
+    EXPECT_EQ(closest_name("dambreak", presets), "dam_break");
+    EXPECT_EQ(closest_name("bouyancy", presets), "buoyancy");  // a swap is one edit
+    EXPECT_EQ(closest_name("teapot", presets), "");
+    EXPECT_EQ(closest_name("x", presets), "");
+    EXPECT_EQ(did_you_mean("egg_flor", presets), "; did you mean \"egg_floor\"?");
 }
 
 TEST(JsonReader, WrongTypeNamesPathValueAndExpectation) {

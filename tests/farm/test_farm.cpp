@@ -51,26 +51,50 @@ TEST(ManifestMerge, ProcessesThatStartAStageTogetherKeepEachOthersFrames) {
     EXPECT_TRUE(b.frame("render", 1));
 }
 
-TEST(ManifestMerge, NewParametersReplaceTheStageAndStaleTasksCannotWriteIntoIt) {
+TEST(ManifestMerge, NewParametersReplaceASequentialStageAndStaleTasksCannotWriteIntoIt) {
     auto dir = temp_dir("manifest_reset");
     {
         Manifest m(dir);
-        m.begin_stage("surface", "old");
-        m.set_frame("surface", 1, {"i", "o", 1});
+        m.begin_stage("simulate", "old");
+        m.set_frame("simulate", 1, {"i", "o", 1});
         m.save();
     }
     Manifest stale(dir), fresh(dir);
-    stale.begin_stage("surface", "old");
-    fresh.begin_stage("surface", "new");
-    fresh.set_frame("surface", 2, {"i", "o", 1});
+    stale.begin_stage("simulate", "old");
+    fresh.begin_stage("simulate", "new");
+    fresh.set_frame("simulate", 2, {"i", "o", 1});
     fresh.save();
-    stale.set_frame("surface", 3, {"i", "o", 1});
+    stale.set_frame("simulate", 3, {"i", "o", 1});
     stale.save();
     Manifest c(dir);
-    EXPECT_EQ(c.stage_key("surface"), "new");
-    EXPECT_FALSE(c.frame("surface", 1));  // made with the old parameters
-    EXPECT_TRUE(c.frame("surface", 2));
-    EXPECT_FALSE(c.frame("surface", 3));  // the stale process's frame is not mixed in
+    EXPECT_EQ(c.stage_key("simulate"), "new");
+    EXPECT_FALSE(c.frame("simulate", 1));  // made with the old parameters
+    EXPECT_TRUE(c.frame("simulate", 2));
+    EXPECT_FALSE(c.frame("simulate", 3));  // the stale process's frame is not mixed in
+}
+
+TEST(ManifestMerge, AFrameStageKeepsEachFramesOwnParameters) {
+    auto dir = temp_dir("manifest_frame_keys");
+    {
+        Manifest m(dir);
+        m.begin_frame_stage("render");
+        for (int f = 1; f <= 3; ++f) m.set_frame("render", f, {"i", "o", 1, {}, "look"});
+        m.save();
+    }
+    // A trial of frame 2 with another look, and at once a task of the shot's look on frame 3.
+    Manifest trial(dir), task(dir);
+    trial.begin_frame_stage("render");
+    task.begin_frame_stage("render");
+    trial.set_frame("render", 2, {"i2", "o2", 1, {}, "trial"});
+    task.set_frame("render", 3, {"i3", "o3", 1, {}, "look"});
+    trial.save();
+    task.save();
+    Manifest c(dir);
+    EXPECT_TRUE(c.frame_current("render", 1, "look"));
+    EXPECT_FALSE(c.frame_current("render", 2, "look"));
+    EXPECT_TRUE(c.frame_current("render", 2, "trial"));
+    EXPECT_TRUE(c.frame_current("render", 3, "look"));
+    EXPECT_EQ(c.frames_done("render"), 3);
 }
 
 TEST(ManifestMerge, ConcurrentProcessesLoseNoFrame) {

@@ -85,6 +85,69 @@ TEST(EndToEnd, ChangedParametersRecomputeExactlyTheStagesTheyAffect) {
     }
 }
 
+/// The simulate stage's records of a shot: how many frames are done.
+int frames_simulated(const fs::path& shot) {
+    return pipelines::Manifest(shot).frames_done("simulate");
+}
+
+TEST(EndToEnd, ALookTrialOnAFrameRangeRendersExactlyThoseFramesAndForgetsNothing) {
+    auto shot = temp_dir("trial");
+    const std::string base = kTiny + " --out " + shot.string() + " --set time.frames=6";
+    ASSERT_EQ(run("tide", "run " + base).code, 0);
+    auto sim0 = mtimes(shot, "sim"), surf0 = mtimes(shot, "surface"), ren0 = mtimes(shot, "render");
+    const auto movie0 = fs::last_write_time(shot / "tiny.mp4");
+    const std::string frame3 = hash_file(shot / "render" / "frame_0003.png");
+
+    // Frame 3 with another look: only its picture is made again; the simulation, whose
+    // checkpoints of frame 3 are long pruned, is neither re-run nor forgotten.
+    Result trial = run("tide", "run " + base + " render.samples=2 --frames 3");
+    ASSERT_EQ(trial.code, 0) << trial.err;
+    EXPECT_EQ(mtimes(shot, "sim"), sim0);
+    EXPECT_EQ(mtimes(shot, "surface"), surf0);
+    EXPECT_EQ(frames_simulated(shot), 6);
+    auto ren1 = mtimes(shot, "render");
+    for (auto& [name, t] : ren1)
+        if (name == "frame_0003.png")
+            EXPECT_NE(t, ren0[name]) << name;
+        else
+            EXPECT_EQ(t, ren0[name]) << name;
+    EXPECT_NE(hash_file(shot / "render" / "frame_0003.png"), frame3);
+    // The movie is not re-encoded from pictures of two looks.
+    EXPECT_EQ(fs::last_write_time(shot / "tiny.mp4"), movie0);
+    EXPECT_EQ(pipelines::Manifest(shot).frames_done("render"), 6);
+
+    // Back to the shot's look: frame 3 alone is rendered again, as it was; the movie, made
+    // of the same pictures, is up to date.
+    ASSERT_EQ(run("tide", "run " + base).code, 0);
+    EXPECT_EQ(mtimes(shot, "sim"), sim0);
+    auto ren2 = mtimes(shot, "render");
+    for (auto& [name, t] : ren2)
+        if (name == "frame_0003.png")
+            EXPECT_NE(t, ren1[name]) << name;
+        else
+            EXPECT_EQ(t, ren0[name]) << name;
+    EXPECT_EQ(hash_file(shot / "render" / "frame_0003.png"), frame3);
+    EXPECT_EQ(fs::last_write_time(shot / "tiny.mp4"), movie0);
+}
+
+TEST(EndToEnd, ACopiedShotFolderRendersAFrameWithoutSimulatingAgain) {
+    auto shot = temp_dir("original"), copy = temp_dir("copy");
+    const std::string scene = kTiny + " --set time.frames=6";
+    ASSERT_EQ(run("tide", "run " + scene + " --out " + shot.string()).code, 0);
+    fs::remove_all(copy);
+    fs::copy(shot, copy, fs::copy_options::recursive);
+    auto sim0 = mtimes(copy, "sim"), surf0 = mtimes(copy, "surface");
+    Result r =
+        run("tide", "run " + scene + " render.samples=2 --out " + copy.string() + " --frames 5");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(mtimes(copy, "sim"), sim0);
+    EXPECT_EQ(mtimes(copy, "surface"), surf0);
+    EXPECT_EQ(frames_simulated(copy), 6);
+    // Frame 5 of the copy has the new look; the original keeps its own.
+    EXPECT_NE(shot_files(shot).at("render/frame_0005.png"),
+              shot_files(copy).at("render/frame_0005.png"));
+}
+
 TEST(EndToEnd, PathTracedShotWritesPngAndLinearExr) {
     const auto names = render::backend_names();
     if (std::find(names.begin(), names.end(), "embree") == names.end())

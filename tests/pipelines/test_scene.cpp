@@ -53,6 +53,19 @@ TEST(Scene, TopLevelErrorsNameTheFileAndPath) {
     EXPECT_THROW(load_scene("no_such_preset"), ConfigError);
 }
 
+TEST(Scene, AMisspeltPresetNamesTheClosestOneFirst) {
+    try {
+        load_scene("ball_in_tnk");
+        FAIL() << "no error";
+    } catch (const ConfigError& e) {
+        const std::string what = e.what();
+        EXPECT_EQ(what.rfind("unknown preset \"ball_in_tnk\"; did you mean \"ball_in_tank\"?", 0),
+                  0u)
+            << what;
+        EXPECT_NE(what.find("dam_break"), std::string::npos) << what;  // the list follows
+    }
+}
+
 TEST(Scene, ShotReadsEveryBlockStrictly) {
     auto dir = temp_dir("strict");
     for (const char* bad :
