@@ -11,10 +11,10 @@
 
 namespace tide {
 
-void write_png(const std::filesystem::path& path, const Image& image) {
+std::string encode_png(const Image& image, const std::string& what) {
     if (image.width <= 0 || image.height <= 0 ||
         image.rgba.size() != std::size_t(image.width) * image.height * 4)
-        throw IoError(path.string() + ": cannot write an empty or malformed image");
+        throw IoError(what + ": cannot write an empty or malformed image");
     png_image png{};
     png.version = PNG_IMAGE_VERSION;
     png.width = png_uint_32(image.width);
@@ -22,12 +22,18 @@ void write_png(const std::filesystem::path& path, const Image& image) {
     png.format = PNG_FORMAT_RGBA;
     png_alloc_size_t size = 0;
     if (!png_image_write_to_memory(&png, nullptr, &size, 0, image.rgba.data(), 0, nullptr))
-        throw IoError(path.string() + ": PNG encoding failed: " + png.message);
-    std::vector<char> buffer(size);
+        throw IoError(what + ": PNG encoding failed: " + png.message);
+    std::string buffer(size, '\0');
     if (!png_image_write_to_memory(&png, buffer.data(), &size, 0, image.rgba.data(), 0, nullptr))
-        throw IoError(path.string() + ": PNG encoding failed: " + png.message);
-    write_file_atomic(path,
-                      [&](std::ostream& out) { out.write(buffer.data(), std::streamsize(size)); });
+        throw IoError(what + ": PNG encoding failed: " + png.message);
+    buffer.resize(size);
+    return buffer;
+}
+
+void write_png(const std::filesystem::path& path, const Image& image) {
+    const std::string bytes = encode_png(image, path.string());
+    write_file_atomic(
+        path, [&](std::ostream& out) { out.write(bytes.data(), std::streamsize(bytes.size())); });
 }
 
 Image read_png(const std::filesystem::path& path) {

@@ -2,6 +2,7 @@
 /// RGBA8 images and PNG files (libpng). Rows are stored top to bottom.
 #include <cstdint>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 namespace tide {
@@ -18,6 +19,8 @@ struct Image {
     }
 };
 
+/// The image as the bytes of an 8-bit RGBA PNG file; IoError naming `what` on failure.
+std::string encode_png(const Image& image, const std::string& what);
 /// Writes an 8-bit RGBA PNG atomically; IoError on failure.
 void write_png(const std::filesystem::path& path, const Image& image);
 /// Reads any PNG as RGBA8; IoError on failure.

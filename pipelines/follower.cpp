@@ -1,5 +1,6 @@
 #include "pipelines/follower.h"
 
+#include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <tbb/task_arena.h>
@@ -10,7 +11,7 @@
 namespace tide::pipelines {
 namespace {
 
-/// Below the simulation's priority, so that it keeps the cores it can use.
+/// Below the simulation's priority where SCHED_IDLE is refused.
 constexpr int kFollowerNice = 10;
 
 }  // namespace
@@ -44,8 +45,11 @@ int FrameFollower::rendered() const {
 }
 
 void FrameFollower::run() {
-    // Linux gives each thread its own nice value; the renderer's threads (llvmpipe) inherit it.
-    setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), kFollowerNice);
+    // Linux schedules each thread on its own; the renderer's threads (llvmpipe) inherit the
+    // policy. SCHED_IDLE runs only where the simulation leaves a core idle.
+    sched_param idle{};
+    if (sched_setscheduler(0, SCHED_IDLE, &idle) != 0)
+        setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), kFollowerNice);
     // One slot: the surfacer's and renderer's parallel loops run on this thread alone instead
     // of taking the simulation's TBB workers.
     tbb::task_arena arena(1, 1);

@@ -3,11 +3,15 @@
 /// as the simulation has written it, so the first picture of a shot is on disk long before
 /// the simulation ends.
 ///
-/// The follower works on one thread of its own, at a lower CPU priority than the simulation
-/// (nice 10) and in a TBB arena of one slot, so the simulation keeps the cores whenever it can
+/// The follower works on one thread of its own, scheduled SCHED_IDLE (nice 10 where that is
+/// refused) and in a TBB arena of one slot, so the simulation keeps the cores whenever it can
 /// use them and the follower fills what it leaves idle (its serial parts, waits). What the
 /// follower has not reached when the simulation ends, the ordinary stages do at full width;
 /// they skip the frames it made, which are recorded like theirs.
+///
+/// Measured on ball_in_tank (96 frames, two cores): the first frame on disk after 4 s instead
+/// of 229 s, the shot in 196 s instead of 283 s, the simulation's own time unchanged
+/// (164.5 s against 164.6 s); at nice 10 the simulation lost 27 % to the follower.
 #include <condition_variable>
 #include <exception>
 #include <memory>

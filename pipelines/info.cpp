@@ -19,8 +19,9 @@ std::string first_line(const std::string& text, std::size_t width = 110) {
     return line.size() > width ? line.substr(0, width - 3) + "..." : line;
 }
 
-/// Whether a process (a local `tide run`, or a farm task) holds the shot's lock.
-std::string lock_holder(const std::filesystem::path& dir) {
+}  // namespace
+
+std::string shot_writer(const std::filesystem::path& dir) {
     try {
         FileLock probe(dir / ".lock", FileLock::Mode::exclusive);
         return "";
@@ -33,8 +34,6 @@ std::string lock_holder(const std::filesystem::path& dir) {
         return "a `tide run` is writing this shot";
     }
 }
-
-}  // namespace
 
 std::string describe_shot(const std::filesystem::path& dir) {
     if (!std::filesystem::exists(dir / "manifest.json"))
@@ -50,7 +49,7 @@ std::string describe_shot(const std::filesystem::path& dir) {
     s << "scene:  " << scene.value("name", std::string("?")) << " (hash "
       << doc.value("scene_hash", std::string("?")) << ", " << doc.value("tool", std::string("?"))
       << ")\n";
-    if (const std::string holder = lock_holder(dir); !holder.empty())
+    if (const std::string holder = shot_writer(dir); !holder.empty())
         s << "now:    " << holder << "\n";
     s << "stage       done running pending failed missing   wall s  jobs\n";
     std::vector<std::string> failures;

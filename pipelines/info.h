@@ -11,4 +11,8 @@ namespace tide::pipelines {
 /// shot.
 std::string describe_shot(const std::filesystem::path& shot_dir);
 
+/// Who is writing the shot now, from its lock ("" when nobody): a `tide run`, or farm tasks
+/// and stage processes.
+std::string shot_writer(const std::filesystem::path& shot_dir);
+
 }  // namespace tide::pipelines

@@ -994,6 +994,7 @@ WorkPlan Shot::plan(const StageOptions& o) const {
 
 void Shot::run_all(const StageOptions& o) {
     lock_shot(FileLock::Mode::exclusive);
+    log::info("shot {}: watch it live with `tide serve {}`", dir_.string(), dir_.string());
     if (o.force) {
         simulate(o);  // every stage redoes every frame: nothing to make beside the simulation
     } else {
@@ -1007,6 +1008,9 @@ void Shot::run_all(const StageOptions& o) {
     encode_movie(o);
     if (const auto sheet = write_contact_sheet(); !sheet.empty())
         log::info("contact sheet: {}", sheet.string());
+    log::info("frames: {}; `tide report {}` writes {} (movie, sheet and plots in one page)",
+              (dir_ / "render" / "frame_%04d.png").string(), dir_.string(),
+              (dir_ / "report.html").string());
 }
 
 }  // namespace tide::pipelines

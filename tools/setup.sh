@@ -61,7 +61,8 @@ case "$mode" in
   build) ;;
   render)
     "$build_dir/pipelines/tide" run "$preset"
-    echo "setup: frames in shots/$preset/render/, movie shots/$preset/$preset.mp4, contact sheet shots/$preset/${preset}_sheet.png"
+    echo "setup: movie shots/$preset/$preset.mp4, contact sheet shots/$preset/${preset}_sheet.png;" \
+      "open the report with: $build_dir/pipelines/tide report shots/$preset && xdg-open shots/$preset/report.html"
     ;;
   test)
     ctest --test-dir "$build_dir" --output-on-failure -j "$jobs"

@@ -1,4 +1,6 @@
 // tide: the driver. Chains the stages, lists presets, validates scenes, reports on shots.
+#include <atomic>
+#include <csignal>
 #include <cstdio>
 
 #include "core/log.h"
@@ -8,6 +10,7 @@
 #include "pipelines/info.h"
 #include "pipelines/report.h"
 #include "pipelines/reproduce.h"
+#include "pipelines/serve.h"
 #include "pipelines/sweep.h"
 
 int main(int argc, char** argv) {
@@ -86,6 +89,16 @@ int main(int argc, char** argv) {
         "report", "write SHOT/report.html: movie, contact sheet and plots over time, one file");
     report->add_option("shot", report_dir, "shot folder (e.g. shots/falling_balls)")->required();
 
+    std::string serve_dir;
+    ServeOptions serve_options;
+    auto* serve = app.add_subcommand(
+        "serve", "a live page of a shot while it runs: newest frame, sheet, plots, progress");
+    serve->add_option("shot", serve_dir, "shot folder (e.g. shots/ball_in_tank)")->required();
+    serve->add_option("--port", serve_options.port, "port to listen on (0: any free port)")
+        ->check(CLI::Range(0, 65535));
+    serve->add_option("--host", serve_options.host,
+                      "address to listen on (default 127.0.0.1: this machine only)");
+
     std::string export_dir, export_frames, export_formats = "vtu,vdb";
     ExportOptions export_options;
     auto* export_cmd = app.add_subcommand(
@@ -148,6 +161,14 @@ int main(int argc, char** argv) {
                 std::tie(export_options.first, export_options.last) = parse_frames(export_frames);
             std::printf("%d frames in %s\n", export_shot(export_dir, export_options),
                         (std::filesystem::path(export_dir) / "export").string().c_str());
+        } else if (serve->parsed()) {
+            static std::atomic<bool> stop{false};
+            for (int s : {SIGINT, SIGTERM}) std::signal(s, [](int) { stop = true; });
+            serve_shot(serve_dir, serve_options, stop, [&](const std::string& address) {
+                std::printf("tide: serving %s at %s (Ctrl-C stops)\n", serve_dir.c_str(),
+                            address.c_str());
+                std::fflush(stdout);
+            });
         } else if (report->parsed()) {
             std::printf("%s\n", write_report(report_dir).string().c_str());
         } else if (status->parsed()) {
