@@ -994,7 +994,6 @@ WorkPlan Shot::plan(const StageOptions& o) const {
 
 void Shot::run_all(const StageOptions& o) {
     lock_shot(FileLock::Mode::exclusive);
-    log::info("shot {}: watch it live with `tide serve {}`", dir_.string(), dir_.string());
     if (o.force) {
         simulate(o);  // every stage redoes every frame: nothing to make beside the simulation
     } else {
@@ -1008,9 +1007,11 @@ void Shot::run_all(const StageOptions& o) {
     encode_movie(o);
     if (const auto sheet = write_contact_sheet(); !sheet.empty())
         log::info("contact sheet: {}", sheet.string());
-    log::info("frames: {}; `tide report {}` writes {} (movie, sheet and plots in one page)",
-              (dir_ / "render" / "frame_%04d.png").string(), dir_.string(),
-              (dir_ / "report.html").string());
+    log::info(
+        "frames: {}; `tide report {}` writes {} (movie, sheet and plots in one page); `tide "
+        "serve {}` shows a shot live while it runs",
+        (dir_ / "render" / "frame_%04d.png").string(), dir_.string(),
+        (dir_ / "report.html").string(), dir_.string());
 }
 
 }  // namespace tide::pipelines
