@@ -27,6 +27,7 @@ class CountingProgress : public Progress {
     void begin(const std::string& stage, int total) override {
         std::lock_guard lock(mutex_);
         stage_ = stage;
+        beside_.clear();  // what worked beside the last stage has stopped
         total_ = total;
         done_ = 0;
         substep_ = 0;
@@ -64,7 +65,7 @@ class CountingProgress : public Progress {
         return format_seconds(elapsed() / done_ * (total_ - done_));
     }
 
-    std::string stage_, detail_;
+    std::string stage_, detail_, beside_;
     int total_ = 0, done_ = 0, substep_ = 0;
     Clock::time_point start_;
     std::mutex mutex_;
@@ -86,16 +87,15 @@ class BarProgress final : public CountingProgress {
         std::fflush(stderr);
     }
     void show_beside(const std::string& stage, int done, int total) override {
+        if (done_ == total_) return;  // this stage's line is finished
         beside_ = "  | " + stage + " " + std::to_string(done) + "/" + std::to_string(total);
         last_ = {};
         show();
     }
     void finish() override {
-        beside_.clear();
         std::fprintf(stderr, "\n");
         std::fflush(stderr);
     }
-    std::string beside_;
     Clock::time_point last_{};
 };
 

@@ -39,11 +39,6 @@ void FrameFollower::simulated(int frame) {
     wake_.notify_all();
 }
 
-int FrameFollower::rendered() const {
-    std::lock_guard lock(mutex_);
-    return rendered_;
-}
-
 void FrameFollower::run() {
     // Linux schedules each thread on its own; the renderer's threads (llvmpipe) inherit the
     // policy. SCHED_IDLE runs only where the simulation leaves a core idle.

@@ -33,8 +33,6 @@ class FrameFollower {
 
     /// Frames 1..frame are simulated and recorded.
     void simulated(int frame);
-    /// Frames the follower has rendered so far.
-    int rendered() const;
 
   private:
     void run();
@@ -45,7 +43,7 @@ class FrameFollower {
     std::unique_ptr<Shot> worker_;
     StageOptions options_;
     int last_ = 0;
-    mutable std::mutex mutex_;
+    std::mutex mutex_;
     std::condition_variable wake_;
     int simulated_ = 0;
     int rendered_ = 0;

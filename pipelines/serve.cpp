@@ -82,12 +82,11 @@ svg .legend{font-size:12px;text-anchor:end}
         document.getElementById('plots').innerHTML = svg; });
     }
   }
-  // Each request returns as soon as a stage records a frame (or after ten seconds), so the
-  // page follows the shot without asking every second for nothing new.
-  var version = -1;
+  // Each request returns as soon as a newer frame is rendered, or after two seconds with the
+  // stages' progress, so a new picture shows at once without asking many times a second.
   function poll(){
-    fetch('status.json?since=' + version, {cache: 'no-store'}).then(function(r){ return r.json(); })
-      .then(function(s){ version = s.version; update(s); setTimeout(poll, 250); })
+    fetch('status.json?newer_than=' + shown, {cache: 'no-store'}).then(function(r){ return r.json(); })
+      .then(function(s){ update(s); setTimeout(poll, 250); })
       .catch(function(){ document.getElementById('state').textContent = 'the server has stopped';
         setTimeout(poll, 2000); });
   }
@@ -134,22 +133,22 @@ Response frame_png(const fs::path& shot_dir, const std::string& name) {
     return {200, "image/png", read_text_file(file)};
 }
 
-/// status.json?since=V: the status once its version (frames recorded by all stages) differs
-/// from V, or after ten seconds, or at once without `since`.
-std::string status_since(const fs::path& shot_dir, const std::string& path,
-                         const std::atomic<bool>& stop) {
-    long since = -1;
-    if (const auto at = path.find("?since="); at != std::string::npos) {
-        const std::string value = path.substr(at + 7);
+/// status.json?newer_than=N: the status once a frame after N is rendered, or after two
+/// seconds; at once without `newer_than`.
+std::string status_newer_than(const fs::path& shot_dir, const std::string& path,
+                              const std::atomic<bool>& stop) {
+    long shown = -1;
+    if (const auto at = path.find("?newer_than="); at != std::string::npos) {
+        const std::string value = path.substr(at + 12);
         if (!value.empty() && value.size() < 10 &&
             value.find_first_not_of("0123456789") == std::string::npos)
-            since = std::stol(value);
+            shown = std::stol(value);
     }
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(2);
     Json status = live_status(shot_dir);
-    while (since >= 0 && status["version"].get<long>() == since && !stop &&
+    while (shown >= 0 && status["newest_frame"].get<long>() <= shown && !stop &&
            std::chrono::steady_clock::now() < deadline) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
         status = live_status(shot_dir);
     }
     return status.dump() + "\n";
@@ -159,7 +158,7 @@ Response respond(const fs::path& shot_dir, const std::string& path, const std::a
     const std::string route = path.substr(0, path.find('?'));
     if (route == "/" || route == "/index.html") return {200, "text/html; charset=utf-8", kPage};
     if (route == "/status.json")
-        return {200, "application/json", status_since(shot_dir, path, stop)};
+        return {200, "application/json", status_newer_than(shot_dir, path, stop)};
     if (route == "/plots") {
         std::string svg;
         for (const auto& plot : shot_plots(shot_dir)) svg += plot_svg(plot);
@@ -240,7 +239,6 @@ Json live_status(const fs::path& shot_dir) {
                 {"stages", Json::array()},
                 {"newest_frame", 0},
                 {"rendered", 0},
-                {"version", 0},
                 {"writing", "waiting for the shot to start"}};
     const Manifest m(shot_dir);
     const Json& scene = m.json().value("scene", Json::object());
@@ -257,8 +255,7 @@ Json live_status(const fs::path& shot_dir) {
                           {"mean_s", mean},
                           {"eta_s", eta}});
     }
-    int newest = 0, rendered = 0, version = 0;
-    for (const auto& st : stages) version += st["done"].get<int>() + st["failed"].get<int>();
+    int newest = 0, rendered = 0;
     for (int f = 1; f <= total; ++f)
         if (m.frame("render", f) && fs::exists(frame_path(shot_dir / "render", "frame", f, "png")))
             newest = f, ++rendered;
@@ -267,7 +264,6 @@ Json live_status(const fs::path& shot_dir) {
             {"stages", stages},
             {"newest_frame", newest},
             {"rendered", rendered},
-            {"version", version},
             {"writing", shot_writer(shot_dir)}};
 }
 

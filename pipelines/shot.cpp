@@ -712,8 +712,6 @@ void Shot::render(const StageOptions& o) {
     manifest_.save();                             // also when every frame is up to date
     rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
 
-    std::vector<TriangleMesh> obstacle_meshes;  // made once, on the first frame that needs them
-    render::LinearImage environment;
     std::string environment_hash;  // the sky image is an input of every frame
     if (!rp.environment_image.empty()) {
         const auto file = scene_.dir / rp.environment_image;
@@ -774,18 +772,19 @@ void Shot::render(const StageOptions& o) {
                 return;
             }
             Timer timer;
-            if (!backend) {
-                backend = render::make_backend(rp.backend);
-                if (rp.draw_obstacles) obstacle_meshes = mesh_obstacles(obstacles_, scene_.domain);
+            if (!backend) backend = render::make_backend(rp.backend);
+            if (!render_assets_loaded_) {  // once per Shot: the follower renders frame by frame
+                if (rp.draw_obstacles) obstacle_meshes_ = mesh_obstacles(obstacles_, scene_.domain);
                 if (!rp.environment_image.empty())
-                    environment = read_environment(scene_.dir / rp.environment_image);
+                    environment_ = read_environment(scene_.dir / rp.environment_image);
+                render_assets_loaded_ = true;
             }
             std::vector<TriangleMesh> meshes;
             for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
             render::RenderScene rs = rp.scene();
             rs.camera.eye += camera_offset;
             rs.camera.look_at += camera_offset;
-            rs.environment = environment.rgb.empty() ? nullptr : &environment;
+            rs.environment = environment_.rgb.empty() ? nullptr : &environment_;
             // Liquids (marching cubes meshes are closed) or their particles, then the solids'
             // closed surfaces.
             const std::size_t liquid_meshes = from_particles ? 0 : names.size();
@@ -827,9 +826,9 @@ void Shot::render(const StageOptions& o) {
             for (std::size_t q = 0; q < solid_names.size(); ++q)
                 rs.objects.push_back({solid_names[q], &meshes[liquid_meshes + q],
                                       rp.material_for(solid_names[q], false), /*closed=*/true});
-            for (std::size_t i = 0; i < obstacle_meshes.size(); ++i)
-                if (!obstacle_meshes[i].empty())
-                    rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes[i],
+            for (std::size_t i = 0; i < obstacle_meshes_.size(); ++i)
+                if (!obstacle_meshes_[i].empty())
+                    rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes_[i],
                                           rp.material_for(obstacles_[i].name(), true),
                                           /*closed=*/true});
             std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
@@ -997,10 +996,13 @@ void Shot::run_all(const StageOptions& o) {
     if (o.force) {
         simulate(o);  // every stage redoes every frame: nothing to make beside the simulation
     } else {
-        FrameFollower follower(*this, o);
-        StageOptions sim = o;
-        sim.frame_simulated = [&](int f) { follower.simulated(f); };
-        simulate(sim);
+        {
+            FrameFollower follower(*this, o);
+            StageOptions sim = o;
+            sim.frame_simulated = [&](int f) { follower.simulated(f); };
+            simulate(sim);
+        }
+        reload_manifest();  // the frames the follower recorded after the simulation's last
     }
     surface(o);
     render(o);

@@ -149,6 +149,10 @@ class Shot {
     solvers::SceneContext context_;
     surfacing::SurfaceParams surface_params_;
     render::RenderParams render_params_;
+    /// The obstacles as drawn and the sky, made on the first frame rendered that needs them.
+    std::vector<TriangleMesh> obstacle_meshes_;
+    render::LinearImage environment_;
+    bool render_assets_loaded_ = false;
     Json resolved_;
     std::vector<ParamDoc> params_;
     std::string sim_key_, surface_key_, render_key_;

@@ -21,7 +21,7 @@ function(tide_add_tests layer)
     # LSAN_OPTIONS is read by LeakSanitizer in TIDE_SANITIZE builds only; harmless otherwise.
     gtest_discover_tests(tide_tests_${layer} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900
         ${lock}
-        ENVIRONMENT "LSAN_OPTIONS=suppressions=${PROJECT_SOURCE_DIR}/tools/lsan.supp")
+        ENVIRONMENT "LSAN_OPTIONS=suppressions=${PROJECT_SOURCE_DIR}/tools/lsan.supp:print_suppressions=0")
 endfunction()
 
 tide_add_tests(core tide_core)

@@ -9,7 +9,8 @@
 #   tools/setup.sh build             install and build everything only
 #
 # Environment: BUILD_DIR (default build), JOBS (default 2), CMAKE_ARGS (extra -D options),
-# CXX (the compiler of a new build folder, e.g. clang++ for -DTIDE_FUZZ=ON).
+# CXX (the compiler of a new build folder, e.g. clang++ for -DTIDE_FUZZ=ON), CTEST_EXCLUDE
+# (a regular expression of tests `test` leaves out).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -65,7 +66,8 @@ case "$mode" in
       "open the report with: $build_dir/pipelines/tide report shots/$preset && xdg-open shots/$preset/report.html"
     ;;
   test)
-    ctest --test-dir "$build_dir" --output-on-failure -j "$jobs"
+    # CTEST_EXCLUDE: a regular expression of tests to leave out (CI's sanitizer pass).
+    ctest --test-dir "$build_dir" --output-on-failure -j "$jobs" ${CTEST_EXCLUDE:+-E "$CTEST_EXCLUDE"}
     ;;
   *)
     echo "usage: tools/setup.sh [render [PRESET] | test | build]" >&2

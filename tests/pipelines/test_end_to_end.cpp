@@ -13,7 +13,9 @@
 #include "core/files.h"
 #include "core/image.h"
 #include "core/ply.h"
+#include "pipelines/follower.h"
 #include "pipelines/manifest.h"
+#include "pipelines/scene.h"
 #include "render/render.h"
 #include "support/shot_runner.h"
 
@@ -128,6 +130,38 @@ TEST(EndToEnd, ALookTrialOnAFrameRangeRendersExactlyThoseFramesAndForgetsNothing
             EXPECT_EQ(t, ren0[name]) << name;
     EXPECT_EQ(hash_file(shot / "render" / "frame_0003.png"), frame3);
     EXPECT_EQ(fs::last_write_time(shot / "tiny.mp4"), movie0);
+}
+
+TEST(EndToEnd, EachFrameIsRenderedBesideTheSimulationAndNotAgainAfterIt) {
+    const auto dir = temp_dir("follower");
+    pipelines::Shot shot(pipelines::load_scene(kTiny, {"time.frames=5"}), dir);
+    shot.lock_shot(FileLock::Mode::exclusive);
+    const pipelines::StageOptions options;
+    std::vector<int> rendered_before_next;
+    {
+        pipelines::FrameFollower follower(shot, options);
+        pipelines::StageOptions sim = options;
+        // The simulation waits after each frame (leaving the cores to the follower) until
+        // that frame's picture is on disk, or at most a minute.
+        sim.frame_simulated = [&](int f) {
+            follower.simulated(f);
+            const auto png = frame_path(dir / "render", "frame", f, "png");
+            const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+            while (!fs::exists(png) && std::chrono::steady_clock::now() < deadline)
+                std::this_thread::sleep_for(std::chrono::milliseconds(5));
+            if (fs::exists(png)) rendered_before_next.push_back(f);
+        };
+        shot.simulate(sim);
+    }
+    EXPECT_EQ(rendered_before_next, (std::vector<int>{1, 2, 3, 4, 5}));
+    // The stages after the simulation find every frame made and recorded.
+    shot.reload_manifest();
+    const auto surfaces = mtimes(dir, "surface"), frames = mtimes(dir, "render");
+    shot.surface(options);
+    shot.render(options);
+    EXPECT_EQ(mtimes(dir, "surface"), surfaces);
+    EXPECT_EQ(mtimes(dir, "render"), frames);
+    EXPECT_EQ(shot.plan(options).render, std::vector<int>{});
 }
 
 TEST(EndToEnd, ACopiedShotFolderRendersAFrameWithoutSimulatingAgain) {

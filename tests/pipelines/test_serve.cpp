@@ -106,7 +106,7 @@ TEST(Serve, TheLivePageFollowsAShotWhileItRuns) {
     // A shot long enough to be watched: 240 frames at a larger picture, on one thread.
     const pid_t shot_run =
         start({"tide", "run", kTiny, "--out", shot.string(), "--threads", "1", "--progress", "none",
-               "-q", "--set", "time.frames=240", "render.resolution=[640,480]", "render.samples=4"},
+               "-q", "--set", "time.frames=240", "render.resolution=[320,240]", "render.samples=4"},
               dir / "run.log");
     const auto deadline = Clock::now() + std::chrono::seconds(60);
     while (!fs::exists(shot / "render" / "frame_0002.png") && Clock::now() < deadline)
@@ -134,13 +134,13 @@ TEST(Serve, TheLivePageFollowsAShotWhileItRuns) {
     EXPECT_EQ(http_get(port, "/manifest.json").code, 404);
 
     if (have_chromium()) {
-        // The page as loaded now, and after it has asked for news a few times (headless
-        // Chromium's virtual time stands still while a request waits for the shot): a newer
-        // frame is shown.
+        // The page as loaded now, and after it has asked for a newer frame a few times
+        // (headless Chromium's virtual time stands still while a request waits for one, two
+        // seconds at most): a newer frame is shown.
         const auto dom = dir / "dom.html";
         const std::string cmd =
             "chromium --headless --no-sandbox --disable-gpu "
-            "--virtual-time-budget=5000 "
+            "--virtual-time-budget=1500 "
             "--dump-dom http://127.0.0.1:" +
             std::to_string(port) + "/ >" + dom.string() + " 2>" + dom.string() + ".log";
         ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dom.string() + ".log");
