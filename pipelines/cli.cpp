@@ -146,6 +146,7 @@ std::string help_footer(const std::string& program) {
                "  tide run scenes/demo/falling_balls.json --out /tmp/shot -j 2\n"
                "  tide validate my_shot.json --set simulate.density=800\n"
                "  tide status shots/ball_in_tank\n"
+               "  tide serve shots/ball_in_tank                # a live page while it runs\n"
                "  tide run ball_in_tank --farm slurm --cpus-per-task 2 --throttle 8 --dry-run\n";
     return "\nExamples:\n"
            "  " +
