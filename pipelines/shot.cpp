@@ -878,8 +878,9 @@ void Shot::encode_movie(const StageOptions& o) {
     if (!scene_.output.movie) return;
     lock_stage(kMovie, FileLock::Mode::exclusive);
     if (const auto missing = frames_not_rendered(); !missing.empty()) {
-        log::info("movie: skipped while frames {} are not rendered with these render parameters",
-                  frame_spec(missing));
+        log::info(
+            "movie: not encoded: frames {} are not rendered with this run's render parameters",
+            frame_spec(missing));
         return;
     }
     const std::string inputs = movie_inputs();
