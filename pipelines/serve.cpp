@@ -144,12 +144,22 @@ std::string status_newer_than(const fs::path& shot_dir, const std::string& path,
             value.find_first_not_of("0123456789") == std::string::npos)
             shown = std::stol(value);
     }
+    // Every record is a manifest save (an atomic rename), so the status is read again only
+    // when the file has changed, not on every look.
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+    auto written = [&] {
+        std::error_code ec;
+        return fs::last_write_time(shot_dir / "manifest.json", ec);
+    };
+    auto seen = written();
     Json status = live_status(shot_dir);
     while (shown >= 0 && status["newest_frame"].get<long>() <= shown && !stop &&
            std::chrono::steady_clock::now() < deadline) {
         std::this_thread::sleep_for(std::chrono::milliseconds(100));
-        status = live_status(shot_dir);
+        if (const auto now = written(); now != seen) {
+            seen = now;
+            status = live_status(shot_dir);
+        }
     }
     return status.dump() + "\n";
 }

@@ -706,10 +706,16 @@ void Shot::render(const StageOptions& o) {
     render::RenderParams rp = render_params_;
     // Every object's material as the renderer uses it, for tools that rebuild the shot
     // elsewhere (tools/blender/import_tide.py).
-    Json& used = manifest_.stage_data(kRender)["materials"];
+    // Saved when they change (also when every frame is up to date), not on every call: the
+    // follower calls this stage once a frame.
+    Json used = Json::object();
     for (const auto& name : names) used[name] = material_json(rp.material_for(name, false));
     for (const auto& name : solids()) used[name] = material_json(rp.material_for(name, false));
-    manifest_.save();                             // also when every frame is up to date
+    const Json* recorded = manifest_.stage_data_if(kRender);
+    if (!recorded || recorded->value("materials", Json()) != used) {
+        manifest_.stage_data(kRender)["materials"] = used;
+        manifest_.save();
+    }
     rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
 
     std::string environment_hash;  // the sky image is an input of every frame

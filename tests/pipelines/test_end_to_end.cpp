@@ -92,6 +92,18 @@ int frames_simulated(const fs::path& shot) {
     return pipelines::Manifest(shot).frames_done("simulate");
 }
 
+/// Between two listings of a folder, `rewritten` alone was written again.
+void expect_only_rewritten(const std::map<std::string, fs::file_time_type>& before,
+                           const std::map<std::string, fs::file_time_type>& after,
+                           const std::string& rewritten) {
+    ASSERT_EQ(before.size(), after.size());
+    for (const auto& [name, t] : after)
+        if (name == rewritten)
+            EXPECT_NE(t, before.at(name)) << name;
+        else
+            EXPECT_EQ(t, before.at(name)) << name;
+}
+
 TEST(EndToEnd, ALookTrialOnAFrameRangeRendersExactlyThoseFramesAndForgetsNothing) {
     auto shot = temp_dir("trial");
     const std::string base = kTiny + " --out " + shot.string() + " --set time.frames=6";
@@ -107,12 +119,8 @@ TEST(EndToEnd, ALookTrialOnAFrameRangeRendersExactlyThoseFramesAndForgetsNothing
     EXPECT_EQ(mtimes(shot, "sim"), sim0);
     EXPECT_EQ(mtimes(shot, "surface"), surf0);
     EXPECT_EQ(frames_simulated(shot), 6);
-    auto ren1 = mtimes(shot, "render");
-    for (auto& [name, t] : ren1)
-        if (name == "frame_0003.png")
-            EXPECT_NE(t, ren0[name]) << name;
-        else
-            EXPECT_EQ(t, ren0[name]) << name;
+    const auto ren1 = mtimes(shot, "render");
+    expect_only_rewritten(ren0, ren1, "frame_0003.png");
     EXPECT_NE(hash_file(shot / "render" / "frame_0003.png"), frame3);
     // The movie is not re-encoded from pictures of two looks.
     EXPECT_EQ(fs::last_write_time(shot / "tiny.mp4"), movie0);
@@ -122,12 +130,7 @@ TEST(EndToEnd, ALookTrialOnAFrameRangeRendersExactlyThoseFramesAndForgetsNothing
     // of the same pictures, is up to date.
     ASSERT_EQ(run("tide", "run " + base).code, 0);
     EXPECT_EQ(mtimes(shot, "sim"), sim0);
-    auto ren2 = mtimes(shot, "render");
-    for (auto& [name, t] : ren2)
-        if (name == "frame_0003.png")
-            EXPECT_NE(t, ren1[name]) << name;
-        else
-            EXPECT_EQ(t, ren0[name]) << name;
+    expect_only_rewritten(ren1, mtimes(shot, "render"), "frame_0003.png");
     EXPECT_EQ(hash_file(shot / "render" / "frame_0003.png"), frame3);
     EXPECT_EQ(fs::last_write_time(shot / "tiny.mp4"), movie0);
 }

@@ -14,14 +14,11 @@
 namespace tide::pipelines {
 namespace {
 
+using test::have;
 using test::run;
 using test::temp_dir;
 
 const std::string kTinySph = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
-
-bool have(const char* program) {
-    return std::system(("command -v " + std::string(program) + " >/dev/null 2>&1").c_str()) == 0;
-}
 
 const Figure* find_figure(const std::vector<Figure>& figures, const std::string& id) {
     for (const auto& f : figures)

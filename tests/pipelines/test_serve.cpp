@@ -92,8 +92,6 @@ HttpReply http_get(int port, const std::string& path) {
     return reply;
 }
 
-bool have_chromium() { return std::system("command -v chromium >/dev/null 2>&1") == 0; }
-
 TEST(Serve, TheLivePageFollowsAShotWhileItRuns) {
     const auto dir = temp_dir("serve");
     const auto shot = dir / "shot";
@@ -133,7 +131,7 @@ TEST(Serve, TheLivePageFollowsAShotWhileItRuns) {
     EXPECT_EQ(http_get(port, "/frame/999.png").code, 404);
     EXPECT_EQ(http_get(port, "/manifest.json").code, 404);
 
-    if (have_chromium()) {
+    if (have("chromium")) {
         // The page as loaded now, and after it has asked for a newer frame a few times
         // (headless Chromium's virtual time stands still while a request waits for one, two
         // seconds at most): a newer frame is shown.

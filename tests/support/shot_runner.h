@@ -38,6 +38,11 @@ inline Result run(const std::string& program, const std::string& args, bool stag
     return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read_text_file(err), read_text_file(out)};
 }
 
+/// Whether `program` is on the PATH (chromium, blender: tests that need them skip without).
+inline bool have(const std::string& program) {
+    return std::system(("command -v " + program + " >/dev/null 2>&1").c_str()) == 0;
+}
+
 /// Every produced file (stages' outputs and checkpoints) with its content hash.
 inline std::map<std::string, std::string> shot_files(const fs::path& shot) {
     std::map<std::string, std::string> files;
