@@ -22,10 +22,12 @@ namespace {
 using namespace test;
 using Clock = std::chrono::steady_clock;
 
-/// Starts a tide executable in the background, stdout and stderr to `log`.
-pid_t start(const std::vector<std::string>& args, const fs::path& log) {
-    const pid_t pid = fork();
-    if (pid == 0) {
+/// A tide executable started in the background, stdout and stderr to `log`; killed when the
+/// test leaves without waiting for it (a failed assertion), so no run outlives its test.
+class Child {
+  public:
+    Child(const std::vector<std::string>& args, const fs::path& log) : pid(fork()) {
+        if (pid != 0) return;
         std::freopen(log.c_str(), "w", stdout);
         std::freopen((log.string() + ".err").c_str(), "w", stderr);
         std::vector<char*> argv;
@@ -37,14 +39,25 @@ pid_t start(const std::vector<std::string>& args, const fs::path& log) {
         execv(program.c_str(), argv.data());
         _exit(127);
     }
-    return pid;
-}
+    ~Child() {
+        if (reaped) return;
+        kill(pid, SIGKILL);
+        waitpid(pid, nullptr, 0);
+    }
+    void signal(int sig) const { kill(pid, sig); }
+    /// Waits for the exit; its status, or -1 when a signal ended it.
+    int wait() {
+        int status = 0;
+        waitpid(pid, &status, 0);
+        reaped = true;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    }
 
-int wait_exit(pid_t pid) {
-    int status = 0;
-    waitpid(pid, &status, 0);
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
+    const pid_t pid;
+
+  private:
+    bool reaped = false;
+};
 
 /// The port `tide serve` printed it listens on, or 0 after 20 s.
 int served_port(const fs::path& log) {
@@ -96,28 +109,30 @@ TEST(Serve, TheLivePageFollowsAShotWhileItRuns) {
     const auto dir = temp_dir("serve");
     const auto shot = dir / "shot";
     // Served before the shot exists: the page waits for it.
-    const pid_t server = start({"tide", "serve", shot.string(), "--port", "0"}, dir / "serve.log");
+    Child server({"tide", "serve", shot.string(), "--port", "0"}, dir / "serve.log");
     const int port = served_port(dir / "serve.log");
     ASSERT_GT(port, 0) << read_text_file(dir / "serve.log.err");
     EXPECT_EQ(Json::parse(http_get(port, "/status.json").body)["newest_frame"], 0);
 
-    // A shot long enough to be watched: 240 frames at a larger picture, on one thread.
-    const pid_t shot_run =
-        start({"tide", "run", kTiny, "--out", shot.string(), "--threads", "1", "--progress", "none",
-               "-q", "--set", "time.frames=240", "render.resolution=[320,240]", "render.samples=4"},
-              dir / "run.log");
-    const auto deadline = Clock::now() + std::chrono::seconds(60);
+    // A shot whose time goes to rendering (30 frames of a larger picture, on one thread), so
+    // that frames keep coming while the page watches; held (SIGSTOP) once two are rendered.
+    Child shot_run(
+        {"tide", "run", kTiny, "--out", shot.string(), "--threads", "1", "--progress", "none", "-q",
+         "--set", "time.frames=30", "render.resolution=[480,320]", "render.samples=4"},
+        dir / "run.log");
+    const auto deadline = Clock::now() + std::chrono::seconds(120);
     while (!fs::exists(shot / "render" / "frame_0002.png") && Clock::now() < deadline)
         std::this_thread::sleep_for(std::chrono::milliseconds(20));
     ASSERT_TRUE(fs::exists(shot / "render" / "frame_0002.png"))
         << read_text_file(dir / "run.log.err");
+    shot_run.signal(SIGSTOP);
 
     const HttpReply page = http_get(port, "/");
     EXPECT_EQ(page.code, 200);
     EXPECT_NE(page.type.find("text/html"), std::string::npos);
     const Json status = Json::parse(http_get(port, "/status.json").body);
     EXPECT_EQ(status["name"], "tiny");
-    EXPECT_EQ(status["frames"], 240);
+    EXPECT_EQ(status["frames"], 30);
     EXPECT_GE(status["newest_frame"].get<int>(), 1);
     EXPECT_EQ(status["stages"].size(), 3u);
     const HttpReply frame = http_get(port, "/frame/1.png");
@@ -132,16 +147,22 @@ TEST(Serve, TheLivePageFollowsAShotWhileItRuns) {
     EXPECT_EQ(http_get(port, "/manifest.json").code, 404);
 
     if (have("chromium")) {
-        // The page as loaded now, and after it has asked for a newer frame a few times
-        // (headless Chromium's virtual time stands still while a request waits for one, two
-        // seconds at most): a newer frame is shown.
+        // The page loads while the shot is held, and the shot goes on three seconds later.
+        // After the page has asked for a newer frame a dozen times (headless Chromium's
+        // virtual time stands still while a request waits for one, two seconds at most), it
+        // shows a frame that was not there when it loaded.
         const auto dom = dir / "dom.html";
         const std::string cmd =
             "chromium --headless --no-sandbox --disable-gpu "
-            "--virtual-time-budget=1500 "
+            "--virtual-time-budget=3000 "
             "--dump-dom http://127.0.0.1:" +
             std::to_string(port) + "/ >" + dom.string() + " 2>" + dom.string() + ".log";
-        ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dom.string() + ".log");
+        int browser = -1;
+        std::thread chromium([&] { browser = std::system(cmd.c_str()); });
+        std::this_thread::sleep_for(std::chrono::seconds(3));
+        shot_run.signal(SIGCONT);
+        chromium.join();
+        ASSERT_EQ(browser, 0) << read_text_file(dom.string() + ".log");
         const std::string out = read_text_file(dom);
         std::smatch first, newest;
         ASSERT_TRUE(std::regex_search(out, first, std::regex("data-first-frame=\"(\\d+)\"")))
@@ -151,18 +172,19 @@ TEST(Serve, TheLivePageFollowsAShotWhileItRuns) {
         EXPECT_GT(std::stoi(newest[1].str()), std::stoi(first[1].str())) << out;
         EXPECT_NE(out.find("src=\"frame/" + newest[1].str() + ".png\""), std::string::npos);
     }
-    // The shot stopped (as Ctrl-C does): the page says nobody writes it any more.
-    kill(shot_run, SIGTERM);
-    const int code = wait_exit(shot_run);
+    // The shot stopped (as Ctrl-C does), or ended: the page says nobody writes it any more.
+    shot_run.signal(SIGCONT);
+    shot_run.signal(SIGTERM);
+    const int code = shot_run.wait();
     EXPECT_TRUE(code == 130 || code == 0) << code << read_text_file(dir / "run.log.err");
     EXPECT_EQ(Json::parse(http_get(port, "/status.json").body)["writing"], "");
-    kill(server, SIGTERM);
-    EXPECT_EQ(wait_exit(server), 0) << read_text_file(dir / "serve.log.err");
+    server.signal(SIGTERM);
+    EXPECT_EQ(server.wait(), 0) << read_text_file(dir / "serve.log.err");
 }
 
 TEST(Serve, AnAddressInUseIsOneLineNamingIt) {
     const auto dir = temp_dir("serve_busy");
-    const pid_t first = start({"tide", "serve", dir.string(), "--port", "0"}, dir / "a.log");
+    Child first({"tide", "serve", dir.string(), "--port", "0"}, dir / "a.log");
     const int port = served_port(dir / "a.log");
     ASSERT_GT(port, 0);
     Result second = run("tide", "serve " + dir.string() + " --port " + std::to_string(port), false);
@@ -170,8 +192,8 @@ TEST(Serve, AnAddressInUseIsOneLineNamingIt) {
     EXPECT_NE(second.err.find("127.0.0.1:" + std::to_string(port)), std::string::npos)
         << second.err;
     EXPECT_EQ(std::count(second.err.begin(), second.err.end(), '\n'), 1) << second.err;
-    kill(first, SIGTERM);
-    EXPECT_EQ(wait_exit(first), 0);
+    first.signal(SIGTERM);
+    EXPECT_EQ(first.wait(), 0);
 }
 
 }  // namespace
