@@ -134,6 +134,8 @@ PlyFile read_ply(const std::filesystem::path& path) {
     };
 
     for (auto& e : ply.elements) {
+        // An element without properties stores nothing, whatever count it claims.
+        if (e.properties.empty()) continue;
         std::uintmax_t min_record = 0;
         for (auto& p : e.properties)
             min_record += min_size(p.count_type.empty() ? p.type : p.count_type);
