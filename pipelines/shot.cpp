@@ -364,10 +364,10 @@ std::vector<std::string> Shot::warnings() const {
     if (sim.value("solver", "") == "sph_mao2006" && sim.value("pressure", "") == "dfsph" &&
         sim.value("fluids", Json::array()).size() > 1 && sim.value("collision", false))
         out.push_back(file +
-                      "/simulate/pressure: dfsph with the collision model between fluids is "
-                      "unstable: its long steps let the hull projection move particles by a "
-                      "large part of h, which compresses them (a dam break of two fluids "
-                      "reached 65 % within 0.06 s); use pressure eos for fluids that collide");
+                      "/simulate/pressure: dfsph with fluids that collide holds a slow "
+                      "contact (two fluids in a dam break move as one), but fluids meeting "
+                      "fast break into droplets (two_blobs at 4 m/s shatters; eos keeps it "
+                      "whole); use pressure eos for impacts between fluids");
     const double voxel = resolved_["surface"].value("voxel_size", 0.0);
     const double spacing = sim.value("spacing", 0.0);
     if (voxel > 0 && spacing > 0 && voxel > spacing)

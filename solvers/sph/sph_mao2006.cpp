@@ -19,6 +19,17 @@ namespace tide::solvers {
 namespace {
 
 constexpr const char* kName = "sph_mao2006";
+/// dfsph with several fluids: of the compression found at a step's start next to another
+/// fluid (where the collision model's projection moved particles), the density solve
+/// removes at most this much (relative to rho_0) in one step, the rest in the next steps.
+/// Removed at once, a projection that left two particles close threw them out at about
+/// spacing / dt (87 m/s in the two-fluid db64k); at 0.01 compressions piled up to 100 %.
+constexpr Real kInterfaceRelief = Real(0.05);
+/// dfsph with several fluids: the projection out of the other fluid's hull (§2.6) moves a
+/// particle at most this many spacings a step; the rest waits for the next steps. A dfsph
+/// step is about ten times an eos step, so a particle can reach deep into the other fluid,
+/// and the whole exit distance (up to 2 h) put it onto its own fluid's particles.
+constexpr Real kProjectionStep = Real(0.25);
 using Mat3 = Eigen::Matrix<Real, 3, 3>;
 
 }  // namespace
@@ -36,15 +47,18 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
         elastic_ |= f.shear_modulus > 0;
         cohesive_ |= f.surface_tension > 0;
     }
+    mixed_ = params_.pressure == PressureSolver::dfsph && params_.fluids.size() > 1;
     // Particles on a lattice of `spacing` inside each fluid's regions, fluid by fluid; a
-    // site inside the regions of two fluids belongs to the first (a yolk listed before the
-    // white it sits in).
+    // site inside two regions belongs to the first listed (a yolk listed before the white it
+    // sits in).
     const Real dp = params_.spacing;
     const CubicKernel W(h_);
-    auto claimed = [&](const Vec3& x, std::size_t before) {
-        for (std::size_t f = 0; f < before; ++f)
-            for (const Region& r : params_.fluids[f].regions)
+    auto claimed = [&](const Vec3& x, const Region* before) {
+        for (const SphFluid& fluid : params_.fluids)
+            for (const Region& r : fluid.regions) {
+                if (&r == before) return false;
                 if (r.contains(x)) return true;
+            }
         return false;
     };
     for (std::size_t f = 0; f < params_.fluids.size(); ++f) {
@@ -54,12 +68,17 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
             check_lattice_budget(
                 context_, kName, b.max - b.min, dp,
                 80.0 * sizeof(Real) + 64 + listed_capacity_ * (4.0 + sizeof(float)));
-            const Vec3i n = ((b.max - b.min) / dp).array().floor().cast<int>() + 1;
-            for (int k = 0; k < n.z(); ++k)
-                for (int j = 0; j < n.y(); ++j)
-                    for (int i = 0; i < n.x(); ++i) {
-                        const Vec3 x = b.min + dp * (Vec3(i, j, k) + Vec3::Constant(Real(0.5)));
-                        if (!r.contains(x) || !context_.domain.contains(x) || claimed(x, f))
+            // One lattice for every region and fluid, half a spacing off the domain's faces
+            // (where the walls' tables expect the particles next to them): regions that meet
+            // meet without a gap or an overlap, which the mixed density would see.
+            const Vec3 origin = context_.domain.min;
+            const Vec3i lo = ((b.min - origin) / dp).array().floor().cast<int>();
+            const Vec3i hi = ((b.max - origin) / dp).array().ceil().cast<int>();
+            for (int k = lo.z(); k < hi.z(); ++k)
+                for (int j = lo.y(); j < hi.y(); ++j)
+                    for (int i = lo.x(); i < hi.x(); ++i) {
+                        const Vec3 x = origin + dp * (Vec3(i, j, k) + Vec3::Constant(Real(0.5)));
+                        if (!r.contains(x) || !context_.domain.contains(x) || claimed(x, &r))
                             continue;
                         if (context_.obstacles && context_.obstacles->distance(x) < 0) continue;
                         initial_x_.push_back(x);
@@ -279,13 +298,17 @@ void SphMao2006::box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Rea
             }
 }
 
-int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces) const {
+int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces,
+                           Real* friction) const {
     int n = 0;
+    if (friction) *friction = 0;
     if (context_.obstacles && !context_.obstacles->empty()) {
         const ObstacleHit hit = context_.obstacles->closest(x);
         if (hit.index >= 0 && hit.distance < h_) {
             distance[n] = hit.distance;
             normal[n++] = hit.normal;
+            if (friction)
+                *friction = (*context_.obstacles)[std::size_t(hit.index)].contact.friction;
         }
     }
     const int obstacles = n;
@@ -311,7 +334,7 @@ void SphMao2006::gather(const State& s) {
         w.wall.resize(n);
     const bool holds_obstacles = params_.pressure == PressureSolver::dfsph && context_.obstacles &&
                                  !context_.obstacles->empty();
-    w.obstacle.resize(holds_obstacles ? n : 0);
+    w.obstacle.resize(holds_obstacles ? n : 0), w.friction.resize(holds_obstacles ? n : 0);
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     if (dfsph) {
@@ -321,6 +344,7 @@ void SphMao2006::gather(const State& s) {
     }
     w.list.resize(n * listed_capacity_), w.slope.resize(n * listed_capacity_);
     w.listed.resize(n), w.first.resize(n), w.other.resize(n);
+    w.crossed.resize(mixed_ ? n : 0);
     parallel_for(
         0, n,
         [&](std::size_t k) {
@@ -370,6 +394,10 @@ void SphMao2006::densities() {
         const std::uint32_t mine = w.fluid[i];
         std::int32_t other = -1;
         const std::size_t fluids = params_.fluids.size();
+        // (mixed: the other fluids' neighbours, kept for after the own ones)
+        constexpr int kCrossed = 256;
+        std::uint32_t crossed[kCrossed];
+        int crossing = 0;
         // (a lambda a batch: within a loop, the kernel loop below does not vectorise)
         auto batch = [&](const std::uint32_t* hit, const Real* d2, std::uint32_t hits) {
             // The own fluid's neighbours (another fluid's only marks i for the collision
@@ -386,6 +414,8 @@ void SphMao2006::densities() {
                     const std::uint32_t j = hit[k];
                     const bool same = w.fluid[j] == mine;
                     if (!same && other < 0) other = std::int32_t(w.fluid[j]);
+                    if (!same && mixed_ && crossing < kCrossed) crossed[crossing] = j;
+                    crossing += !same;
                     own_buffer[n] = j, own_d2_buffer[n] = d2[k];
                     n += same;
                 }
@@ -418,18 +448,55 @@ void SphMao2006::densities() {
         if (dfsph) w.gradient[i] = gradient4;
         Vec3 gradient = gradient4.head<3>();
         w.listed[i] = count;
-        run.at += std::size_t(std::min(count, listed_capacity_)), run.next = i + 1;
+        std::size_t kept = std::size_t(std::min(count, listed_capacity_));
         w.other[i] = other;
+        // (alpha's squares: a neighbour j of another fluid moves m_i / m_j times as far for
+        // i's correction as one of i's own fluid would, Jacobi's diagonal then counts it so;
+        // without it a yolk ten times as heavy as its white over-corrected through the white's
+        // particles and blew up in free fall.)
+        // Mixed: the other fluids' neighbours count in the density as particles of i's own
+        // fluid (the number density of Solenthaler & Pajarola 2008: rho_i = m_i sum_j W_ij,
+        // the same rest density on both sides of an interface of equal spacings), so the
+        // density solve holds the fluids off each other as a wall holds them, instead of
+        // leaving each fluid's interface a free surface whose overlap the collision model
+        // alone removes after the step: with dfsph's long steps that overlap grew into 100 %
+        // compressions.
+        Real cross_sum = 0, cross_squares = 0;
+        Vec3 cross_gradient = Vec3::Zero();
+        if (mixed_ && crossing > 0) {
+            const bool fits = crossing <= kCrossed && count + crossing <= listed_capacity_;
+            w.crossed[i] = fits ? crossing : -1;
+            if (fits)
+                for (int k = 0; k < crossing; ++k) {
+                    const Vec4 d = w.x[i] - w.x[crossed[k]];
+                    const Real s = W.slope(d.norm());
+                    list[count + k] = crossed[k], slope[count + k] = float(s);
+                }
+            kept += std::size_t(std::max(0, w.crossed[i]));
+            sum_crossed(i, 0, [&](std::uint32_t j, Real s) {
+                const Vec4 d = w.x[i] - w.x[j];
+                const Real r2 = d.squaredNorm();
+                cross_sum += W.value(std::sqrt(r2));
+                cross_squares += w.mass[i] / w.mass[j] * s * s * r2;
+                cross_gradient += s * d.head<3>();
+                return 0;
+            });
+        } else if (mixed_) {
+            w.crossed[i] = 0;
+        }
+        run.at += kept, run.next = i + 1;
         Real wd[4];
         Vec3 wn[4];
         int box_faces = 0;
-        const int walls = walls_near(x[i], wd, wn, &box_faces);
+        Real friction = 0;
+        const int walls = walls_near(x[i], wd, wn, &box_faces, &friction);
         if (!w.obstacle.empty()) {
             const bool near = walls > box_faces;  // the obstacle comes first
             w.obstacle[i] << (near ? wn[0] : Vec3::UnitY()), near ? wd[0] : h_;
+            w.friction[i] = friction;
         }
         const Real mi = w.mass[i];
-        sum *= mi, gradient *= mi, squares *= mi * mi;
+        sum = mi * (sum + cross_sum), gradient *= mi, squares *= mi * mi;
         Vec3 wall = Vec3::Zero();
         // Near an edge or a corner of the domain box its faces are summed as one continued
         // lattice; a single face, and an obstacle, by their half-space tables.
@@ -452,7 +519,8 @@ void SphMao2006::densities() {
             // The wall's lattice rows: their gradient sum along the normal, and the sum
             // of their squared gradients (not the square of the sum: that would
             // overstate alpha and over-correct next to walls).
-            const Real denominator = (gradient - wall).squaredNorm() + squares;
+            const Real denominator = (gradient + mi * cross_gradient - wall).squaredNorm() +
+                                     squares + mi * mi * cross_squares;
             w.alpha[i] = denominator > 0 ? sum * sum / denominator : Real(0);
         }
         w.rho[i] = sum;
@@ -502,11 +570,12 @@ T SphMao2006::sum_listed(std::size_t i, T zero, F&& term) const {
     }
     const CubicKernel W(h_);
     T queried = zero;
-    grid_->for_each_neighbor_slot(xi.head<3>(), h_, [&](std::uint32_t j, Real d2) {
-        if (w.fluid[j] != w.fluid[i]) return;
-        const Vec4 d = xi - x[j];
-        queried += term(j, d, Vec4(W.slope(std::sqrt(d2)) * d));
-    });
+    grid_->for_each_neighbor_slot(xi.head<3>() + grid_->origin(), h_,
+                                  [&](std::uint32_t j, Real d2) {
+                                      if (w.fluid[j] != w.fluid[i]) return;
+                                      const Vec4 d = xi - x[j];
+                                      queried += term(j, d, Vec4(W.slope(std::sqrt(d2)) * d));
+                                  });
     return queried;
 }
 
@@ -650,6 +719,25 @@ Vec4 SphMao2006::sum_slopes(std::size_t i, const std::vector<Vec4>& terms) const
     return queried;
 }
 
+template <class T, class F>
+T SphMao2006::sum_crossed(std::size_t i, T zero, F&& term) const {
+    const Work& w = w_;
+    T sum = zero;
+    if (w.crossed[i] >= 0) {
+        const std::size_t at = w.first[i] + std::size_t(w.listed[i]);
+        for (std::size_t k = at; k < at + std::size_t(w.crossed[i]); ++k)
+            sum += term(w.list[k], Real(w.slope[k]));
+        return sum;
+    }
+    const CubicKernel W(h_);
+    grid_->for_each_neighbor_slot(w.x[i].head<3>() + grid_->origin(), h_,
+                                  [&](std::uint32_t j, Real d2) {
+                                      if (w.fluid[j] != w.fluid[i])
+                                          sum += term(j, W.slope(std::sqrt(d2)));
+                                  });
+    return sum;
+}
+
 // The solve's two sums over the neighbours are expanded so that each neighbour adds one
 // vector of its own terms: with G_i = sum_j s_ij (x_i - x_j) from the density pass (the
 // positions and slopes do not change within the step),
@@ -675,9 +763,13 @@ inline Real SphMao2006::density_rate(std::size_t i) const {
     const Work& w = w_;
     const Vec3 vi = w.v[i].head<3>();
     const Vec4 sum = sum_slopes(i, w.rate_terms);
-    return w.mass[i] *
-               (vi.dot(w.gradient[i].head<3>()) - w.x[i].head<3>().dot(sum.head<3>()) + sum.w()) -
-           vi.dot(w.wall[i]);
+    Real own = vi.dot(w.gradient[i].head<3>()) - w.x[i].head<3>().dot(sum.head<3>()) + sum.w();
+    // Mixed: the other fluids' neighbours, with i's mass (see densities).
+    if (mixed_ && w.other[i] >= 0)
+        own += sum_crossed(i, Real(0), [&](std::uint32_t j, Real s) {
+            return s * (w.v[i] - w.v[j]).dot(w.x[i] - w.x[j]);
+        });
+    return w.mass[i] * own - vi.dot(w.wall[i]);
 }
 
 void SphMao2006::apply_stiffness(Real dt, std::vector<Real>* stiffness) {
@@ -692,7 +784,19 @@ void SphMao2006::apply_stiffness(Real dt, std::vector<Real>* stiffness) {
             const Vec4 sum = sum_slopes(i, w.push_terms);
             const Vec3 dv =
                 ki * w.gradient[i].head<3>() + sum.w() * w.x[i].head<3>() - sum.head<3>();
-            w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv);
+            // Mixed: a pair of two fluids exchanges the impulse dt (m_i^2 k_i + m_j^2 k_j)
+            // grad W_ij (number-density pressures; the own-fluid pairs above are its case
+            // m_j = m_i), equal and opposite. A light particle next to a heavy one moves the
+            // more for it, which alpha counts (see densities).
+            Vec4 crossed = Vec4::Zero();
+            if (mixed_ && w.other[i] >= 0) {
+                const Real mi = w.mass[i];
+                crossed = sum_crossed(i, Vec4(Vec4::Zero()), [&](std::uint32_t j, Real s) -> Vec4 {
+                    const Real mj = w.mass[j];
+                    return ((mi * ki + mj * mj / mi * w.scaled[j]) * s) * (w.x[i] - w.x[j]);
+                });
+            }
+            w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv - crossed.head<3>());
             hold_off_walls(i, dt);
             set_rate_terms(i);
             if (stiffness) (*stiffness)[i] += w.kappa[i] * dt * dt;
@@ -712,8 +816,6 @@ void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
     const Vec3 x = w.x[i].head<3>() + grid_->origin();
     const Aabb& box = context_.domain;
     const Real r = params_.spacing / 2, inv_dt = 1 / dt;
-    // (An obstacle's friction acts only on what the clamp still finds; eos, which keeps
-    // the clamp alone, lost it here: its egg white spread into a ring that tore.)
     // (A particle already closer, which a collision's projection can leave, is only kept
     // from moving closer: the step's clamp moves it out; a push out within the step would
     // grow as 1 / dt, and with it the speed that bounds the next step.)
@@ -724,7 +826,15 @@ void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
     const Vec3 n = w.obstacle[i].head<3>();
     const Real slowest = std::min(Real(0), (r - w.obstacle[i].w()) * inv_dt);
     const Real vn = v.head<3>().dot(n);
-    if (vn < slowest) v.head<3>() += (slowest - vn) * n;
+    if (!(vn < slowest)) return;
+    // Coulomb friction with the normal velocity change held back: the tangential speed
+    // loses friction x that change (an egg white without it slid on the floor until it tore
+    // into a ring).
+    const Real held = slowest - vn;
+    v.head<3>() += held * n;
+    const Vec3 tangential = v.head<3>() - v.head<3>().dot(n) * n;
+    const Real speed = tangential.norm();
+    if (speed > 0) v.head<3>() -= std::min(Real(1), w.friction[i] * held / speed) * tangential;
 }
 
 void SphMao2006::warm_start(std::vector<Real>& stiffness, Real dt, std::vector<Real>& scaled) {
@@ -761,12 +871,21 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
     std::vector<Real>& stiffness = divergence ? w.stiffness_v : w.stiffness;
     const Real inv_dt2 = 1 / (dt * dt);
     const Real tolerance = divergence ? params_.divergence_tolerance : params_.density_tolerance;
+    // Own-fluid neighbours, and mixed the other fluids' too (-1 when they did not fit: more
+    // than the lists' room).
+    auto neighbors = [&](std::size_t i) {
+        if (!mixed_) return w.listed[i];
+        return w.crossed[i] < 0 ? listed_capacity_ + 1 : w.listed[i] + w.crossed[i];
+    };
     // e_i [kg/m^3] from the current velocities.
     auto compression = [&](std::size_t i) {
         const Real rate = density_rate(i);
         if (divergence)
-            return w.listed[i] >= bulk_neighbors_ ? dt * std::max(Real(0), rate) : Real(0);
-        return std::max(Real(0), w.rho[i] + dt * rate - rest_[w.fluid[i]]);
+            return neighbors(i) >= bulk_neighbors_ ? dt * std::max(Real(0), rate) : Real(0);
+        const Real rest = rest_[w.fluid[i]];
+        Real found = w.rho[i] - rest;
+        if (mixed_ && w.other[i] >= 0) found = std::min(found, kInterfaceRelief * rest);
+        return std::max(Real(0), found + dt * rate);
     };
     if (divergence) {
         warm_start(stiffness, dt, w.scaled);
@@ -1050,7 +1169,8 @@ Vec3 SphMao2006::projection(const State& s, std::size_t i, std::uint32_t other, 
     n.normalize();
     const Real t = hull.exit_distance(s.x[i], n);
     if (!std::isfinite(t)) return Vec3::Zero();
-    return (t + Real(1e-3) * h_) * n;
+    const Real move = t + Real(1e-3) * h_;
+    return (mixed_ ? std::min(move, kProjectionStep * params_.spacing) : move) * n;
 }
 
 void SphMao2006::handle_collisions(State& s) {

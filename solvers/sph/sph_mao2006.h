@@ -152,7 +152,9 @@ class SphMao2006 {
     std::vector<Real> wall_density_, wall_gradient_, wall_square_;
     /// Distance and inward normal of the walls within h of x (the nearest obstacle first,
     /// then the domain box's faces, of which there are *box_faces), at most 4.
-    int walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces = nullptr) const;
+    /// (and the nearest obstacle's friction in *friction, 0 when none is near).
+    int walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces = nullptr,
+                   Real* friction = nullptr) const;
     /// Per unit mass, the density, push (the gradient sum, into the fluid) and squared-
     /// gradient sums of the lattice continued beyond the domain box's faces within h of x,
     /// each site counted once: for edges and corners, where the faces' tables overlap.
@@ -185,6 +187,7 @@ class SphMao2006 {
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
         /// dfsph with obstacles: the nearest one's inward normal and distance (h when farther)
         std::vector<Vec4> obstacle;
+        std::vector<Real> friction;  ///< and its friction coefficient
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
         /// per slot, its own-fluid neighbour slots (from first[slot] on; at most
         /// listed_capacity_)
@@ -195,6 +198,9 @@ class SphMao2006 {
         std::vector<int> listed;         ///< their count (> listed_capacity_: query the grid again)
         std::vector<std::size_t> first;  ///< where a slot's list starts in list and slope
         std::vector<std::int32_t> other;  ///< a fluid with a particle within h, or -1
+        /// dfsph with several fluids: the other fluids' neighbours kept after the own ones
+        /// (from first[slot] + listed[slot] on), or -1 when they did not fit (query the grid)
+        std::vector<std::int32_t> crossed;
     };
     template <class T, class F>
     T sum_listed(std::size_t i, T zero, F&& term) const;
@@ -213,6 +219,10 @@ class SphMao2006 {
     /// sum_j s_ij terms[j] over the own-fluid neighbours j of slot i (grad W_ij = s_ij (x_i -
     /// x_j)), from the density pass's list when it fits, else from the grid.
     Vec4 sum_slopes(std::size_t i, const std::vector<Vec4>& terms) const;
+    /// dfsph with several fluids: term(j, slope) summed over the other fluids' neighbours j
+    /// of slot i (grad W_ij = slope (x_i - x_j)).
+    template <class T, class F>
+    T sum_crossed(std::size_t i, T zero, F&& term) const;
     Real density_rate(std::size_t slot) const;
     /// dfsph: slot i's terms of the solve's sums, from its velocity or its kappa / rho^2.
     void set_rate_terms(std::size_t i);
@@ -231,6 +241,9 @@ class SphMao2006 {
     long divergence_iterations_ = 0, last_divergence_iterations_ = 0;
     double mean_compression_ = 0, max_compression_ = 0;
     bool elastic_ = false, cohesive_ = false;  ///< any fluid with Ms > 0, gamma > 0
+    /// dfsph with several fluids: the density solve sees every fluid's neighbours (see
+    /// densities), so the fluids' pressures hold each other off
+    bool mixed_ = false;
 };
 
 }  // namespace tide::solvers

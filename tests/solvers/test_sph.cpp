@@ -182,16 +182,17 @@ SphFluid fluid(std::string name, Region r, Real density = 1000) {
 TEST(Sph, VirtualParticleCollisionConservesMomentum) {
     // PHYSICS T11: one particle of A moving inside a block of B at rest.
     SphParams p;
-    p.fluids = {fluid("a", sphere(Vec3::Zero(), 0.004)),
-                fluid("b", sphere(Vec3::Zero(), 0.06), 3000)};
+    const Vec3 site = Vec3::Constant(0.005);  // a site of the lattice (spacing 0.01 from -2)
+    p.fluids = {fluid("a", sphere(site, 0.004)), fluid("b", sphere(site, 0.06), 3000)};
     SphMao2006 sph(p, open_space());
     SphMao2006::State s;
     sph.init(s);
     const auto& fluid_of = sph.fluid_of();
     std::size_t i = 0;
+    ASSERT_EQ(std::count(fluid_of.begin(), fluid_of.end(), 0u), 1);
     while (fluid_of[i] != 0) ++i;
     // Shift it off the lattice so it is strictly inside B's neighbour hull.
-    s.x[i] = Vec3(0.0013, 0.0021, -0.0007);
+    s.x[i] = site + Vec3(0.0013, 0.0021, -0.0007);
     s.v[i] = Vec3(1, 0.5, 0);
     Vec3 before = Vec3::Zero();
     for (std::size_t k = 0; k < s.x.size(); ++k) before += sph.masses()[k] * s.v[k];
@@ -547,12 +548,17 @@ TEST(Sph, ResumeFromACheckpointIsBitIdentical) {
 }
 
 /// A small dam break (a 15 cm block in a 60 x 30 x 15 cm tank, 1 cm lattice) under dfsph
-/// for 0.3 s: the mean and largest compression over the steps and the mean iterations.
+/// for 0.3 s: the mean and largest compression over the steps, the mean iterations, the
+/// steps, the fastest particle, and at the end the centroid and the share of particles
+/// inside another fluid.
 struct DamBreak {
     double mean_compression = 0, max_compression = 0, density_iterations = 0,
-           divergence_iterations = 0;
+           divergence_iterations = 0, fastest = 0, inside = 0;
+    long steps = 0;
+    Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
 };
-SphMao2006 dfsph_dam_break_solver(bool divergence) {
+/// The dam break's block as `fluids` identical fluids side by side along the flow.
+SphMao2006 dfsph_dam_break_solver(bool divergence, int fluids = 1) {
     SceneContext c;
     c.domain = {Vec3::Zero(), Vec3(0.6, 0.3, 0.15)};
     c.gravity = Vec3(0, -9.81, 0);
@@ -564,13 +570,18 @@ SphMao2006 dfsph_dam_break_solver(bool divergence) {
     p.support = 2;
     p.pressure = PressureSolver::dfsph;
     p.divergence_solve = divergence;
-    p.fluids = {fluid("water", block)};
-    p.fluids[0].viscosity = 0.01;
+    for (int f = 0; f < fluids; ++f) {
+        Region slab = block;
+        slab.min.x() = block.max.x() * Real(f) / Real(fluids);
+        slab.max.x() = block.max.x() * Real(f + 1) / Real(fluids);
+        p.fluids.push_back(fluid("water" + std::to_string(f + 1), slab));
+        p.fluids.back().viscosity = 0.01;
+    }
     return SphMao2006(p, c);
 }
 
-DamBreak dfsph_dam_break(bool divergence) {
-    SphMao2006 sph = dfsph_dam_break_solver(divergence);
+DamBreak dfsph_dam_break(bool divergence, int fluids = 1) {
+    SphMao2006 sph = dfsph_dam_break_solver(divergence, fluids);
     SphMao2006::State s;
     sph.init(s);
     DamBreak r;
@@ -580,7 +591,11 @@ DamBreak dfsph_dam_break(bool divergence) {
         ++steps;
         r.mean_compression += sph.mean_compression();
         r.max_compression = std::max(r.max_compression, sph.max_compression());
+        for (const Vec3& v : s.v) r.fastest = std::max(r.fastest, double(v.norm()));
     }
+    r.steps = steps;
+    for (const Vec3& x : s.x) r.centroid += x.cast<double>() / double(s.x.size());
+    r.inside = double(sph.count_inside(s)) / double(s.x.size());
     r.mean_compression /= double(steps);
     r.density_iterations = double(sph.pressure_iterations()) / double(steps);
     r.divergence_iterations = double(sph.divergence_iterations()) / double(steps);
@@ -608,6 +623,27 @@ TEST(Sph, DfsphHoldsItsDensityToleranceThroughADamBreak) {
         100 * alone.mean_compression, 100 * both.mean_compression, 100 * alone.max_compression,
         100 * both.max_compression, alone.density_iterations, both.density_iterations,
         both.divergence_iterations);
+}
+
+TEST(Sph, IdenticalFluidsSideBySideBreakAsOneWithDfsph) {
+    // The dam break's block as two fluids of the same water, one behind the other: the back
+    // one pushes the front one all the way, so the collision model and the density solve
+    // meet at every step. The fluids must move as the single block does, with steps as long.
+    // Before the solve saw the other fluid (each fluid's interface a free surface the
+    // projection alone kept apart), the same case in db64k reached 100 % compression and
+    // microsecond steps within 0.3 s.
+    const DamBreak one = dfsph_dam_break(true), two = dfsph_dam_break(true, 2);
+    std::printf(
+        "[ info ] one fluid / two: %ld / %ld steps, fastest %.2f / %.2f m/s, mean compression "
+        "%.3g / %.3g %%, largest %.3g / %.3g %%, centroids %.2f mm apart, %.2f %% inside\n",
+        one.steps, two.steps, one.fastest, two.fastest, 100 * one.mean_compression,
+        100 * two.mean_compression, 100 * one.max_compression, 100 * two.max_compression,
+        1e3 * (one.centroid - two.centroid).norm(), 100 * two.inside);
+    EXPECT_LE(double(two.steps), 1.25 * double(one.steps));
+    EXPECT_LT(two.fastest, 1.25 * one.fastest);
+    EXPECT_LT(two.mean_compression, 2e-3);
+    EXPECT_LT((one.centroid - two.centroid).norm(), 0.005);  // half a spacing
+    EXPECT_LE(two.inside, 0.005);
 }
 
 /// Least squares Z = intercept + slope T.
