@@ -66,7 +66,6 @@ case "$mode" in
       "open the report with: $build_dir/pipelines/tide report shots/$preset && xdg-open shots/$preset/report.html"
     ;;
   test)
-    # CTEST_EXCLUDE: a regular expression of tests to leave out (CI's sanitizer pass).
     ctest --test-dir "$build_dir" --output-on-failure -j "$jobs" ${CTEST_EXCLUDE:+-E "$CTEST_EXCLUDE"}
     ;;
   *)

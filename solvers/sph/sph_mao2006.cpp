@@ -32,6 +32,17 @@ constexpr Real kInterfaceRelief = Real(0.05);
 constexpr Real kProjectionStep = Real(0.25);
 using Mat3 = Eigen::Matrix<Real, 3, 3>;
 
+/// dfsph with several fluids: a particle's sums over the other fluids' neighbours for its
+/// density and alpha (per unit mass; see densities).
+struct CrossSums {
+    Real density = 0, squares = 0;
+    Vec3 gradient = Vec3::Zero();
+    CrossSums& operator+=(const CrossSums& o) {
+        density += o.density, squares += o.squares, gradient += o.gradient;
+        return *this;
+    }
+};
+
 }  // namespace
 
 SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
@@ -450,10 +461,6 @@ void SphMao2006::densities() {
         w.listed[i] = count;
         std::size_t kept = std::size_t(std::min(count, listed_capacity_));
         w.other[i] = other;
-        // (alpha's squares: a neighbour j of another fluid moves m_i / m_j times as far for
-        // i's correction as one of i's own fluid would, Jacobi's diagonal then counts it so;
-        // without it a yolk ten times as heavy as its white over-corrected through the white's
-        // particles and blew up in free fall.)
         // Mixed: the other fluids' neighbours count in the density as particles of i's own
         // fluid (the number density of Solenthaler & Pajarola 2008: rho_i = m_i sum_j W_ij,
         // the same rest density on both sides of an interface of equal spacings), so the
@@ -461,8 +468,7 @@ void SphMao2006::densities() {
         // leaving each fluid's interface a free surface whose overlap the collision model
         // alone removes after the step: with dfsph's long steps that overlap grew into 100 %
         // compressions.
-        Real cross_sum = 0, cross_squares = 0;
-        Vec3 cross_gradient = Vec3::Zero();
+        CrossSums cross;
         if (mixed_ && crossing > 0) {
             const bool fits = crossing <= kCrossed && count + crossing <= listed_capacity_;
             w.crossed[i] = fits ? crossing : -1;
@@ -473,13 +479,15 @@ void SphMao2006::densities() {
                     list[count + k] = crossed[k], slope[count + k] = float(s);
                 }
             kept += std::size_t(std::max(0, w.crossed[i]));
-            sum_crossed(i, 0, [&](std::uint32_t j, Real s) {
+            cross = sum_crossed(i, CrossSums{}, [&](std::uint32_t j, Real s) {
                 const Vec4 d = w.x[i] - w.x[j];
                 const Real r2 = d.squaredNorm();
-                cross_sum += W.value(std::sqrt(r2));
-                cross_squares += w.mass[i] / w.mass[j] * s * s * r2;
-                cross_gradient += s * d.head<3>();
-                return 0;
+                // (alpha's squares: j moves m_i / m_j times as far for i's correction as a
+                // neighbour of i's own fluid would, and Jacobi's diagonal counts it so; without
+                // it a yolk ten times as heavy as its white over-corrected through the white's
+                // particles and blew up in free fall)
+                return CrossSums{W.value(std::sqrt(r2)), w.mass[i] / w.mass[j] * s * s * r2,
+                                 s * d.head<3>()};
             });
         } else if (mixed_) {
             w.crossed[i] = 0;
@@ -496,7 +504,7 @@ void SphMao2006::densities() {
             w.friction[i] = friction;
         }
         const Real mi = w.mass[i];
-        sum = mi * (sum + cross_sum), gradient *= mi, squares *= mi * mi;
+        sum = mi * (sum + cross.density), gradient *= mi, squares *= mi * mi;
         Vec3 wall = Vec3::Zero();
         // Near an edge or a corner of the domain box its faces are summed as one continued
         // lattice; a single face, and an obstacle, by their half-space tables.
@@ -519,8 +527,8 @@ void SphMao2006::densities() {
             // The wall's lattice rows: their gradient sum along the normal, and the sum
             // of their squared gradients (not the square of the sum: that would
             // overstate alpha and over-correct next to walls).
-            const Real denominator = (gradient + mi * cross_gradient - wall).squaredNorm() +
-                                     squares + mi * mi * cross_squares;
+            const Real denominator = (gradient + mi * cross.gradient - wall).squaredNorm() +
+                                     squares + mi * mi * cross.squares;
             w.alpha[i] = denominator > 0 ? sum * sum / denominator : Real(0);
         }
         w.rho[i] = sum;
