@@ -2,6 +2,7 @@
 
 #include <tbb/enumerable_thread_specific.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -10,6 +11,7 @@
 #include <string>
 
 #include "core/error.h"
+#include "core/neighbors.h"
 #include "core/parallel.h"
 
 namespace tide::surfacing {
@@ -23,13 +25,22 @@ struct Splat {
     float radius;
 };
 
-/// The grid and the particles sorted by cell (z-major), with the start of each cell layer.
+/// One anisotropic kernel in grid units: its (smoothed) centre in voxels, the quadratic form
+/// q(d) = d^T Q d of its ellipsoid (1 at the support's edge; d in voxels) and the half-extents
+/// of the ellipsoid's bounding box in voxels.
+struct EllipsoidSplat {
+    float x, y, z;
+    float qxx, qyy, qzz, qxy, qxz, qyz;
+    float ex, ey, ez;
+};
+
+/// The grid and the splats sorted by cell (z-major), with the start of each cell layer.
+template <class S>
 struct Layout {
     ScalarGrid<float> grid;
-    std::vector<Splat> sorted;
+    std::vector<S> sorted;
     std::vector<std::uint32_t> layer_start;  ///< cell layer cz: sorted[layer_start[cz] ..)
     int cell = 1;                            ///< cell edge in voxels, >= every support
-    Real max_radius = 0;
 };
 
 /// Particles in cell layers [cz0 - 1, cz1] can reach the voxel layers of cells [cz0, cz1).
@@ -50,31 +61,30 @@ void check_params(const FieldParams& p) {
                           " must be >= 0");
 }
 
-Layout build_layout(const ParticleSet& particles, Real default_radius, const FieldParams& params,
-                    float fill) {
-    check_params(params);
+/// Validated radii, read in place: the "radius" attribute, else the default.
+class Radii {
+  public:
+    Radii(const ParticleSet& particles, Real default_radius) : default_(default_radius) {
+        if (particles.has_scalar("radius")) {
+            particle_radii(particles, default_radius);  // validates
+            attr_ = &particles.scalar("radius");
+        } else if (!(default_radius > 0) || !std::isfinite(default_radius)) {
+            throw ConfigError("particle field: particle radius " + std::to_string(default_radius) +
+                              " m must be positive");
+        }
+    }
+    Real operator[](std::size_t i) const { return attr_ ? (*attr_)[i] : default_; }
+
+  private:
+    const std::vector<Real>* attr_ = nullptr;
+    Real default_;
+};
+
+/// Bounds of the particles; throws naming the first non-finite position.
+Aabb particle_bounds(const ParticleSet& particles) {
     const std::size_t np = particles.size();
     if (np >= std::size_t(std::numeric_limits<std::uint32_t>::max()))
         throw Error("particle field: " + std::to_string(np) + " particles exceed 32-bit indices");
-    // Radii are read in place (no copy): the "radius" attribute, else the default.
-    const bool per_particle = particles.has_scalar("radius");
-    if (per_particle) {
-        particle_radii(particles, default_radius);  // validates
-    } else if (!(default_radius > 0) || !std::isfinite(default_radius)) {
-        throw ConfigError("particle field: particle radius " + std::to_string(default_radius) +
-                          " m must be positive");
-    }
-    const std::vector<Real>* radius_attr = per_particle ? &particles.scalar("radius") : nullptr;
-    auto radius = [&](std::size_t i) { return radius_attr ? (*radius_attr)[i] : default_radius; };
-
-    Layout L;
-    const Real h = params.voxel_size;
-    if (np == 0) {
-        L.grid = ScalarGrid<float>(Vec3i(2, 2, 2), Vec3::Zero(), h, fill);
-        L.layer_start.assign(2, 0);
-        return L;
-    }
-
     Aabb bounds;
     for (std::size_t i = 0; i < np; ++i) {
         const Vec3& p = particles.position[i];
@@ -82,11 +92,14 @@ Layout build_layout(const ParticleSet& particles, Real default_radius, const Fie
             throw NumericalError("particle field: particle " + std::to_string(i) +
                                  " has a non-finite position");
         bounds.extend(p);
-        L.max_radius = std::max(L.max_radius, radius(i));
     }
-    const Real max_support = params.kernel_scale * L.max_radius;
-    // Pad by the support plus two voxels so that the boundary nodes are outside.
-    const Real pad = max_support + 2 * h;
+    return bounds;
+}
+
+/// A grid of spacing h over `bounds` padded by `reach` (the largest support) plus two voxels,
+/// so that its boundary nodes are outside every kernel.
+ScalarGrid<float> padded_grid(const Aabb& bounds, Real reach, Real h, float fill) {
+    const Real pad = reach + 2 * h;
     const Vec3 origin = bounds.min - Vec3::Constant(pad);
     Vec3i dims;
     double nodes = 1;
@@ -99,17 +112,23 @@ Layout build_layout(const ParticleSet& particles, Real default_radius, const Fie
                               " m gives more than 2e9 grid nodes; increase voxel_size");
         dims[a] = int(n);
     }
-    L.grid = ScalarGrid<float>(dims, origin, h, fill);
+    return ScalarGrid<float>(dims, origin, h, fill);
+}
 
-    // Counting sort by cell, z-major: stable, hence deterministic.
-    L.cell = std::max(1, int(std::ceil(max_support / h)));
-    const Vec3i ncell = dims / L.cell + Vec3i::Ones();
+/// Sorts `splats` (positions in voxels of L.grid) into cells of `cell` voxels, z-major, by a
+/// stable counting sort (deterministic), recording where each cell layer starts.
+template <class S>
+void sort_splats(Layout<S>& L, const std::vector<S>& splats, int cell) {
+    const std::size_t np = splats.size();
+    L.cell = std::max(1, cell);
+    const Vec3i ncell = L.grid.dims() / L.cell + Vec3i::Ones();
     const std::size_t ncells = std::size_t(ncell.x()) * ncell.y() * ncell.z();
     std::vector<std::uint32_t> key(np);
     parallel_for_ranges(0, np, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
-            const Vec3 g = (particles.position[i] - origin) / (h * L.cell);
-            Vec3i c = g.array().floor().cast<int>().matrix();
+            const S& s = splats[i];
+            Vec3i c(int(std::floor(s.x / L.cell)), int(std::floor(s.y / L.cell)),
+                    int(std::floor(s.z / L.cell)));
             c = c.cwiseMax(0).cwiseMin(ncell - Vec3i::Ones());
             key[i] = std::uint32_t((std::size_t(c.z()) * ncell.y() + c.y()) * ncell.x() + c.x());
         }
@@ -121,19 +140,43 @@ Layout build_layout(const ParticleSet& particles, Real default_radius, const Fie
     for (int cz = 0; cz <= ncell.z(); ++cz)
         L.layer_start[cz] = start[std::size_t(cz) * ncell.y() * ncell.x()];
     L.sorted.resize(np);
-    for (std::size_t i = 0; i < np; ++i) {
-        const Vec3 g = (particles.position[i] - origin) / h;
-        const Real r = radius(i);
-        L.sorted[start[key[i]]++] = {float(g.x()), float(g.y()), float(g.z()),
-                                     float(params.kernel_scale * r / h), float(r)};
+    for (std::size_t i = 0; i < np; ++i) L.sorted[start[key[i]]++] = splats[i];
+}
+
+Layout<Splat> build_layout(const ParticleSet& particles, Real default_radius,
+                           const FieldParams& params, float fill) {
+    check_params(params);
+    const Radii radius(particles, default_radius);
+    Layout<Splat> L;
+    const Real h = params.voxel_size;
+    const std::size_t np = particles.size();
+    if (np == 0) {
+        L.grid = ScalarGrid<float>(Vec3i(2, 2, 2), Vec3::Zero(), h, fill);
+        L.layer_start.assign(2, 0);
+        return L;
     }
+    const Aabb bounds = particle_bounds(particles);
+    Real max_radius = 0;
+    for (std::size_t i = 0; i < np; ++i) max_radius = std::max(max_radius, radius[i]);
+    const Real max_support = params.kernel_scale * max_radius;
+    L.grid = padded_grid(bounds, max_support, h, fill);
+    std::vector<Splat> splats(np);
+    parallel_for_ranges(0, np, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) {
+            const Vec3 g = (particles.position[i] - L.grid.origin()) / h;
+            const Real r = radius[i];
+            splats[i] = {float(g.x()), float(g.y()), float(g.z()),
+                         float(params.kernel_scale * r / h), float(r)};
+        }
+    });
+    sort_splats(L, splats, int(std::ceil(max_support / h)));
     return L;
 }
 
 /// Calls body(z0, z1, first, last) for each slab of voxel layers [z0, z1), in parallel, with
 /// the sorted particles that can reach it.
-template <class Body>
-void for_each_slab(const Layout& L, Body&& body) {
+template <class S, class Body>
+void for_each_slab(const Layout<S>& L, Body&& body) {
     const int nz = L.grid.dims().z();
     const int ncz = int(L.layer_start.size()) - 1;
     const int cells_per_slab = std::max(1, kSlabVoxels / L.cell);
@@ -229,7 +272,7 @@ std::vector<Real> particle_radii(const ParticleSet& particles, Real default_radi
 
 ParticleField metaball_field(const ParticleSet& particles, Real default_radius,
                              const FieldParams& params) {
-    Layout L = build_layout(particles, default_radius, params, 0.f);
+    Layout<Splat> L = build_layout(particles, default_radius, params, 0.f);
     const Vec3i n = L.grid.dims();
     float* data = L.grid.data();
     for_each_slab(L, [&](int z0, int z1, const Splat* first, const Splat* last) {
@@ -244,13 +287,14 @@ ParticleField metaball_field(const ParticleSet& particles, Real default_radius,
 
 ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radius,
                                 const FieldParams& params) {
-    Layout L = build_layout(particles, default_radius, params, 0.f);
+    Layout<Splat> L = build_layout(particles, default_radius, params, 0.f);
     const float iso = float(params.iso);
     // Outside every support: the value an isolated particle of the largest radius has at the
     // edge of its support (negative, since iso < kernel_scale).
-    const float outside = L.max_radius > 0
-                              ? float((params.iso - params.kernel_scale) * L.max_radius)
-                              : -float(params.voxel_size);
+    float max_radius = 0;
+    for (const Splat& s : L.sorted) max_radius = std::max(max_radius, s.radius);
+    const float outside = max_radius > 0 ? float(params.iso - params.kernel_scale) * max_radius
+                                         : -float(params.voxel_size);
     const Vec3i n = L.grid.dims();
     const float h = float(params.voxel_size);
     float* data = L.grid.data();
@@ -289,6 +333,253 @@ ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radiu
     });
     smooth(L.grid, params.smoothing_passes);
     return {std::move(L.grid), 0.f};
+}
+
+namespace {
+
+/// Yu & Turk 2013 (§4, eq. 6-7; §5, eq. 11-15) for the particle at x, from the moments of
+/// its neighbours within the reach (itself included): the smoothed
+/// centre x_i + lambda * (weighted mean of d_j), and the world-from-unit map M of its kernel,
+/// whose unit ball is the support. Weights w = 1 - (|d| / reach)^3. The covariance's
+/// eigenvalues, clamped to at least 1/max_stretch of the largest, set the axes' lengths as in
+/// Yu & Turk's G = R diag(1/sigma) R^T, here normalised to the isotropic support's volume (so
+/// a neighbourhood of any shape keeps the isotropic kernel's mass, and the iso level keeps its
+/// meaning). Particles with fewer than min_neighbours neighbours blend to the isotropic kernel
+/// on the particle itself (at half of them fully), so the kernel does not jump as a neighbour
+/// comes or goes, and a few scattered drops are not pulled together.
+struct Anisotropy {
+    Vec3 centre;
+    Eigen::Matrix3d axes;  ///< columns: unit axes of the ellipsoid
+    Eigen::Vector3d half;  ///< the ellipsoid's half-lengths along them [m]
+};
+
+/// Weighted moments of a particle's neighbours' offsets, summed batch by batch in scalars
+/// (this loop is the method's cost).
+struct Moments {
+    double w = 0, mx = 0, my = 0, mz = 0, xx = 0, yy = 0, zz = 0, xy = 0, xz = 0, yz = 0;
+    std::uint32_t count = 0;
+
+    void add(const Vec3* sorted, const Vec3& x, const std::uint32_t* slot, const Real* dist2,
+             std::uint32_t n, double inv_reach2) {
+        for (std::uint32_t k = 0; k < n; ++k) {
+            const double q2 = double(dist2[k]) * inv_reach2;
+            const double wk = 1 - q2 * std::sqrt(q2);
+            const Vec3 d = sorted[slot[k]] - x;
+            const double dx = d.x(), dy = d.y(), dz = d.z();
+            w += wk;
+            mx += wk * dx, my += wk * dy, mz += wk * dz;
+            xx += wk * dx * dx, yy += wk * dy * dy, zz += wk * dz * dz;
+            xy += wk * dx * dy, xz += wk * dx * dz, yz += wk * dy * dz;
+        }
+        count += n;
+    }
+};
+
+Anisotropy anisotropy(const Vec3& x, const Moments& m, Real support, const FieldParams& p) {
+    const double wsum = m.w;
+    const std::uint32_t count = m.count;
+    Eigen::Vector3d mean(m.mx, m.my, m.mz);
+    Eigen::Matrix3d second;
+    second << m.xx, m.xy, m.xz, m.xy, m.yy, m.yz, m.xz, m.yz, m.zz;
+    mean /= wsum;
+    const Eigen::Matrix3d cov = second / wsum - mean * mean.transpose();
+    const double neighbours = double(count) - 1;  // without the particle itself
+    const double blend = std::clamp(2 * neighbours / p.min_neighbours - 1, 0.0, 1.0);
+    Anisotropy a{x + Real(blend * p.centre_smoothing) * mean.cast<Real>(),
+                 Eigen::Matrix3d::Identity(), Eigen::Vector3d::Constant(support)};
+    if (blend <= 0) return a;
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+    eig.computeDirect(cov);
+    const Eigen::Vector3d ev = eig.eigenvalues();  // ascending
+    if (!(ev[2] > 0)) return a;
+    const Eigen::Vector3d sigma = ev.cwiseMax(ev[2] / p.max_stretch);
+    const double mean_sigma = std::cbrt(sigma.prod());
+    a.axes = eig.eigenvectors();
+    for (int k = 0; k < 3; ++k) a.half[k] = support * std::pow(sigma[k] / mean_sigma, blend);
+    return a;
+}
+
+/// Which particles lie deep inside the liquid: every cell of reach/2 within two cells of
+/// theirs (so everything within `reach` of them) holds at least 3/4 of the particles a full
+/// cell of particles 2 r_mean apart would. Their neighbourhood is round and full, so their
+/// kernel is the round one on the particle itself, and the field there lies far above iso:
+/// they skip the neighbour query, the method's cost (most of a tank's particles are deep).
+std::vector<std::uint8_t> deep_inside(const ParticleSet& particles, const Aabb& bounds, Real reach,
+                                      Real mean_radius) {
+    const Real cell = reach / 2;
+    const Vec3i dims = ((bounds.size() / cell).array().floor().cast<int>() + 1).matrix();
+    auto cell_of = [&](const Vec3& p) {
+        return ((p - bounds.min) / cell)
+            .array()
+            .floor()
+            .cast<int>()
+            .matrix()
+            .cwiseMin(dims - Vec3i::Ones());
+    };
+    auto index = [&](const Vec3i& c) {
+        return (std::size_t(c.z()) * dims.y() + c.y()) * dims.x() + c.x();
+    };
+    const std::size_t ncells = std::size_t(dims.x()) * dims.y() * dims.z();
+    std::vector<std::uint8_t> deep(particles.size(), 0);
+    if (ncells > 64 * particles.size() + 1024) return deep;  // sparse spray: none is deep
+    std::vector<std::uint32_t> count(ncells, 0);
+    for (const Vec3& p : particles.position) ++count[index(cell_of(p))];
+    const double full = 0.75 * std::pow(double(cell) / (2 * mean_radius), 3);
+    std::vector<std::uint8_t> ok(ncells), next(ncells);
+    for (std::size_t c = 0; c < ncells; ++c) ok[c] = count[c] >= full;
+    // Erosion by the 5^3 block, one axis at a time; cells beyond the bounds are not full.
+    for (int axis = 0; axis < 3; ++axis) {
+        for (int z = 0; z < dims.z(); ++z)
+            for (int y = 0; y < dims.y(); ++y)
+                for (int x = 0; x < dims.x(); ++x) {
+                    const Vec3i c(x, y, z);
+                    std::uint8_t all = 1;
+                    for (int d = -2; d <= 2 && all; ++d) {
+                        Vec3i q = c;
+                        q[axis] += d;
+                        all = q[axis] >= 0 && q[axis] < dims[axis] && ok[index(q)];
+                    }
+                    next[index(c)] = all;
+                }
+        ok.swap(next);
+    }
+    parallel_for_ranges(0, particles.size(), [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) deep[i] = ok[index(cell_of(particles.position[i]))];
+    });
+    return deep;
+}
+
+/// Calls f(offset, q) for every node of layers [z0, z1) inside ellipsoid `s`, offset counted
+/// from node (0, 0, z0), q = d^T Q d < 1 with d = node - centre in voxels.
+template <class F>
+inline void splat_ellipsoid(const EllipsoidSplat& s, int z0, int z1, const Vec3i& n, F&& f) {
+    const int ya = std::max(int(std::ceil(s.y - s.ey)), 0),
+              yb = std::min(int(std::floor(s.y + s.ey)), n.y() - 1);
+    const int za = std::max(int(std::ceil(s.z - s.ez)), z0),
+              zb = std::min(int(std::floor(s.z + s.ez)), z1 - 1);
+    const float inv_qxx = 1.f / s.qxx;
+    for (int z = za; z <= zb; ++z) {
+        const float dz = float(z) - s.z;
+        for (int y = ya; y <= yb; ++y) {
+            const float dy = float(y) - s.y;
+            // q(dx) = qxx dx^2 + 2 b dx + c < 1 between the roots.
+            const float b = s.qxy * dy + s.qxz * dz;
+            const float c = s.qyy * dy * dy + 2 * s.qyz * dy * dz + s.qzz * dz * dz;
+            const float disc = b * b - s.qxx * (c - 1);
+            if (disc <= 0) continue;
+            const float root = std::sqrt(disc);
+            const int xlo = std::max(int(std::ceil(s.x + (-b - root) * inv_qxx)), 0);
+            const int xhi = std::min(int(std::floor(s.x + (-b + root) * inv_qxx)), n.x() - 1);
+            const std::size_t row = (std::size_t(z - z0) * n.y() + y) * n.x();
+            for (int x = xlo; x <= xhi; ++x) {
+                const float dx = float(x) - s.x;
+                const float q = (s.qxx * dx + 2 * b) * dx + c;
+                if (q < 1) f(row + x, q);
+            }
+        }
+    }
+}
+
+}  // namespace
+
+ParticleField anisotropic_field(const ParticleSet& particles, Real default_radius,
+                                const FieldParams& params) {
+    check_params(params);
+    if (!(params.anisotropy_scale > 0) || !(params.max_stretch >= 1) ||
+        !(params.centre_smoothing >= 0 && params.centre_smoothing <= 1) ||
+        !(params.min_neighbours >= 1))
+        throw ConfigError(
+            "particle field: anisotropy_scale must be > 0, max_stretch >= 1, "
+            "centre_smoothing in [0, 1] and min_neighbours >= 1");
+    const Radii radius(particles, default_radius);
+    const Real h = params.voxel_size;
+    const double q_iso = (params.iso / params.kernel_scale) * (params.iso / params.kernel_scale);
+    const float iso = float((1 - q_iso) * (1 - q_iso) * (1 - q_iso));
+    const std::size_t np = particles.size();
+    Layout<EllipsoidSplat> L;
+    if (np == 0) {
+        L.grid = ScalarGrid<float>(Vec3i(2, 2, 2), Vec3::Zero(), h, 0.f);
+        return {std::move(L.grid), iso};
+    }
+    const Aabb bounds = particle_bounds(particles);
+    Real max_radius = 0;
+    for (std::size_t i = 0; i < np; ++i) max_radius = std::max(max_radius, radius[i]);
+    const Real reach = params.anisotropy_scale * max_radius;
+
+    // Each particle's kernel from its neighbourhood (in the neighbour grid's sorted order).
+    double radius_sum = 0;
+    for (std::size_t i = 0; i < np; ++i) radius_sum += radius[i];
+    const std::vector<std::uint8_t> deep =
+        deep_inside(particles, bounds, reach, Real(radius_sum / double(np)));
+    NeighborGrid neighbours;
+    neighbours.build(particles.position, reach);
+    const std::vector<Vec3>& sorted = neighbours.points_sorted();
+    std::vector<Anisotropy> kernels(np);
+    const double inv_reach2 = 1.0 / (double(reach) * reach);
+    parallel_for_ranges(0, np, [&](std::size_t b, std::size_t e) {
+        for (std::size_t s = b; s < e; ++s) {
+            const std::size_t i = neighbours.sorted()[s];
+            const Real support = params.kernel_scale * radius[i];
+            if (deep[i]) {
+                kernels[s] = {sorted[s], Eigen::Matrix3d::Identity(),
+                              Eigen::Vector3d::Constant(support)};
+                continue;
+            }
+            Moments m;
+            neighbours.for_each_neighbor_batch(
+                sorted[s], reach, [&](const std::uint32_t* slot, const Real* d2, std::uint32_t n) {
+                    m.add(sorted.data(), sorted[s], slot, d2, n, inv_reach2);
+                });
+            kernels[s] = anisotropy(sorted[s], m, support, params);
+        }
+    });
+
+    // Kernels in grid units: the quadratic form Q = A^T A / h^-2 with A = M^-1, and the
+    // bounding box half-extents sqrt((M M^T)_aa) (Barr's bound of a transformed sphere).
+    Aabb reach_of_kernels;
+    Real max_extent = 0;
+    std::vector<Eigen::Matrix3d> forms(np);
+    std::vector<Eigen::Vector3d> extents(np);
+    for (std::size_t s = 0; s < np; ++s) {
+        const Anisotropy& k = kernels[s];
+        const Eigen::Matrix3d M = k.axes * k.half.asDiagonal();
+        forms[s] = k.axes * k.half.cwiseInverse().cwiseAbs2().asDiagonal() * k.axes.transpose();
+        extents[s] = (M * M.transpose()).diagonal().cwiseSqrt();
+        reach_of_kernels.extend(k.centre);
+        max_extent = std::max(max_extent, Real(extents[s].maxCoeff()));
+    }
+    reach_of_kernels.extend(bounds);  // the drop-out flood fill starts from the particles
+    L.grid = padded_grid(reach_of_kernels, max_extent, h, 0.f);
+    std::vector<EllipsoidSplat> splats(np);
+    parallel_for_ranges(0, np, [&](std::size_t b, std::size_t e) {
+        for (std::size_t s = b; s < e; ++s) {
+            const Vec3 g = (kernels[s].centre - L.grid.origin()) / h;
+            const Eigen::Matrix3d Q = forms[s] * (h * h);
+            const Eigen::Vector3d ext = extents[s] / h;
+            splats[s] = {float(g.x()),   float(g.y()),   float(g.z()),   float(Q(0, 0)),
+                         float(Q(1, 1)), float(Q(2, 2)), float(Q(0, 1)), float(Q(0, 2)),
+                         float(Q(1, 2)), float(ext[0]),  float(ext[1]),  float(ext[2])};
+        }
+    });
+    std::vector<Vec3> centres(np);
+    for (std::size_t s = 0; s < np; ++s) centres[neighbours.sorted()[s]] = kernels[s].centre;
+    kernels = {};
+    forms = {};
+    extents = {};
+    sort_splats(L, splats, int(std::ceil(max_extent / h)));
+    splats = {};
+
+    const Vec3i n = L.grid.dims();
+    float* data = L.grid.data();
+    for_each_slab(L, [&](int z0, int z1, const EllipsoidSplat* first, const EllipsoidSplat* last) {
+        float* slab = data + L.grid.index(0, 0, z0);
+        for (const EllipsoidSplat* s = first; s != last; ++s)
+            splat_ellipsoid(*s, z0, z1, n, [&](std::size_t i, float q) {
+                const float w = 1.f - q;
+                slab[i] += w * w * w;
+            });
+    });
+    return {std::move(L.grid), iso, std::move(centres)};
 }
 
 ParticleField marker_count_field(const ParticleSet& particles, Real default_radius,

@@ -21,11 +21,19 @@ struct FieldParams {
     Real kernel_scale = 2.5;   ///< kernel support R as a multiple of the particle radius [-], > 1
     Real iso = 1;              ///< surface radius of an isolated particle / its radius [-]
     int smoothing_passes = 1;  ///< Laplacian smoothing passes (zhu_bridson2005, marker_field)
+    // yu_turk2013 only:
+    Real anisotropy_scale = 8;  ///< neighbourhood radius for the kernel's shape / radius [-]
+    Real max_stretch = 4;       ///< largest ratio of a kernel's axes' eigenvalues, k_r [-]
+    Real centre_smoothing = 1;  ///< kernel centre: particle + this * neighbours' mean [-]
+    Real min_neighbours = 25;   ///< fewer neighbours blend to the isotropic kernel, N_eps [-]
 };
 
 struct ParticleField {
     ScalarGrid<float> grid;
     float iso = 0;  ///< inside is grid value > iso
+    /// Where each particle's kernel is centred, when that is not the particle itself
+    /// (yu_turk2013's smoothed centres); empty otherwise.
+    std::vector<Vec3> centres;
 };
 
 /// Per-particle radii [m]: the scalar attribute "radius" when present, else default_radius.
@@ -49,6 +57,16 @@ ParticleField metaball_field(const ParticleSet& particles, Real default_radius,
 /// cf. Bhattacharya, Gao & Bargteil, SCA 2011). Each pass moves a surface of curvature
 /// radius rho inward by about voxel^2 / (6 rho); flat surfaces do not move.
 ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radius,
+                                const FieldParams& params);
+
+/// Yu & Turk 2013 ("Reconstructing Surfaces of Particle-Based Fluids Using Anisotropic
+/// Kernels", ACM TOG 32(1)): the metaball sum of metaball_field with each kernel centred on
+/// its particle's smoothed position (eq. 6, centre_smoothing = lambda) and stretched along the
+/// principal axes of its neighbourhood (eq. 7-15): flattened across a sheet, along a jet, round
+/// where the neighbourhood is. Each kernel keeps the isotropic support's volume, so a body's
+/// interior sums as metaball_field does and iso keeps its meaning; a lone particle is the
+/// same sphere. Neighbourhoods are found within anisotropy_scale times the largest radius.
+ParticleField anisotropic_field(const ParticleSet& particles, Real default_radius,
                                 const FieldParams& params);
 
 /// Genevaux, Habibi & Dischler 2003, §2.3 (PHYSICS.md §1.7): markers counted per voxel

@@ -6,24 +6,27 @@
 #include "core/error.h"
 #include "core/parallel.h"
 #include "surfacing/marching_cubes.h"
+#include "surfacing/mesh_smoothing.h"
 #include "surfacing/particle_field.h"
 
 namespace tide::surfacing {
 
 std::vector<std::string> surfacer_names() {
-    return {"metaball", "zhu_bridson2005", "marker_field"};
+    return {"metaball", "zhu_bridson2005", "marker_field", "yu_turk2013"};
 }
 
 SurfaceParams read_surface_params(JsonReader& block) {
     SurfaceParams p;
     std::vector<std::string> methods = surfacer_names();
     methods.push_back("implicit_kim2000");  // not meshed: the renderer ray traces it
-    block.read_choice("method", p.method, methods,
-                      "surface reconstruction: metaball = sum of (1 - r^2/R^2)^3 kernels "
-                      "(Blinn 1982); zhu_bridson2005 = averaged-centre level set, smoothed "
-                      "(Zhu & Bridson 2005); marker_field = smoothed marker count per voxel "
-                      "(Genevaux et al. 2003); implicit_kim2000 = Kim 2000's implicit layer, "
-                      "ray traced at render time (no mesh)");
+    block.read_choice(
+        "method", p.method, methods,
+        "surface reconstruction: metaball = sum of (1 - r^2/R^2)^3 kernels "
+        "(Blinn 1982); zhu_bridson2005 = averaged-centre level set, smoothed "
+        "(Zhu & Bridson 2005); marker_field = smoothed marker count per voxel "
+        "(Genevaux et al. 2003); yu_turk2013 = metaball sum of anisotropic kernels "
+        "on smoothed centres (Yu & Turk 2013); implicit_kim2000 = Kim 2000's implicit layer, "
+        "ray traced at render time (no mesh)");
     block.read("voxel_size", p.voxel_size, Range::non_negative(),
                "marching-cubes voxel edge [m]; 0 = the mean particle radius (marker_field: "
                "the marker spacing, twice the radius)");
@@ -39,6 +42,22 @@ SurfaceParams read_surface_params(JsonReader& block) {
                "Laplacian smoothing passes of the zhu_bridson2005 and marker_field fields [-]; "
                "each moves a "
                "surface of curvature radius rho in by voxel^2/(6 rho)");
+    block.read("mesh_smoothing", p.mesh_smoothing, Range::closed(0, 200),
+               "Taubin lambda|mu smoothing iterations of the mesh, each body's volume kept [-]");
+    block.read("keep_volume", p.keep_volume,
+               "a body of liquid touching no solid is resized along its normals to its "
+               "particles' volume, sum of (2 r)^3");
+    if (p.method == "yu_turk2013") {
+        block.read("anisotropy_scale", p.anisotropy_scale, Range{1, 20, true},
+                   "yu_turk2013: neighbourhood radius that shapes each kernel [particle radii]");
+        block.read("max_stretch", p.max_stretch, Range::closed(1, 100),
+                   "yu_turk2013: largest ratio of a kernel's covariance eigenvalues, k_r [-]");
+        block.read("centre_smoothing", p.centre_smoothing, Range::closed(0, 1),
+                   "yu_turk2013: kernel centre moves this far to its neighbours' mean, "
+                   "lambda [-]");
+        block.read("min_neighbours", p.min_neighbours, Range::closed(1, 1000),
+                   "yu_turk2013: fewer neighbours blend to a round kernel, N_eps [-]");
+    }
     if (p.method == "implicit_kim2000") {
         ImplicitParams& q = p.implicit;
         block.read("thickness_scale", q.thickness_scale, Range::positive(),
@@ -73,7 +92,9 @@ namespace {
 /// The distance is 1-Lipschitz, so one query at the centre of a block of kBlock^3 voxels
 /// shows when the whole block is more than a voxel away from every solid and unchanged:
 /// most of the grid then costs a 64th of a query per voxel (mesh obstacles are slow to query).
-void clip_field(ParticleField& field, const SolidDistance& solids, Real depth_voxels) {
+/// Returns which nodes lie within a voxel of a solid (1) or not (0).
+std::vector<std::uint8_t> clip_field(ParticleField& field, const SolidDistance& solids,
+                                     Real depth_voxels) {
     constexpr int kBlock = 4;
     ScalarGrid<float>& g = field.grid;
     const Vec3i n = g.dims();
@@ -83,6 +104,7 @@ void clip_field(ParticleField& field, const SolidDistance& solids, Real depth_vo
     const float a = std::max(top - field.iso, 1e-6f);
     const Real reach = Real(0.5 * std::sqrt(3.0)) * (kBlock - 1) * h;  // centre to corner voxel
     const int blocks_z = (n.z() + kBlock - 1) / kBlock;
+    std::vector<std::uint8_t> near(g.size(), 0);
     parallel_for(
         0, std::size_t(blocks_z),
         [&](std::size_t bk) {
@@ -98,12 +120,14 @@ void clip_field(ParticleField& field, const SolidDistance& solids, Real depth_vo
                             for (int i = i0; i < i1; ++i) {
                                 const Real d = solids(g.position(i, j, k));
                                 if (d > h) continue;
+                                near[g.index(i, j, k)] = 1;
                                 float& v = g(i, j, k);
                                 v = std::min(v, field.iso + a * float((d + depth_voxels * h) / h));
                             }
                 }
         },
         1);
+    return near;
 }
 
 /// Removes the parts of the liquid that hold no particle: what kernels reaching through a
@@ -147,6 +171,111 @@ void drop_empty_components(ParticleField& field, const ParticleSet& particles) {
             g.data()[c] = field.iso - 1e-3f * std::abs(field.iso) - 1e-6f;
 }
 
+/// 6-connected regions of the inside (> iso), numbered 0.. in grid order; -1 outside.
+int inside_regions(const ParticleField& field, std::vector<int>& label) {
+    const ScalarGrid<float>& g = field.grid;
+    const Vec3i n = g.dims();
+    label.assign(g.size(), -1);
+    int count = 0;
+    std::vector<std::size_t> stack;
+    for (std::size_t seed = 0; seed < g.size(); ++seed) {
+        if (label[seed] >= 0 || g.data()[seed] <= field.iso) continue;
+        label[seed] = count;
+        stack.push_back(seed);
+        while (!stack.empty()) {
+            const std::size_t c = stack.back();
+            stack.pop_back();
+            const int i = int(c % std::size_t(n.x())),
+                      j = int(c / std::size_t(n.x()) % std::size_t(n.y())),
+                      k = int(c / (std::size_t(n.x()) * std::size_t(n.y())));
+            const int next[6][3] = {{i - 1, j, k}, {i + 1, j, k}, {i, j - 1, k},
+                                    {i, j + 1, k}, {i, j, k - 1}, {i, j, k + 1}};
+            for (const auto& q : next) {
+                if (!g.in_bounds(q[0], q[1], q[2])) continue;
+                const std::size_t d = g.index(q[0], q[1], q[2]);
+                if (label[d] >= 0 || g.data()[d] <= field.iso) continue;
+                label[d] = count;
+                stack.push_back(d);
+            }
+        }
+        ++count;
+    }
+    return count;
+}
+
+/// The inside node nearest to p among the 27 around it that holds the largest value, or -1.
+long inside_node_near(const ParticleField& field, const Vec3& p) {
+    const ScalarGrid<float>& g = field.grid;
+    const Vec3i c = ((p - g.origin()) / g.spacing()).array().round().cast<int>();
+    long best = -1;
+    float best_value = field.iso;
+    for (int dk = -1; dk <= 1; ++dk)
+        for (int dj = -1; dj <= 1; ++dj)
+            for (int di = -1; di <= 1; ++di) {
+                const int i = c.x() + di, j = c.y() + dj, k = c.z() + dk;
+                if (!g.in_bounds(i, j, k)) continue;
+                const float v = g(i, j, k);
+                if (v > best_value) best_value = v, best = long(g.index(i, j, k));
+            }
+    return best;
+}
+
+/// The region of each mesh vertex: the inside end of the grid edge marching cubes put it on.
+std::vector<int> vertex_regions(const TriangleMesh& mesh, const ParticleField& field,
+                                const std::vector<int>& label) {
+    const ScalarGrid<float>& g = field.grid;
+    std::vector<int> region(mesh.positions.size(), -1);
+    parallel_for_ranges(0, mesh.positions.size(), [&](std::size_t b, std::size_t e) {
+        for (std::size_t v = b; v < e; ++v) {
+            const Eigen::Vector3d q =
+                (mesh.positions[v].cast<double>() - g.origin().cast<double>()) / g.spacing();
+            // The edge's axis is the coordinate farthest from a whole number.
+            int axis = 0;
+            double off = -1;
+            for (int a = 0; a < 3; ++a) {
+                const double d = std::abs(q[a] - std::round(q[a]));
+                if (d > off) off = d, axis = a;
+            }
+            Vec3i lo = q.array().round().cast<int>();
+            lo[axis] = int(std::floor(q[axis]));
+            Vec3i hi = lo;
+            hi[axis] += 1;
+            for (const Vec3i& c : {lo, hi})
+                if (g.in_bounds(c.x(), c.y(), c.z()) && g(c.x(), c.y(), c.z()) > field.iso) {
+                    region[v] = label[g.index(c.x(), c.y(), c.z())];
+                    break;
+                }
+        }
+    });
+    return region;
+}
+
+/// Smooths the mesh (params.mesh_smoothing) keeping each body's volume, and with
+/// params.keep_volume sizes each body that touches no solid to its particles' volume.
+void smooth_bodies(TriangleMesh& mesh, const ParticleField& field, const ParticleSet& particles,
+                   const std::vector<Real>& radii, const std::vector<std::uint8_t>& near_solid,
+                   const SurfaceParams& params) {
+    std::vector<int> label;
+    const int regions = inside_regions(field, label);
+    const std::vector<int> region = vertex_regions(mesh, field, label);
+    std::vector<double> target = component_volumes(mesh, region, regions);
+    if (params.keep_volume) {
+        std::vector<double> held(regions, 0);
+        for (std::size_t i = 0; i < particles.size(); ++i) {
+            const long node = inside_node_near(
+                field, field.centres.empty() ? particles.position[i] : field.centres[i]);
+            if (node >= 0) held[label[node]] += std::pow(2 * double(radii[i]), 3);
+        }
+        std::vector<std::uint8_t> touches(regions, 0);
+        for (std::size_t c = 0; c < near_solid.size(); ++c)
+            if (near_solid[c] && label[c] >= 0) touches[label[c]] = 1;
+        for (int r = 0; r < regions; ++r)
+            if (!touches[r] && held[r] > 0) target[r] = held[r];
+    }
+    taubin_smooth(mesh, params.mesh_smoothing);
+    correct_volumes(mesh, region, target, field.grid.spacing());
+}
+
 }  // namespace
 
 TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius,
@@ -170,15 +299,25 @@ TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius
         fp.voxel_size = Real(sum / double(r.size()));
         if (params.method == "marker_field") fp.voxel_size *= 2;  // one marker per voxel
     }
+    fp.anisotropy_scale = params.anisotropy_scale;
+    fp.max_stretch = params.max_stretch;
+    fp.centre_smoothing = params.centre_smoothing;
+    fp.min_neighbours = params.min_neighbours;
     ParticleField field =
         params.method == "metaball"          ? metaball_field(particles, default_radius, fp)
         : params.method == "zhu_bridson2005" ? zhu_bridson_field(particles, default_radius, fp)
+        : params.method == "yu_turk2013"     ? anisotropic_field(particles, default_radius, fp)
                                              : marker_count_field(particles, default_radius, fp);
+    std::vector<std::uint8_t> near_solid;
     if (solids && params.clip_depth_voxels >= 0) {
-        clip_field(field, solids, params.clip_depth_voxels);
+        near_solid = clip_field(field, solids, params.clip_depth_voxels);
         drop_empty_components(field, particles);
     }
-    return marching_cubes(field.grid, field.iso);
+    TriangleMesh mesh = marching_cubes(field.grid, field.iso);
+    if (params.mesh_smoothing > 0 || params.keep_volume)
+        smooth_bodies(mesh, field, particles, particle_radii(particles, default_radius), near_solid,
+                      params);
+    return mesh;
 }
 
 }  // namespace tide::surfacing

@@ -20,7 +20,17 @@ struct SurfaceParams {
     /// liquid at rest would be full of voids; at 2.5 a flat layer's surface sits ~1 r out.
     Real kernel_scale = 2.5;
     int smoothing_passes = 1;  ///< Laplacian smoothing passes (zhu_bridson2005 only)
-    Real iso = 1;              ///< surface radius of an isolated particle / its radius [-]
+    // yu_turk2013's kernels (FieldParams):
+    Real anisotropy_scale = 8;
+    Real max_stretch = 4;
+    Real centre_smoothing = 1;
+    Real min_neighbours = 25;
+    /// Taubin lambda|mu smoothing iterations of the mesh, each body's volume kept [-].
+    int mesh_smoothing = 0;
+    /// A body of liquid that touches no solid (a drop, a sheet, a jet) is moved along its
+    /// normals until it holds its particles' volume, sum (2 r)^3 (particles are 2r apart).
+    bool keep_volume = false;
+    Real iso = 1;  ///< surface radius of an isolated particle / its radius [-]
     /// Liquid is cut away where it lies deeper than this many voxels inside a solid (or
     /// outside the domain): kernels reach through walls, and a surface outside a glass tank
     /// would render as a skin of water around it. < 0 turns the cut off.
@@ -37,8 +47,8 @@ using SolidDistance = std::function<Real(const Vec3&)>;
 SurfaceParams read_surface_params(JsonReader& block);
 
 /// The meshing methods: "metaball" (Blinn 1982 blobby sum), "zhu_bridson2005" (averaged-
-/// centre level set), "marker_field". The surface block also takes "implicit_kim2000", which
-/// is not meshed (the renderer ray traces it).
+/// centre level set), "marker_field", "yu_turk2013" (anisotropic kernels). The surface block also
+/// takes "implicit_kim2000", which is not meshed (the renderer ray traces it).
 std::vector<std::string> surfacer_names();
 
 /// Closed, outward-oriented mesh of the particles with vertex normals. Particle radii come

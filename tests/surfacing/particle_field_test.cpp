@@ -63,7 +63,8 @@ TEST_P(SingleParticle, RadiusAttributeOverridesTheDefault) {
     EXPECT_NEAR(mesh_volume(m) / expected, 1.0, 0.05);
 }
 
-INSTANTIATE_TEST_SUITE_P(Methods, SingleParticle, ::testing::Values("metaball", "zhu_bridson2005"));
+INSTANTIATE_TEST_SUITE_P(Methods, SingleParticle,
+                         ::testing::Values("metaball", "zhu_bridson2005", "yu_turk2013"));
 
 TEST(ParticleField, IsolatedMetaballValueAtRadiusIsIso) {
     ParticleSet ps;

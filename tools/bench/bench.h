@@ -16,6 +16,10 @@ struct Args {
     /// sph_step, dfsph: the solves' tolerances and the flow CFL; < 0: the solver's defaults
     double density_tolerance = -1, peak_density_tolerance = -1, divergence_tolerance = -1;
     double flow_cfl = -1;
+    /// surface_still, surface_particles_smooth: the surface method and its mesh smoothing
+    /// iterations; "" / < 0: the case's own
+    std::string method;
+    int mesh_smoothing = -1;
 };
 
 struct Result {
@@ -33,7 +37,8 @@ using Case = std::function<Result(const Args&)>;
 Result bench_neighbors(const Args& args);
 Result bench_marching_cubes(const Args& args);
 Result bench_surface_particles(const Args& args);         ///< metaball field
-Result bench_surface_particles_smooth(const Args& args);  ///< Zhu & Bridson + smoothing
+Result bench_surface_particles_smooth(const Args& args);  ///< the shots' smooth surfacing
+Result bench_surface_still(const Args& args);  ///< a disordered resting pool: roughness, volume
 Result bench_osmesa_frame(const Args& args);
 Result bench_mac_step(const Args& args);        ///< db dam break, 1 s simulated, CFL 5
 Result bench_mac_pressure(const Args& args);    ///< db dam break, one pressure solve at 0.25 s

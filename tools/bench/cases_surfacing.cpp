@@ -4,11 +4,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <random>
 
 #include "core/mesh.h"
 #include "core/parallel.h"
 #include "surfacing/marching_cubes.h"
+#include "surfacing/mesh_smoothing.h"
 #include "surfacing/surfacer.h"
 #include "tools/bench/bench.h"
 
@@ -57,11 +59,32 @@ Result bench_marching_cubes(const Args& args) {
 
 namespace {
 
-Result surface_column(const Args& args, const std::string& method, const std::string& name) {
+constexpr Real kColumnRadius = 0.005;  ///< particle radius of the column cases [m]
+/// The roughness measure's square [m]: 3 voxels of the ball_in_tank shot.
+constexpr double kRoughnessPatch = 0.03;
+/// Taubin iterations of the shots' smooth surfacing.
+constexpr int kSmoothIterations = 10;
+
+/// The shots' smooth surfacing (what the MAC and SPH presets use), with the bench's overrides.
+surfacing::SurfaceParams smooth_params(const Args& args, Real voxel) {
+    surfacing::SurfaceParams params;
+    params.method = args.method.empty() ? "yu_turk2013" : args.method;
+    params.mesh_smoothing = args.mesh_smoothing >= 0 ? args.mesh_smoothing : kSmoothIterations;
+    params.keep_volume = true;
+    params.voxel_size = voxel;
+    params.kernel_scale = 4;
+    params.iso = 1.5;
+    params.anisotropy_scale = 8;
+    params.centre_smoothing = 1;
+    return params;
+}
+
+Result surface_column(const Args& args, const surfacing::SurfaceParams& params,
+                      const std::string& name) {
     // A column of particles (footprint : height = 1 : 8) on a lattice of spacing 2r, each
     // jittered by up to +-r/4 per axis; voxel = r.
     const long count = args.size > 0 ? args.size : 1000000;
-    const Real r = 0.005;
+    const Real r = kColumnRadius;
     const int side = std::max(1, int(std::lround(std::cbrt(double(count) / 8))));
     ParticleSet particles;
     particles.position.reserve(count);
@@ -74,9 +97,6 @@ Result surface_column(const Args& args, const std::string& method, const std::st
     }
     particles.resize(particles.position.size());
 
-    surfacing::SurfaceParams params;  // defaults: kernel support 2.5 r, one smoothing pass
-    params.method = method;
-    params.voxel_size = r;
     ParticleSet warm;  // starts the TBB workers and builds the case table
     warm.position.assign(8, Vec3::Zero());
     surfacing::surface_particles(warm, r, params);
@@ -96,11 +116,114 @@ Result surface_column(const Args& args, const std::string& method, const std::st
 }  // namespace
 
 Result bench_surface_particles(const Args& args) {
-    return surface_column(args, "metaball", "surface_particles");
+    surfacing::SurfaceParams params;  // defaults: metaball, kernel support 2.5 r
+    params.voxel_size = kColumnRadius;
+    return surface_column(args, params, "surface_particles");
 }
 
 Result bench_surface_particles_smooth(const Args& args) {
-    return surface_column(args, "zhu_bridson2005", "surface_particles_smooth");
+    return surface_column(args, smooth_params(args, kColumnRadius), "surface_particles_smooth");
+}
+
+namespace {
+
+/// Up-facing vertices of the pool's top away from its rim: the squares of the roughness
+/// measure lie wholly on the flat part.
+TriangleMesh top_window(const TriangleMesh& mesh, const Aabb& window) {
+    TriangleMesh top;
+    for (std::size_t v = 0; v < mesh.positions.size(); ++v) {
+        const Vec3f& p = mesh.positions[v];
+        if (window.contains(p.cast<Real>()) && mesh.normals[v].y() >= 0.9f) {
+            top.positions.push_back(p);
+            top.normals.push_back(mesh.normals[v]);
+        }
+    }
+    return top;
+}
+
+/// The top's height [m] above each node of a square lattice of spacing `step` in x-z: the
+/// highest up-facing triangle over it (linear in the triangle), keyed by node.
+std::map<std::pair<long, long>, double> height_map(const TriangleMesh& mesh, const Aabb& window,
+                                                   Real step) {
+    std::map<std::pair<long, long>, double> height;
+    for (const Tri& t : mesh.triangles) {
+        const Vec3f a = mesh.positions[t[0]], b = mesh.positions[t[1]], c = mesh.positions[t[2]];
+        const float area = (b.x() - a.x()) * (c.z() - a.z()) - (c.x() - a.x()) * (b.z() - a.z());
+        if (!(std::abs(area) > 0) || !window.contains(a.cast<Real>())) continue;
+        const long i0 = long(std::ceil(std::min({a.x(), b.x(), c.x()}) / step)),
+                   i1 = long(std::floor(std::max({a.x(), b.x(), c.x()}) / step)),
+                   k0 = long(std::ceil(std::min({a.z(), b.z(), c.z()}) / step)),
+                   k1 = long(std::floor(std::max({a.z(), b.z(), c.z()}) / step));
+        for (long i = i0; i <= i1; ++i)
+            for (long k = k0; k <= k1; ++k) {
+                const double x = i * step, z = k * step;
+                // Barycentric coordinates in the x-z projection.
+                const double u = ((b.x() - x) * (c.z() - z) - (c.x() - x) * (b.z() - z)) / area,
+                             v = ((c.x() - x) * (a.z() - z) - (a.x() - x) * (c.z() - z)) / area;
+                const double w = 1 - u - v;
+                if (u < 0 || v < 0 || w < 0) continue;
+                const double y = u * a.y() + v * b.y() + w * c.y();
+                auto [it, fresh] = height.try_emplace({i, k}, y);
+                if (!fresh) it->second = std::max(it->second, y);
+            }
+    }
+    return height;
+}
+
+}  // namespace
+
+Result bench_surface_still(const Args& args) {
+    // A pool 1 m across and 20 particles deep (200k at the default size), r = 5 mm, voxel = r:
+    // each particle placed at random in its lattice cell of 2r, the disorder of markers after a
+    // splash at the density of the liquid. The next "frame" moves every particle by a random
+    // 0.1 r, the jitter of a resting particle liquid between frames.
+    const long count = args.size > 0 ? args.size : 200000;
+    const Real r = 0.005, voxel = r;
+    const int depth = 20;
+    const int side = std::max(1, int(std::lround(std::sqrt(double(count) / depth))));
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<Real> cell(-r, r);
+    ParticleSet pool;
+    for (int k = 0; k < side; ++k)
+        for (int j = 0; j < depth; ++j)
+            for (int i = 0; i < side; ++i)
+                pool.position.push_back(2 * r * Vec3(Real(i), Real(j), Real(k)) +
+                                        Vec3(cell(rng), cell(rng), cell(rng)));
+    pool.resize(pool.position.size());
+    ParticleSet next = pool;
+    std::normal_distribution<Real> step(0, 0.05 * r / std::sqrt(Real(3)));
+    for (Vec3& p : next.position) p += Vec3(step(rng), step(rng), step(rng));
+
+    const surfacing::SurfaceParams params = smooth_params(args, voxel);
+    auto t0 = std::chrono::steady_clock::now();
+    TriangleMesh mesh = surfacing::surface_particles(pool, r, params);
+    const double wall = seconds_since(t0);
+    const TriangleMesh moved = surfacing::surface_particles(next, r, params);
+
+    const double width = 2 * r * side, margin = 0.05;
+    // The top's vertices only: a void inside the liquid has up-facing faces too.
+    const Real top_layer = 2 * r * (depth - 3);
+    const Aabb window{Vec3(margin, top_layer, margin), Vec3(width - margin, 1, width - margin)};
+    const TriangleMesh top = top_window(mesh, window);
+    const double roughness = surfacing::surface_roughness(top, kRoughnessPatch);
+
+    const double volume = std::pow(2 * r, 3) * double(pool.size());
+    // Frame to frame: the RMS change of the top's height over a lattice of voxel spacing.
+    const auto before = height_map(mesh, window, voxel), after = height_map(moved, window, voxel);
+    double sum2 = 0;
+    long columns = 0;
+    for (const auto& [key, h] : before)
+        if (auto it = after.find(key); it != after.end())
+            sum2 += std::pow(it->second - h, 2), ++columns;
+    return {"surface_still",
+            long(pool.size()),
+            wall,
+            double(pool.size()) / wall,
+            "particles/s",
+            {{"roughness_voxels", roughness / voxel},
+             {"volume_error", std::abs(mesh_volume(mesh) - volume) / volume},
+             {"frame_to_frame_voxels", columns ? std::sqrt(sum2 / double(columns)) / voxel : 0},
+             {"triangles", double(mesh.triangles.size())}}};
 }
 
 }  // namespace tide::bench

@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
         {"marching_cubes", bench_marching_cubes},
         {"surface_particles", bench_surface_particles},
         {"surface_particles_smooth", bench_surface_particles_smooth},
+        {"surface_still", bench_surface_still},
         {"osmesa_frame", bench_osmesa_frame},
         {"mac_step", bench_mac_step},
         {"mac_pressure", bench_mac_pressure},
@@ -60,13 +61,21 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0.0, 1.0));
     app.add_option("--pressure", args.pressure, "sph_step: eos (weakly compressible) or dfsph")
         ->check(CLI::IsMember({"eos", "dfsph"}));
+    app.add_option("--method", args.method,
+                   "surface_still, surface_particles_smooth: surface method (default: the "
+                   "case's own)");
+    app.add_option("--mesh-smoothing", args.mesh_smoothing,
+                   "surface_still, surface_particles_smooth: Taubin iterations of the mesh");
     app.add_option("--seconds", args.seconds,
                    "sph_step: simulated seconds (default 1; shorter for a quick figure)")
         ->check(CLI::PositiveNumber);
     app.footer(
         "\nCases: neighbors (1M particles), marching_cubes (256^3), surface_particles "
-        "(1M particles, metaball), surface_particles_smooth (the same, Zhu & Bridson 2005 with "
-        "smoothing), osmesa_frame (1920x1080, 1M triangles), mac_step and mac_pressure (the db dam "
+        "(1M particles, metaball), surface_particles_smooth (the same, the shots' smooth "
+        "surfacing: Yu & Turk 2013 kernels, Taubin smoothing, volume kept), surface_still (a "
+        "disordered resting pool of 200k particles: roughness_voxels, volume_error, "
+        "frame_to_frame_voxels; --size = particles), osmesa_frame (1920x1080, 1M triangles), "
+        "mac_step and mac_pressure (the db dam "
         "break: "
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
         "0.6 s through the impact; --size = ms simulated), hull (SmallHull against CGAL, us per "

@@ -1,0 +1,38 @@
+#pragma once
+/// Smoothing of closed liquid meshes that keeps each body's volume, and the measure of
+/// roughness it is judged by.
+#include <vector>
+
+#include "core/mesh.h"
+
+namespace tide::surfacing {
+
+/// Taubin 1995 ("A Signal Processing Approach to Fair Surface Design", SIGGRAPH 1995):
+/// `iterations` pairs of umbrella-Laplacian steps x += lambda L(x), then x += mu L(x), with
+/// mu < -lambda < 0, a low-pass filter that removes bumps a few edges wide without the
+/// shrinking of plain Laplacian smoothing. Normals are recomputed (area-weighted).
+void taubin_smooth(TriangleMesh& mesh, int iterations, float lambda = 0.5f, float mu = -0.53f);
+
+/// Connected components of the mesh (triangles sharing a vertex), one id per vertex,
+/// numbered 0.. in order of their first vertex; returns the number of components.
+int mesh_components(const TriangleMesh& mesh, std::vector<int>& component);
+
+/// Enclosed volume [m^3] of each component (divergence theorem, so a cavity's inner surface
+/// counts negatively).
+std::vector<double> component_volumes(const TriangleMesh& mesh, const std::vector<int>& component,
+                                      int count);
+
+/// Moves each group's vertices along their normals by one common distance so that the
+/// group's enclosed volume becomes target[g] (Newton steps on volume(offset), its derivative
+/// being the area; each step at most max_step [m], `steps` of them). group[v] < 0 or a
+/// target <= 0 leaves a vertex where it is. Needs vertex normals; recomputes them.
+void correct_volumes(TriangleMesh& mesh, const std::vector<int>& group,
+                     const std::vector<double>& target, double max_step, int steps = 4);
+
+/// The local roughness of the up-facing surface (+y): the vertices whose normal has
+/// n_y >= 0.9 are binned into squares of `patch` [m] in x-z, a plane y = a x + b z + c fitted
+/// to each square holding at least 8 of them, and the RMS of all their distances from their
+/// planes returned [m]. Waves longer than the square hardly count; pits and bumps do.
+double surface_roughness(const TriangleMesh& mesh, double patch);
+
+}  // namespace tide::surfacing

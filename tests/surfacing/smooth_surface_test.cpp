@@ -1,0 +1,121 @@
+// The smooth surfacing of the shots (Yu & Turk 2013 kernels, Taubin smoothing, volume kept):
+// a disordered resting pool comes out flat, a one-particle sheet and a one-particle jet are one
+// closed surface each holding their particles' volume, and smoothing keeps a body's volume.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include "core/mesh.h"
+#include "surfacing/mesh_smoothing.h"
+#include "surfacing/surfacer.h"
+
+namespace tide::surfacing {
+namespace {
+
+const Real r = 0.005;
+
+/// The presets' surface block (scenes/genevaux2003/ball_in_tank.json) at voxel `voxel`.
+SurfaceParams shot_params(Real voxel) {
+    SurfaceParams p;
+    p.method = "yu_turk2013";
+    p.voxel_size = voxel;
+    p.kernel_scale = 4;
+    p.iso = 1.5;
+    p.mesh_smoothing = 5;
+    p.keep_volume = true;
+    return p;
+}
+
+long euler_characteristic(const TriangleMesh& m) {
+    return long(m.positions.size()) - long(3 * m.triangles.size() / 2) + long(m.triangles.size());
+}
+
+double particles_volume(std::size_t n) { return double(n) * std::pow(2 * r, 3); }
+
+TEST(SmoothSurface, ADisorderedRestingPoolIsFlatAndHoldsItsVolume) {
+    // 40 x 10 x 40 particles, each at random in its lattice cell of 2r (markers after a
+    // splash), voxel = r. Before: metaball 1.1 voxels, zhu_bridson2005 0.64 (tide-bench
+    // surface_still, 200k particles); the same workload measures 0.019 with this method.
+    const int side = 40, depth = 10;
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<Real> cell(-r, r);
+    ParticleSet pool;
+    for (int k = 0; k < side; ++k)
+        for (int j = 0; j < depth; ++j)
+            for (int i = 0; i < side; ++i)
+                pool.position.push_back(2 * r * Vec3(i, j, k) +
+                                        Vec3(cell(rng), cell(rng), cell(rng)));
+    pool.resize(pool.position.size());
+    TriangleMesh mesh = surface_particles(pool, r, shot_params(r));
+    EXPECT_EQ(mesh_open_or_inconsistent_edges(mesh), 0u);
+    EXPECT_NEAR(mesh_volume(mesh) / particles_volume(pool.size()), 1.0, 0.02);
+    // The top away from the rounded rim: up-facing vertices 5 cm inside the edges.
+    TriangleMesh top;
+    const Real width = 2 * r * side, top_layer = 2 * r * (depth - 3);
+    for (std::size_t v = 0; v < mesh.positions.size(); ++v) {
+        const Vec3f& p = mesh.positions[v];
+        if (p.x() > 0.05 && p.x() < width - 0.05 && p.z() > 0.05 && p.z() < width - 0.05 &&
+            p.y() > top_layer && mesh.normals[v].y() >= 0.9f) {
+            top.positions.push_back(p);
+            top.normals.push_back(mesh.normals[v]);
+        }
+    }
+    ASSERT_GT(top.positions.size(), 1000u);
+    EXPECT_LT(surface_roughness(top, 0.03) / r, 0.05);
+}
+
+TEST(SmoothSurface, AOneParticleSheetIsOneClosedSurfaceWithItsVolume) {
+    ParticleSet sheet;
+    for (int k = 0; k < 30; ++k)
+        for (int i = 0; i < 30; ++i) sheet.position.push_back(2 * r * Vec3(i, 0, k));
+    sheet.resize(sheet.position.size());
+    TriangleMesh mesh = surface_particles(sheet, r, shot_params(r / 2));
+    EXPECT_EQ(mesh_open_or_inconsistent_edges(mesh), 0u);
+    EXPECT_EQ(euler_characteristic(mesh), 2);  // one piece, no holes
+    EXPECT_NEAR(mesh_volume(mesh) / particles_volume(sheet.size()), 1.0, 0.03);
+}
+
+TEST(SmoothSurface, AOneParticleJetIsOneClosedSurfaceWithItsVolume) {
+    ParticleSet jet;
+    for (int i = 0; i < 60; ++i) jet.position.push_back(2 * r * Vec3(0, -i, 0));
+    jet.resize(jet.position.size());
+    TriangleMesh mesh = surface_particles(jet, r, shot_params(r / 2));
+    EXPECT_EQ(mesh_open_or_inconsistent_edges(mesh), 0u);
+    EXPECT_EQ(euler_characteristic(mesh), 2);
+    EXPECT_NEAR(mesh_volume(mesh) / particles_volume(jet.size()), 1.0, 0.03);
+    // Round and thin: its width across stays near the disc of the particles' cross-section
+    // (area 4 r^2, radius 1.13 r), not the 3 r of a round kernel of support 4 r at iso 1.5.
+    float width = 0;
+    for (const Vec3f& p : mesh.positions)
+        if (std::abs(p.y() + 60 * r) < 10 * r) width = std::max(width, std::abs(p.x()));
+    EXPECT_LT(width / r, 1.6);
+}
+
+TEST(SmoothSurface, TaubinSmoothingRemovesBumpsAndTheCorrectionKeepsTheVolume) {
+    // A sphere with 2 % bumps: smoothed, its radius spread falls (to 0.38 of it, measured);
+    // corrected, its volume is the target to 1e-4.
+    TriangleMesh sphere = icosphere_mesh(Vec3f::Zero(), 1, 5);
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<float> bump(-0.02f, 0.02f);
+    for (Vec3f& p : sphere.positions) p *= 1 + bump(rng);
+    auto spread = [](const TriangleMesh& m) {  // RMS of the radius about its mean
+        double s = 0, s2 = 0;
+        for (const Vec3f& p : m.positions) s += p.norm(), s2 += double(p.norm()) * p.norm();
+        const double n = double(m.positions.size());
+        return std::sqrt(std::max(0.0, s2 / n - (s / n) * (s / n)));
+    };
+    const double before = spread(sphere), volume = mesh_volume(sphere);
+    taubin_smooth(sphere, 10);
+    EXPECT_LT(spread(sphere), 0.5 * before);  // white noise: its low frequencies pass
+    std::vector<int> group;
+    const int count = mesh_components(sphere, group);
+    ASSERT_EQ(count, 1);
+    correct_volumes(sphere, group, {volume}, 0.05);
+    EXPECT_NEAR(mesh_volume(sphere) / volume, 1.0, 1e-4);
+    EXPECT_EQ(mesh_open_or_inconsistent_edges(sphere), 0u);
+}
+
+}  // namespace
+}  // namespace tide::surfacing
