@@ -65,13 +65,16 @@ void umbrella_step(const Adjacency& a, const std::vector<Vec3f>& in, std::vector
 
 }  // namespace
 
-void taubin_smooth(TriangleMesh& mesh, int iterations, float lambda, float mu) {
+void smooth_mesh(TriangleMesh& mesh, int iterations, float lambda, float mu) {
     if (iterations <= 0 || mesh.triangles.empty()) return;
     const Adjacency a = adjacency(mesh);
     std::vector<Vec3f> other(mesh.positions.size());
     for (int it = 0; it < iterations; ++it) {
         umbrella_step(a, mesh.positions, other, lambda);
-        umbrella_step(a, other, mesh.positions, mu);
+        if (mu != 0)
+            umbrella_step(a, other, mesh.positions, mu);
+        else
+            mesh.positions.swap(other);
     }
     compute_vertex_normals(mesh);
 }

@@ -7,11 +7,13 @@
 
 namespace tide::surfacing {
 
-/// Taubin 1995 ("A Signal Processing Approach to Fair Surface Design", SIGGRAPH 1995):
-/// `iterations` pairs of umbrella-Laplacian steps x += lambda L(x), then x += mu L(x), with
-/// mu < -lambda < 0, a low-pass filter that removes bumps a few edges wide without the
-/// shrinking of plain Laplacian smoothing. Normals are recomputed (area-weighted).
-void taubin_smooth(TriangleMesh& mesh, int iterations, float lambda = 0.5f, float mu = -0.53f);
+/// `iterations` umbrella-Laplacian steps x += lambda L(x), each followed by x += mu L(x):
+/// with mu < -lambda < 0 (0.5, -0.53) the filter of Taubin 1995 ("A Signal Processing
+/// Approach to Fair Surface Design", SIGGRAPH 1995), which removes bumps a few edges wide
+/// without shrinking the mesh but passes longer ones; with mu = 0 plain Laplacian smoothing,
+/// a diffusion that also flattens bumps tens of edges wide and shrinks curved parts (pair it
+/// with correct_volumes). Normals are recomputed.
+void smooth_mesh(TriangleMesh& mesh, int iterations, float lambda, float mu);
 
 /// Connected components of the mesh (triangles sharing a vertex), one id per vertex,
 /// numbered 0.. in order of their first vertex; returns the number of components.

@@ -282,7 +282,7 @@ ParticleField metaball_field(const ParticleSet& particles, Real default_radius,
                          [&](std::size_t i, float w, float, float, float) { slab[i] += w; });
     });
     const double q = 1 - (params.iso / params.kernel_scale) * (params.iso / params.kernel_scale);
-    return {std::move(L.grid), float(q * q * q)};
+    return {std::move(L.grid), float(q * q * q), {}};
 }
 
 ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radius,
@@ -332,7 +332,7 @@ ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radiu
         }
     });
     smooth(L.grid, params.smoothing_passes);
-    return {std::move(L.grid), 0.f};
+    return {std::move(L.grid), 0.f, {}};
 }
 
 namespace {
@@ -499,7 +499,7 @@ ParticleField anisotropic_field(const ParticleSet& particles, Real default_radiu
     Layout<EllipsoidSplat> L;
     if (np == 0) {
         L.grid = ScalarGrid<float>(Vec3i(2, 2, 2), Vec3::Zero(), h, 0.f);
-        return {std::move(L.grid), iso};
+        return {std::move(L.grid), iso, {}};
     }
     const Aabb bounds = particle_bounds(particles);
     Real max_radius = 0;
@@ -617,7 +617,7 @@ ParticleField marker_count_field(const ParticleSet& particles, Real default_radi
         0, counts.size(), [&](std::size_t i) { grid.data()[i] = float(counts[i] / full); },
         1 << 16);
     smooth(grid, params.smoothing_passes);
-    return {std::move(grid), 0.5f};
+    return {std::move(grid), 0.5f, {}};
 }
 
 }  // namespace tide::surfacing

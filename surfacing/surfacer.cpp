@@ -43,7 +43,11 @@ SurfaceParams read_surface_params(JsonReader& block) {
                "each moves a "
                "surface of curvature radius rho in by voxel^2/(6 rho)");
     block.read("mesh_smoothing", p.mesh_smoothing, Range::closed(0, 200),
-               "Taubin lambda|mu smoothing iterations of the mesh, each body's volume kept [-]");
+               "smoothing iterations of the mesh, each body's volume kept [-]");
+    block.read_choice("mesh_smoothing_filter", p.mesh_smoothing_filter, {"taubin", "laplacian"},
+                      "taubin = lambda|mu filter (Taubin 1995), removes bumps a few edges wide "
+                      "and keeps the shape; laplacian = diffusion, flattens longer bumps too "
+                      "and rounds crests");
     block.read("keep_volume", p.keep_volume,
                "a body of liquid touching no solid is resized along its normals to its "
                "particles' volume, sum of (2 r)^3");
@@ -220,7 +224,8 @@ long inside_node_near(const ParticleField& field, const Vec3& p) {
     return best;
 }
 
-/// The region of each mesh vertex: the inside end of the grid edge marching cubes put it on.
+/// The region of each mesh vertex: that of the inside end of the grid edge marching cubes
+/// put it on.
 std::vector<int> vertex_regions(const TriangleMesh& mesh, const ParticleField& field,
                                 const std::vector<int>& label) {
     const ScalarGrid<float>& g = field.grid;
@@ -272,7 +277,8 @@ void smooth_bodies(TriangleMesh& mesh, const ParticleField& field, const Particl
         for (int r = 0; r < regions; ++r)
             if (!touches[r] && held[r] > 0) target[r] = held[r];
     }
-    taubin_smooth(mesh, params.mesh_smoothing);
+    const bool taubin = params.mesh_smoothing_filter == "taubin";
+    smooth_mesh(mesh, params.mesh_smoothing, 0.5f, taubin ? -0.53f : 0.f);
     correct_volumes(mesh, region, target, field.grid.spacing());
 }
 

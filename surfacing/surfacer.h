@@ -25,8 +25,11 @@ struct SurfaceParams {
     Real max_stretch = 4;
     Real centre_smoothing = 1;
     Real min_neighbours = 25;
-    /// Taubin lambda|mu smoothing iterations of the mesh, each body's volume kept [-].
+    /// Smoothing iterations of the mesh, each body's volume kept [-]; the filter: "taubin"
+    /// (lambda|mu, removes bumps a few edges wide) or "laplacian" (a diffusion: flattens longer
+    /// bumps too, rounds crests).
     int mesh_smoothing = 0;
+    std::string mesh_smoothing_filter = "taubin";
     /// A body of liquid that touches no solid (a drop, a sheet, a jet) is moved along its
     /// normals until it holds its particles' volume, sum (2 r)^3 (particles are 2r apart).
     bool keep_volume = false;

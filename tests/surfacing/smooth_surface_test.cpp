@@ -23,7 +23,8 @@ SurfaceParams shot_params(Real voxel) {
     p.voxel_size = voxel;
     p.kernel_scale = 4;
     p.iso = 1.5;
-    p.mesh_smoothing = 5;
+    p.mesh_smoothing = 10;
+    p.mesh_smoothing_filter = "laplacian";
     p.keep_volume = true;
     return p;
 }
@@ -107,7 +108,7 @@ TEST(SmoothSurface, TaubinSmoothingRemovesBumpsAndTheCorrectionKeepsTheVolume) {
         return std::sqrt(std::max(0.0, s2 / n - (s / n) * (s / n)));
     };
     const double before = spread(sphere), volume = mesh_volume(sphere);
-    taubin_smooth(sphere, 10);
+    smooth_mesh(sphere, 10, 0.5f, -0.53f);
     EXPECT_LT(spread(sphere), 0.5 * before);  // white noise: its low frequencies pass
     std::vector<int> group;
     const int count = mesh_components(sphere, group);

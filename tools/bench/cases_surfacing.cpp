@@ -70,6 +70,7 @@ surfacing::SurfaceParams smooth_params(const Args& args, Real voxel) {
     surfacing::SurfaceParams params;
     params.method = args.method.empty() ? "yu_turk2013" : args.method;
     params.mesh_smoothing = args.mesh_smoothing >= 0 ? args.mesh_smoothing : kSmoothIterations;
+    params.mesh_smoothing_filter = "laplacian";
     params.keep_volume = true;
     params.voxel_size = voxel;
     params.kernel_scale = 4;
