@@ -512,7 +512,7 @@ ParticleField anisotropic_field(const ParticleSet& particles, Real default_radiu
     const std::vector<std::uint8_t> deep =
         deep_inside(particles, bounds, reach, Real(radius_sum / double(np)));
     NeighborGrid neighbours;
-    neighbours.build(particles.position, reach);
+    neighbours.build(particles.position, reach / 2);  // 125 cells: 42 % fewer candidates
     const std::vector<Vec3>& sorted = neighbours.points_sorted();
     std::vector<Anisotropy> kernels(np);
     const double inv_reach2 = 1.0 / (double(reach) * reach);
@@ -534,38 +534,47 @@ ParticleField anisotropic_field(const ParticleSet& particles, Real default_radiu
         }
     });
 
-    // Kernels in grid units: the quadratic form Q = A^T A / h^-2 with A = M^-1, and the
-    // bounding box half-extents sqrt((M M^T)_aa) (Barr's bound of a transformed sphere).
-    Aabb reach_of_kernels;
-    Real max_extent = 0;
-    std::vector<Eigen::Matrix3d> forms(np);
-    std::vector<Eigen::Vector3d> extents(np);
-    for (std::size_t s = 0; s < np; ++s) {
-        const Anisotropy& k = kernels[s];
+    // Kernels in grid units: the quadratic form Q = A^T A h^2 with A = M^-1 (M = axes diag(half)),
+    // and the bounding box half-extents sqrt((M M^T)_aa) (the bound of a transformed sphere).
+    auto extent = [](const Anisotropy& k) -> Eigen::Vector3d {
         const Eigen::Matrix3d M = k.axes * k.half.asDiagonal();
-        forms[s] = k.axes * k.half.cwiseInverse().cwiseAbs2().asDiagonal() * k.axes.transpose();
-        extents[s] = (M * M.transpose()).diagonal().cwiseSqrt();
-        reach_of_kernels.extend(k.centre);
-        max_extent = std::max(max_extent, Real(extents[s].maxCoeff()));
+        return (M * M.transpose()).diagonal().cwiseSqrt();
+    };
+    struct Reach {
+        Aabb box;
+        Real extent = 0;
+    };
+    tbb::enumerable_thread_specific<Reach> reaches;
+    parallel_for_ranges(0, np, [&](std::size_t b, std::size_t e) {
+        Reach& r = reaches.local();
+        for (std::size_t s = b; s < e; ++s) {
+            r.box.extend(kernels[s].centre);
+            r.extent = std::max(r.extent, Real(extent(kernels[s]).maxCoeff()));
+        }
+    });
+    Aabb reach_of_kernels = bounds;  // the drop-out flood fill starts from the particles
+    Real max_extent = 0;
+    for (const Reach& r : reaches) {
+        reach_of_kernels.extend(r.box);
+        max_extent = std::max(max_extent, r.extent);
     }
-    reach_of_kernels.extend(bounds);  // the drop-out flood fill starts from the particles
     L.grid = padded_grid(reach_of_kernels, max_extent, h, 0.f);
     std::vector<EllipsoidSplat> splats(np);
+    std::vector<Vec3> centres(np);
     parallel_for_ranges(0, np, [&](std::size_t b, std::size_t e) {
         for (std::size_t s = b; s < e; ++s) {
-            const Vec3 g = (kernels[s].centre - L.grid.origin()) / h;
-            const Eigen::Matrix3d Q = forms[s] * (h * h);
-            const Eigen::Vector3d ext = extents[s] / h;
+            const Anisotropy& k = kernels[s];
+            const Vec3 g = (k.centre - L.grid.origin()) / h;
+            const Eigen::Matrix3d Q =
+                k.axes * (k.half / h).cwiseInverse().cwiseAbs2().asDiagonal() * k.axes.transpose();
+            const Eigen::Vector3d ext = extent(k) / h;
             splats[s] = {float(g.x()),   float(g.y()),   float(g.z()),   float(Q(0, 0)),
                          float(Q(1, 1)), float(Q(2, 2)), float(Q(0, 1)), float(Q(0, 2)),
                          float(Q(1, 2)), float(ext[0]),  float(ext[1]),  float(ext[2])};
+            centres[neighbours.sorted()[s]] = k.centre;
         }
     });
-    std::vector<Vec3> centres(np);
-    for (std::size_t s = 0; s < np; ++s) centres[neighbours.sorted()[s]] = kernels[s].centre;
     kernels = {};
-    forms = {};
-    extents = {};
     sort_splats(L, splats, int(std::ceil(max_extent / h)));
     splats = {};
 
