@@ -194,4 +194,31 @@ double surface_roughness(const TriangleMesh& mesh, double patch) {
     return count ? std::sqrt(sum2 / double(count)) : 0;
 }
 
+std::map<std::pair<long, long>, double> top_heights(const TriangleMesh& mesh, const Aabb& window,
+                                                    Real step) {
+    std::map<std::pair<long, long>, double> height;
+    for (const Tri& t : mesh.triangles) {
+        const Vec3f a = mesh.positions[t[0]], b = mesh.positions[t[1]], c = mesh.positions[t[2]];
+        const float area = (b.x() - a.x()) * (c.z() - a.z()) - (c.x() - a.x()) * (b.z() - a.z());
+        if (!(std::abs(area) > 0) || !window.contains(a.cast<Real>())) continue;
+        const long i0 = long(std::ceil(std::min({a.x(), b.x(), c.x()}) / step)),
+                   i1 = long(std::floor(std::max({a.x(), b.x(), c.x()}) / step)),
+                   k0 = long(std::ceil(std::min({a.z(), b.z(), c.z()}) / step)),
+                   k1 = long(std::floor(std::max({a.z(), b.z(), c.z()}) / step));
+        for (long i = i0; i <= i1; ++i)
+            for (long k = k0; k <= k1; ++k) {
+                const double x = i * step, z = k * step;
+                // Barycentric coordinates in the x-z projection.
+                const double u = ((b.x() - x) * (c.z() - z) - (c.x() - x) * (b.z() - z)) / area,
+                             v = ((c.x() - x) * (a.z() - z) - (a.x() - x) * (c.z() - z)) / area;
+                const double w = 1 - u - v;
+                if (u < 0 || v < 0 || w < 0) continue;
+                const double y = u * a.y() + v * b.y() + w * c.y();
+                auto [it, fresh] = height.try_emplace({i, k}, y);
+                if (!fresh) it->second = std::max(it->second, y);
+            }
+    }
+    return height;
+}
+
 }  // namespace tide::surfacing

@@ -1,6 +1,8 @@
 #pragma once
 /// Smoothing of closed liquid meshes that keeps each body's volume, and the measure of
 /// roughness it is judged by.
+#include <map>
+#include <utility>
 #include <vector>
 
 #include "core/mesh.h"
@@ -36,5 +38,11 @@ void correct_volumes(TriangleMesh& mesh, const std::vector<int>& group,
 /// to each square holding at least 8 of them, and the RMS of all their distances from their
 /// planes returned [m]. Waves longer than the square hardly count; pits and bumps do.
 double surface_roughness(const TriangleMesh& mesh, double patch);
+
+/// The height [m] of the mesh's top above each node (i step, k step) of a square lattice in
+/// x-z: the highest triangle over it (linear in the triangle), for triangles whose first vertex
+/// lies in `window`; keyed by (i, k). Two frames' maps compare a surface's motion.
+std::map<std::pair<long, long>, double> top_heights(const TriangleMesh& mesh, const Aabb& window,
+                                                    Real step);
 
 }  // namespace tide::surfacing

@@ -1,6 +1,7 @@
-// The smooth surfacing of the shots (Yu & Turk 2013 kernels, Taubin smoothing, volume kept):
-// a disordered resting pool comes out flat, a one-particle sheet and a one-particle jet are one
-// closed surface each holding their particles' volume, and smoothing keeps a body's volume.
+// The smooth surfacing of the shots (Yu & Turk 2013 kernels, Laplacian mesh smoothing, volume
+// kept): a disordered resting pool comes out flat and moves less than its particles, a
+// one-particle sheet and a one-particle jet are one closed surface each holding their
+// particles' volume, and the Taubin filter with the volume step keeps a body's volume.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -35,36 +36,65 @@ long euler_characteristic(const TriangleMesh& m) {
 
 double particles_volume(std::size_t n) { return double(n) * std::pow(2 * r, 3); }
 
-TEST(SmoothSurface, ADisorderedRestingPoolIsFlatAndHoldsItsVolume) {
-    // 40 x 10 x 40 particles, each at random in its lattice cell of 2r (markers after a
-    // splash), voxel = r. Before: metaball 1.1 voxels, zhu_bridson2005 0.64 (tide-bench
-    // surface_still, 200k particles); the same workload measures 0.019 with this method.
-    const int side = 40, depth = 10;
+constexpr int kSide = 40, kDepth = 10;
+
+/// kSide x kDepth x kSide particles, each at random in its lattice cell of 2r: the disorder
+/// of markers after a splash.
+ParticleSet disordered_pool() {
     std::mt19937 rng(11);
     std::uniform_real_distribution<Real> cell(-r, r);
     ParticleSet pool;
-    for (int k = 0; k < side; ++k)
-        for (int j = 0; j < depth; ++j)
-            for (int i = 0; i < side; ++i)
+    for (int k = 0; k < kSide; ++k)
+        for (int j = 0; j < kDepth; ++j)
+            for (int i = 0; i < kSide; ++i)
                 pool.position.push_back(2 * r * Vec3(i, j, k) +
                                         Vec3(cell(rng), cell(rng), cell(rng)));
     pool.resize(pool.position.size());
+    return pool;
+}
+
+/// The pool's top, 5 cm inside its rim and above its third layer from the top.
+const Aabb kTop{Vec3(0.05, 2 * r * (kDepth - 3), 0.05),
+                Vec3(2 * r * kSide - 0.05, 1, 2 * r * kSide - 0.05)};
+
+TEST(SmoothSurface, ADisorderedRestingPoolIsFlatAndHoldsItsVolume) {
+    // Voxel = r. Before: metaball 1.1 voxels, zhu_bridson2005 0.64 (tide-bench surface_still,
+    // 200k particles); the same workload measures 0.011 with this method.
+    const ParticleSet pool = disordered_pool();
     TriangleMesh mesh = surface_particles(pool, r, shot_params(r));
     EXPECT_EQ(mesh_open_or_inconsistent_edges(mesh), 0u);
     EXPECT_NEAR(mesh_volume(mesh) / particles_volume(pool.size()), 1.0, 0.02);
-    // The top away from the rounded rim: up-facing vertices 5 cm inside the edges.
+    // The top away from the rounded rim (a void inside has up-facing faces too).
     TriangleMesh top;
-    const Real width = 2 * r * side, top_layer = 2 * r * (depth - 3);
     for (std::size_t v = 0; v < mesh.positions.size(); ++v) {
         const Vec3f& p = mesh.positions[v];
-        if (p.x() > 0.05 && p.x() < width - 0.05 && p.z() > 0.05 && p.z() < width - 0.05 &&
-            p.y() > top_layer && mesh.normals[v].y() >= 0.9f) {
+        if (kTop.contains(p.cast<Real>()) && mesh.normals[v].y() >= 0.9f) {
             top.positions.push_back(p);
             top.normals.push_back(mesh.normals[v]);
         }
     }
     ASSERT_GT(top.positions.size(), 1000u);
     EXPECT_LT(surface_roughness(top, 0.03) / r, 0.05);
+}
+
+TEST(SmoothSurface, AStillPoolsSurfaceMovesLessThanItsParticles) {
+    // From one frame to the next every particle moves by 0.05 r RMS (a resting particle
+    // liquid's jitter): the top's height moves by less than 0.05 voxel RMS (measured: 0.015 on
+    // tide-bench surface_still), so the surface does not shimmer more than the particles.
+    const ParticleSet pool = disordered_pool();
+    ParticleSet next = pool;
+    std::mt19937 rng(5);
+    std::normal_distribution<Real> step(0, 0.05 * r / std::sqrt(Real(3)));
+    for (Vec3& p : next.position) p += Vec3(step(rng), step(rng), step(rng));
+    const auto before = top_heights(surface_particles(pool, r, shot_params(r)), kTop, r);
+    const auto after = top_heights(surface_particles(next, r, shot_params(r)), kTop, r);
+    double sum2 = 0;
+    long nodes = 0;
+    for (const auto& [node, y] : before)
+        if (auto it = after.find(node); it != after.end())
+            sum2 += std::pow(it->second - y, 2), ++nodes;
+    ASSERT_GT(nodes, 500);
+    EXPECT_LT(std::sqrt(sum2 / double(nodes)) / r, 0.05);
 }
 
 TEST(SmoothSurface, AOneParticleSheetIsOneClosedSurfaceWithItsVolume) {
