@@ -134,51 +134,55 @@ std::vector<std::uint8_t> clip_field(ParticleField& field, const SolidDistance& 
     return near;
 }
 
-/// Removes the parts of the liquid that hold no particle: what kernels reaching through a
-/// wall left on its far side, now cut off from the body by clip_field. A 6-connected flood
-/// fill of the inside (> iso) from the grid points nearest each particle.
-void drop_empty_components(ParticleField& field, const ParticleSet& particles) {
-    ScalarGrid<float>& g = field.grid;
+/// Labels `id` on every inside (> iso) node 6-connected to the nodes on `stack` (labelled
+/// already), emptying it.
+void flood_inside(const ParticleField& field, std::vector<int>& label, int id,
+                  std::vector<std::size_t>& stack) {
+    const ScalarGrid<float>& g = field.grid;
     const Vec3i n = g.dims();
-    const Real h = g.spacing();
-    const Vec3 origin = g.position(0, 0, 0);
-    std::vector<std::uint8_t> reached(g.size(), 0);
-    std::vector<std::size_t> stack;
-    auto visit = [&](int i, int j, int k) {
-        if (i < 0 || j < 0 || k < 0 || i >= n.x() || j >= n.y() || k >= n.z()) return;
-        const std::size_t c = g.index(i, j, k);
-        if (reached[c] || g.data()[c] <= field.iso) return;
-        reached[c] = 1;
-        stack.push_back(c);
-    };
-    for (const Vec3& p : particles.position) {
-        const Vec3i c = ((p - origin) / h).array().round().cast<int>();
-        visit(c.x(), c.y(), c.z());
-    }
     while (!stack.empty()) {
         const std::size_t c = stack.back();
         stack.pop_back();
         const int i = int(c % std::size_t(n.x())),
                   j = int(c / std::size_t(n.x()) % std::size_t(n.y())),
                   k = int(c / (std::size_t(n.x()) * std::size_t(n.y())));
-        visit(i - 1, j, k);
-        visit(i + 1, j, k);
-        visit(i, j - 1, k);
-        visit(i, j + 1, k);
-        visit(i, j, k - 1);
-        visit(i, j, k + 1);
+        const int next[6][3] = {{i - 1, j, k}, {i + 1, j, k}, {i, j - 1, k},
+                                {i, j + 1, k}, {i, j, k - 1}, {i, j, k + 1}};
+        for (const auto& q : next) {
+            if (!g.in_bounds(q[0], q[1], q[2])) continue;
+            const std::size_t d = g.index(q[0], q[1], q[2]);
+            if (label[d] >= 0 || g.data()[d] <= field.iso) continue;
+            label[d] = id;
+            stack.push_back(d);
+        }
     }
+}
+
+/// Removes the parts of the liquid that hold no particle: what kernels reaching through a
+/// wall left on its far side, now cut off from the body by clip_field. A 6-connected flood
+/// fill of the inside (> iso) from the grid points nearest each particle.
+void drop_empty_components(ParticleField& field, const ParticleSet& particles) {
+    ScalarGrid<float>& g = field.grid;
+    std::vector<int> reached(g.size(), -1);
+    std::vector<std::size_t> stack;
+    for (const Vec3& p : particles.position) {
+        const Vec3i c = ((p - g.origin()) / g.spacing()).array().round().cast<int>();
+        if (!g.in_bounds(c.x(), c.y(), c.z())) continue;
+        const std::size_t node = g.index(c.x(), c.y(), c.z());
+        if (reached[node] < 0 && g.data()[node] > field.iso)
+            reached[node] = 0, stack.push_back(node);
+    }
+    flood_inside(field, reached, 0, stack);
     // Unreached inside points drop to just below iso: their faces vanish, their neighbours'
     // crossings stay near where they were.
     for (std::size_t c = 0; c < g.size(); ++c)
-        if (!reached[c] && g.data()[c] > field.iso)
+        if (reached[c] < 0 && g.data()[c] > field.iso)
             g.data()[c] = field.iso - 1e-3f * std::abs(field.iso) - 1e-6f;
 }
 
 /// 6-connected regions of the inside (> iso), numbered 0.. in grid order; -1 outside.
 int inside_regions(const ParticleField& field, std::vector<int>& label) {
     const ScalarGrid<float>& g = field.grid;
-    const Vec3i n = g.dims();
     label.assign(g.size(), -1);
     int count = 0;
     std::vector<std::size_t> stack;
@@ -186,23 +190,7 @@ int inside_regions(const ParticleField& field, std::vector<int>& label) {
         if (label[seed] >= 0 || g.data()[seed] <= field.iso) continue;
         label[seed] = count;
         stack.push_back(seed);
-        while (!stack.empty()) {
-            const std::size_t c = stack.back();
-            stack.pop_back();
-            const int i = int(c % std::size_t(n.x())),
-                      j = int(c / std::size_t(n.x()) % std::size_t(n.y())),
-                      k = int(c / (std::size_t(n.x()) * std::size_t(n.y())));
-            const int next[6][3] = {{i - 1, j, k}, {i + 1, j, k}, {i, j - 1, k},
-                                    {i, j + 1, k}, {i, j, k - 1}, {i, j, k + 1}};
-            for (const auto& q : next) {
-                if (!g.in_bounds(q[0], q[1], q[2])) continue;
-                const std::size_t d = g.index(q[0], q[1], q[2]);
-                if (label[d] >= 0 || g.data()[d] <= field.iso) continue;
-                label[d] = count;
-                stack.push_back(d);
-            }
-        }
-        ++count;
+        flood_inside(field, label, count++, stack);
     }
     return count;
 }
