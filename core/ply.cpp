@@ -14,13 +14,35 @@ namespace {
 
 static_assert(sizeof(float) == 4 && sizeof(double) == 8);
 
+/// A PLY value type, resolved once from its name in the header (not once per value).
+struct ValueType {
+    enum Kind : std::uint8_t { none, i8, u8, i16, u16, i32, u32, f32, f64 } kind = none;
+    int size = 0;  ///< bytes in binary files
+};
+
+/// The type of a PLY type name; kind none for a name PLY does not define.
+ValueType value_type(const std::string& name) {
+    static const std::map<std::string, ValueType> types = {
+        {"char", {ValueType::i8, 1}},    {"int8", {ValueType::i8, 1}},
+        {"uchar", {ValueType::u8, 1}},   {"uint8", {ValueType::u8, 1}},
+        {"short", {ValueType::i16, 2}},  {"int16", {ValueType::i16, 2}},
+        {"ushort", {ValueType::u16, 2}}, {"uint16", {ValueType::u16, 2}},
+        {"int", {ValueType::i32, 4}},    {"int32", {ValueType::i32, 4}},
+        {"uint", {ValueType::u32, 4}},   {"uint32", {ValueType::u32, 4}},
+        {"float", {ValueType::f32, 4}},  {"float32", {ValueType::f32, 4}},
+        {"double", {ValueType::f64, 8}}, {"float64", {ValueType::f64, 8}}};
+    auto it = types.find(name);
+    return it == types.end() ? ValueType{} : it->second;
+}
+
 /// One property of a PLY element, as read: scalar values or, for list properties, lists.
 struct PlyProperty {
     std::string name;
-    std::string type;        ///< value type
-    std::string count_type;  ///< non-empty for list properties
+    ValueType type;        ///< value type
+    ValueType count_type;  ///< kind none unless a list property
     std::vector<double> values;
     std::vector<std::vector<std::int64_t>> lists;
+    bool is_list() const { return count_type.kind != ValueType::none; }
 };
 
 struct PlyElement {
@@ -44,28 +66,29 @@ struct PlyFile {
     }
 };
 
-int type_size(const std::string& t) {
-    static const std::map<std::string, int> sizes = {
-        {"char", 1},  {"uchar", 1},   {"int8", 1},   {"uint8", 1},  {"short", 2}, {"ushort", 2},
-        {"int16", 2}, {"uint16", 2},  {"int", 4},    {"uint", 4},   {"int32", 4}, {"uint32", 4},
-        {"float", 4}, {"float32", 4}, {"double", 8}, {"float64", 8}};
-    auto it = sizes.find(t);
-    return it == sizes.end() ? 0 : it->second;
-}
-
-double decode(const std::string& t, const char* p) {
+double decode(ValueType t, const char* p) {
     auto get = [p](auto v) {
         std::memcpy(&v, p, sizeof v);
         return double(v);
     };
-    if (t == "char" || t == "int8") return get(std::int8_t{});
-    if (t == "uchar" || t == "uint8") return get(std::uint8_t{});
-    if (t == "short" || t == "int16") return get(std::int16_t{});
-    if (t == "ushort" || t == "uint16") return get(std::uint16_t{});
-    if (t == "int" || t == "int32") return get(std::int32_t{});
-    if (t == "uint" || t == "uint32") return get(std::uint32_t{});
-    if (t == "float" || t == "float32") return get(float{});
-    return get(double{});
+    switch (t.kind) {
+        case ValueType::i8:
+            return get(std::int8_t{});
+        case ValueType::u8:
+            return get(std::uint8_t{});
+        case ValueType::i16:
+            return get(std::int16_t{});
+        case ValueType::u16:
+            return get(std::uint16_t{});
+        case ValueType::i32:
+            return get(std::int32_t{});
+        case ValueType::u32:
+            return get(std::uint32_t{});
+        case ValueType::f32:
+            return get(float{});
+        default:
+            return get(double{});
+    }
 }
 
 PlyFile read_ply(const std::filesystem::path& path) {
@@ -98,15 +121,17 @@ PlyFile read_ply(const std::filesystem::path& path) {
         } else if (word == "property") {
             if (ply.elements.empty()) throw fail("property before any element");
             PlyProperty p;
-            std::string t;
+            std::string t, count_type, type;
             s >> t;
             if (t == "list")
-                s >> p.count_type >> p.type >> p.name;
+                s >> count_type >> type >> p.name;
             else {
-                p.type = t;
+                type = t;
                 s >> p.name;
             }
-            if (!s || !type_size(p.type) || (!p.count_type.empty() && !type_size(p.count_type)))
+            p.type = value_type(type);
+            if (t == "list") p.count_type = value_type(count_type);
+            if (!s || !p.type.size || (t == "list" && !p.count_type.size))
                 throw fail("bad property line '" + line + "'");
             ply.elements.back().properties.push_back(p);
         } else if (word == "end_header") {
@@ -126,7 +151,7 @@ PlyFile read_ply(const std::filesystem::path& path) {
         return at < 0 ? 0 : file_size - std::uintmax_t(at);
     };
     // Every value takes at least its type's size in binary, one character in ASCII.
-    auto min_size = [&](const std::string& type) { return binary ? type_size(type) : 1; };
+    auto min_size = [&](ValueType type) { return binary ? type.size : 1; };
     // Values stored as integers (list lengths and entries): checked before the cast.
     auto integer = [&](double v, const std::string& what) {
         if (!(std::abs(v) < 9.2e18)) throw fail(what + " " + std::to_string(v) + " out of range");
@@ -137,13 +162,12 @@ PlyFile read_ply(const std::filesystem::path& path) {
         // An element without properties stores nothing, whatever count it claims.
         if (e.properties.empty()) continue;
         std::uintmax_t min_record = 0;
-        for (auto& p : e.properties)
-            min_record += min_size(p.count_type.empty() ? p.type : p.count_type);
+        for (auto& p : e.properties) min_record += min_size(p.is_list() ? p.count_type : p.type);
         if (min_record > 0 && e.count > remaining() / min_record)
             throw fail("element " + e.name + " claims " + std::to_string(e.count) +
                        " records, more than the file holds");
         for (auto& p : e.properties) {
-            if (p.count_type.empty())
+            if (!p.is_list())
                 p.values.resize(e.count);
             else
                 p.lists.resize(e.count);
@@ -152,8 +176,8 @@ PlyFile read_ply(const std::filesystem::path& path) {
         std::size_t record = 0;
         bool fixed = binary;
         for (auto& p : e.properties) {
-            fixed = fixed && p.count_type.empty();
-            record += type_size(p.type);
+            fixed = fixed && !p.is_list();
+            record += p.type.size;
         }
         if (fixed) {
             std::vector<char> buf(record * e.count);
@@ -163,25 +187,25 @@ PlyFile read_ply(const std::filesystem::path& path) {
                 const char* p = buf.data() + i * record;
                 for (auto& prop : e.properties) {
                     prop.values[i] = decode(prop.type, p);
-                    p += type_size(prop.type);
+                    p += prop.type.size;
                 }
             }
             continue;
         }
         for (std::size_t i = 0; i < e.count; ++i) {
             for (auto& prop : e.properties) {
-                auto next = [&](const std::string& t) {
+                auto next = [&](ValueType t) {
                     if (!binary) {
                         double v;
                         if (!(in >> v)) throw fail("truncated " + e.name + " data");
                         return v;
                     }
                     char b[8];
-                    in.read(b, type_size(t));
+                    in.read(b, t.size);
                     if (!in) throw fail("truncated " + e.name + " data");
                     return decode(t, b);
                 };
-                if (prop.count_type.empty()) {
+                if (!prop.is_list()) {
                     prop.values[i] = next(prop.type);
                 } else {
                     const auto n = integer(next(prop.count_type), "list length");
@@ -256,7 +280,7 @@ ParticleSet read_particles_ply(const std::filesystem::path& path, PlyComments* c
     const auto& props = v->properties;
     for (std::size_t k = 0; k < props.size(); ++k) {
         const std::string& name = props[k].name;
-        if (name == "x" || name == "y" || name == "z" || !props[k].count_type.empty()) continue;
+        if (name == "x" || name == "y" || name == "z" || props[k].is_list()) continue;
         std::string stem = name.substr(0, name.size() - 1);
         if (k + 2 < props.size() && name.back() == 'x' && props[k + 1].name == stem + "y" &&
             props[k + 2].name == stem + "z") {
@@ -318,7 +342,7 @@ TriangleMesh read_mesh_ply(const std::filesystem::path& path) {
     if (const PlyElement* f = ply.find("face")) {
         const PlyProperty* idx = f->find("vertex_indices");
         if (!idx) idx = f->find("vertex_index");
-        if (!idx || idx->count_type.empty())
+        if (!idx || !idx->is_list())
             throw IoError(path.string() + ": PLY faces lack a vertex_indices list");
         // Checked before the cast: an index beyond int32 would be undefined behaviour.
         auto vertex = [&](auto x) {
