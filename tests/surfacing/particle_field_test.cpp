@@ -145,6 +145,8 @@ TEST(ParticleField, SameResultWithOneAndTwoThreads) {
     for (const std::string& method : surfacer_names()) {
         SurfaceParams p;
         p.method = method;
+        p.mesh_smoothing = 2;  // and the volume step after it
+        p.keep_volume = true;
         TriangleMesh a, b;
         {
             tbb::global_control limit(tbb::global_control::max_allowed_parallelism, 1);
