@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdint>
 #include <map>
-#include <numeric>
 
 #include "core/parallel.h"
 
@@ -79,30 +78,6 @@ void smooth_mesh(TriangleMesh& mesh, int iterations, float lambda, float mu) {
     compute_vertex_normals(mesh);
 }
 
-int mesh_components(const TriangleMesh& mesh, std::vector<int>& component) {
-    const std::size_t nv = mesh.positions.size();
-    std::vector<std::int32_t> parent(nv);
-    std::iota(parent.begin(), parent.end(), 0);
-    auto find = [&](std::int32_t v) {
-        while (parent[v] != v) v = parent[v] = parent[parent[v]];
-        return v;
-    };
-    for (const Tri& t : mesh.triangles)
-        for (int k = 1; k < 3; ++k) {
-            const std::int32_t a = find(t[0]), b = find(t[k]);
-            if (a != b) parent[std::max(a, b)] = std::min(a, b);
-        }
-    component.assign(nv, -1);
-    std::vector<int> id(nv, -1);
-    int count = 0;
-    for (std::size_t v = 0; v < nv; ++v) {
-        const std::int32_t root = find(std::int32_t(v));
-        if (id[root] < 0) id[root] = count++;
-        component[v] = id[root];
-    }
-    return count;
-}
-
 std::vector<double> component_volumes(const TriangleMesh& mesh, const std::vector<int>& component,
                                       int count) {
     // Signed tetrahedra against each component's first vertex (any origin gives a closed
@@ -153,7 +128,8 @@ void correct_volumes(TriangleMesh& mesh, const std::vector<int>& group,
     }
 }
 
-double surface_roughness(const TriangleMesh& mesh, double patch) {
+Roughness surface_roughness(const TriangleMesh& mesh, double patch,
+                            const std::optional<Aabb>& window) {
     // Per square: the normal equations of y = a x + b z + c, summed in coordinates relative
     // to the square's corner.
     struct Fit {
@@ -171,6 +147,7 @@ double surface_roughness(const TriangleMesh& mesh, double patch) {
     }
     for (std::size_t v = 0; v < m->positions.size(); ++v) {
         if (m->normals[v].y() < 0.9f) continue;
+        if (window && !window->contains(m->positions[v].cast<Real>())) continue;
         const Eigen::Vector3d p = m->positions[v].cast<double>();
         const long i = long(std::floor(p.x() / patch)), k = long(std::floor(p.z() / patch));
         Fit& f = squares[{i, k}];
@@ -191,7 +168,7 @@ double surface_roughness(const TriangleMesh& mesh, double patch) {
             ++count;
         }
     }
-    return count ? std::sqrt(sum2 / double(count)) : 0;
+    return {count ? std::sqrt(sum2 / double(count)) : 0, count};
 }
 
 std::map<std::pair<long, long>, double> top_heights(const TriangleMesh& mesh, const Aabb& window,

@@ -2,6 +2,7 @@
 /// Smoothing of closed liquid meshes that keeps each body's volume, and the measure of
 /// roughness it is judged by.
 #include <map>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -17,12 +18,8 @@ namespace tide::surfacing {
 /// with correct_volumes). Normals are recomputed.
 void smooth_mesh(TriangleMesh& mesh, int iterations, float lambda, float mu);
 
-/// Connected components of the mesh (triangles sharing a vertex), one id per vertex,
-/// numbered 0.. in order of their first vertex; returns the number of components.
-int mesh_components(const TriangleMesh& mesh, std::vector<int>& component);
-
-/// Enclosed volume [m^3] of each component (divergence theorem, so a cavity's inner surface
-/// counts negatively).
+/// Enclosed volume [m^3] of each of `count` groups of vertices (component[v] its group, < 0
+/// none; divergence theorem, so a cavity's inner surface counts negatively).
 std::vector<double> component_volumes(const TriangleMesh& mesh, const std::vector<int>& component,
                                       int count);
 
@@ -34,10 +31,16 @@ void correct_volumes(TriangleMesh& mesh, const std::vector<int>& group,
                      const std::vector<double>& target, double max_step, int steps = 4);
 
 /// The local roughness of the up-facing surface (+y): the vertices whose normal has
-/// n_y >= 0.9 are binned into squares of `patch` [m] in x-z, a plane y = a x + b z + c fitted
-/// to each square holding at least 8 of them, and the RMS of all their distances from their
-/// planes returned [m]. Waves longer than the square hardly count; pits and bumps do.
-double surface_roughness(const TriangleMesh& mesh, double patch);
+/// n_y >= 0.9 (and that lie in `window`, if given) are binned into squares of `patch` [m] in
+/// x-z, a plane y = a x + b z + c fitted to each square holding at least 8 of them, and the RMS
+/// of all their distances from their planes returned [m], with how many vertices it counts.
+/// Waves longer than the square hardly count; pits and bumps do.
+struct Roughness {
+    double rms = 0;
+    std::size_t vertices = 0;
+};
+Roughness surface_roughness(const TriangleMesh& mesh, double patch,
+                            const std::optional<Aabb>& window = std::nullopt);
 
 /// The height [m] of the mesh's top above each node (i step, k step) of a square lattice in
 /// x-z: the highest triangle over it (linear in the triangle), for triangles whose first vertex

@@ -337,16 +337,8 @@ ParticleField zhu_bridson_field(const ParticleSet& particles, Real default_radiu
 
 namespace {
 
-/// Yu & Turk 2013 (§4, eq. 6-7; §5, eq. 11-15) for the particle at x, from the moments of
-/// its neighbours within the reach (itself included): the smoothed
-/// centre x_i + lambda * (weighted mean of d_j), and the world-from-unit map M of its kernel,
-/// whose unit ball is the support. Weights w = 1 - (|d| / reach)^3. The covariance's
-/// eigenvalues, clamped to at least 1/max_stretch of the largest, set the axes' lengths as in
-/// Yu & Turk's G = R diag(1/sigma) R^T, here normalised to the isotropic support's volume (so
-/// a neighbourhood of any shape keeps the isotropic kernel's mass, and the iso level keeps its
-/// meaning). Particles with fewer than min_neighbours neighbours blend to the isotropic kernel
-/// on the particle itself (at half of them fully), so the kernel does not jump as a neighbour
-/// comes or goes, and a few scattered drops are not pulled together.
+/// A particle's kernel: an ellipsoid about its (smoothed) centre, whose unit ball is the
+/// support.
 struct Anisotropy {
     Vec3 centre;
     Eigen::Matrix3d axes;  ///< columns: unit axes of the ellipsoid
@@ -375,6 +367,16 @@ struct Moments {
     }
 };
 
+/// Yu & Turk 2013 (§4, eq. 6-7; §5, eq. 11-15) for the particle at x, from the moments of
+/// its neighbours within the reach (itself included): the smoothed
+/// centre x_i + lambda * (weighted mean of d_j), and the world-from-unit map M of its kernel,
+/// whose unit ball is the support. Weights w = 1 - (|d| / reach)^3. The covariance's
+/// eigenvalues, clamped to at least 1/max_stretch of the largest, set the axes' lengths as in
+/// Yu & Turk's G = R diag(1/sigma) R^T, here normalised to the isotropic support's volume (so
+/// a neighbourhood of any shape keeps the isotropic kernel's mass, and the iso level keeps its
+/// meaning). Particles with fewer than min_neighbours neighbours blend to the isotropic kernel
+/// on the particle itself (at half of them fully), so the kernel does not jump as a neighbour
+/// comes or goes, and a few scattered drops are not pulled together.
 Anisotropy anisotropy(const Vec3& x, const Moments& m, Real support, const FieldParams& p) {
     const double wsum = m.w;
     const std::uint32_t count = m.count;
@@ -503,12 +505,12 @@ ParticleField anisotropic_field(const ParticleSet& particles, Real default_radiu
     }
     const Aabb bounds = particle_bounds(particles);
     Real max_radius = 0;
-    for (std::size_t i = 0; i < np; ++i) max_radius = std::max(max_radius, radius[i]);
+    double radius_sum = 0;
+    for (std::size_t i = 0; i < np; ++i)
+        max_radius = std::max(max_radius, radius[i]), radius_sum += radius[i];
     const Real reach = params.anisotropy_scale * max_radius;
 
     // Each particle's kernel from its neighbourhood (in the neighbour grid's sorted order).
-    double radius_sum = 0;
-    for (std::size_t i = 0; i < np; ++i) radius_sum += radius[i];
     const std::vector<std::uint8_t> deep =
         deep_inside(particles, bounds, reach, Real(radius_sum / double(np)));
     NeighborGrid neighbours;

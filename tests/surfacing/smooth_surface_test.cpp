@@ -65,16 +65,9 @@ TEST(SmoothSurface, ADisorderedRestingPoolIsFlatAndHoldsItsVolume) {
     EXPECT_EQ(mesh_open_or_inconsistent_edges(mesh), 0u);
     EXPECT_NEAR(mesh_volume(mesh) / particles_volume(pool.size()), 1.0, 0.02);
     // The top away from the rounded rim (a void inside has up-facing faces too).
-    TriangleMesh top;
-    for (std::size_t v = 0; v < mesh.positions.size(); ++v) {
-        const Vec3f& p = mesh.positions[v];
-        if (kTop.contains(p.cast<Real>()) && mesh.normals[v].y() >= 0.9f) {
-            top.positions.push_back(p);
-            top.normals.push_back(mesh.normals[v]);
-        }
-    }
-    ASSERT_GT(top.positions.size(), 1000u);
-    EXPECT_LT(surface_roughness(top, 0.03) / r, 0.05);
+    const Roughness top = surface_roughness(mesh, 0.03, kTop);
+    ASSERT_GT(top.vertices, 1000u);
+    EXPECT_LT(top.rms / r, 0.05);
 }
 
 TEST(SmoothSurface, AStillPoolsSurfaceMovesLessThanItsParticles) {
@@ -140,10 +133,7 @@ TEST(SmoothSurface, TaubinSmoothingRemovesBumpsAndTheCorrectionKeepsTheVolume) {
     const double before = spread(sphere), volume = mesh_volume(sphere);
     smooth_mesh(sphere, 10, 0.5f, -0.53f);
     EXPECT_LT(spread(sphere), 0.5 * before);  // white noise: its low frequencies pass
-    std::vector<int> group;
-    const int count = mesh_components(sphere, group);
-    ASSERT_EQ(count, 1);
-    correct_volumes(sphere, group, {volume}, 0.05);
+    correct_volumes(sphere, std::vector<int>(sphere.positions.size(), 0), {volume}, 0.05);
     EXPECT_NEAR(mesh_volume(sphere) / volume, 1.0, 1e-4);
     EXPECT_EQ(mesh_open_or_inconsistent_edges(sphere), 0u);
 }

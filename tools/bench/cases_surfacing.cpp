@@ -62,10 +62,11 @@ namespace {
 constexpr Real kColumnRadius = 0.005;  ///< particle radius of the column cases [m]
 /// The roughness measure's square [m]: 3 voxels of the ball_in_tank shot.
 constexpr double kRoughnessPatch = 0.03;
-/// Taubin iterations of the shots' smooth surfacing.
+/// Laplacian iterations of the shots' smooth surfacing.
 constexpr int kSmoothIterations = 10;
 
-/// The shots' smooth surfacing (what the MAC and SPH presets use), with the bench's overrides.
+/// The presets' surface block (scenes/genevaux2003/ball_in_tank.json), with the bench's
+/// overrides; the kernels' shape parameters are the method's defaults.
 surfacing::SurfaceParams smooth_params(const Args& args, Real voxel) {
     surfacing::SurfaceParams params;
     params.method = args.method.empty() ? "yu_turk2013" : args.method;
@@ -75,8 +76,6 @@ surfacing::SurfaceParams smooth_params(const Args& args, Real voxel) {
     params.voxel_size = voxel;
     params.kernel_scale = 4;
     params.iso = 1.5;
-    params.anisotropy_scale = 8;
-    params.centre_smoothing = 1;
     return params;
 }
 
@@ -104,7 +103,7 @@ Result surface_column(const Args& args, const surfacing::SurfaceParams& params,
     auto t0 = std::chrono::steady_clock::now();
     TriangleMesh mesh = surfacing::surface_particles(particles, r, params);
     double wall = seconds_since(t0);
-    // The grid surface_particles builds: bounds padded by support + 2 voxels.
+    // The grid surface_particles builds for round kernels: bounds padded by support + 2 voxels.
     const Aabb b = particles.bounds();
     double voxels = 1;
     for (int a = 0; a < 3; ++a)
@@ -125,24 +124,6 @@ Result bench_surface_particles(const Args& args) {
 Result bench_surface_particles_smooth(const Args& args) {
     return surface_column(args, smooth_params(args, kColumnRadius), "surface_particles_smooth");
 }
-
-namespace {
-
-/// Up-facing vertices of the pool's top away from its rim: the squares of the roughness
-/// measure lie wholly on the flat part.
-TriangleMesh top_window(const TriangleMesh& mesh, const Aabb& window) {
-    TriangleMesh top;
-    for (std::size_t v = 0; v < mesh.positions.size(); ++v) {
-        const Vec3f& p = mesh.positions[v];
-        if (window.contains(p.cast<Real>()) && mesh.normals[v].y() >= 0.9f) {
-            top.positions.push_back(p);
-            top.normals.push_back(mesh.normals[v]);
-        }
-    }
-    return top;
-}
-
-}  // namespace
 
 Result bench_surface_still(const Args& args) {
     // A pool 1 m across and 20 particles deep (200k at the default size), r = 5 mm, voxel = r:
@@ -176,8 +157,7 @@ Result bench_surface_still(const Args& args) {
     // The top's vertices only: a void inside the liquid has up-facing faces too.
     const Real top_layer = 2 * r * (depth - 3);
     const Aabb window{Vec3(margin, top_layer, margin), Vec3(width - margin, 1, width - margin)};
-    const TriangleMesh top = top_window(mesh, window);
-    const double roughness = surfacing::surface_roughness(top, kRoughnessPatch);
+    const double roughness = surfacing::surface_roughness(mesh, kRoughnessPatch, window).rms;
 
     const double volume = std::pow(2 * r, 3) * double(pool.size());
     // Frame to frame: the RMS change of the top's height over a lattice of voxel spacing.
