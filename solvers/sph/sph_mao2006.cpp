@@ -30,6 +30,8 @@ constexpr Real kInterfaceRelief = Real(0.05);
 /// step is about ten times an eos step, so a particle can reach deep into the other fluid,
 /// and the whole exit distance (up to 2 h) put it onto its own fluid's particles.
 constexpr Real kProjectionStep = Real(0.25);
+/// dfsph: the density solve checks its prediction at most this many times a step.
+constexpr int kPredictionChecks = 10;
 using Mat3 = Eigen::Matrix<Real, 3, 3>;
 
 /// dfsph with several fluids: a particle's sums over the other fluids' neighbours for its
@@ -263,7 +265,7 @@ Real SphMao2006::wall_table(const std::vector<Real>& table, Real d) const {
     return table[std::size_t(i)] * (1 - f) + table[std::size_t(i) + 1] * f;
 }
 
-void SphMao2006::box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Real& squares) const {
+SphMao2006::WallSums SphMao2006::box_edge_sums(const Vec3& x) const {
     // The lattice continued beyond the box's faces within h of x: along an axis with such a
     // face its sites lie half a spacing and whole spacings beyond the face (as the half-space
     // table's rows), along the others they are aligned with x. Every site beyond any of the
@@ -287,8 +289,7 @@ void SphMao2006::box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Rea
         // The site of the axis's lattice nearest x, then reach sites each way.
         start[a] = first + dp * std::round((x[a] - first) / dp) - dp * Real(reach);
     }
-    density = 0, squares = 0;
-    gradient = Vec3::Zero();
+    WallSums sums;
     for (int k = 0; k <= 2 * reach; ++k)
         for (int j = 0; j <= 2 * reach; ++j)
             for (int i = 0; i <= 2 * reach; ++i) {
@@ -302,36 +303,40 @@ void SphMao2006::box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Rea
                 const Vec3 rel = site - x;
                 const Real r = rel.norm();
                 if (!(r < h_)) continue;
-                density += W.value(r);
+                sums.density += W.value(r);
                 const Vec3 g = W.gradient(rel, r);  // into the fluid, as the tables' push
-                gradient += g;
-                squares += g.squaredNorm();
+                sums.push += g;
+                sums.squares += g.squaredNorm();
             }
+    return sums;
 }
 
-int SphMao2006::walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces,
-                           Real* friction) const {
-    int n = 0;
-    if (friction) *friction = 0;
-    if (context_.obstacles && !context_.obstacles->empty()) {
-        const ObstacleHit hit = context_.obstacles->closest(x);
-        if (hit.index >= 0 && hit.distance < h_) {
-            distance[n] = hit.distance;
-            normal[n++] = hit.normal;
-            if (friction)
-                *friction = (*context_.obstacles)[std::size_t(hit.index)].contact.friction;
-        }
+SphMao2006::WallSums SphMao2006::box_walls(const Vec3& x) const {
+    // Near an edge or a corner of the domain box its faces are summed as one continued
+    // lattice; a single face by its half-space tables.
+    const Aabb& box = context_.domain;
+    int faces = 0;
+    Real distance = 0;
+    Vec3 normal = Vec3::Zero();
+    for (int a = 0; a < 3; ++a) {
+        if (x[a] - box.min[a] < h_) ++faces, distance = x[a] - box.min[a], normal = Vec3::Unit(a);
+        if (box.max[a] - x[a] < h_) ++faces, distance = box.max[a] - x[a], normal = -Vec3::Unit(a);
     }
-    const int obstacles = n;
-    const Aabb& d = context_.domain;
-    for (int a = 0; a < 3 && n < 4; ++a) {
-        if (x[a] - d.min[a] < h_ && n < 4)
-            distance[n] = x[a] - d.min[a], normal[n++] = Vec3::Unit(a);
-        if (d.max[a] - x[a] < h_ && n < 4)
-            distance[n] = d.max[a] - x[a], normal[n++] = -Vec3::Unit(a);
+    if (faces >= 2) return box_edge_sums(x);
+    WallSums sums;
+    if (faces == 1) {
+        sums.density = wall_table(wall_density_, distance);
+        sums.push = wall_table(wall_gradient_, distance) * normal;
+        sums.squares = wall_table(wall_square_, distance);
     }
-    if (box_faces) *box_faces = n - obstacles;
-    return n;
+    return sums;
+}
+
+bool SphMao2006::near_box(const Vec3& x, Real reach) const {
+    const Aabb& box = context_.domain;
+    for (int a = 0; a < 3; ++a)
+        if (x[a] - box.min[a] < reach || box.max[a] - x[a] < reach) return true;
+    return false;
 }
 
 void SphMao2006::gather(const State& s) {
@@ -342,7 +347,7 @@ void SphMao2006::gather(const State& s) {
     w.fluid.resize(n), w.mass.resize(n), w.rho.resize(n), w.p.resize(n);
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
     w.x.resize(n), w.v.resize(n), w.a.resize(n), w.push.resize(n), w.normal.resize(n),
-        w.wall.resize(n);
+        w.wall.resize(n), w.box.resize(n), w.offset.resize(n), w.predicted.resize(n);
     const bool holds_obstacles = params_.pressure == PressureSolver::dfsph && context_.obstacles &&
                                  !context_.obstacles->empty();
     w.obstacle.resize(holds_obstacles ? n : 0), w.friction.resize(holds_obstacles ? n : 0);
@@ -493,34 +498,26 @@ void SphMao2006::densities() {
             w.crossed[i] = 0;
         }
         run.at += kept, run.next = i + 1;
-        Real wd[4];
-        Vec3 wn[4];
-        int box_faces = 0;
-        Real friction = 0;
-        const int walls = walls_near(x[i], wd, wn, &box_faces, &friction);
-        if (!w.obstacle.empty()) {
-            const bool near = walls > box_faces;  // the obstacle comes first
-            w.obstacle[i] << (near ? wn[0] : Vec3::UnitY()), near ? wd[0] : h_;
-            w.friction[i] = friction;
-        }
         const Real mi = w.mass[i];
         sum = mi * (sum + cross.density), gradient *= mi, squares *= mi * mi;
-        Vec3 wall = Vec3::Zero();
-        // Near an edge or a corner of the domain box its faces are summed as one continued
-        // lattice; a single face, and an obstacle, by their half-space tables.
-        const int tabled = box_faces >= 2 ? walls - box_faces : walls;
-        for (int k = 0; k < tabled; ++k) {
-            sum += mi * wall_table(wall_density_, wd[k]);
-            wall += mi * wall_table(wall_gradient_, wd[k]) * wn[k];
-            squares += mi * mi * wall_table(wall_square_, wd[k]);
-        }
-        if (box_faces >= 2) {
-            Real density = 0, square = 0;
-            Vec3 push = Vec3::Zero();
-            box_edge_sums(x[i], density, push, square);
-            sum += mi * density;
-            wall += mi * push;
-            squares += mi * mi * square;
+        // The walls: the domain box's faces, and the nearest obstacle by its half-space
+        // tables.
+        const WallSums box = box_walls(x[i]);
+        w.box[i] << mi * box.push, mi * box.density;
+        sum += mi * box.density, squares += mi * mi * box.squares;
+        Vec3 wall = mi * box.push;
+        if (!w.obstacle.empty()) w.obstacle[i] << Vec3::UnitY(), h_, w.friction[i] = 0;
+        if (context_.obstacles && !context_.obstacles->empty()) {
+            const ObstacleHit hit = context_.obstacles->closest(x[i]);
+            if (hit.index >= 0 && hit.distance < h_) {
+                sum += mi * wall_table(wall_density_, hit.distance);
+                wall += mi * wall_table(wall_gradient_, hit.distance) * hit.normal;
+                squares += mi * mi * wall_table(wall_square_, hit.distance);
+                if (!w.obstacle.empty()) {
+                    w.obstacle[i] << hit.normal, hit.distance;
+                    w.friction[i] = (*context_.obstacles)[std::size_t(hit.index)].contact.friction;
+                }
+            }
         }
         w.wall[i] = wall;
         if (dfsph) {
@@ -893,13 +890,16 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
         const Real rest = rest_[w.fluid[i]];
         Real found = w.rho[i] - rest;
         if (mixed_ && w.other[i] >= 0) found = std::min(found, kInterfaceRelief * rest);
-        return std::max(Real(0), found + dt * rate);
+        return std::max(Real(0), found + dt * rate + w.offset[i]);
     };
     if (divergence) {
         warm_start(stiffness, dt, w.scaled);
         apply_stiffness(dt);
     }
-    int iteration = 0;
+    int iteration = 0, checks = 0;
+    Real moved = std::numeric_limits<Real>::infinity();  // by the last check, relative to rho_0
+    bool checked = false;                                // and no correction since
+    if (!divergence) std::fill(w.offset.begin(), w.offset.end(), Real(0));
     while (true) {
         // The summed compression relative to rho_0, over blocks of particles fixed by n
         // alone and then over the blocks' sums: the same on any number of threads.
@@ -932,11 +932,76 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
         // toe: 5-7 % at a mean of 0.1 %) when most are at rest.
         const bool converged = error.sum / double(n) < double(tolerance) &&
                                error.worst < double(params_.peak_density_tolerance);
+        // The density solve's linear prediction, converged, is checked against the densities
+        // at the predicted positions; where they differ the solve goes on from the measured
+        // difference, until a check moves no particle's prediction by more than half the
+        // peak tolerance.
+        const bool settled = divergence || moved <= Real(0.5) * params_.peak_density_tolerance;
+        if (iteration > 0 && converged && !settled && !checked && checks < kPredictionChecks) {
+            moved = check_prediction(dt);
+            ++checks, checked = true;
+            continue;
+        }
         if ((iteration > 0 && converged) || iteration >= params_.max_iterations) break;
-        ++iteration;
+        ++iteration, checked = false;
         apply_stiffness(dt, &stiffness);
     }
     return iteration;
+}
+
+Real SphMao2006::check_prediction(Real dt) {
+    // The linear prediction rho_i + dt D rho_i / Dt misses the kernel's curvature: at the
+    // step a flow CFL allows, two particles closing at the fastest speed move 0.8 spacing
+    // towards each other (db64k: 0.4 % predicted, 9 % found at the next step). The densities
+    // at x + dt v from the step's neighbour lists (particles arriving from beyond h are
+    // missed; they add under 1 %) and the domain box's continued lattice at its exact
+    // distance; an obstacle is kept linear (its nearest face can switch within the step,
+    // and that jump destabilised a column resting in a tank).
+    Work& w = w_;
+    const CubicKernel W(h_);
+    const std::size_t n = w.v.size();
+    parallel_for(
+        0, n, [&](std::size_t i) { w.predicted[i] = w.x[i] + dt * w.v[i]; }, 4096);
+    return tbb::parallel_deterministic_reduce(
+        tbb::blocked_range<std::size_t>(0, n, 1024), Real(0),
+        [&](const tbb::blocked_range<std::size_t>& r, Real moved) {
+            const CubicKernel kernel = W;  // (a local: the kernel loop below vectorises)
+            for (std::size_t i = r.begin(); i != r.end(); ++i) {
+                if (mixed_ && w.other[i] >= 0) continue;  // left to the collision model
+                const Vec4 pi = w.predicted[i];
+                Real sum = 0;
+                if (w.listed[i] <= listed_capacity_) {
+                    const std::uint32_t* list = w.list.data() + w.first[i];
+                    const int listed = w.listed[i];
+                    Real d2[NeighborGrid::kBatch];
+                    for (int first = 0; first < listed; first += int(NeighborGrid::kBatch)) {
+                        const int count = std::min(int(NeighborGrid::kBatch), listed - first);
+                        for (int k = 0; k < count; ++k)
+                            d2[k] = (pi - w.predicted[list[first + k]]).squaredNorm();
+#pragma omp simd reduction(+ : sum)
+                        for (int k = 0; k < count; ++k) sum += kernel.value(std::sqrt(d2[k]));
+                    }
+                } else {
+                    sum = sum_listed(i, Real(0), [&](std::uint32_t j, const Vec4&, const Vec4&) {
+                        return kernel.value((pi - w.predicted[j]).norm());
+                    });
+                }
+                // The box at the predicted position; an obstacle linear, as in the solve.
+                const Real mi = w.mass[i];
+                const Vec3 vi = w.v[i].head<3>(), x = pi.head<3>() + grid_->origin();
+                const Real box = near_box(x, h_) ? mi * box_walls(x).density : Real(0);
+                Real obstacle = -dt * vi.dot(w.wall[i] - w.box[i].head<3>());
+                if (!w.obstacle.empty())
+                    obstacle += mi * wall_table(wall_density_, w.obstacle[i].w());
+                const Real exact = mi * sum + box + obstacle;
+                const Real linear = w.rho[i] + dt * density_rate(i);
+                const Real offset = exact - linear;
+                moved = std::max(moved, std::abs(offset - w.offset[i]) / rest_[w.fluid[i]]);
+                w.offset[i] = offset;
+            }
+            return moved;
+        },
+        [](Real a, Real b) { return std::max(a, b); });
 }
 
 void SphMao2006::step(State& s, Real dt) {

@@ -150,15 +150,19 @@ class SphMao2006 {
     /// at kWallSamples distances over [0, h].
     static constexpr int kWallSamples = 64;
     std::vector<Real> wall_density_, wall_gradient_, wall_square_;
-    /// Distance and inward normal of the walls within h of x (the nearest obstacle first,
-    /// then the domain box's faces, of which there are *box_faces), at most 4.
-    /// (and the nearest obstacle's friction in *friction, 0 when none is near).
-    int walls_near(const Vec3& x, Real* distance, Vec3* normal, int* box_faces = nullptr,
-                   Real* friction = nullptr) const;
-    /// Per unit mass, the density, push (the gradient sum, into the fluid) and squared-
-    /// gradient sums of the lattice continued beyond the domain box's faces within h of x,
-    /// each site counted once: for edges and corners, where the faces' tables overlap.
-    void box_edge_sums(const Vec3& x, Real& density, Vec3& gradient, Real& squares) const;
+    /// Per unit mass, a particle's density, push (the gradient sum, into the fluid) and
+    /// squared-gradient sums from walls.
+    struct WallSums {
+        Real density = 0, squares = 0;
+        Vec3 push = Vec3::Zero();
+    };
+    /// The domain box's faces within h of x.
+    WallSums box_walls(const Vec3& x) const;
+    /// The lattice continued beyond the domain box's faces within h of x, each site
+    /// counted once: for edges and corners, where the faces' tables overlap.
+    WallSums box_edge_sums(const Vec3& x) const;
+    /// Whether x is within `reach` of a face of the domain box.
+    bool near_box(const Vec3& x, Real reach) const;
     Real wall_table(const std::vector<Real>& table, Real d) const;
     /// Neighbour grid of the current positions (rebuilt by build_neighbors; shared so that
     /// const queries can use it and copies of the solver stay cheap).
@@ -185,6 +189,11 @@ class SphMao2006 {
         std::vector<Vec3> a, normal;
         std::vector<Vec3> push;  ///< the pressure's acceleration (a: the other forces')
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
+        std::vector<Vec4> box;   ///< the domain box's share of wall (xyz) and of rho (w)
+        /// dfsph: the density at the predicted positions less the solve's linear prediction,
+        /// at its last check (see check_prediction), and those positions
+        std::vector<Real> offset;
+        std::vector<Vec4> predicted;
         /// dfsph with obstacles: the nearest one's inward normal and distance (h when farther)
         std::vector<Vec4> obstacle;
         std::vector<Real> friction;  ///< and its friction coefficient
@@ -234,6 +243,9 @@ class SphMao2006 {
     /// from the walls (see hold_off_walls in the source).
     void hold_off_walls(std::size_t i, Real dt);
     void measure_compression();
+    /// dfsph: the density solve's offsets from the densities at the predicted positions;
+    /// returns the largest change of an offset, relative to rho_0.
+    Real check_prediction(Real dt);
     Work w_;
     int listed_capacity_ = 0;  ///< own-fluid neighbours kept per slot
     int bulk_neighbors_ = 0;   ///< fewer own-fluid neighbours: a surface particle
