@@ -32,6 +32,10 @@ constexpr Real kInterfaceRelief = Real(0.05);
 constexpr Real kProjectionStep = Real(0.25);
 /// dfsph: the density solve checks its prediction at most this many times a step.
 constexpr int kPredictionChecks = 10;
+/// dfsph: a step whose density solve did not converge is halved at most this many times.
+constexpr int kHalvings = 2;
+/// dfsph: the step bound from the whole acceleration counts this quantile of the particles.
+constexpr double kAccelerationQuantile = 0.999;
 using Mat3 = Eigen::Matrix<Real, 3, 3>;
 
 /// dfsph with several fluids: a particle's sums over the other fluids' neighbours for its
@@ -240,16 +244,17 @@ Real SphMao2006::max_stable_dt(const State& s) const {
         if (fl.shear_modulus > 0) dt = std::min(dt, Real(0.1) * fl.relaxation_time);
     }
     if (s.max_acceleration > 0) dt = std::min(dt, Real(0.25) * std::sqrt(sl / s.max_acceleration));
-    // dfsph: the whole acceleration of the last step, the solve's pressure with the rest,
-    // may shorten the step to a quarter of what the flow and the forces allow. Counting
+    // dfsph: the whole acceleration of the last step (of nearly every particle, see
+    // total_acceleration_quantile), the solve's pressure with the rest, may shorten the step
+    // to a quarter of what the flow and the forces allow. Counting
     // only the explicit forces let the dam break start with 5 ms steps (g alone), in which
     // the toe's pressure moved particles too far for the solve's linear prediction (5 %
     // compression left where it predicted none); without the floor the bound collapsed
     // the step of two colliding fluids, as the push that removes a compression found at a
     // step's start grows as 1 / dt^2.
-    if (dfsph && s.max_total_acceleration > 0)
-        dt = std::min(
-            dt, std::max(Real(0.25) * std::sqrt(sl / s.max_total_acceleration), Real(0.25) * dt));
+    if (dfsph && s.bulk_acceleration > 0)
+        dt = std::min(dt,
+                      std::max(Real(0.25) * std::sqrt(sl / s.bulk_acceleration), Real(0.25) * dt));
     return dt;
 }
 
@@ -942,7 +947,10 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
             ++checks, checked = true;
             continue;
         }
-        if ((iteration > 0 && converged) || iteration >= params_.max_iterations) break;
+        if ((iteration > 0 && converged) || iteration >= params_.max_iterations) {
+            solved_ = converged && (settled || checked);
+            break;
+        }
         ++iteration, checked = false;
         apply_stiffness(dt, &stiffness);
     }
@@ -1004,7 +1012,9 @@ Real SphMao2006::check_prediction(Real dt) {
         [](Real a, Real b) { return std::max(a, b); });
 }
 
-void SphMao2006::step(State& s, Real dt) {
+void SphMao2006::step(State& s, Real dt) { advance(s, dt, 0); }
+
+void SphMao2006::advance(State& s, Real dt, int halvings) {
     const std::size_t n = s.x.size();
     {
         auto t = timers_.time("neighbors");
@@ -1046,6 +1056,15 @@ void SphMao2006::step(State& s, Real dt) {
         auto t = timers_.time("pressure");
         last_iterations_ = solve_pressure(dt, false);
         iterations_ += last_iterations_;
+        // A solve that did not converge within the checks (a particle thrown into a corner
+        // of the box at 12 m/s in db64k, whose prediction swung from check to check): the
+        // step again as two halves, which move it a quarter as far from its linear path.
+        if (!solved_ && halvings < kHalvings) {
+            ++halved_;
+            advance(s, dt / 2, halvings + 1);
+            advance(s, dt / 2, halvings + 1);
+            return;
+        }
     }
     if (elastic_) {
         auto t = timers_.time("forces");
@@ -1066,13 +1085,11 @@ void SphMao2006::step(State& s, Real dt) {
         4096);
     // The force bound counts the explicit forces: all of them with the state equation, all
     // but the solve's pressure (its warm start included) with dfsph.
-    Real amax = 0, total = 0;  // (total: dfsph, from w.push, see above)
-    for (std::size_t k = 0; k < n; ++k) {
+    Real amax = 0;
+    for (std::size_t k = 0; k < n; ++k)
         amax = std::max(amax, (dfsph ? w.a[k] : Vec3(w.a[k] + w.push[k])).squaredNorm());
-        if (dfsph) total = std::max(total, w.push[k].squaredNorm());
-    }
     s.max_acceleration = std::sqrt(amax);
-    s.max_total_acceleration = std::sqrt(total);
+    if (dfsph) s.bulk_acceleration = total_acceleration_quantile();
     boundaries(s);
     check(s);  // before the collision's neighbour search sees a runaway particle
     if (params_.collision && params_.fluids.size() > 1) {
@@ -1081,6 +1098,20 @@ void SphMao2006::step(State& s, Real dt) {
     }
     s.time += dt;
     ++s.steps;
+}
+
+Real SphMao2006::total_acceleration_quantile() {
+    // The bulk's, not the largest: a splash particle stopped at a wall or thrown from a
+    // corner changes its velocity by its whole speed in one step, and bounding every step
+    // by it took db64k 978 steps instead of 644 (the density solve's prediction check and
+    // the halving of unconverged steps keep those particles within the tolerance).
+    Work& w = w_;
+    const std::size_t n = w.push.size();
+    w.scratch.resize(n);
+    for (std::size_t k = 0; k < n; ++k) w.scratch[k] = w.push[k].squaredNorm();
+    const std::size_t at = std::min(n - 1, std::size_t(kAccelerationQuantile * double(n)));
+    std::nth_element(w.scratch.begin(), w.scratch.begin() + std::ptrdiff_t(at), w.scratch.end());
+    return std::sqrt(w.scratch[at]);
 }
 
 void SphMao2006::measure_compression() {
@@ -1364,7 +1395,7 @@ void SphMao2006::save(const State& s, std::ostream& out) const {
     w.pod(s.time);
     w.pod(s.steps);
     w.pod(s.max_acceleration);
-    w.pod(s.max_total_acceleration);
+    w.pod(s.bulk_acceleration);
     w.array(s.x);
     w.array(s.v);
     w.array(s.stress);
@@ -1379,7 +1410,7 @@ SphMao2006::State SphMao2006::load(std::istream& in) const {
     s.time = r.pod<Real>();
     s.steps = r.pod<std::uint64_t>();
     s.max_acceleration = r.pod<Real>();
-    s.max_total_acceleration = r.pod<Real>();
+    s.bulk_acceleration = r.pod<Real>();
     s.x = r.array<Vec3>();
     s.v = r.array<Vec3>();
     s.stress = r.array<Mat3>();

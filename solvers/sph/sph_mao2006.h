@@ -71,9 +71,11 @@ class SphMao2006 {
         std::vector<Vec3> x, v;
         std::vector<Eigen::Matrix<Real, 3, 3>> stress;  ///< T, symmetric traceless [Pa]
         Real time = 0;
-        std::uint64_t steps = 0;          ///< alternates the collision order
-        Real max_acceleration = 0;        ///< of the last step, for the force bound
-        Real max_total_acceleration = 0;  ///< dfsph: with the solve's pressure, for its bound
+        std::uint64_t steps = 0;    ///< alternates the collision order
+        Real max_acceleration = 0;  ///< of the last step, for the force bound
+        /// dfsph: the whole acceleration, the solve's pressure included, of nearly every
+        /// particle (a quantile), for its bound
+        Real bulk_acceleration = 0;
         /// dfsph: the stiffness kappa dt^2 each solve (density, divergence) applied last
         /// step, its warm start
         std::vector<Real> stiffness, stiffness_v;
@@ -97,6 +99,8 @@ class SphMao2006 {
     long pressure_iterations() const { return iterations_; }
     /// dfsph: divergence-solve iterations summed over the steps so far.
     long divergence_iterations() const { return divergence_iterations_; }
+    /// dfsph: steps taken again as two halves, their solve not converged.
+    long halved_steps() const { return halved_; }
     /// Mean and largest compression rho / rho_0 - 1 (0 where below rest) at the last step's
     /// start.
     double mean_compression() const { return mean_compression_; }
@@ -194,6 +198,7 @@ class SphMao2006 {
         /// at its last check (see check_prediction), and those positions
         std::vector<Real> offset;
         std::vector<Vec4> predicted;
+        std::vector<Real> scratch;
         /// dfsph with obstacles: the nearest one's inward normal and distance (h when farther)
         std::vector<Vec4> obstacle;
         std::vector<Real> friction;  ///< and its friction coefficient
@@ -243,9 +248,15 @@ class SphMao2006 {
     /// from the walls (see hold_off_walls in the source).
     void hold_off_walls(std::size_t i, Real dt);
     void measure_compression();
+    /// dfsph: |dv / dt| of the last step at kAccelerationQuantile of the particles.
+    Real total_acceleration_quantile();
     /// dfsph: the density solve's offsets from the densities at the predicted positions;
     /// returns the largest change of an offset, relative to rho_0.
     Real check_prediction(Real dt);
+    /// step(), halving dt where the density solve does not converge.
+    void advance(State& s, Real dt, int halvings);
+    bool solved_ = true;  ///< the last density solve converged
+    long halved_ = 0;
     Work w_;
     int listed_capacity_ = 0;  ///< own-fluid neighbours kept per slot
     int bulk_neighbors_ = 0;   ///< fewer own-fluid neighbours: a surface particle

@@ -202,6 +202,7 @@ Result bench_sph_step(const Args& args) {
             "particle-steps/s",
             {{"particles", particles},
              {"steps", double(steps)},
+             {"halved_steps", double(sph.halved_steps())},
              {"mean_dt", double(duration) / double(steps)},
              {"simulated_s", double(duration)},
              {"mean_pressure_iterations", double(sph.pressure_iterations()) / double(steps)},
