@@ -511,7 +511,10 @@ void SphMao2006::densities() {
         w.box[i] << mi * box.push, mi * box.density;
         sum += mi * box.density, squares += mi * mi * box.squares;
         Vec3 wall = mi * box.push;
-        if (!w.obstacle.empty()) w.obstacle[i] << Vec3::UnitY(), h_, w.friction[i] = 0;
+        if (!w.obstacle.empty()) {
+            w.obstacle[i] << Vec3::UnitY(), h_;
+            w.friction[i] = 0;
+        }
         if (context_.obstacles && !context_.obstacles->empty()) {
             const ObstacleHit hit = context_.obstacles->closest(x[i]);
             if (hit.index >= 0 && hit.distance < h_) {
