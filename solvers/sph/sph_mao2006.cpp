@@ -973,6 +973,10 @@ Real SphMao2006::check_prediction(Real dt) {
     const std::size_t n = w.v.size();
     parallel_for(
         0, n, [&](std::size_t i) { w.predicted[i] = w.x[i] + dt * w.v[i]; }, 4096);
+    // (how far a particle within h of a predicted position may have been at the step's start)
+    Real fastest = 0;
+    for (std::size_t i = 0; i < n; ++i) fastest = std::max(fastest, w.v[i].squaredNorm());
+    const Real reach = dt * std::sqrt(fastest);
     return tbb::parallel_deterministic_reduce(
         tbb::blocked_range<std::size_t>(0, n, 1024), Real(0),
         [&](const tbb::blocked_range<std::size_t>& r, Real moved) {
@@ -1004,10 +1008,21 @@ Real SphMao2006::check_prediction(Real dt) {
                 Real obstacle = -dt * vi.dot(w.wall[i] - w.box[i].head<3>());
                 if (!w.obstacle.empty())
                     obstacle += mi * wall_table(wall_density_, w.obstacle[i].w());
-                const Real exact = mi * sum + box + obstacle;
+                Real exact = mi * sum + box + obstacle;
+                const Real rest = rest_[w.fluid[i]];
+                if (exact > (1 + Real(0.5) * params_.peak_density_tolerance) * rest) {
+                    // Near the peak, the particles arriving from beyond h within the step too
+                    // (at the box's edges they added up to 0.7 % where 0.4 % was allowed).
+                    Real all = 0;
+                    grid_->for_each_neighbor_slot(x, h_ + reach, [&](std::uint32_t j, Real) {
+                        if (w.fluid[j] == w.fluid[i])
+                            all += kernel.value((pi - w.predicted[j]).norm());
+                    });
+                    exact += mi * (all - sum);
+                }
                 const Real linear = w.rho[i] + dt * density_rate(i);
                 const Real offset = exact - linear;
-                moved = std::max(moved, std::abs(offset - w.offset[i]) / rest_[w.fluid[i]]);
+                moved = std::max(moved, std::abs(offset - w.offset[i]) / rest);
                 w.offset[i] = offset;
             }
             return moved;
