@@ -676,7 +676,9 @@ TEST(Sph, ADamBreakSurgeRunsAsInMartinAndMoyce) {
     //   leads by 0.25 too: that and twice the scatter's RMS), and not behind it by more
     //   than twice the scatter;
     // - no particle outruns Ritter's inviscid front, 2 sqrt(2 g a) (dZ/dT = 2);
-    // - every particle stays within 1 % of its rest density.
+    // - every particle stays within 1.5 times the peak tolerance (0.6 %) of its rest
+    //   density: the solve checks its linear prediction at the predicted positions (0.83 %
+    //   before it did).
     const Real a = 0.1, g = 9.81;
     SceneContext context;
     context.domain = {Vec3::Zero(), Vec3(10 * a, 3 * a, Real(0.04))};
@@ -725,7 +727,7 @@ TEST(Sph, ADamBreakSurgeRunsAsInMartinAndMoyce) {
     EXPECT_LE(lead, 0.45);
     EXPECT_GE(lead, -0.2);
     EXPECT_LT(fastest, ritter);
-    EXPECT_LE(worst, 0.01);
+    EXPECT_LE(worst, 1.5 * double(p.peak_density_tolerance));
     std::printf(
         "[ info ] dam break: the front leads Martin & Moyce by %.2f in T at Z = 5; run-out "
         "dZ/dT %.2f (theirs %.2f); fastest particle %.2f of Ritter's front; largest "
