@@ -337,13 +337,6 @@ SphMao2006::WallSums SphMao2006::box_walls(const Vec3& x) const {
     return sums;
 }
 
-bool SphMao2006::near_box(const Vec3& x, Real reach) const {
-    const Aabb& box = context_.domain;
-    for (int a = 0; a < 3; ++a)
-        if (x[a] - box.min[a] < reach || box.max[a] - x[a] < reach) return true;
-    return false;
-}
-
 void SphMao2006::gather(const State& s) {
     const std::size_t n = s.x.size();
     const auto& order = grid_->sorted();
@@ -352,7 +345,7 @@ void SphMao2006::gather(const State& s) {
     w.fluid.resize(n), w.mass.resize(n), w.rho.resize(n), w.p.resize(n);
     w.inv_rho.resize(n), w.p_over_rho2.resize(n);
     w.x.resize(n), w.v.resize(n), w.a.resize(n), w.push.resize(n), w.normal.resize(n),
-        w.wall.resize(n), w.box.resize(n), w.offset.resize(n), w.predicted.resize(n);
+        w.wall.resize(n), w.offset.resize(n), w.predicted.resize(n);
     const bool holds_obstacles = params_.pressure == PressureSolver::dfsph && context_.obstacles &&
                                  !context_.obstacles->empty();
     w.obstacle.resize(holds_obstacles ? n : 0), w.friction.resize(holds_obstacles ? n : 0);
@@ -508,7 +501,6 @@ void SphMao2006::densities() {
         // The walls: the domain box's faces, and the nearest obstacle by its half-space
         // tables.
         const WallSums box = box_walls(x[i]);
-        w.box[i] << mi * box.push, mi * box.density;
         sum += mi * box.density, squares += mi * mi * box.squares;
         Vec3 wall = mi * box.push;
         if (!w.obstacle.empty()) {
@@ -951,7 +943,7 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
             continue;
         }
         if ((iteration > 0 && converged) || iteration >= params_.max_iterations) {
-            solved_ = converged && (settled || checked);
+            if (!divergence) solved_ = converged && (settled || checked);
             break;
         }
         ++iteration, checked = false;
@@ -964,8 +956,8 @@ Real SphMao2006::check_prediction(Real dt) {
     // The linear prediction rho_i + dt D rho_i / Dt misses the kernel's curvature: at the
     // step a flow CFL allows, two particles closing at the fastest speed move 0.8 spacing
     // towards each other (db64k: 0.4 % predicted, 9 % found at the next step). The densities
-    // at x + dt v from the step's neighbour lists (particles arriving from beyond h are
-    // missed; they add under 1 %) and the domain box's continued lattice at its exact
+    // at x + dt v from the step's neighbour lists (near the peak from the grid, with the
+    // particles arriving from beyond h) and the domain box's continued lattice at its exact
     // distance; an obstacle is kept linear (its nearest face can switch within the step,
     // and that jump destabilised a column resting in a tank).
     Work& w = w_;
@@ -1004,11 +996,13 @@ Real SphMao2006::check_prediction(Real dt) {
                 // The box at the predicted position; an obstacle linear, as in the solve.
                 const Real mi = w.mass[i];
                 const Vec3 vi = w.v[i].head<3>(), x = pi.head<3>() + grid_->origin();
-                const Real box = near_box(x, h_) ? mi * box_walls(x).density : Real(0);
-                Real obstacle = -dt * vi.dot(w.wall[i] - w.box[i].head<3>());
-                if (!w.obstacle.empty())
-                    obstacle += mi * wall_table(wall_density_, w.obstacle[i].w());
-                Real exact = mi * sum + box + obstacle;
+                Real exact = mi * (sum + box_walls(x).density);
+                if (!w.obstacle.empty()) {
+                    const Real d = w.obstacle[i].w();
+                    exact +=
+                        mi * (wall_table(wall_density_, d) -
+                              dt * wall_table(wall_gradient_, d) * vi.dot(w.obstacle[i].head<3>()));
+                }
                 const Real rest = rest_[w.fluid[i]];
                 if (exact > (1 + Real(0.5) * params_.peak_density_tolerance) * rest) {
                     // Near the peak, the particles arriving from beyond h within the step too

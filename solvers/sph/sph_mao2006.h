@@ -160,13 +160,11 @@ class SphMao2006 {
         Real density = 0, squares = 0;
         Vec3 push = Vec3::Zero();
     };
-    /// The domain box's faces within h of x.
+    /// The domain box's faces within h of x (zero sums where none is).
     WallSums box_walls(const Vec3& x) const;
     /// The lattice continued beyond the domain box's faces within h of x, each site
     /// counted once: for edges and corners, where the faces' tables overlap.
     WallSums box_edge_sums(const Vec3& x) const;
-    /// Whether x is within `reach` of a face of the domain box.
-    bool near_box(const Vec3& x, Real reach) const;
     Real wall_table(const std::vector<Real>& table, Real d) const;
     /// Neighbour grid of the current positions (rebuilt by build_neighbors; shared so that
     /// const queries can use it and copies of the solver stay cheap).
@@ -193,7 +191,6 @@ class SphMao2006 {
         std::vector<Vec3> a, normal;
         std::vector<Vec3> push;  ///< the pressure's acceleration (a: the other forces')
         std::vector<Vec3> wall;  ///< sum over the walls near of m G(d) n (see solve_pressure)
-        std::vector<Vec4> box;   ///< the domain box's share of wall (xyz) and of rho (w)
         /// dfsph: the density at the predicted positions less the solve's linear prediction,
         /// at its last check (see check_prediction), and those positions
         std::vector<Real> offset;
