@@ -534,8 +534,10 @@ void Shot::simulate(const StageOptions& o) {
             if (o.frame_simulated) o.frame_simulated(f);
         });
     }
-    // Where the solver's time went in this run (seconds per named stage of its step).
+    // Where the solver's time went in this run (seconds per named stage of its step); an
+    // object even when the run took no step (frame 1 alone is the initial state).
     Json& timers = manifest_.stage_data(kSim)["solver_seconds_last_run"];
+    timers = Json::object();
     for (const auto& [name, entry] : sim->timers().entries()) timers[name] = entry.seconds;
     manifest_.save();
     progress.end();

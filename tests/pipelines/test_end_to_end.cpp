@@ -250,6 +250,16 @@ TEST(EndToEnd, StagesRunAloneGiveTheDriversFiles) {
     EXPECT_EQ(shot_files(a), shot_files(b));
 }
 
+TEST(EndToEnd, AShotSimulatedToItsFirstFrameOnlyGoesOnLater) {
+    // Frame 1 is the initial state: a run of it alone takes no step and records no solver
+    // time, and the manifest it leaves must still read.
+    auto shot = temp_dir("first_frame");
+    const std::string opts = kTiny + " --set time.frames=3 --out " + shot.string();
+    ASSERT_EQ(run("tide-sim", opts + " --frames 1").code, 0);
+    const Result r = run("tide-sim", opts);
+    EXPECT_EQ(r.code, 0) << r.err;
+}
+
 /// Starts `tide run`, sends `signal` once `marker` exists, then runs it again to the end.
 /// Returns the interrupted run's exit status.
 int kill_and_resume(const fs::path& shot, const fs::path& marker, int signal = SIGKILL,
