@@ -783,6 +783,7 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
     }
 
     std::string boundary = "free_slip";
+    // (read before the motion wraps it: the surface conditions belong to the body)
     r.read_choice("boundary", boundary, {"free_slip", "no_slip"},
                   "liquid velocity condition at the surface: free_slip (normal only) or no_slip");
     ob->boundary =
@@ -791,6 +792,22 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
            "fraction of the normal velocity kept after a contact [-]");
     r.read("friction", ob->contact.friction, Range::non_negative(),
            "Coulomb friction coefficient, tangential / normal impulse [-]");
+    if (r.has("motion")) {
+        const Aabb b = ob->display_bounds();
+        Vec3 pivot = b.min.allFinite() && b.max.allFinite() ? b.center() : Vec3(Vec3::Zero());
+        r.read("pivot", pivot, Range{},
+               "centre of the motion's rotation and scale, in the scene's frame [m]; default "
+               "the obstacle's centre (the origin for an unbounded one)");
+        JsonReader m = r.object("motion", "keyframed rigid motion; absent: the obstacle rests");
+        Motion motion = read_motion(m, pivot);
+        // Keys that never leave the pose as written are no motion: the same obstacle, the
+        // same numbers, the same frames.
+        const Keyframe& key = motion.keys().front();
+        const bool as_written =
+            key.translate == Vec3::Zero() && key.rotate_deg == Vec3::Zero() && key.scale == 1;
+        if (motion.moves() || !as_written)
+            ob = std::make_unique<MovingObstacle>(std::move(ob), std::move(motion));
+    }
     r.finish();
     return ob;
 }
@@ -814,6 +831,44 @@ std::vector<std::unique_ptr<Obstacle>> read_obstacles(JsonReader& parent,
         out.push_back(std::move(ob));
     }
     return out;
+}
+
+// ---------------------------------------------------------------------------------------------
+// MovingObstacle
+
+MovingObstacle::MovingObstacle(std::unique_ptr<Obstacle> body, Motion motion)
+    : Obstacle(body->name()), body_(std::move(body)), motion_(std::move(motion)) {
+    boundary = body_->boundary;
+    contact = body_->contact;
+    pose_ = motion_.at(0);
+}
+
+Aabb MovingObstacle::posed(const Aabb& b) const {
+    if (b.empty()) return b;
+    const bool unbounded = !b.min.allFinite() || !b.max.allFinite();
+    if (unbounded && !pose_.rotation.isIdentity(0))
+        return {Vec3::Constant(-kInf), Vec3::Constant(kInf)};
+    Aabb out;
+    for (int c = 0; c < 8; ++c) {
+        const Vec3 corner((c & 1) ? b.max.x() : b.min.x(), (c & 2) ? b.max.y() : b.min.y(),
+                          (c & 4) ? b.max.z() : b.min.z());
+        out.extend(unbounded ? Vec3(pose_.center + pose_.scale * (corner - pose_.pivot))
+                             : pose_.to_world(corner));
+    }
+    return out;
+}
+
+Real MovingObstacle::max_surface_speed() const {
+    const Aabb b = body_->display_bounds();
+    Real reach = 0;  // the farthest drawn point from the pivot, in the body's frame
+    for (int c = 0; c < 8 && !b.empty(); ++c) {
+        const Vec3 corner((c & 1) ? b.max.x() : b.min.x(), (c & 2) ? b.max.y() : b.min.y(),
+                          (c & 4) ? b.max.z() : b.min.z());
+        reach = std::max(reach, (corner - pose_.pivot).norm());
+    }
+    if (!std::isfinite(reach)) reach = 0;  // unbounded: the pivot's own speed
+    return pose_.velocity.norm() +
+           (pose_.omega.norm() * pose_.scale + std::abs(pose_.scale_rate)) * reach;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -870,6 +925,25 @@ ObstacleHit ObstacleSet::closest(const Vec3& p) const {
     }
     if (hit.index >= 0) hit.normal = obstacles_[hit.index]->normal(p);
     return hit;
+}
+
+void ObstacleSet::set_time(Real t) {
+    for (std::size_t i = 0; i < obstacles_.size(); ++i)
+        if (obstacles_[i]->moves()) {
+            obstacles_[i]->set_time(t);
+            bounds_[i] = obstacles_[i]->bounds();
+        }
+}
+
+bool ObstacleSet::moves() const {
+    return std::any_of(obstacles_.begin(), obstacles_.end(),
+                       [](const auto& o) { return o->moves(); });
+}
+
+Real ObstacleSet::max_surface_speed() const {
+    Real fastest = 0;
+    for (const auto& o : obstacles_) fastest = std::max(fastest, o->max_surface_speed());
+    return fastest;
 }
 
 Aabb ObstacleSet::bounds() const {

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/mesh.h"
+#include "core/motion.h"
 #include "core/types.h"
 
 namespace tide {
@@ -50,8 +51,15 @@ class Obstacle {
     virtual Aabb bounds() const = 0;
     /// The scene-file type name: "plane", "box", "sphere", ...
     virtual const char* type() const = 0;
-    /// Velocity of the solid material at p [m/s]. Obstacles are static for now.
+    /// Velocity of the solid material at p [m/s]: zero but for a MovingObstacle.
     virtual Vec3 velocity(const Vec3& p) const { return Vec3::Zero(); }
+    /// Poses a moving obstacle at time t [s] (a static one ignores it). Not thread-safe:
+    /// called between a solver's parallel passes, never during one.
+    virtual void set_time(Real t) {}
+    /// True when the obstacle has a motion whose keys differ.
+    virtual bool moves() const { return false; }
+    /// The fastest surface speed now, over the drawn bounds [m/s].
+    virtual Real max_surface_speed() const { return 0; }
 
     /// What a renderer draws: by default the solid itself; a tank, whose solid is unbounded,
     /// draws its finite walls instead.
@@ -210,6 +218,43 @@ class MeshObstacle : public Obstacle {
     std::unique_ptr<Impl> impl_;
 };
 
+/// An obstacle carried by a keyframed Motion. Queries are mapped into the body's own frame
+/// (the obstacle as written in the scene), so nothing is rebuilt as it moves: distance is
+/// s d_body(q) for q = pose.to_body(p), the normal R n_body(q), the velocity the pose's
+/// exact surface velocity at p.
+class MovingObstacle : public Obstacle {
+  public:
+    MovingObstacle(std::unique_ptr<Obstacle> body, Motion motion);
+
+    Real distance(const Vec3& p) const override {
+        return pose_.scale * body_->distance(pose_.to_body(p));
+    }
+    Vec3 normal(const Vec3& p) const override {
+        return pose_.rotation * body_->normal(pose_.to_body(p));
+    }
+    Aabb bounds() const override { return posed(body_->bounds()); }
+    const char* type() const override { return body_->type(); }
+    Vec3 velocity(const Vec3& p) const override { return pose_.velocity_at(p); }
+    Aabb display_bounds() const override { return posed(body_->display_bounds()); }
+    Real display_distance(const Vec3& p) const override {
+        return pose_.scale * body_->display_distance(pose_.to_body(p));
+    }
+    void set_time(Real t) override { pose_ = motion_.at(t); }
+    bool moves() const override { return motion_.moves(); }
+    Real max_surface_speed() const override;
+
+    const Obstacle& body() const { return *body_; }
+    const Motion& motion() const { return motion_; }
+    const Pose& pose() const { return pose_; }
+
+  private:
+    /// The box around a body box's posed corners (unbounded when it is and it turns).
+    Aabb posed(const Aabb& body) const;
+    std::unique_ptr<Obstacle> body_;
+    Motion motion_;
+    Pose pose_;
+};
+
 /// Loads a closed mesh (OBJ, PLY, STL, ... anything assimp reads) and maps each vertex x to
 /// scale * x + translation. Throws IoError naming the file when it is missing, unreadable,
 /// has no triangles or is not closed.
@@ -257,6 +302,14 @@ class ObstacleSet {
     ObstacleHit closest(const Vec3& p) const;
     /// Union of the obstacles' bounds.
     Aabb bounds() const;
+
+    /// Poses every moving obstacle at time t [s]: the solvers' substep time, a frame's time
+    /// for the surface and render stages.
+    void set_time(Real t);
+    /// True when some obstacle moves.
+    bool moves() const;
+    /// The fastest surface speed of any obstacle now [m/s]: a solver's step bound counts it.
+    Real max_surface_speed() const;
 
   private:
     std::vector<std::unique_ptr<Obstacle>> obstacles_;

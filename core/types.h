@@ -16,6 +16,7 @@ using Real = float;
 #endif
 
 using Vec3 = Eigen::Matrix<Real, 3, 1>;
+using Mat3 = Eigen::Matrix<Real, 3, 3>;
 using Vec3i = Eigen::Vector3i;
 using Vec3f = Eigen::Vector3f;
 using Tri = Eigen::Matrix<std::int32_t, 3, 1>;

@@ -60,11 +60,13 @@ TriangleMesh exact_obstacle_mesh(const Obstacle& o) {
 /// Obstacles drawn by the renderer: the exact surface where the shape has one, else the
 /// displayed zero level set meshed by marching cubes over its display bounds clipped to the
 /// domain (so a plane becomes a finite slab).
+/// A moving obstacle is meshed as written (its body), and posed per frame (posed_mesh).
 std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aabb& domain) {
     std::vector<TriangleMesh> meshes;
     const Real voxel = domain.size().maxCoeff() / 96;  // a preview: walls of 2+ voxels
     for (std::size_t i = 0; i < obstacles.size(); ++i) {
-        const Obstacle& o = obstacles[i];
+        const auto* moving = dynamic_cast<const MovingObstacle*>(&obstacles[i]);
+        const Obstacle& o = moving ? moving->body() : obstacles[i];
         if (TriangleMesh exact = exact_obstacle_mesh(o); !exact.empty()) {
             meshes.push_back(std::move(exact));
             continue;
@@ -92,6 +94,18 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
         meshes.push_back(surfacing::marching_cubes(field, 0.0f));
     }
     return meshes;
+}
+
+/// A moving obstacle's mesh, made as written, at its current pose.
+TriangleMesh posed_mesh(const TriangleMesh& body, const Obstacle& o) {
+    const auto* moving = dynamic_cast<const MovingObstacle*>(&o);
+    if (!moving) return body;
+    const Pose& pose = moving->pose();
+    TriangleMesh m = body;
+    for (Vec3f& p : m.positions) p = pose.to_world(p.cast<Real>()).cast<float>();
+    const Eigen::Matrix3f rotation = pose.rotation.cast<float>();
+    for (Vec3f& n : m.normals) n = rotation * n;
+    return m;
 }
 
 /// An equirectangular sky from an 8-bit sRGB PNG, decoded to linear RGB.
@@ -482,6 +496,8 @@ void Shot::simulate(const StageOptions& o) {
                             std::to_string(scene_.time.max_substeps) + " substeps (stable dt " +
                             std::to_string(double(sim->max_stable_dt())) +
                             " s); the setup is too stiff or blowing up. " + kept());
+                    // (each substep meets the obstacles where they are at its start)
+                    obstacles_.set_time(sim->time());
                     Real dt = std::min(sim->max_stable_dt(), scene_.time.dt_max);
                     if (!(dt > 0))
                         throw NumericalError("simulate: frame " + std::to_string(f) + ", substep " +
@@ -578,6 +594,7 @@ void Shot::surface(const StageOptions& o) {
             }
             Timer timer;
             ParticleSet particles = read_particles_ply(in);
+            obstacles_.set_time(frame_time(f));
             // Where liquid cannot be: inside an obstacle as drawn, or outside the domain.
             const surfacing::SolidDistance solid_distance = [&](const Vec3& x) {
                 const Aabb& box = scene_.domain;
@@ -787,6 +804,7 @@ void Shot::render(const StageOptions& o) {
                     environment_ = read_environment(scene_.dir / rp.environment_image);
                 render_assets_loaded_ = true;
             }
+            obstacles_.set_time(frame_time(f));
             std::vector<TriangleMesh> meshes;
             for (const auto& file : mesh_files) meshes.push_back(read_mesh_ply(file));
             render::RenderScene rs = rp.scene();
@@ -834,11 +852,14 @@ void Shot::render(const StageOptions& o) {
             for (std::size_t q = 0; q < solid_names.size(); ++q)
                 rs.objects.push_back({solid_names[q], &meshes[liquid_meshes + q],
                                       rp.material_for(solid_names[q], false), /*closed=*/true});
+            std::vector<TriangleMesh> posed(obstacle_meshes_.size());
             for (std::size_t i = 0; i < obstacle_meshes_.size(); ++i)
-                if (!obstacle_meshes_[i].empty())
-                    rs.objects.push_back({obstacles_[i].name(), &obstacle_meshes_[i],
+                if (!obstacle_meshes_[i].empty()) {
+                    posed[i] = posed_mesh(obstacle_meshes_[i], obstacles_[i]);
+                    rs.objects.push_back({obstacles_[i].name(), &posed[i],
                                           rp.material_for(obstacles_[i].name(), true),
                                           /*closed=*/true});
+                }
             std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
             std::erase_if(rs.spheres,
                           [](const render::SphereSet& s) { return !s.material.visible; });

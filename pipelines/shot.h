@@ -68,6 +68,8 @@ class Shot {
     /// `tide params` and scenes/README.md).
     const std::vector<ParamDoc>& params() const { return params_; }
     int last_frame(const StageOptions& o) const;
+    /// The time frame f shows [s]: frame 1 is the start.
+    Real frame_time(int f) const { return Real(f - 1) / scene_.time.fps; }
     /// Values that are valid but likely wrong, each with its JSON path and the reason
     /// (`tide validate` and `tide run` print them).
     std::vector<std::string> warnings() const;

@@ -109,6 +109,8 @@ Real DemSpheres::max_stable_dt(const State& s) const {
     const Real contact_time = Real(std::numbers::pi) * std::sqrt(mass_ / 2 / params_.stiffness);
     Real v_max = 0;
     for (const auto& v : s.particles.vector("v")) v_max = std::max(v_max, v.norm());
+    // (and the surface of a moving obstacle, which the spheres meet)
+    if (context_.obstacles) v_max = std::max(v_max, context_.obstacles->max_surface_speed());
     Real dt = contact_time / 20;
     if (v_max > 0) dt = std::min(dt, Real(0.2) * params_.particle_radius / v_max);
     return dt;

@@ -11,8 +11,6 @@ namespace {
 
 constexpr const char* kName = "genevaux2003";
 
-using Mat3 = Eigen::Matrix<Real, 3, 3>;
-
 /// The inverse of a symmetric positive semi-definite matrix on its range (a flat lattice of
 /// one layer has no spread across it, and gets no affine motion across it).
 Mat3 pseudo_inverse(const Mat3& m) {

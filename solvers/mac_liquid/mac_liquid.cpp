@@ -55,6 +55,14 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
     const Real h = params_.cell_size;
     if (d.empty() || !d.min.allFinite() || !d.max.allFinite())
         throw ConfigError(std::string(kName) + ": the domain must be a finite box");
+    // The solid cells are labelled once (below): a moving obstacle would leave them behind.
+    if (const ObstacleSet* o = context_.obstacles)
+        for (std::size_t i = 0; i < o->size(); ++i)
+            if ((*o)[i].moves())
+                throw ConfigError(std::string(kName) + ": obstacle '" + (*o)[i].name() +
+                                  "' has a motion, and the MAC liquid meets static obstacles "
+                                  "only; moving ones work with sph_mao2006, viscous_kim2000, "
+                                  "spring_mass and dem_spheres");
     const Vec3 n = d.size() / h;
     if (double(n.x()) * double(n.y()) * double(n.z()) > 512.0 * 512 * 512)
         throw ConfigError(std::string(kName) + ": cell_size " + std::to_string(double(h)) +

@@ -36,7 +36,6 @@ constexpr int kPredictionChecks = 10;
 constexpr int kHalvings = 2;
 /// dfsph: the step bound from the whole acceleration counts this quantile of the particles.
 constexpr double kAccelerationQuantile = 0.999;
-using Mat3 = Eigen::Matrix<Real, 3, 3>;
 
 /// dfsph with several fluids: a particle's sums over the other fluids' neighbours for its
 /// density and alpha (per unit mass; see densities).
@@ -231,6 +230,8 @@ Real SphMao2006::max_stable_dt(const State& s) const {
     const Real sl = h_ / 2;
     Real vmax = 0;
     for (const Vec3& v : s.v) vmax = std::max(vmax, v.norm());
+    // (a moving obstacle's surface too: still water must not be stepped past a paddle)
+    if (context_.obstacles) vmax = std::max(vmax, context_.obstacles->max_surface_speed());
     Real dt = std::numeric_limits<Real>::infinity();
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     // DFSPH: the flow speed bounds the step (Bender & Koschier 2015, §4), not the sound.
@@ -349,6 +350,8 @@ void SphMao2006::gather(const State& s) {
     const bool holds_obstacles = params_.pressure == PressureSolver::dfsph && context_.obstacles &&
                                  !context_.obstacles->empty();
     w.obstacle.resize(holds_obstacles ? n : 0), w.friction.resize(holds_obstacles ? n : 0);
+    const bool moving = holds_obstacles && context_.obstacles->moves();
+    w.obstacle_velocity.resize(moving ? n : 0), w.wall_rate.resize(moving ? n : 0);
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     if (dfsph) {
@@ -507,6 +510,7 @@ void SphMao2006::densities() {
             w.obstacle[i] << Vec3::UnitY(), h_;
             w.friction[i] = 0;
         }
+        if (!w.obstacle_velocity.empty()) w.obstacle_velocity[i].setZero(), w.wall_rate[i] = 0;
         if (context_.obstacles && !context_.obstacles->empty()) {
             const ObstacleHit hit = context_.obstacles->closest(x[i]);
             if (hit.index >= 0 && hit.distance < h_) {
@@ -514,8 +518,15 @@ void SphMao2006::densities() {
                 wall += mi * wall_table(wall_gradient_, hit.distance) * hit.normal;
                 squares += mi * mi * wall_table(wall_square_, hit.distance);
                 if (!w.obstacle.empty()) {
+                    const Obstacle& o = (*context_.obstacles)[std::size_t(hit.index)];
                     w.obstacle[i] << hit.normal, hit.distance;
-                    w.friction[i] = (*context_.obstacles)[std::size_t(hit.index)].contact.friction;
+                    w.friction[i] = o.contact.friction;
+                    if (!w.obstacle_velocity.empty()) {
+                        // (a moving wall is a mirror particle moving with the surface)
+                        w.obstacle_velocity[i] = o.velocity(x[i]);
+                        w.wall_rate[i] = mi * wall_table(wall_gradient_, hit.distance) *
+                                         hit.normal.dot(w.obstacle_velocity[i]);
+                    }
                 }
             }
         }
@@ -774,7 +785,8 @@ inline Real SphMao2006::density_rate(std::size_t i) const {
         own += sum_crossed(i, Real(0), [&](std::uint32_t j, Real s) {
             return s * (w.v[i] - w.v[j]).dot(w.x[i] - w.x[j]);
         });
-    return w.mass[i] * own - vi.dot(w.wall[i]);
+    const Real moving = w.wall_rate.empty() ? Real(0) : w.wall_rate[i];
+    return w.mass[i] * own - vi.dot(w.wall[i]) + moving;
 }
 
 void SphMao2006::apply_stiffness(Real dt, std::vector<Real>* stiffness) {
@@ -828,16 +840,19 @@ void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
         v[a] = std::clamp(v[a], std::min(Real(0), (box.min[a] + r - x[a]) * inv_dt),
                           std::max(Real(0), (box.max[a] - r - x[a]) * inv_dt));
     if (w.obstacle.empty()) return;
+    // (relative to the obstacle's surface, which may move)
     const Vec3 n = w.obstacle[i].head<3>();
+    const Vec3 surface = w.obstacle_velocity.empty() ? Vec3(Vec3::Zero()) : w.obstacle_velocity[i];
     const Real slowest = std::min(Real(0), (r - w.obstacle[i].w()) * inv_dt);
-    const Real vn = v.head<3>().dot(n);
+    const Real vn = (v.head<3>() - surface).dot(n);
     if (!(vn < slowest)) return;
     // Coulomb friction with the normal velocity change held back: the tangential speed
     // loses friction x that change (an egg white without it slid on the floor until it tore
     // into a ring).
     const Real held = slowest - vn;
     v.head<3>() += held * n;
-    const Vec3 tangential = v.head<3>() - v.head<3>().dot(n) * n;
+    const Vec3 relative = v.head<3>() - surface;
+    const Vec3 tangential = relative - relative.dot(n) * n;
     const Real speed = tangential.norm();
     if (speed > 0) v.head<3>() -= std::min(Real(1), w.friction[i] * held / speed) * tangential;
 }
@@ -999,9 +1014,11 @@ Real SphMao2006::check_prediction(Real dt) {
                 Real exact = mi * (sum + box_walls(x).density);
                 if (!w.obstacle.empty()) {
                     const Real d = w.obstacle[i].w();
-                    exact +=
-                        mi * (wall_table(wall_density_, d) -
-                              dt * wall_table(wall_gradient_, d) * vi.dot(w.obstacle[i].head<3>()));
+                    const Vec3 relative =
+                        w.obstacle_velocity.empty() ? vi : Vec3(vi - w.obstacle_velocity[i]);
+                    exact += mi * (wall_table(wall_density_, d) -
+                                   dt * wall_table(wall_gradient_, d) *
+                                       relative.dot(w.obstacle[i].head<3>()));
                 }
                 const Real rest = rest_[w.fluid[i]];
                 if (exact > (1 + Real(0.5) * params_.peak_density_tolerance) * rest) {
@@ -1159,24 +1176,30 @@ void SphMao2006::boundaries(State& s) const {
     parallel_for(
         0, s.x.size(),
         [&](std::size_t i) {
-            auto push = [&](Real depth, const Vec3& normal, Real friction) {
+            // (velocities relative to the surface, which may move)
+            auto push = [&](Real depth, const Vec3& normal, Real friction, const Vec3& surface) {
                 s.x[i] += depth * normal;
-                const Real vn = s.v[i].dot(normal);
+                const Vec3 relative = s.v[i] - surface;
+                const Real vn = relative.dot(normal);
                 if (vn >= 0) return;
-                Vec3 vt = s.v[i] - vn * normal;
+                Vec3 vt = relative - vn * normal;
                 const Real t = vt.norm();
                 vt *= t > 0 ? std::max(Real(0), t + friction * vn) / t : Real(0);
-                s.v[i] = vt;
+                s.v[i] = surface + vt;
             };
             if (obstacles && !obstacles->empty()) {
                 const ObstacleHit hit = obstacles->closest(s.x[i]);
-                if (hit.index >= 0 && hit.distance < r)
-                    push(r - hit.distance, hit.normal,
-                         (*obstacles)[std::size_t(hit.index)].contact.friction);
+                if (hit.index >= 0 && hit.distance < r) {
+                    const Obstacle& o = (*obstacles)[std::size_t(hit.index)];
+                    push(r - hit.distance, hit.normal, o.contact.friction, o.velocity(s.x[i]));
+                }
             }
+            const Vec3 still = Vec3::Zero();
             for (int a = 0; a < 3; ++a) {
-                if (s.x[i][a] < d.min[a] + r) push(d.min[a] + r - s.x[i][a], Vec3::Unit(a), 0);
-                if (s.x[i][a] > d.max[a] - r) push(s.x[i][a] - (d.max[a] - r), -Vec3::Unit(a), 0);
+                if (s.x[i][a] < d.min[a] + r)
+                    push(d.min[a] + r - s.x[i][a], Vec3::Unit(a), 0, still);
+                if (s.x[i][a] > d.max[a] - r)
+                    push(s.x[i][a] - (d.max[a] - r), -Vec3::Unit(a), 0, still);
             }
         },
         1024);

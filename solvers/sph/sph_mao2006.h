@@ -199,6 +199,10 @@ class SphMao2006 {
         /// dfsph with obstacles: the nearest one's inward normal and distance (h when farther)
         std::vector<Vec4> obstacle;
         std::vector<Real> friction;  ///< and its friction coefficient
+        /// dfsph with a moving obstacle: its surface velocity at the particle, and the density
+        /// rate the motion adds, m G(d) n.v_obstacle (see density_rate)
+        std::vector<Vec3> obstacle_velocity;
+        std::vector<Real> wall_rate;
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;
         /// per slot, its own-fluid neighbour slots (from first[slot] on; at most
         /// listed_capacity_)

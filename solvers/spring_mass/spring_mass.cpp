@@ -344,24 +344,29 @@ void SpringMass::contact(State& s) const {
     const Aabb& d = context_.domain;
     for (std::size_t n = 0; n < s.x.size(); ++n) {
         const ContactParams& c = params_.solids[solid_of_[n]].contact;
-        auto resolve = [&](Real depth, const Vec3& normal) {
+        // (velocities relative to the surface, which may move)
+        auto resolve = [&](Real depth, const Vec3& normal, const Vec3& surface) {
             s.x[n] += depth * normal;
-            const Real vn = s.v[n].dot(normal);
+            const Vec3 relative = s.v[n] - surface;
+            const Real vn = relative.dot(normal);
             if (vn >= 0) return;
-            Vec3 vt = s.v[n] - vn * normal;
+            Vec3 vt = relative - vn * normal;
             const Real dv = -(1 + c.restitution) * vn;
             const Real t = vt.norm();
             vt *= t > 0 ? std::max(Real(0), t - c.friction * dv) / t : Real(0);
-            s.v[n] = vt - c.restitution * vn * normal;
+            s.v[n] = surface + vt - c.restitution * vn * normal;
         };
         if (obstacles && !obstacles->empty()) {
             const ObstacleHit hit = obstacles->closest(s.x[n]);
-            if (hit.index >= 0 && hit.distance < 0) resolve(-hit.distance, hit.normal);
+            if (hit.index >= 0 && hit.distance < 0)
+                resolve(-hit.distance, hit.normal,
+                        (*obstacles)[std::size_t(hit.index)].velocity(s.x[n]));
         }
+        const Vec3 still = Vec3::Zero();
         if (!d.empty())
             for (int a = 0; a < 3; ++a) {
-                if (s.x[n][a] < d.min[a]) resolve(d.min[a] - s.x[n][a], Vec3::Unit(a));
-                if (s.x[n][a] > d.max[a]) resolve(s.x[n][a] - d.max[a], -Vec3::Unit(a));
+                if (s.x[n][a] < d.min[a]) resolve(d.min[a] - s.x[n][a], Vec3::Unit(a), still);
+                if (s.x[n][a] > d.max[a]) resolve(s.x[n][a] - d.max[a], -Vec3::Unit(a), still);
             }
     }
 }

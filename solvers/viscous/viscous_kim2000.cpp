@@ -136,6 +136,8 @@ Real ViscousKim2000::max_stable_dt(const State& s) const {
     dt = std::min(dt, Real(0.25) * std::sqrt(mass_ / params_.contact_stiffness));
     Real v_max = 0;
     for (const auto& v : s.particles.vector("v")) v_max = std::max(v_max, v.norm());
+    // (and the surface of a moving obstacle, which the particles meet)
+    if (context_.obstacles) v_max = std::max(v_max, context_.obstacles->max_surface_speed());
     if (v_max > 0) dt = std::min(dt, params_.cfl * params_.spacing / v_max);
     return dt;
 }
