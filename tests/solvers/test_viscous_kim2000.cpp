@@ -108,6 +108,42 @@ TEST(ViscousKim2000, StuckParticleLetsGoExactlyWhenThePullExceedsTheStickiness) 
     EXPECT_FALSE(holds_to_ceiling(0, 1));  // no glue: it falls at any gravity
 }
 
+TEST(ViscousKim2000, HoneyStuckToAMovingCeilingGoesWithIt) {
+    // The contact, the friction and the glue act relative to the moving surface: a particle
+    // stuck under a ceiling that slides along x at 0.1 m/s while descending at 0.05 m/s keeps
+    // its place under it (the friction's spin-up, m / mu_t = 28 ms, lags it 3 mm), and one
+    // without glue is left to fall.
+    for (Real stickiness : {Real(12), Real(0)}) {
+        World w(Vec3(0, -9.81, 0));
+        w.obstacles.add(std::make_unique<MovingObstacle>(
+            std::make_unique<PlaneObstacle>("ceiling", Vec3(0, 0.1, 0), Vec3(0, -1, 0)),
+            Motion({{0, Vec3::Zero(), Vec3::Zero(), 1}, {1, Vec3(0.1, -0.05, 0), Vec3::Zero(), 1}},
+                   Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
+        ViscousParams p;
+        p.stickiness = stickiness;
+        p.sources = {single(Vec3(0, 0.1 - 0.006, 0))};
+        ViscousKim2000 solver(p, w.context);
+        ViscousKim2000::State s;
+        solver.init(s);
+        Real deepest = 0;  // inside the ceiling [m]
+        while (s.time < 1) {
+            w.obstacles.set_time(s.time);
+            const Real dt = std::min(solver.max_stable_dt(s), Real(1) - s.time);
+            solver.step(s, dt);
+            w.obstacles.set_time(s.time);
+            deepest = std::max(deepest, -w.obstacles.distance(s.particles.position[0]));
+        }
+        const Vec3 x = s.particles.position[0];
+        if (stickiness > 0) {
+            EXPECT_NEAR(x.x(), 0.1, 0.005);
+            EXPECT_NEAR(x.y(), 0.1 - 0.05 - 0.006, 0.002);
+            EXPECT_LT(deepest, 0.5 * p.spacing);
+        } else {
+            EXPECT_LT(x.y(), 0.0);  // fell
+        }
+    }
+}
+
 TEST(ViscousKim2000, FirstContactIsRecordedInTheHistory) {
     World w(Vec3(0, -9.81, 0));
     w.obstacles.add(std::make_unique<PlaneObstacle>("floor", Vec3::Zero(), Vec3::UnitY()));
