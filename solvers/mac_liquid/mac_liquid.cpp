@@ -55,14 +55,6 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
     const Real h = params_.cell_size;
     if (d.empty() || !d.min.allFinite() || !d.max.allFinite())
         throw ConfigError(std::string(kName) + ": the domain must be a finite box");
-    // The solid cells are labelled once (below): a moving obstacle would leave them behind.
-    if (const ObstacleSet* o = context_.obstacles)
-        for (std::size_t i = 0; i < o->size(); ++i)
-            if ((*o)[i].moves())
-                throw ConfigError(std::string(kName) + ": obstacle '" + (*o)[i].name() +
-                                  "' has a motion, and the MAC liquid meets static obstacles "
-                                  "only; moving ones work with sph_mao2006, viscous_kim2000, "
-                                  "spring_mass and dem_spheres");
     const Vec3 n = d.size() / h;
     if (double(n.x()) * double(n.y()) * double(n.z()) > 512.0 * 512 * 512)
         throw ConfigError(std::string(kName) + ": cell_size " + std::to_string(double(h)) +
@@ -92,56 +84,9 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
     MacGrid layout(cells_, origin_, h);
     external_ = layout;
 
-    // Static solids: a cell is solid when its centre is inside an obstacle or outside the
-    // domain; faces on the grid boundary are walls too, so the domain is a closed box.
+    label_static_solids(layout);
+    if (context_.obstacles && context_.obstacles->moves()) pose_moving_solids();
     const auto centres = layout.make_cell_grid<std::uint8_t>();
-    solid_.assign(layout.cell_count(), 0);
-    const ObstacleSet* obstacles = context_.obstacles;
-    for_each_node(cells_, [&](int i, int j, int k) {
-        const Vec3 c = centres.position(i, j, k);
-        bool solid = !d.contains(c);
-        if (!solid && obstacles && !obstacles->empty()) solid = obstacles->distance(c) < 0;
-        solid_[centres.index(i, j, k)] = solid ? 1 : 0;
-    });
-    for (int a = 0; a < 3; ++a) {
-        const ScalarGrid<Real>& f = layout.face(a);
-        for (int k = 0; k < f.dims().z(); ++k)
-            for (int j = 0; j < f.dims().y(); ++j)
-                for (int i = 0; i < f.dims().x(); ++i) {
-                    const Vec3i lo = Vec3i(i, j, k) - unit(a), hi(i, j, k);
-                    auto solid_at = [&](const Vec3i& c) {
-                        return !centres.in_bounds(c.x(), c.y(), c.z()) ||
-                               solid_[centres.index(c.x(), c.y(), c.z())];
-                    };
-                    if (!solid_at(lo) && !solid_at(hi)) continue;
-                    const Vec3 x = f.position(i, j, k);
-                    Real velocity = 0;
-                    if (obstacles && !obstacles->empty()) {
-                        const ObstacleHit hit = obstacles->closest(x);
-                        if (hit.index >= 0 && hit.distance < h)
-                            velocity = (*obstacles)[std::size_t(hit.index)].velocity(x)[a];
-                    }
-                    solid_faces_[a].push_back(std::uint32_t(f.index(i, j, k)));
-                    solid_face_velocity_[a].push_back(velocity);
-                }
-    }
-    // Which condition each solid face imposes on tangential flow: the nearest obstacle's
-    // within a cell, else the grid box's.
-    for (int a = 0; a < 3; ++a) {
-        const ScalarGrid<Real>& f = layout.face(a);
-        face_boundary_[a].assign(f.size(), 0);
-        for (std::uint32_t n : solid_faces_[a]) {
-            const Vec3 x = f.position(int(n % f.dims().x()), int(n / f.dims().x() % f.dims().y()),
-                                      int(n / (std::size_t(f.dims().x()) * f.dims().y())));
-            BoundaryCondition bc = params_.domain_boundary;
-            if (obstacles && !obstacles->empty()) {
-                const ObstacleHit hit = obstacles->closest(x);
-                if (hit.index >= 0 && hit.distance < h)
-                    bc = (*obstacles)[std::size_t(hit.index)].boundary;
-            }
-            face_boundary_[a][n] = std::uint8_t(1 + int(bc));
-        }
-    }
     for (const MacInflow& nozzle : params_.inflow) {
         std::vector<std::uint32_t> cells;
         for (std::size_t c = 0; c < solid_.size(); ++c) {
@@ -154,6 +99,133 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
                               "of the grid outside the obstacles; enlarge it to at least one " +
                               "cell (" + std::to_string(double(h)) + " m)");
         inflow_cells_.push_back(std::move(cells));
+    }
+}
+
+namespace {
+
+/// The obstacle nearest to x among the static ones (moving = false) or all of them, if
+/// within `reach`: its index, else -1.
+int nearest_obstacle(const ObstacleSet& obstacles, const Vec3& x, Real reach, bool moving) {
+    int best = -1;
+    Real distance = reach;
+    for (std::size_t o = 0; o < obstacles.size(); ++o) {
+        if (!moving && obstacles[o].moves()) continue;
+        const Real d = obstacles[o].distance(x);
+        if (d < distance) distance = d, best = int(o);
+    }
+    return best;
+}
+
+}  // namespace
+
+void MacLiquid::label_static_solids(const MacGrid& layout) {
+    // A cell is solid when its centre is inside an obstacle or outside the domain; faces on
+    // the grid boundary are walls too, so the domain is a closed box. A moving obstacle's
+    // cells and faces are added at each step (pose_moving_solids).
+    const Aabb& d = context_.domain;
+    const Real h = params_.cell_size;
+    const auto centres = layout.make_cell_grid<std::uint8_t>();
+    static_solid_.assign(layout.cell_count(), 0);
+    const ObstacleSet* obstacles = context_.obstacles;
+    for_each_node(cells_, [&](int i, int j, int k) {
+        const Vec3 c = centres.position(i, j, k);
+        bool solid = !d.contains(c);
+        if (!solid && obstacles)
+            for (std::size_t o = 0; o < obstacles->size() && !solid; ++o)
+                solid = !(*obstacles)[o].moves() && (*obstacles)[o].distance(c) < 0;
+        static_solid_[centres.index(i, j, k)] = solid ? 1 : 0;
+    });
+    solid_ = static_solid_;
+    // Each face with a solid cell on a side is a wall at rest; which condition it imposes
+    // on tangential flow: the nearest obstacle's within a cell, else the grid box's.
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = layout.face(a);
+        face_boundary_[a].assign(f.size(), 0);
+        for (int k = 0; k < f.dims().z(); ++k)  // (in order: the lists grow)
+            for (int j = 0; j < f.dims().y(); ++j)
+                for (int i = 0; i < f.dims().x(); ++i) {
+                    if (!face_touches_solid(a, Vec3i(i, j, k))) continue;
+                    const std::uint32_t n = std::uint32_t(f.index(i, j, k));
+                    const int o = obstacles
+                                      ? nearest_obstacle(*obstacles, f.position(i, j, k), h, false)
+                                      : -1;
+                    const BoundaryCondition bc =
+                        o >= 0 ? (*obstacles)[std::size_t(o)].boundary : params_.domain_boundary;
+                    solid_faces_[a].push_back(n);
+                    solid_face_velocity_[a].push_back(0);
+                    face_boundary_[a][n] = std::uint8_t(1 + int(bc));
+                }
+    }
+    static_face_boundary_[0] = face_boundary_[0], static_face_boundary_[1] = face_boundary_[1],
+    static_face_boundary_[2] = face_boundary_[2];
+}
+
+bool MacLiquid::face_touches_solid(int axis, const Vec3i& face) const {
+    auto solid_at = [&](const Vec3i& c) {
+        return (c.array() < 0).any() || (c.array() >= cells_.array()).any() ||
+               solid_[(std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + c.x()];
+    };
+    return solid_at(face - unit(axis)) || solid_at(face);
+}
+
+void MacLiquid::pose_moving_solids() {
+    // Where the moving obstacles are now (the driver posed them at the step's start): their
+    // cells over the static ones, and their walls' velocity, the surface velocity at each
+    // face (free slip takes its normal component from it, no slip all of it). Only the
+    // cells the obstacles cover now or covered at the last pose are visited, so the cost
+    // follows the obstacles, not the grid.
+    const ObstacleSet& obstacles = *context_.obstacles;
+    const Real h = params_.cell_size;
+    Aabb now;
+    for (std::size_t o = 0; o < obstacles.size(); ++o)
+        if (obstacles[o].moves()) now.extend(obstacles[o].bounds());
+    Vec3i lo = Vec3i::Zero(), hi = Vec3i::Zero();  // the cell box [lo, hi)
+    if (!now.empty()) {
+        now = now.padded(2 * h);
+        lo = ((now.min - origin_) / h).array().floor().cwiseMax(Real(0)).cast<int>();
+        hi = ((now.max - origin_) / h)
+                 .array()
+                 .ceil()
+                 .cwiseMin(cells_.cast<Real>().array())
+                 .cast<int>();
+    }
+    const Vec3i visit_lo = lo.cwiseMin(moving_lo_), visit_hi = hi.cwiseMax(moving_hi_);
+    moving_lo_ = lo, moving_hi_ = hi;
+    const MacGrid layout(cells_, origin_, h);
+    const auto centres = layout.make_cell_grid<std::uint8_t>();
+    for (int k = visit_lo.z(); k < visit_hi.z(); ++k)
+        for (int j = visit_lo.y(); j < visit_hi.y(); ++j)
+            for (int i = visit_lo.x(); i < visit_hi.x(); ++i) {
+                const std::size_t c = centres.index(i, j, k);
+                bool solid = static_solid_[c];
+                const Vec3 x = centres.position(i, j, k);
+                for (std::size_t o = 0; o < obstacles.size() && !solid; ++o)
+                    solid = obstacles[o].moves() && obstacles[o].distance(x) < 0;
+                solid_[c] = solid;
+            }
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = layout.face(a);
+        moving_faces_[a].clear(), moving_face_velocity_[a].clear();
+        const Vec3i face_hi = (visit_hi + unit(a)).cwiseMin(f.dims());
+        for (int k = visit_lo.z(); k < face_hi.z(); ++k)
+            for (int j = visit_lo.y(); j < face_hi.y(); ++j)
+                for (int i = visit_lo.x(); i < face_hi.x(); ++i) {
+                    const std::uint32_t n = std::uint32_t(f.index(i, j, k));
+                    face_boundary_[a][n] = static_face_boundary_[a][n];
+                    if (!face_touches_solid(a, Vec3i(i, j, k))) continue;
+                    const Vec3 x = f.position(i, j, k);
+                    const int o = nearest_obstacle(obstacles, x, h, true);
+                    Real velocity = 0;
+                    BoundaryCondition bc = params_.domain_boundary;
+                    if (o >= 0) {
+                        velocity = obstacles[std::size_t(o)].velocity(x)[a];
+                        bc = obstacles[std::size_t(o)].boundary;
+                    }
+                    moving_faces_[a].push_back(n);
+                    moving_face_velocity_[a].push_back(velocity);
+                    face_boundary_[a][n] = std::uint8_t(1 + int(bc));
+                }
     }
 }
 
@@ -310,12 +382,18 @@ Real MacLiquid::max_stable_dt(const State& s) const {
         for (Real v : s.grid.face(a).values()) umax[a] = std::max(umax[a], std::abs(v));
     const Real g = context_.gravity.norm() + s.external_max +
                    (s.time < params_.shake.duration ? params_.shake.acceleration.norm() : Real(0));
-    const Real speed = umax.norm() + std::sqrt(g * params_.cell_size);
+    // (a moving obstacle's surface too: still water must not be stepped past a paddle)
+    const Real surface = context_.obstacles ? context_.obstacles->max_surface_speed() : Real(0);
+    const Real speed = std::max(umax.norm(), surface) + std::sqrt(g * params_.cell_size);
     if (!(speed > 0)) return std::numeric_limits<Real>::infinity();
     return params_.cfl * params_.cell_size / speed;
 }
 
 void MacLiquid::step(State& s, Real dt) {
+    if (context_.obstacles && context_.obstacles->moves()) {
+        auto t = timers_.time("moving_obstacles");
+        pose_moving_solids();
+    }
     {
         auto t = timers_.time("label_cells");
         sort_markers(s);
@@ -533,12 +611,48 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
     std::vector<std::uint8_t> crowded(s.grid.cell_count(), 0), keep(s.markers.size(), 1);
     for (std::uint32_t c : thin) crowded[c] = 1;
     std::vector<std::uint64_t> occupied(fill.size(), 0);
+    // Next to a moving obstacle, which crowds the markers it pushes and leaves behind, a
+    // crowded cell's markers beyond per_cell move to a face neighbour with room (the
+    // emptiest one of the liquid below per_cell, at a sub-cell outside any obstacle), so
+    // the volume they stand for spreads instead of vanishing; elsewhere, and where no
+    // neighbour has room, they are dropped. (Near a paddle sweeping a tank, dropping them
+    // lost 12.8 % of the liquid in 5 s, moving them 9.7 %; moving them everywhere keeps 95.6
+    // %, but lets a dam break's splash grow its volume by 7 %: the crowding there spreads
+    // again by itself.)
+    std::vector<std::uint16_t> moved_in(s.grid.cell_count(), 0);
+    auto near_moving = [&](const Vec3i& c) {  // the box the moving obstacles cover now
+        return (c.array() >= moving_lo_.array()).all() && (c.array() < moving_hi_.array()).all();
+    };
+    auto relocate = [&](std::size_t m, const Vec3i& c) {
+        int best = -1, room = 0;
+        for (int a = 0; a < 3; ++a)
+            for (int side : {-1, 1}) {
+                const Vec3i q = c + side * unit(a);
+                if (!cell.in_bounds(q.x(), q.y(), q.z())) continue;
+                const std::size_t qi = cell.index(q.x(), q.y(), q.z());
+                if (solid_[qi] || s.counts[qi] == 0 || slot[qi] >= 0) continue;
+                const int free = per_cell - int(s.counts[qi]) - int(moved_in[qi]);
+                if (free > room) room = free, best = int(qi);
+            }
+        if (best < 0) return false;
+        const std::size_t qi = std::size_t(best);
+        const int b = int(s.counts[qi] + moved_in[qi]) % (n * n * n);
+        const Vec3 local(b % n + Real(0.5), (b / n) % n + Real(0.5), b / (n * n) + Real(0.5));
+        Vec3 jit;
+        for (int a = 0; a < 3; ++a) jit[a] = params_.jitter * hash_unit(s.steps, m, 3 + a);
+        const Vec3 x = origin_ + h * cell_coords(qi).cast<Real>() + sub * (local + jit);
+        if (context_.obstacles && context_.obstacles->distance(x) < 0) return false;
+        s.markers.position[m] = x;
+        ++moved_in[qi];
+        return true;
+    };
     for (std::size_t m = 0; m < s.markers.size(); ++m) {
         const Vec3 g = (s.markers.position[m] - origin_) / h;
         const Vec3i c = g.array().floor().cast<int>();
         if (!cell.in_bounds(c.x(), c.y(), c.z())) continue;
         const std::size_t ci = cell.index(c.x(), c.y(), c.z());
-        if (crowded[ci] && kept[ci]++ >= per_cell) keep[m] = 0;
+        if (crowded[ci] && kept[ci]++ >= per_cell && !(near_moving(c) && relocate(m, c)))
+            keep[m] = 0;
         if (slot[ci] >= 0) {
             const Vec3i b = ((g - c.cast<Real>()) * Real(n)).array().floor().cast<int>().min(n - 1);
             occupied[std::size_t(slot[ci])] |= std::uint64_t(1)
@@ -560,6 +674,8 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
             for (int a = 0; a < 3; ++a)
                 jit[a] = params_.jitter * hash_unit(s.steps, std::uint64_t(c) * 64 + b, a);
             const Vec3 x = corner + sub * (local + jit);
+            // (not where an obstacle is: a cell its surface crosses holds less liquid)
+            if (context_.obstacles && context_.obstacles->distance(x) < 0) continue;
             s.markers.position.push_back(x);
             phase.push_back(0);
             ++added;
@@ -626,10 +742,13 @@ void MacLiquid::enforce_solid_faces(State& s) const {
             }
         }
     }
+    // The walls at rest, then the moving obstacles' (which override the rest where both are).
     for (int a = 0; a < 3; ++a) {
         std::vector<Real>& v = s.grid.face(a).values();
         for (std::size_t n = 0; n < solid_faces_[a].size(); ++n)
             v[solid_faces_[a][n]] = solid_face_velocity_[a][n];
+        for (std::size_t n = 0; n < moving_faces_[a].size(); ++n)
+            v[moving_faces_[a][n]] = moving_face_velocity_[a][n];
     }
 }
 
@@ -963,13 +1082,26 @@ void MacLiquid::advect_markers(State& s, Real dt) const {
             Vec3 p = x[m] + dt * s.grid.velocity(mid);
             // Out of the obstacles to their nearest surface point (closest()), then out of
             // any cell labelled SOLID into the nearest non-solid neighbour cell.
+            // A moving surface is met where it will be at the step's end: it advances
+            // dt v.n along its normal (the markers it pushes go ahead of it).
             if (obstacles && !obstacles->empty()) {
                 const ObstacleHit hit = obstacles->closest(p);
-                if (hit.distance < 0) p += (Real(1e-3) * h - hit.distance) * hit.normal;
+                if (hit.index >= 0) {
+                    const Obstacle& o = (*obstacles)[std::size_t(hit.index)];
+                    const Real ahead =
+                        o.moves() ? std::max(Real(0), dt * o.velocity(p).dot(hit.normal)) : 0;
+                    if (hit.distance < ahead)
+                        p += (Real(1e-3) * h + ahead - hit.distance) * hit.normal;
+                }
             }
             p = p.cwiseMax(lo).cwiseMin(hi);
             const Vec3i c = ((p - origin_) / h).array().floor().cast<int>();
-            if (cell.in_bounds(c.x(), c.y(), c.z()) && solid_[cell.index(c.x(), c.y(), c.z())]) {
+            // (static walls only: a moving obstacle's cells lag its surface by up to half a
+            // cell, and markers it left behind in them are liquid, which the snap would
+            // crowd into the next cell at every step: 8 % of a tank's volume in 0.6 s
+            // behind a piston)
+            if (cell.in_bounds(c.x(), c.y(), c.z()) &&
+                static_solid_[cell.index(c.x(), c.y(), c.z())]) {
                 Real best = std::numeric_limits<Real>::infinity();
                 Vec3 target = p;
                 for (int dk = -1; dk <= 1; ++dk)
@@ -977,7 +1109,7 @@ void MacLiquid::advect_markers(State& s, Real dt) const {
                         for (int di = -1; di <= 1; ++di) {
                             const Vec3i q = c + Vec3i(di, dj, dk);
                             if (!cell.in_bounds(q.x(), q.y(), q.z()) ||
-                                solid_[cell.index(q.x(), q.y(), q.z())])
+                                static_solid_[cell.index(q.x(), q.y(), q.z())])
                                 continue;
                             const Vec3 qmin = origin_ + h * q.cast<Real>();
                             const Vec3 inset = Vec3::Constant(Real(1e-3) * h);

@@ -191,12 +191,24 @@ class MacLiquid {
     SceneContext context_;
     Vec3i cells_ = Vec3i::Zero();
     Vec3 origin_ = Vec3::Zero();
-    std::vector<std::uint8_t> solid_;  ///< per cell: centre inside an obstacle or the domain
-    /// Faces with a solid cell (or the grid boundary) on a side: index and wall velocity.
-    std::vector<std::uint32_t> solid_faces_[3];
-    std::vector<Real> solid_face_velocity_[3];
-    /// Per face: 0 = free, else 1 + BoundaryCondition of the solid it borders.
-    std::vector<std::uint8_t> face_boundary_[3];
+    /// Labels the cells and faces of the domain's box and the static obstacles.
+    void label_static_solids(const MacGrid& layout);
+    /// Adds the moving obstacles' cells and faces where they are posed now.
+    void pose_moving_solids();
+    bool face_touches_solid(int axis, const Vec3i& face) const;
+
+    /// per cell: centre inside an obstacle or outside the domain, now
+    std::vector<std::uint8_t> solid_;
+    std::vector<std::uint8_t> static_solid_;  ///< the same for the static obstacles alone
+    /// Faces with a solid cell (or the grid boundary) on a side: index and wall velocity,
+    /// of the walls at rest and of the moving obstacles as posed now.
+    std::vector<std::uint32_t> solid_faces_[3], moving_faces_[3];
+    std::vector<Real> solid_face_velocity_[3], moving_face_velocity_[3];
+    /// Per face: 0 = free, else 1 + BoundaryCondition of the solid it borders (now, and of
+    /// the walls at rest alone).
+    std::vector<std::uint8_t> face_boundary_[3], static_face_boundary_[3];
+    /// The cell box [lo, hi) the moving obstacles covered at their last pose.
+    Vec3i moving_lo_ = Vec3i::Zero(), moving_hi_ = Vec3i::Zero();
     std::vector<std::vector<std::uint32_t>> inflow_cells_;  ///< per nozzle
     MacGrid external_;
     ImmersedSolids immersed_;

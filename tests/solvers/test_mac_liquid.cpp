@@ -148,6 +148,44 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
     std::printf("[ info ] max |div| h / |u|max after projection: %.3g\n", worst);
 }
 
+TEST(MacLiquid, APistonDrivesTheLiquidWithoutLosingIt) {
+    // A moving obstacle: a piston across the whole tank pushed 0.3 m at 0.15 m/s into a
+    // 20 cm deep liquid. Its cells and faces follow it, the faces carry its velocity into the
+    // projection, which stays divergence-free; the liquid it pushes keeps its volume within
+    // the 3 % the dam break and the slosh hold, and no marker is left more than half a cell
+    // inside it.
+    Tank tank(Vec3(1, 0.6, 0.4));
+    tank.obstacles.add(std::make_unique<MovingObstacle>(
+        std::make_unique<BoxObstacle>("piston", Vec3(0.1, -0.1, -0.1), Vec3(0.14, 0.7, 0.5)),
+        Motion({{0, Vec3::Zero(), Vec3::Zero(), 1}, {2, Vec3(0.3, 0, 0), Vec3::Zero(), 1}},
+               Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
+    MacLiquidParams p = params(0.02, {box(Vec3::Zero(), Vec3(1, 0.2, 0.4))});
+    p.cfl = 2;
+    MacLiquid solver(p, tank.context);
+    MacLiquid::State s;
+    solver.init(s);
+    const double v0 = solver.liquid_volume(s), tol = effective_tolerance(p.pcg_tolerance);
+    double worst_volume = 0, deepest = 0, worst_divergence = 0;
+    while (s.time < 2) {
+        tank.obstacles.set_time(s.time);
+        const Real dt = std::min({solver.max_stable_dt(s), Real(0.02), Real(2) - s.time});
+        solver.step(s, dt);
+        worst_divergence = std::max(worst_divergence,
+                                    max_fluid_divergence(s) * p.cell_size / max_face_speed(s.grid));
+        worst_volume = std::max(worst_volume, std::abs(solver.liquid_volume(s) / v0 - 1));
+        tank.obstacles.set_time(s.time);
+        for (const Vec3& x : s.markers.position)
+            deepest = std::max(deepest, double(-tank.obstacles[1].distance(x)));
+    }
+    std::printf(
+        "[ info ] MAC piston: volume within %.2f %%, deepest marker inside %.2f cells, "
+        "max |div| h / |u|max %.3g\n",
+        100 * worst_volume, deepest / p.cell_size, worst_divergence);
+    EXPECT_LT(worst_volume, 0.03);
+    EXPECT_LT(deepest, 0.5 * p.cell_size);
+    EXPECT_LT(worst_divergence, 20 * tol + 1000 * kEps);
+}
+
 TEST(MacLiquid, HydrostaticTankStaysAtRest) {
     // PHYSICS T1: a tank half full at rest. The ghost-fluid surface of a column that fills
     // whole cells lies on the face above the top cells, so rho g (H - y_c) is exact.
