@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <sstream>
 #include <string>
 
 #include "core/error.h"
@@ -125,10 +126,12 @@ Motion read_motion(JsonReader& r, const Vec3& pivot) {
         b.read("rotate_deg", key.rotate_deg, Range{},
                "rotation about the pivot, Euler XYZ (x first) [degrees]");
         b.read("scale", key.scale, Range::positive(), "uniform scale about the pivot [-]");
-        if (k > 0 && !(key.time > keys.back().time))
-            b.fail("time", "must be later than the previous key's " +
-                               std::to_string(double(keys.back().time)) + " s, got " +
-                               std::to_string(double(key.time)));
+        if (k > 0 && !(key.time > keys.back().time)) {
+            std::ostringstream message;
+            message << "must be later than the previous key's " << keys.back().time << " s, got "
+                    << key.time;
+            b.fail("time", message.str());
+        }
         b.finish();
         keys.push_back(key);
     }
