@@ -325,6 +325,18 @@ TEST(EndToEnd, MacLiquidShotResumesToIdenticalFiles) {
     expect_same_files_after_kill(reference, shot);
 }
 
+TEST(EndToEnd, AShotWithAMovingObstacleResumesToIdenticalFiles) {
+    // A paddle sweeping and turning through the liquid, killed mid-simulation: its pose is a
+    // function of the time alone, and the MAC liquid's cells and faces follow it from the
+    // checkpoint as they did without the kill.
+    auto reference = temp_dir("paddle_reference");
+    Result r = run("tide", "run " + kTinyPaddle + " --out " + reference.string());
+    ASSERT_EQ(r.code, 0) << r.err;
+    auto shot = temp_dir("paddle_killed");
+    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, kTinyPaddle);
+    expect_same_files_after_kill(reference, shot);
+}
+
 TEST(EndToEnd, ViscousShotResumesToIdenticalFiles) {
     // Kim 2000's particles, their glue states and collision history come back from the
     // checkpoint: the frames after a SIGKILL equal an uninterrupted run's, bit for bit.

@@ -575,6 +575,42 @@ TEST(MacLiquid, NoSlipFloorMatchesStokesFirstProblem) {
         t_end, free, stuck, expected);
 }
 
+TEST(MacLiquid, ANoSlipPlateSlidingUnderStillLiquidDragsItAsStokesSays) {
+    // The moving wall's tangential velocity enters the viscous solve: liquid at rest on a
+    // no-slip plate that slides at U along x (free-slip walls elsewhere). Stokes' first
+    // problem seen from the plate: its boundary layer takes U 2 sqrt(nu t / pi) per unit of
+    // width, so the mean speed is U 2 sqrt(nu t / pi) / H.
+    const double H = 0.2, nu = 0.01, t_end = 0.5, U = 1;
+    ObstacleSet plate;
+    auto floor = std::make_unique<BoxObstacle>("plate", Vec3(-2, -1, -1), Vec3(3, 0.02, 2));
+    floor->boundary = BoundaryCondition::no_slip;
+    plate.add(std::make_unique<MovingObstacle>(
+        std::move(floor),
+        Motion({{0, Vec3::Zero(), Vec3::Zero(), 1}, {1, Vec3(U, 0, 0), Vec3::Zero(), 1}},
+               Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
+    SceneContext c = weightless(Vec3(1, 0.4, 1));
+    c.obstacles = &plate;
+    MacLiquidParams p = params(0.02, {box(Vec3(0.1, 0.02, 0), Vec3(0.5, Real(0.02 + H), 1))});
+    p.viscosity = Real(nu);
+    MacLiquid solver(p, c);
+    MacLiquid::State s;
+    solver.init(s);
+    while (s.time < t_end - 1e-9) {
+        plate.set_time(s.time);
+        solver.step(s, Real(0.005));
+    }
+    double mean = 0;
+    const ParticleSet frame = solver.frame(s);
+    for (const Vec3& v : frame.vector("v")) mean += double(v.x());
+    mean /= double(s.markers.size());
+    const double expected = U * 2 * std::sqrt(nu * t_end / std::numbers::pi) / H;
+    std::printf(
+        "[ info ] plate sliding %.1f s under still liquid: mean speed %.4f (Stokes: "
+        "%.4f)\n",
+        t_end, mean, expected);
+    EXPECT_NEAR(mean / expected, 1, 0.05);
+}
+
 TEST(MacLiquid, HoneyRunsAtTheInviscidTimeStep) {
     // nu = 0.05 m^2/s is 1000 times beyond the explicit bound at this step: the implicit
     // solve must keep a slumping column finite and slower than water.

@@ -14,6 +14,7 @@ namespace tide::test {
 inline const std::string kBin = TIDE_BIN_DIR;
 inline const std::string kTiny = std::string(TIDE_TEST_DATA) + "/tiny.json";
 inline const std::string kTinyMac = std::string(TIDE_TEST_DATA) + "/tiny_mac.json";
+inline const std::string kTinyPaddle = std::string(TIDE_TEST_DATA) + "/tiny_paddle.json";
 
 inline fs::path temp_dir(const std::string& name) {
     fs::path d = fs::temp_directory_path() / ("tide_e2e_" + name + "_" + std::to_string(getpid()));
