@@ -77,6 +77,27 @@ TEST(DemSpheres, BounceOnTheFloorHasTheWallRestitution) {
     }
 }
 
+TEST(DemSpheres, AFloorMovingUpThrowsASphereAtOnePlusETimesItsSpeed) {
+    // A moving obstacle: the contact sees the velocity relative to the surface. In the
+    // floor's frame the sphere arrives at V and leaves at e V, so it flies off at (1 + e) V.
+    const Real e = 0.5, V = 1;
+    World w(false, Vec3::Zero());
+    auto floor = std::make_unique<PlaneObstacle>("floor", Vec3::Zero(), Vec3::UnitY());
+    floor->contact.restitution = e;
+    w.obstacles.add(std::make_unique<MovingObstacle>(
+        std::move(floor),
+        Motion({{0, Vec3::Zero(), Vec3::Zero(), 1}, {1, Vec3(0, V, 0), Vec3::Zero(), 1}},
+               Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
+    DemSpheres solver(params_with({single(Vec3(0, 0.05, 0), Vec3::Zero())}), w.context);
+    DemSpheres::State s;
+    solver.init(s);
+    for (int i = 0; i < 400000 && s.time < 0.2; ++i) {
+        w.obstacles.set_time(s.time);
+        solver.step(s, solver.max_stable_dt(s) / 8);
+    }
+    EXPECT_NEAR(s.particles.vector("v")[0].y(), (1 + e) * V, 0.015 * (1 + e) * V);
+}
+
 TEST(DemSpheres, PairCollisionConservesMomentumAndHasThePairRestitution) {
     World w(false, Vec3::Zero());
     const Real e = 0.6;
