@@ -399,54 +399,58 @@ TEST(Sph, ColumnInATankSettlesToRest) {
     }
 }
 
-TEST(Sph, APlungerPushedIntoAPoolDrivesOutTheVolumeItSweeps) {
-    // A moving obstacle: a plunger of a quarter of the tank's cross-section (A = 0.01 m^2)
-    // pushed down at 0.1 m/s into a 10 cm pool (the domain box is the tank), to 4 cm above
-    // the floor. The liquid left under it fills A x 4 cm at rest density: the particles
-    // there, spacing^3 each, within 2 %, so the sweep drove out what it swept, neither
-    // compressing the liquid under it nor letting it through. No particle is ever more than
-    // half a spacing inside the plunger, which the solve meets with its velocity.
-    for (PressureSolver pressure : {PressureSolver::dfsph, PressureSolver::eos}) {
-        const char* name = pressure == PressureSolver::eos ? "eos" : "dfsph";
-        ObstacleSet plunger;
-        plunger.add(std::make_unique<MovingObstacle>(
-            std::make_unique<BoxObstacle>("plunger", Vec3(-0.05, 0.12, -0.05),
-                                          Vec3(0.05, 0.4, 0.05)),
-            Motion(
-                {{0.2, Vec3::Zero(), Vec3::Zero(), 1}, {1.0, Vec3(0, -0.08, 0), Vec3::Zero(), 1}},
-                Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
-        SceneContext c;
-        c.domain = {Vec3(-0.1, 0, -0.1), Vec3(0.1, 0.3, 0.1)};
-        c.gravity = Vec3(0, -9.81, 0);
-        c.obstacles = &plunger;
-        Region pool;
-        pool.min = Vec3(-0.1, 0, -0.1);
-        pool.max = Vec3(0.1, 0.1, 0.1);
-        SphParams p;
-        p.fluids = {fluid("water", pool)};
-        p.fluids[0].viscosity = 5;
-        p.pressure = pressure;
-        p.divergence_solve = true;
-        SphMao2006 sph(p, c);
-        SphMao2006::State s;
-        sph.init(s);
-        Real deepest = 0;  // inside the plunger [m]
-        while (s.time < 1.2) {
-            plunger.set_time(s.time);
-            sph.step(s, std::min(sph.max_stable_dt(s), Real(2e-3)));
-            plunger.set_time(s.time);
-            for (const Vec3& x : s.x) deepest = std::max(deepest, -plunger.distance(x));
-        }
-        int under = 0;
-        for (const Vec3& x : s.x) under += std::max(std::abs(x.x()), std::abs(x.z())) < 0.05;
-        const double swept = double(under) * std::pow(double(p.spacing), 3) / (0.01 * 0.04);
-        std::printf(
-            "[ info ] SPH plunger (%s): the liquid under it fills %.4f of the space "
-            "left; deepest inside %.2f spacings\n",
-            name, swept, double(deepest / p.spacing));
-        EXPECT_NEAR(swept, 1, 0.02) << name;
-        EXPECT_LT(deepest, 0.5 * p.spacing) << name;
+/// A moving obstacle: a plunger of a quarter of the tank's cross-section (A = 0.01 m^2)
+/// pushed down at 0.1 m/s into a 10 cm pool (the domain box is the tank), to 4 cm above the
+/// floor. The liquid left under it fills A x 4 cm at rest density: the particles there,
+/// spacing^3 each, within 2 %, so the sweep drove out what it swept, neither compressing the
+/// liquid under it nor letting it through. No particle is ever more than half a spacing
+/// inside the plunger, which the solve meets with its velocity.
+void expect_plunger_sweeps_its_volume(PressureSolver pressure) {
+    const char* name = pressure == PressureSolver::eos ? "eos" : "dfsph";
+    ObstacleSet plunger;
+    plunger.add(std::make_unique<MovingObstacle>(
+        std::make_unique<BoxObstacle>("plunger", Vec3(-0.05, 0.12, -0.05), Vec3(0.05, 0.4, 0.05)),
+        Motion({{0.2, Vec3::Zero(), Vec3::Zero(), 1}, {1.0, Vec3(0, -0.08, 0), Vec3::Zero(), 1}},
+               Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
+    SceneContext c;
+    c.domain = {Vec3(-0.1, 0, -0.1), Vec3(0.1, 0.3, 0.1)};
+    c.gravity = Vec3(0, -9.81, 0);
+    c.obstacles = &plunger;
+    Region pool;
+    pool.min = Vec3(-0.1, 0, -0.1);
+    pool.max = Vec3(0.1, 0.1, 0.1);
+    SphParams p;
+    p.fluids = {fluid("water", pool)};
+    p.fluids[0].viscosity = 5;
+    p.pressure = pressure;
+    p.divergence_solve = true;
+    SphMao2006 sph(p, c);
+    SphMao2006::State s;
+    sph.init(s);
+    Real deepest = 0;  // inside the plunger [m]
+    while (s.time < 1.2) {
+        plunger.set_time(s.time);
+        sph.step(s, std::min(sph.max_stable_dt(s), Real(2e-3)));
+        plunger.set_time(s.time);
+        for (const Vec3& x : s.x) deepest = std::max(deepest, -plunger.distance(x));
     }
+    int under = 0;
+    for (const Vec3& x : s.x) under += std::max(std::abs(x.x()), std::abs(x.z())) < 0.05;
+    const double swept = double(under) * std::pow(double(p.spacing), 3) / (0.01 * 0.04);
+    std::printf(
+        "[ info ] SPH plunger (%s): the liquid under it fills %.4f of the space left; "
+        "deepest inside %.2f spacings\n",
+        name, swept, double(deepest / p.spacing));
+    EXPECT_NEAR(swept, 1, 0.02) << name;
+    EXPECT_LT(deepest, 0.5 * p.spacing) << name;
+}
+
+TEST(Sph, APlungerPushedIntoAPoolDrivesOutTheVolumeItSweeps) {
+    expect_plunger_sweeps_its_volume(PressureSolver::dfsph);
+}
+
+TEST(Sph, APlungerPushedIntoAPoolDrivesOutTheVolumeItSweepsWithTheStateEquation) {
+    expect_plunger_sweeps_its_volume(PressureSolver::eos);
 }
 
 TEST(Sph, MaxwellStressRelaxes) {
