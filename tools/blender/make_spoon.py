@@ -14,22 +14,23 @@ import bmesh
 import bpy
 
 
-def ellipsoid(name, radii, segments=48, rings=24):
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=segments, ring_count=rings, radius=1)
+def shaped(name, scale, add):
+    """A primitive made by `add`, named and scaled (the scale applied to its vertices)."""
+    add()
     ob = bpy.context.active_object
     ob.name = name
-    ob.scale = radii
+    ob.scale = scale
     bpy.ops.object.transform_apply(scale=True)
     return ob
+
+
+def ellipsoid(name, radii):
+    return shaped(name, radii, lambda: bpy.ops.mesh.primitive_uv_sphere_add(
+        segments=48, ring_count=24, radius=1))
 
 
 def box(name, center, size):
-    bpy.ops.mesh.primitive_cube_add(size=1, location=center)
-    ob = bpy.context.active_object
-    ob.name = name
-    ob.scale = size
-    bpy.ops.object.transform_apply(scale=True)
-    return ob
+    return shaped(name, size, lambda: bpy.ops.mesh.primitive_cube_add(size=1, location=center))
 
 
 def boolean(target, tool, operation):
@@ -62,12 +63,23 @@ def main():
     bmesh.ops.triangulate(mesh, faces=mesh.faces[:])
     bmesh.ops.recalc_face_normals(mesh, faces=mesh.faces[:])
     mesh.to_mesh(bowl.data)
+    # Canonical order (vertices sorted, each triangle turned to start at its smallest index,
+    # triangles sorted), so the file is the same on every run: the exact solver's own order
+    # depends on its threads.
+    # (rounded first, and + 0.0 makes a -0.0 the 0.0 it equals)
+    points = ["%.6f %.6f %.6f" % tuple(round(c, 6) + 0.0 for c in v.co) for v in bowl.data.vertices]
+    order = sorted(set(points), key=lambda t: tuple(float(x) for x in t.split()))
+    index = {t: i + 1 for i, t in enumerate(order)}
+    triangles = []
+    for p in bowl.data.polygons:
+        t = [index[points[i]] for i in p.vertices]
+        k = t.index(min(t))
+        triangles.append(tuple(t[k:] + t[:k]))
     with open(out, "w") as f:
         f.write("# spoon of the spoon_honey preset, written by tools/blender/make_spoon.py\n")
-        for v in bowl.data.vertices:
-            f.write("v %.6f %.6f %.6f\n" % tuple(v.co))
-        for p in bowl.data.polygons:
-            f.write("f %d %d %d\n" % tuple(i + 1 for i in p.vertices))
-
+        for t in order:
+            f.write("v %s\n" % t)
+        for t in sorted(triangles):
+            f.write("f %d %d %d\n" % t)
 
 main()
