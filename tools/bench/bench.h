@@ -40,16 +40,17 @@ Result bench_surface_particles(const Args& args);         ///< metaball field
 Result bench_surface_particles_smooth(const Args& args);  ///< the shots' smooth surfacing
 Result bench_surface_still(const Args& args);  ///< a disordered resting pool: roughness, volume
 Result bench_osmesa_frame(const Args& args);
-Result bench_mac_step(const Args& args);        ///< db dam break, 1 s simulated, CFL 5
-Result bench_mac_pressure(const Args& args);    ///< db dam break, one pressure solve at 0.25 s
-Result bench_coupled_step(const Args& args);    ///< ball_in_tank, 0.6 s (--size: ms simulated)
-Result bench_egg_floor(const Args& args);       ///< Mao & Yang Fig. 9(a), s/frame (--size: frames)
-Result bench_hull(const Args& args);            ///< SmallHull vs CGAL, us per hull (--size: points)
-Result bench_sph_step(const Args& args);        ///< db64k SPH dam break, 1 s (--size: particles)
-Result bench_embree_primary(const Args& args);  ///< clay camera rays, 1920x1080, 1M triangles
-Result bench_embree_frame(const Args& args);    ///< ball_in_tank_final frame (--size: samples)
-Result bench_bvh_build(const Args& args);       ///< one BVH over 1M triangles
-Result bench_implicit_frame(const Args& args);  ///< a viscous_drip frame, implicit surface
-Result bench_viscous_step(const Args& args);    ///< honey blob on a floor (--size: particles)
+Result bench_mac_step(const Args& args);      ///< db dam break, 1 s simulated, CFL 5
+Result bench_mac_pressure(const Args& args);  ///< db dam break, one pressure solve at 0.25 s
+Result bench_coupled_step(const Args& args);  ///< ball_in_tank, 0.6 s (--size: ms simulated)
+Result bench_egg_floor(const Args& args);     ///< Mao & Yang Fig. 9(a), s/frame (--size: frames)
+Result bench_hull(const Args& args);          ///< SmallHull vs CGAL, us per hull (--size: points)
+Result bench_sph_step(const Args& args);      ///< db64k SPH dam break, 1 s (--size: particles)
+Result bench_moving_obstacle(const Args& args);  ///< MAC and SPH steps, moving vs static paddle
+Result bench_embree_primary(const Args& args);   ///< clay camera rays, 1920x1080, 1M triangles
+Result bench_embree_frame(const Args& args);     ///< ball_in_tank_final frame (--size: samples)
+Result bench_bvh_build(const Args& args);        ///< one BVH over 1M triangles
+Result bench_implicit_frame(const Args& args);   ///< a viscous_drip frame, implicit surface
+Result bench_viscous_step(const Args& args);     ///< honey blob on a floor (--size: particles)
 
 }  // namespace tide::bench

@@ -215,6 +215,97 @@ Result bench_sph_step(const Args& args) {
              {"collision_share", seconds("collision") / wall}}};
 }
 
+Result bench_moving_obstacle(const Args& args) {
+    // The cost of meeting a moving obstacle: the same steps with a paddle (a 0.1 m plate
+    // across the tank, in the dam break's path) that sweeps +-0.3 m at 0.5 Hz, against the
+    // same paddle at rest. Each solver takes fixed steps from the same start, so the two runs
+    // do the same work but for the motion: the MAC liquid on the db dam break at --size 64
+    // (100 steps of 10 ms), SPH (state equation) on a 16k-particle dam break in the same tank
+    // (1000 steps of 0.5 ms); both fronts reach the paddle. Each pair runs twice, interleaved,
+    // and the faster run of each counts. overhead = moving / static wall time.
+    auto paddle = [](bool moving) {
+        auto plate =
+            std::make_unique<BoxObstacle>("paddle", Vec3(1.95, 0.2, 0.1), Vec3(2.05, 2.5, 1.4));
+        ObstacleSet set;
+        if (!moving) {
+            set.add(std::move(plate));
+            return set;
+        }
+        set.add(std::make_unique<MovingObstacle>(
+            std::move(plate),
+            Motion({{0, Vec3::Zero(), Vec3::Zero(), 1},
+                    {0.5, Vec3(0.3, 0, 0), Vec3::Zero(), 1},
+                    {1.5, Vec3(-0.3, 0, 0), Vec3::Zero(), 1},
+                    {2, Vec3::Zero(), Vec3::Zero(), 1}},
+                   Motion::Interpolation::smooth, Motion::Extrapolation::cycle, Vec3::Zero())));
+        return set;
+    };
+    auto mac_seconds = [&](bool moving) {
+        Args small = args;
+        small.size = 64;
+        DamBreak db(small);
+        ObstacleSet obstacles = paddle(moving);
+        db.context.obstacles = &obstacles;
+        MacLiquid solver(db.params, db.context);
+        MacLiquid::State s;
+        solver.init(s);
+        Timer timer;
+        for (int step = 0; step < 100; ++step) {
+            obstacles.set_time(s.time);
+            solver.step(s, Real(0.01));
+        }
+        return timer.seconds();
+    };
+    auto sph_seconds = [&](bool moving) {
+        solvers::SceneContext context;
+        context.domain = {Vec3::Zero(), Vec3(4, 3, 1.5)};
+        ObstacleSet obstacles = paddle(moving);
+        context.obstacles = &obstacles;
+        solvers::SphParams p;
+        p.spacing = Real(1 / std::cbrt(16000.0));
+        p.sound_speed = 45;
+        p.support = 2;
+        solvers::SphFluid water;
+        water.name = "water";
+        water.viscosity = 0.01;
+        Region block;
+        block.min = Vec3::Zero();
+        block.max = Vec3(1, 1, 1);
+        water.regions = {block};
+        p.fluids = {water};
+        solvers::SphMao2006 sph(p, context);
+        solvers::SphMao2006::State s;
+        sph.init(s);
+        Timer timer;
+        for (int step = 0; step < 1000; ++step) {
+            obstacles.set_time(s.time);
+            sph.step(s, Real(5e-4));
+        }
+        return timer.seconds();
+    };
+    double mac_static = 1e30, mac_moving = 1e30, sph_static = 1e30, sph_moving = 1e30;
+    Timer total;
+    for (int round = 0; round < 2; ++round) {
+        mac_static = std::min(mac_static, mac_seconds(false));
+        mac_moving = std::min(mac_moving, mac_seconds(true));
+        sph_static = std::min(sph_static, sph_seconds(false));
+        sph_moving = std::min(sph_moving, sph_seconds(true));
+    }
+    const double wall = total.seconds();
+    return {"moving_obstacle",
+            64,
+            wall,
+            (100.0 + 1000.0) * 4 / wall,
+            "steps/s",
+            {{"mac_static_s", mac_static},
+             {"mac_moving_s", mac_moving},
+             {"mac_overhead", mac_moving / mac_static},
+             {"sph_static_s", sph_static},
+             {"sph_moving_s", sph_moving},
+             {"sph_overhead", sph_moving / sph_static},
+             {"overhead", std::max(mac_moving / mac_static, sph_moving / sph_static)}}};
+}
+
 Result bench_viscous_step(const Args& args) {
     // A blob of honey (viscous_drip's parameters) dropped 5 cm onto a floor, 0.25 s through
     // the impact; --size sets the particle count (1000, 10000, 100000).

@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
         {"mac_pressure", bench_mac_pressure},
         {"coupled_step", bench_coupled_step},
         {"sph_step", bench_sph_step},
+        {"moving_obstacle", bench_moving_obstacle},
         {"hull", bench_hull},
         {"egg_floor", bench_egg_floor},
         {"viscous_step", bench_viscous_step},
