@@ -1,5 +1,6 @@
 #include "core/motion.h"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <sstream>
@@ -46,6 +47,7 @@ Motion::Motion(std::vector<Keyframe> keys, Interpolation interpolation, Extrapol
       extrapolation_(extrapolation),
       pivot_(pivot) {
     if (keys_.empty()) throw ConfigError("motion: needs at least one keyframe");
+    moves_ = changes();
     for (std::size_t k = 0; k < keys_.size(); ++k) {
         if (!(keys_[k].scale > 0))
             throw ConfigError("motion: keyframe " + std::to_string(k) + ": scale must be > 0");
@@ -55,7 +57,7 @@ Motion::Motion(std::vector<Keyframe> keys, Interpolation interpolation, Extrapol
     }
 }
 
-bool Motion::moves() const {
+bool Motion::changes() const {
     for (const Keyframe& k : keys_)
         if (channels(k) != channels(keys_.front())) return true;
     return false;
@@ -65,7 +67,8 @@ Pose Motion::at(Real t) const {
     const std::size_t n = keys_.size();
     const Real t0 = keys_.front().time, t1 = keys_.back().time, span = t1 - t0;
     const bool cycle = extrapolation_ == Extrapolation::cycle && n > 1;
-    if (cycle) t = t0 + (t - t0) - span * std::floor((t - t0) / span);
+    // (clamped: the wrap's rounding can land a hair outside the span)
+    if (cycle) t = std::clamp(t0 + (t - t0) - span * std::floor((t - t0) / span), t0, t1);
     Channels value = channels(keys_.front()), rate = Channels::Zero();
     if (n > 1 && t >= t0 && t <= t1) {
         std::size_t k = 0;  // the key interval [k, k+1] holding t
@@ -84,8 +87,11 @@ Pose Motion::at(Real t) const {
                     return (channels(keys_[i + 1]) - channels(keys_[i - 1])) /
                            (keys_[i + 1].time - keys_[i - 1].time);
                 if (!cycle || n < 3) return Channels::Zero();
+                // The key before the seam, shifted by the cycle's own change of each channel
+                // (a spin from 0 to 360 degrees turns on through the seam).
                 const Keyframe &before = keys_[n - 2], &after = keys_[1];
-                return (channels(after) - channels(before)) /
+                const Channels shift = channels(keys_.back()) - channels(keys_.front());
+                return (channels(after) - (channels(before) - shift)) /
                        ((after.time - t0) + (t1 - before.time));
             };
             const Channels ma = h * tangent(k), mb = h * tangent(k + 1);

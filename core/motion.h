@@ -62,19 +62,22 @@ class Motion {
     /// pose at rest; `cycle` repeats the keys' span (a seamless loop wants the last key equal
     /// to the first). `smooth` is a cubic Hermite curve per channel through the keys with
     /// Catmull-Rom tangents inside and flat tangents at the ends (a move eases in and out);
-    /// cycled, the ends take the tangent across the seam.
+    /// cycled, the ends take the tangent across the seam, each channel shifted by its change
+    /// over the cycle (a spin keyed 0 to 360 degrees turns on at the same rate).
     Pose at(Real t) const;
 
     const std::vector<Keyframe>& keys() const { return keys_; }
     const Vec3& pivot() const { return pivot_; }
     /// True when some channel changes between keys.
-    bool moves() const;
+    bool moves() const { return moves_; }
 
   private:
+    bool changes() const;
     std::vector<Keyframe> keys_;
     Interpolation interpolation_;
     Extrapolation extrapolation_;
     Vec3 pivot_;
+    bool moves_ = false;
 };
 
 /// Reads a `motion` block: {"keyframes": [{"time", "translate", "rotate_deg", "scale"}, ...],

@@ -3,8 +3,9 @@
 ///
 /// Convention used by every solver: distance(p) is NEGATIVE inside the solid material and
 /// positive in free space (metres); normal(p) is the unit outward gradient, pointing from the
-/// solid into free space. All queries are const and keep no mutable state, so they may be
-/// called concurrently from parallel_for. The up axis is +y (gravity points along -y).
+/// solid into free space. All queries are const, so they may be called concurrently from
+/// parallel_for; only set_time, which poses a moving obstacle, changes one, between a
+/// solver's passes. The up axis is +y (gravity points along -y).
 #include <cstdint>
 #include <filesystem>
 #include <limits>

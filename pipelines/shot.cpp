@@ -461,6 +461,7 @@ void Shot::simulate(const StageOptions& o) {
             if (std::filesystem::exists(ckpt_dir / checkpoint_name(k))) start = k;
     manifest_.drop_frames_after(kSim, start);
 
+    obstacles_.set_time(0);  // (the solvers seed their liquid around the obstacles at t = 0)
     auto sim = make_simulation();
     if (start > 0) {
         std::ifstream in(ckpt_dir / checkpoint_name(start), std::ios::binary);

@@ -104,13 +104,13 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
 
 namespace {
 
-/// The obstacle nearest to x among the static ones (moving = false) or all of them, if
+/// The obstacle nearest to x among the static ones (moving = false) or the moving ones, if
 /// within `reach`: its index, else -1.
 int nearest_obstacle(const ObstacleSet& obstacles, const Vec3& x, Real reach, bool moving) {
     int best = -1;
     Real distance = reach;
     for (std::size_t o = 0; o < obstacles.size(); ++o) {
-        if (!moving && obstacles[o].moves()) continue;
+        if (obstacles[o].moves() != moving) continue;
         const Real d = obstacles[o].distance(x);
         if (d < distance) distance = d, best = int(o);
     }
@@ -159,6 +159,7 @@ void MacLiquid::label_static_solids(const MacGrid& layout) {
     }
     static_face_boundary_[0] = face_boundary_[0], static_face_boundary_[1] = face_boundary_[1],
     static_face_boundary_[2] = face_boundary_[2];
+    moving_lo_ = cells_, moving_hi_ = Vec3i::Zero();  // no moving obstacle posed yet
 }
 
 bool MacLiquid::face_touches_solid(int axis, const Vec3i& face) const {
@@ -167,6 +168,15 @@ bool MacLiquid::face_touches_solid(int axis, const Vec3i& face) const {
                solid_[(std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + c.x()];
     };
     return solid_at(face - unit(axis)) || solid_at(face);
+}
+
+bool MacLiquid::face_touches_moving_solid(int axis, const Vec3i& face) const {
+    auto moving_at = [&](const Vec3i& c) {
+        if ((c.array() < 0).any() || (c.array() >= cells_.array()).any()) return false;
+        const std::size_t n = (std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + c.x();
+        return solid_[n] && !static_solid_[n];
+    };
+    return moving_at(face - unit(axis)) || moving_at(face);
 }
 
 void MacLiquid::pose_moving_solids() {
@@ -180,15 +190,13 @@ void MacLiquid::pose_moving_solids() {
     Aabb now;
     for (std::size_t o = 0; o < obstacles.size(); ++o)
         if (obstacles[o].moves()) now.extend(obstacles[o].bounds());
-    Vec3i lo = Vec3i::Zero(), hi = Vec3i::Zero();  // the cell box [lo, hi)
+    Vec3i lo = cells_, hi = Vec3i::Zero();  // the cell box [lo, hi), empty when lo >= hi
     if (!now.empty()) {
+        // (clamped to the grid before the cast: an obstacle keyed far away is no overflow)
+        const Eigen::Array<Real, 3, 1> top = cells_.cast<Real>().array();
         now = now.padded(2 * h);
-        lo = ((now.min - origin_) / h).array().floor().cwiseMax(Real(0)).cast<int>();
-        hi = ((now.max - origin_) / h)
-                 .array()
-                 .ceil()
-                 .cwiseMin(cells_.cast<Real>().array())
-                 .cast<int>();
+        lo = ((now.min - origin_) / h).array().floor().cwiseMax(Real(0)).cwiseMin(top).cast<int>();
+        hi = ((now.max - origin_) / h).array().ceil().cwiseMax(Real(0)).cwiseMin(top).cast<int>();
     }
     const Vec3i visit_lo = lo.cwiseMin(moving_lo_), visit_hi = hi.cwiseMax(moving_hi_);
     moving_lo_ = lo, moving_hi_ = hi;
@@ -213,18 +221,15 @@ void MacLiquid::pose_moving_solids() {
                 for (int i = visit_lo.x(); i < face_hi.x(); ++i) {
                     const std::uint32_t n = std::uint32_t(f.index(i, j, k));
                     face_boundary_[a][n] = static_face_boundary_[a][n];
-                    if (!face_touches_solid(a, Vec3i(i, j, k))) continue;
+                    // A face of a moving obstacle's cell takes that obstacle's surface; the
+                    // static walls' faces keep theirs even beside it.
+                    if (!face_touches_moving_solid(a, Vec3i(i, j, k))) continue;
                     const Vec3 x = f.position(i, j, k);
-                    const int o = nearest_obstacle(obstacles, x, h, true);
-                    Real velocity = 0;
-                    BoundaryCondition bc = params_.domain_boundary;
-                    if (o >= 0) {
-                        velocity = obstacles[std::size_t(o)].velocity(x)[a];
-                        bc = obstacles[std::size_t(o)].boundary;
-                    }
+                    const Obstacle& o = obstacles[std::size_t(nearest_obstacle(
+                        obstacles, x, std::numeric_limits<Real>::infinity(), true))];
                     moving_faces_[a].push_back(n);
-                    moving_face_velocity_[a].push_back(velocity);
-                    face_boundary_[a][n] = std::uint8_t(1 + int(bc));
+                    moving_face_velocity_[a].push_back(o.velocity(x)[a]);
+                    face_boundary_[a][n] = std::uint8_t(1 + int(o.boundary));
                 }
     }
 }
@@ -630,7 +635,8 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
                 const Vec3i q = c + side * unit(a);
                 if (!cell.in_bounds(q.x(), q.y(), q.z())) continue;
                 const std::size_t qi = cell.index(q.x(), q.y(), q.z());
-                if (solid_[qi] || s.counts[qi] == 0 || slot[qi] >= 0) continue;
+                if (solid_[qi] || s.labels[qi] == kSolid || s.counts[qi] == 0 || slot[qi] >= 0)
+                    continue;
                 const int free = per_cell - int(s.counts[qi]) - int(moved_in[qi]);
                 if (free > room) room = free, best = int(qi);
             }

@@ -196,18 +196,20 @@ class MacLiquid {
     /// Adds the moving obstacles' cells and faces where they are posed now.
     void pose_moving_solids();
     bool face_touches_solid(int axis, const Vec3i& face) const;
+    /// A side is a cell a moving obstacle makes solid now.
+    bool face_touches_moving_solid(int axis, const Vec3i& face) const;
 
     /// per cell: centre inside an obstacle or outside the domain, now
     std::vector<std::uint8_t> solid_;
     std::vector<std::uint8_t> static_solid_;  ///< the same for the static obstacles alone
     /// Faces with a solid cell (or the grid boundary) on a side: index and wall velocity,
-    /// of the walls at rest and of the moving obstacles as posed now.
+    /// of the walls at rest, and of the cells the moving obstacles make solid as posed now.
     std::vector<std::uint32_t> solid_faces_[3], moving_faces_[3];
     std::vector<Real> solid_face_velocity_[3], moving_face_velocity_[3];
     /// Per face: 0 = free, else 1 + BoundaryCondition of the solid it borders (now, and of
     /// the walls at rest alone).
     std::vector<std::uint8_t> face_boundary_[3], static_face_boundary_[3];
-    /// The cell box [lo, hi) the moving obstacles covered at their last pose.
+    /// The cell box [lo, hi) the moving obstacles covered at their last pose (empty: lo >= hi).
     Vec3i moving_lo_ = Vec3i::Zero(), moving_hi_ = Vec3i::Zero();
     std::vector<std::vector<std::uint32_t>> inflow_cells_;  ///< per nozzle
     MacGrid external_;

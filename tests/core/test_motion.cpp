@@ -64,6 +64,16 @@ TEST(Motion, SmoothKeysEaseInAndOutAndPassThroughEveryKey) {
     EXPECT_NEAR(two.at(1).velocity.y(), 3, kTight);
 }
 
+TEST(Motion, ACycledSpinTurnsOnThroughTheSeam) {
+    // Keys at 0, 180 and 360 degrees about y, smooth and cycled: the pose is the same at
+    // both ends and the turn keeps its rate, pi rad/s, through the seam.
+    const Motion spin({key(0, Vec3::Zero()), key(1, Vec3::Zero(), Vec3(0, 180, 0)),
+                       key(2, Vec3::Zero(), Vec3(0, 360, 0))},
+                      Motion::Interpolation::smooth, Motion::Extrapolation::cycle, Vec3::Zero());
+    for (Real t : {Real(0), Real(1), Real(2), Real(2.5)})
+        EXPECT_NEAR(spin.at(t).omega.y(), std::numbers::pi, 10 * kTight) << "t = " << t;
+}
+
 TEST(Motion, TheVelocityIsTheDerivativeOfThePose) {
     // Every channel at once, smooth and cycled: a body point's central difference over a
     // small time step matches velocity_at at that point.
