@@ -850,8 +850,7 @@ Aabb MovingObstacle::posed(const Aabb& b) const {
         return {Vec3::Constant(-kInf), Vec3::Constant(kInf)};
     Aabb out;
     for (int c = 0; c < 8; ++c) {
-        const Vec3 corner((c & 1) ? b.max.x() : b.min.x(), (c & 2) ? b.max.y() : b.min.y(),
-                          (c & 4) ? b.max.z() : b.min.z());
+        const Vec3 corner = b.corner(c);
         out.extend(unbounded ? Vec3(pose_.center + pose_.scale * (corner - pose_.pivot))
                              : pose_.to_world(corner));
     }
@@ -861,11 +860,8 @@ Aabb MovingObstacle::posed(const Aabb& b) const {
 Real MovingObstacle::max_surface_speed() const {
     const Aabb b = body_->display_bounds();
     Real reach = 0;  // the farthest drawn point from the pivot, in the body's frame
-    for (int c = 0; c < 8 && !b.empty(); ++c) {
-        const Vec3 corner((c & 1) ? b.max.x() : b.min.x(), (c & 2) ? b.max.y() : b.min.y(),
-                          (c & 4) ? b.max.z() : b.min.z());
-        reach = std::max(reach, (corner - pose_.pivot).norm());
-    }
+    for (int c = 0; c < 8 && !b.empty(); ++c)
+        reach = std::max(reach, (b.corner(c) - pose_.pivot).norm());
     if (!std::isfinite(reach)) reach = 0;  // unbounded: the pivot's own speed
     return pose_.velocity.norm() +
            (pose_.omega.norm() * pose_.scale + std::abs(pose_.scale_rate)) * reach;

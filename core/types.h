@@ -41,6 +41,11 @@ struct Aabb {
     Vec3 size() const { return max - min; }
     Vec3 center() const { return Real(0.5) * (min + max); }
     Aabb padded(Real r) const { return {min.array() - r, max.array() + r}; }
+    /// Corner c in [0, 8): bit 0 picks max over min in x, bit 1 in y, bit 2 in z.
+    Vec3 corner(int c) const {
+        return {(c & 1) ? max.x() : min.x(), (c & 2) ? max.y() : min.y(),
+                (c & 4) ? max.z() : min.z()};
+    }
 };
 
 }  // namespace tide

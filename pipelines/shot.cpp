@@ -97,10 +97,8 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
 }
 
 /// A moving obstacle's mesh, made as written, at its current pose.
-TriangleMesh posed_mesh(const TriangleMesh& body, const Obstacle& o) {
-    const auto* moving = dynamic_cast<const MovingObstacle*>(&o);
-    if (!moving) return body;
-    const Pose& pose = moving->pose();
+TriangleMesh posed_mesh(const TriangleMesh& body, const MovingObstacle& moving) {
+    const Pose& pose = moving.pose();
     TriangleMesh m = body;
     for (Vec3f& p : m.positions) p = pose.to_world(p.cast<Real>()).cast<float>();
     const Eigen::Matrix3f rotation = pose.rotation.cast<float>();
@@ -853,14 +851,19 @@ void Shot::render(const StageOptions& o) {
             for (std::size_t q = 0; q < solid_names.size(); ++q)
                 rs.objects.push_back({solid_names[q], &meshes[liquid_meshes + q],
                                       rp.material_for(solid_names[q], false), /*closed=*/true});
+            // (a static obstacle's mesh is drawn as made; a moving one's posed copy)
             std::vector<TriangleMesh> posed(obstacle_meshes_.size());
-            for (std::size_t i = 0; i < obstacle_meshes_.size(); ++i)
-                if (!obstacle_meshes_[i].empty()) {
-                    posed[i] = posed_mesh(obstacle_meshes_[i], obstacles_[i]);
-                    rs.objects.push_back({obstacles_[i].name(), &posed[i],
-                                          rp.material_for(obstacles_[i].name(), true),
-                                          /*closed=*/true});
+            for (std::size_t i = 0; i < obstacle_meshes_.size(); ++i) {
+                if (obstacle_meshes_[i].empty()) continue;
+                const TriangleMesh* mesh = &obstacle_meshes_[i];
+                if (const auto* moving = dynamic_cast<const MovingObstacle*>(&obstacles_[i])) {
+                    posed[i] = posed_mesh(obstacle_meshes_[i], *moving);
+                    mesh = &posed[i];
                 }
+                rs.objects.push_back({obstacles_[i].name(), mesh,
+                                      rp.material_for(obstacles_[i].name(), true),
+                                      /*closed=*/true});
+            }
             std::erase_if(rs.objects, [](const render::Object& o) { return !o.material.visible; });
             std::erase_if(rs.spheres,
                           [](const render::SphereSet& s) { return !s.material.visible; });
