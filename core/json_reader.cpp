@@ -115,10 +115,13 @@ void JsonReader::read(const std::string& key, std::string& value, const std::str
     record(key, "string", def, value, "any text", doc);
 }
 
-void JsonReader::read(const std::string& key, Vec3& value, Range range, const std::string& doc) {
-    Json def = vec3_json(value);
+void JsonReader::read(const std::string& key, Vec3& value, Range range, const std::string& doc,
+                      const char* derived_default) {
+    Json def = derived_default ? Json(derived_default) : vec3_json(value);
     const Json* v = lookup(key);
-    if (!v) return record(key, "vec3", def, def, "each component " + range.describe(), doc);
+    if (!v)
+        return record(key, "vec3", def, vec3_json(value), "each component " + range.describe(),
+                      doc);
     if (!v->is_array() || v->size() != 3)
         fail(key, "expected an array of 3 numbers [x, y, z], got " + v->dump());
     for (int a = 0; a < 3; ++a) {

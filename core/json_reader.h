@@ -67,7 +67,10 @@ class JsonReader {
     void read(const std::string& key, int& value, Range range, const std::string& doc);
     void read(const std::string& key, bool& value, const std::string& doc);
     void read(const std::string& key, std::string& value, const std::string& doc);
-    void read(const std::string& key, Vec3& value, Range range, const std::string& doc);
+    /// `derived_default` documents a default computed from the scene (a centre, a size) in
+    /// words: its digits would differ between the float and the double build.
+    void read(const std::string& key, Vec3& value, Range range, const std::string& doc,
+              const char* derived_default = nullptr);
     void read(const std::string& key, std::array<int, 2>& value, Range range,
               const std::string& doc);
     /// A string that must be one of `choices` (names: solvers, methods, materials, ...).

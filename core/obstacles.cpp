@@ -796,8 +796,8 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
         const Aabb b = ob->display_bounds();
         Vec3 pivot = b.min.allFinite() && b.max.allFinite() ? b.center() : Vec3(Vec3::Zero());
         r.read("pivot", pivot, Range{},
-               "centre of the motion's rotation and scale, in the scene's frame [m]; default "
-               "the obstacle's centre (the origin for an unbounded one)");
+               "centre of the motion's rotation and scale, in the scene's frame [m]",
+               "the centre of the obstacle's bounds (the origin for an unbounded one)");
         JsonReader m = r.object("motion", "keyframed rigid motion; absent: the obstacle rests");
         Motion motion = read_motion(m, pivot);
         // Keys that never leave the pose as written are no motion: the same obstacle, the
