@@ -20,6 +20,7 @@
 
 #include "core/error.h"
 #include "core/json_reader.h"
+#include "core/parallel.h"
 
 namespace tide {
 
@@ -319,6 +320,8 @@ struct MeshObstacle::Impl {
     std::vector<V3> face_normals;                        // unit
     std::vector<V3> edge_normals;    // sum of the two face normals (direction only matters)
     std::vector<V3> vertex_normals;  // angle-weighted sum of face normals
+    std::vector<std::int32_t> welded;  // welded vertex of each vertex as given
+    std::vector<V3> velocities;        // per welded vertex; empty: the mesh rests
     std::vector<BvhNode> nodes;
     V3 lo = V3::Constant(std::numeric_limits<double>::max());
     V3 hi = V3::Constant(std::numeric_limits<double>::lowest());
@@ -327,10 +330,13 @@ struct MeshObstacle::Impl {
         double dist2 = std::numeric_limits<double>::infinity();
         V3 point = V3::Zero();
         V3 pseudo_normal = V3::UnitY();
+        std::int32_t triangle = -1;  // in BVH leaf order
     };
 
     void build(std::vector<V3> verts, std::vector<Tri> tris, const std::string& source);
     void build_bvh();
+    /// Corners, pseudo-normals and the hierarchy's boxes from the vertices.
+    void update_geometry();
     Query closest(const V3& p) const;
     double signed_distance(const V3& p, Query* q = nullptr) const;
 };
@@ -339,7 +345,8 @@ void MeshObstacle::Impl::build(std::vector<V3> verts, std::vector<Tri> tris,
                                const std::string& source) {
     // Weld vertices at identical positions (OBJ groups and STL facets arrive unshared).
     std::map<std::array<double, 3>, std::int32_t> index_of;
-    std::vector<std::int32_t> remap(verts.size());
+    std::vector<std::int32_t>& remap = welded;
+    remap.resize(verts.size());
     for (std::size_t i = 0; i < verts.size(); ++i) {
         if (!verts[i].allFinite())
             throw IoError("mesh '" + source + "': vertex " + std::to_string(i) + " is not finite");
@@ -396,37 +403,62 @@ void MeshObstacle::Impl::build(std::vector<V3> verts, std::vector<Tri> tris,
         throw IoError("mesh '" + source + "' encloses no volume");
     }
 
-    for (const V3& v : vertices) {
-        lo = lo.cwiseMin(v);
-        hi = hi.cwiseMax(v);
-    }
     build_bvh();
 
-    // Angle-weighted pseudo-normals (Baerentzen & Aanaes 2005, §3).
+    // Which edge each triangle side is (the pseudo-normals of edges sum its two faces).
+    const std::size_t nt = triangles.size();
+    tri_edges.resize(nt);
+    std::unordered_map<std::uint64_t, std::int32_t> edge_id;
+    for (std::size_t i = 0; i < nt; ++i)
+        for (int k = 0; k < 3; ++k) {
+            const std::int32_t a = triangles[i][k], b = triangles[i][(k + 1) % 3];
+            auto [it, added] = edge_id.try_emplace(key(std::min(a, b), std::max(a, b)),
+                                                   std::int32_t(edge_id.size()));
+            tri_edges[i][k] = it->second;
+        }
+    edge_normals.resize(edge_id.size());
+    update_geometry();
+}
+
+void MeshObstacle::Impl::update_geometry() {
     const std::size_t nt = triangles.size();
     corners.resize(nt);
     face_normals.resize(nt);
-    tri_edges.resize(nt);
-    vertex_normals.assign(vertices.size(), V3::Zero());
-    std::unordered_map<std::uint64_t, std::int32_t> edge_id;
-    for (std::size_t i = 0; i < nt; ++i) {
+    parallel_for(std::size_t(0), nt, [&](std::size_t i) {
         const Tri& t = triangles[i];
         for (int k = 0; k < 3; ++k) corners[i][k] = vertices[t[k]];
         const V3 n = (corners[i][1] - corners[i][0]).cross(corners[i][2] - corners[i][0]);
         face_normals[i] = n.norm() > 0 ? V3(n.normalized()) : V3::Zero();
+    });
+    // Angle-weighted pseudo-normals (Baerentzen & Aanaes 2005, §3).
+    vertex_normals.assign(vertices.size(), V3::Zero());
+    std::fill(edge_normals.begin(), edge_normals.end(), V3::Zero());
+    for (std::size_t i = 0; i < nt; ++i)
         for (int k = 0; k < 3; ++k) {
             const V3 e1 = corners[i][(k + 1) % 3] - corners[i][k];
             const V3 e2 = corners[i][(k + 2) % 3] - corners[i][k];
             const double angle = std::atan2(e1.cross(e2).norm(), e1.dot(e2));
-            vertex_normals[t[k]] += angle * face_normals[i];
-            const std::int32_t a = t[k], b = t[(k + 1) % 3];
-            auto [it, added] = edge_id.try_emplace(key(std::min(a, b), std::max(a, b)),
-                                                   std::int32_t(edge_normals.size()));
-            if (added) edge_normals.push_back(V3::Zero());
-            edge_normals[it->second] += face_normals[i];
-            tri_edges[i][k] = it->second;
+            vertex_normals[triangles[i][k]] += angle * face_normals[i];
+            edge_normals[tri_edges[i][k]] += face_normals[i];
+        }
+    // The hierarchy's boxes over the same tree, leaves up (a child comes after its parent).
+    for (std::size_t n = nodes.size(); n-- > 0;) {
+        BvhNode& node = nodes[n];
+        if (node.count > 0) {
+            node.lo = V3::Constant(std::numeric_limits<double>::max());
+            node.hi = -node.lo;
+            for (std::uint32_t i = node.first; i < node.first + node.count; ++i)
+                for (const V3& c : corners[i]) {
+                    node.lo = node.lo.cwiseMin(c);
+                    node.hi = node.hi.cwiseMax(c);
+                }
+        } else {
+            node.lo = nodes[node.first].lo.cwiseMin(nodes[node.first + 1].lo);
+            node.hi = nodes[node.first].hi.cwiseMax(nodes[node.first + 1].hi);
         }
     }
+    lo = nodes[0].lo;
+    hi = nodes[0].hi;
 }
 
 void MeshObstacle::Impl::build_bvh() {
@@ -578,6 +610,7 @@ MeshObstacle::Impl::Query MeshObstacle::Impl::closest(const V3& p) const {
         }
     }
     best.point = best_hit.point;
+    best.triangle = best_tri;
     switch (best_hit.feature) {
         case Feature::face:
             best.pseudo_normal = face_normals[best_tri];
@@ -628,6 +661,38 @@ Vec3 MeshObstacle::normal(const Vec3& p) const {
     return unit_or_up(q.pseudo_normal.cast<Real>());
 }
 
+Vec3 MeshObstacle::velocity(const Vec3& p) const {
+    if (impl_->velocities.empty()) return Vec3::Zero();
+    const Impl::Query q = impl_->closest(p.cast<double>());
+    // The closest point's barycentric weights on its triangle, from the areas it cuts.
+    const auto& c = impl_->corners[std::size_t(q.triangle)];
+    const V3 n = (c[1] - c[0]).cross(c[2] - c[0]);
+    const double area2 = n.squaredNorm();
+    const Tri& t = impl_->triangles[std::size_t(q.triangle)];
+    if (!(area2 > 0)) return impl_->velocities[t[0]].cast<Real>();
+    V3 v = V3::Zero();
+    for (int k = 0; k < 3; ++k) {
+        const double w = (c[(k + 1) % 3] - q.point).cross(c[(k + 2) % 3] - q.point).dot(n) / area2;
+        v += w * impl_->velocities[t[k]];
+    }
+    return v.cast<Real>();
+}
+
+void MeshObstacle::refit(const std::vector<Eigen::Vector3d>& positions,
+                         const std::vector<Eigen::Vector3d>& velocities) {
+    Impl& m = *impl_;
+    if (positions.size() != m.welded.size() || velocities.size() != m.welded.size())
+        throw Error("mesh obstacle '" + name() + "': refit with " +
+                    std::to_string(positions.size()) + " vertices, made with " +
+                    std::to_string(m.welded.size()));
+    m.velocities.resize(m.vertices.size());
+    for (std::size_t i = 0; i < positions.size(); ++i) {
+        m.vertices[m.welded[i]] = positions[i];
+        m.velocities[m.welded[i]] = velocities[i];
+    }
+    m.update_geometry();
+}
+
 Aabb MeshObstacle::bounds() const { return {impl_->lo.cast<Real>(), impl_->hi.cast<Real>()}; }
 
 double MeshObstacle::winding_number(const Vec3& p) const {
@@ -645,6 +710,41 @@ TriangleMesh MeshObstacle::triangle_mesh() const {
     for (const V3& v : impl_->vertices) m.positions.push_back(v.cast<float>());
     m.triangles = impl_->triangles;
     return m;
+}
+
+AnimatedMeshObstacle::AnimatedMeshObstacle(std::string name,
+                                           std::shared_ptr<const MeshAnimation> animation,
+                                           const Placement& placement, const std::string& source)
+    : Obstacle(name), animation_(std::move(animation)), placement_(placement) {
+    sample(placement_.time_offset, positions_);
+    mesh_ = std::make_unique<MeshObstacle>(std::move(name), positions_, animation_->triangles(),
+                                           source);
+}
+
+void AnimatedMeshObstacle::sample(double t, std::vector<V3>& positions) const {
+    animation_->sample(placement_.clip, t, positions);
+    const V3 offset = placement_.translate.cast<double>();
+    for (V3& x : positions) x = double(placement_.scale) * x + offset;
+}
+
+void AnimatedMeshObstacle::set_time(Real t) {
+    constexpr double kHalfStep = 1e-4;  // [s] of clip time
+    const double tau = placement_.time_offset + double(placement_.time_scale) * t;
+    const double end = animation_->duration(placement_.clip);
+    sample(tau, positions_);
+    velocities_.assign(positions_.size(), V3::Zero());
+    max_speed_ = 0;
+    const double a = std::max(tau - kHalfStep, 0.0), b = std::min(tau + kHalfStep, end);
+    if (tau >= 0 && tau <= end && b > a) {
+        sample(a, before_);
+        sample(b, after_);
+        const double rate = double(placement_.time_scale) / (b - a);
+        for (std::size_t i = 0; i < positions_.size(); ++i) {
+            velocities_[i] = rate * (after_[i] - before_[i]);
+            max_speed_ = std::max(max_speed_, Real(velocities_[i].norm()));
+        }
+    }
+    mesh_->refit(positions_, velocities_);
 }
 
 std::unique_ptr<MeshObstacle> load_mesh_obstacle(std::string name,
@@ -690,6 +790,36 @@ void require(JsonReader& r, const std::string& key, const std::string& type) {
     if (!r.has(key))
         r.fail(key, type.empty() ? "missing; every obstacle needs one"
                                  : "missing; required for an obstacle of type \"" + type + "\"");
+}
+
+/// The `animation` block of a mesh obstacle: which clip of its file plays, and when.
+std::unique_ptr<Obstacle> read_mesh_animation(JsonReader& r, const std::string& name,
+                                              const std::filesystem::path& file, Real scale,
+                                              const Vec3& translate) {
+    auto animation = std::make_shared<const MeshAnimation>(file);
+    JsonReader a = r.object("animation",
+                            "play the animation stored in the mesh file (glTF 2.0, FBX: node, "
+                            "skinned and morph animation); absent: the mesh rests");
+    std::string clip = animation->clips().front();
+    a.read("clip", clip, "name of the clip to play; default the file's first");
+    AnimatedMeshObstacle::Placement place;
+    place.clip = animation->find_clip(clip);
+    if (place.clip < 0) {
+        std::string names;
+        for (const auto& c : animation->clips()) names += (names.empty() ? "" : ", ") + c;
+        a.fail("clip", "no clip \"" + clip + "\" in '" + file.filename().string() +
+                           "'; its clips: " + names);
+    }
+    a.read("time_offset", place.time_offset, Range{},
+           "clip time at the shot's start; before the clip and after it the mesh holds its "
+           "first and last pose [s]");
+    a.read("time_scale", place.time_scale, Range::positive(),
+           "clip seconds played per shot second (2: twice as fast) [-]");
+    a.finish();
+    place.scale = scale;
+    place.translate = translate;
+    return std::make_unique<AnimatedMeshObstacle>(name, std::move(animation), place,
+                                                  file.string());
 }
 
 }  // namespace
@@ -767,7 +897,8 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
         Real scale = 1;
         Vec3 translate = Vec3::Zero();
         r.read("file", file,
-               "closed triangle mesh (OBJ, PLY, STL), relative to the scene file's folder");
+               "closed triangle mesh (OBJ, PLY, STL, glTF 2.0, FBX), relative to the scene "
+               "file's folder");
         r.read("scale", scale, Range::positive(),
                "uniform scale applied to the file's coordinates, before translate [m per unit]");
         r.read("translate", translate, Range{}, "offset added after scaling [m]");
@@ -775,8 +906,14 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
         const std::filesystem::path path = std::filesystem::path(file).is_absolute()
                                                ? std::filesystem::path(file)
                                                : scene_dir / file;
+        if (r.has("animation") && r.has("motion"))
+            r.fail("animation", "a mesh plays its file's animation or a keyframed motion, "
+                                "not both; remove one");
         try {
-            ob = load_mesh_obstacle(name, path, scale, translate);
+            if (r.has("animation"))
+                ob = read_mesh_animation(r, name, path, scale, translate);
+            else
+                ob = load_mesh_obstacle(name, path, scale, translate);
         } catch (const IoError& e) {  // add where in the scene the file was named
             throw IoError(r.file() + ": " + r.key_path("file") + ": " + e.what());
         }

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "core/mesh.h"
+#include "core/mesh_animation.h"
 #include "core/motion.h"
 #include "core/types.h"
 
@@ -203,6 +204,14 @@ class MeshObstacle : public Obstacle {
     Vec3 normal(const Vec3& p) const override;
     Aabb bounds() const override;
     const char* type() const override { return "mesh"; }
+    /// The vertex velocities of the last refit, interpolated over the closest triangle.
+    Vec3 velocity(const Vec3& p) const override;
+
+    /// Moves the vertices, given in the order the constructor took them (before welding),
+    /// and refits the pseudo-normals and the hierarchy's boxes over the same tree: O(n), no
+    /// rebuild. `velocities` [m/s], in the same order, are the surface's from then on.
+    void refit(const std::vector<Eigen::Vector3d>& positions,
+               const std::vector<Eigen::Vector3d>& velocities);
 
     /// Generalized winding number (1 inside, 0 outside a closed mesh), exact sum of solid
     /// angles in O(n): a diagnostic and cross-check of the sign, not for inner loops.
@@ -254,6 +263,47 @@ class MovingObstacle : public Obstacle {
     std::unique_ptr<Obstacle> body_;
     Motion motion_;
     Pose pose_;
+};
+
+/// A mesh obstacle that plays an animation clip stored in its file (node, skinned and morph
+/// animation: MeshAnimation). set_time samples the clip at time_offset + time_scale t and
+/// refits the mesh; the vertex velocities are the clip's central difference over +-0.1 ms of
+/// clip time (one-sided at the clip's ends, zero where it holds a pose), which is exact
+/// between keys for the linear keys of a sampled export.
+class AnimatedMeshObstacle : public Obstacle {
+  public:
+    struct Placement {
+        int clip = 0;
+        Real time_offset = 0;  ///< clip time at the shot's t = 0 [s]
+        Real time_scale = 1;   ///< clip seconds per shot second [-]
+        Real scale = 1;        ///< the file's units to metres
+        Vec3 translate = Vec3::Zero();
+    };
+    /// Throws IoError naming `source` when the clip's first pose is not a closed mesh.
+    AnimatedMeshObstacle(std::string name, std::shared_ptr<const MeshAnimation> animation,
+                         const Placement& placement, const std::string& source);
+
+    Real distance(const Vec3& p) const override { return mesh_->distance(p); }
+    Vec3 normal(const Vec3& p) const override { return mesh_->normal(p); }
+    Aabb bounds() const override { return mesh_->bounds(); }
+    const char* type() const override { return "mesh"; }
+    Vec3 velocity(const Vec3& p) const override { return mesh_->velocity(p); }
+    void set_time(Real t) override;
+    bool moves() const override { return true; }
+    Real max_surface_speed() const override { return max_speed_; }
+
+    /// The mesh in its current pose, e.g. for drawing.
+    const MeshObstacle& mesh() const { return *mesh_; }
+
+  private:
+    /// The vertices in the scene's frame at clip time `t` [s].
+    void sample(double t, std::vector<Eigen::Vector3d>& positions) const;
+
+    std::shared_ptr<const MeshAnimation> animation_;
+    Placement placement_;
+    std::unique_ptr<MeshObstacle> mesh_;
+    Real max_speed_ = 0;
+    std::vector<Eigen::Vector3d> positions_, before_, after_, velocities_;  // reused
 };
 
 /// Loads a closed mesh (OBJ, PLY, STL, ... anything assimp reads) and maps each vertex x to
