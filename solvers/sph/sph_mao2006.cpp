@@ -338,6 +338,18 @@ SphMao2006::WallSums SphMao2006::box_walls(const Vec3& x) const {
     return sums;
 }
 
+bool SphMao2006::on_box_face(const Vec3& x, const ObstacleHit& hit) const {
+    // How far x is from the box's faces going into the obstacle (along -normal).
+    const Aabb& box = context_.domain;
+    Real reach = std::numeric_limits<Real>::infinity();
+    for (int a = 0; a < 3; ++a) {
+        const Real n = hit.normal[a];
+        if (n > Real(1e-6)) reach = std::min(reach, (x[a] - box.min[a]) / n);
+        if (n < Real(-1e-6)) reach = std::min(reach, (box.max[a] - x[a]) / -n);
+    }
+    return reach <= hit.distance + params_.spacing / 4;
+}
+
 void SphMao2006::gather(const State& s) {
     const std::size_t n = s.x.size();
     const auto& order = grid_->sorted();
@@ -513,7 +525,7 @@ void SphMao2006::densities() {
         if (!w.obstacle_velocity.empty()) w.obstacle_velocity[i].setZero(), w.wall_rate[i] = 0;
         if (context_.obstacles && !context_.obstacles->empty()) {
             const ObstacleHit hit = context_.obstacles->closest(x[i]);
-            if (hit.index >= 0 && hit.distance < h_) {
+            if (hit.index >= 0 && hit.distance < h_ && !on_box_face(x[i], hit)) {
                 sum += mi * wall_table(wall_density_, hit.distance);
                 wall += mi * wall_table(wall_gradient_, hit.distance) * hit.normal;
                 squares += mi * mi * wall_table(wall_square_, hit.distance);

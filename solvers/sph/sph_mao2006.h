@@ -166,6 +166,11 @@ class SphMao2006 {
     /// counted once: for edges and corners, where the faces' tables overlap.
     WallSums box_edge_sums(const Vec3& x) const;
     Real wall_table(const std::vector<Real>& table, Real d) const;
+    /// True when an obstacle's wall nearest x lies on a face of the domain box (within a
+    /// quarter spacing) or beyond it: a tank as large as the domain is the box's faces,
+    /// counted once by box_walls (counted twice, a dfsph start lattice in a corner read
+    /// twice its density and blew apart in the first step).
+    bool on_box_face(const Vec3& x, const ObstacleHit& hit) const;
     /// Neighbour grid of the current positions (rebuilt by build_neighbors; shared so that
     /// const queries can use it and copies of the solver stay cheap).
     std::shared_ptr<NeighborGrid> grid_ = std::make_shared<NeighborGrid>();

@@ -789,46 +789,69 @@ TEST(Sph, ADamBreakSurgeRunsAsInMartinAndMoyce) {
         lead, ours.slope, theirs.slope, fastest / ritter, 100 * worst);
 }
 
+/// Martin & Moyce's column (a = 0.1 m wide, 2a high, 20 particles across a) against the
+/// box's left wall, floor and both side walls, stepped for 2 ms: the largest compression and
+/// the fastest particle. `tank`: obstacles besides the box's faces.
+std::pair<double, double> corner_column_start(PressureSolver solver, const ObstacleSet* tank) {
+    SceneContext context;
+    const Real a = 0.1;
+    context.domain = {Vec3::Zero(), Vec3(10 * a, 3 * a, 0.04)};
+    context.obstacles = tank;
+    SphParams p;
+    p.spacing = a / 20;
+    p.support = 2;
+    p.pressure = solver;
+    SphFluid water;
+    water.viscosity = 0.001;
+    Region column;
+    column.min = Vec3::Zero();
+    column.max = Vec3(a, 2 * a, 0.04);
+    water.regions = {column};
+    p.fluids = {water};
+    SphMao2006 sph(p, context);
+    SphMao2006::State s;
+    sph.init(s);
+    double worst = 0;
+    while (s.time < 0.002) {
+        sph.step(s, std::min(sph.max_stable_dt(s), Real(0.0005)));
+        worst = std::max(worst, sph.max_compression());
+    }
+    double fastest = 0;
+    for (const Vec3& v : s.v) fastest = std::max(fastest, double(v.norm()));
+    std::printf(
+        "[ info ] %s%s: largest compression %.2g %%, fastest particle %.3g m/s after 2 ms "
+        "(free fall: %.3g m/s)\n",
+        solver == PressureSolver::eos ? "eos" : "dfsph", tank ? " in a tank" : "", 100 * worst,
+        fastest, 9.81 * 0.002);
+    return {worst, fastest};
+}
+
 TEST(Sph, ALatticeInACornerOfTheBoxStartsAtRest) {
-    // Martin & Moyce's column (a = 0.1 m wide, 2a high, 20 particles across a) against the
-    // box's left wall, floor and both side walls: its edges and corners lie on two and three
-    // faces. Each site of the lattice continued beyond them counts once, so the start is at
-    // rest density everywhere; summing the faces' half-space tables counted the sites beyond
-    // an edge twice, and the corner particles read 5.6 % compressed and shot out at 1.4 m/s
-    // within the first millisecond, which put the surge front ahead from the start.
+    // The column's edges and corners lie on two and three faces. Each site of the lattice
+    // continued beyond them counts once, so the start is at rest density everywhere; summing
+    // the faces' half-space tables counted the sites beyond an edge twice, and the corner
+    // particles read 5.6 % compressed and shot out at 1.4 m/s within the first millisecond,
+    // which put the surge front ahead from the start.
     for (PressureSolver solver : {PressureSolver::eos, PressureSolver::dfsph}) {
-        SceneContext context;
-        const Real a = 0.1;
-        context.domain = {Vec3::Zero(), Vec3(10 * a, 3 * a, 0.04)};
-        SphParams p;
-        p.spacing = a / 20;
-        p.support = 2;
-        p.pressure = solver;
-        SphFluid water;
-        water.viscosity = 0.001;
-        Region column;
-        column.min = Vec3::Zero();
-        column.max = Vec3(a, 2 * a, 0.04);
-        water.regions = {column};
-        p.fluids = {water};
-        SphMao2006 sph(p, context);
-        SphMao2006::State s;
-        sph.init(s);
-        double worst = 0;
-        while (s.time < 0.002) {
-            sph.step(s, std::min(sph.max_stable_dt(s), Real(0.0005)));
-            worst = std::max(worst, sph.max_compression());
-        }
-        double fastest = 0;
-        for (const Vec3& v : s.v) fastest = std::max(fastest, double(v.norm()));
-        std::printf(
-            "[ info ] %s: largest compression %.2g %%, fastest particle %.3g m/s "
-            "after 2 ms (free fall: %.3g m/s)\n",
-            solver == PressureSolver::eos ? "eos" : "dfsph", 100 * worst, fastest, 9.81 * 0.002);
+        const auto [worst, fastest] = corner_column_start(solver, nullptr);
         // Below the column's hydrostatic compression rho g 2a / c0^2 = 0.5 % (eos), which the
         // first milliseconds only begin to build.
         EXPECT_LT(worst, 5e-3);
         EXPECT_LT(fastest, 2 * 9.81 * 0.002);  // no faster than twice what gravity alone gives
+    }
+}
+
+TEST(Sph, ATankAsLargeAsTheBoxIsTheBoxsWallsCountedOnce) {
+    // The same column in a tank whose inner walls are the box's faces, as a scene draws its
+    // pool. Counted by both, the walls doubled the corner's density: under dfsph the first
+    // step threw the corner particles out faster than any flow.
+    ObstacleSet tank;
+    tank.add(std::make_unique<BoxContainerObstacle>("tank", Vec3::Zero(), Vec3(1, 0.3, 0.04),
+                                                    Real(0.02), /*open_top=*/true));
+    for (PressureSolver solver : {PressureSolver::eos, PressureSolver::dfsph}) {
+        const auto [worst, fastest] = corner_column_start(solver, &tank);
+        EXPECT_LT(worst, 5e-3);
+        EXPECT_LT(fastest, 2 * 9.81 * 0.002);
     }
 }
 
