@@ -1,6 +1,7 @@
 file(GLOB TIDE_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
 add_executable(tide-bench ${TIDE_BENCH_SOURCES})
 target_link_libraries(tide-bench PRIVATE tide_pipelines)
+target_compile_definitions(tide-bench PRIVATE TIDE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 if(TIDE_WITH_EMBREE)
     target_compile_definitions(tide-bench PRIVATE TIDE_WITH_EMBREE)
 endif()

@@ -35,6 +35,7 @@ using Case = std::function<Result(const Args&)>;
 
 // Case entry points, one per workload (defined in the cases_*.cpp files).
 Result bench_neighbors(const Args& args);
+Result bench_mesh_refit(const Args& args);  ///< a 100k-triangle skinned mesh posed (--size)
 Result bench_marching_cubes(const Args& args);
 Result bench_surface_particles(const Args& args);         ///< metaball field
 Result bench_surface_particles_smooth(const Args& args);  ///< the shots' smooth surfacing

@@ -1,7 +1,14 @@
-// Core benchmark: neighbour search over a jittered lattice at SPH-like density.
+// Core benchmarks: neighbour search over a jittered lattice at SPH-like density; the refit
+// of a skinned mesh obstacle.
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
 #include <random>
 
 #include "core/neighbors.h"
+#include "core/obstacles.h"
 #include "core/parallel.h"
 #include "core/timer.h"
 #include "tools/bench/bench.h"
@@ -46,6 +53,60 @@ Result bench_neighbors(const Args& args) {
             double(n) / wall,
             "particles/s (build + query)",
             {{"particles", double(n)}, {"mean_neighbors", mean}}};
+}
+
+}  // namespace tide::bench
+
+namespace tide::bench {
+
+namespace fs = std::filesystem;
+
+Result bench_mesh_refit(const Args& args) {
+    // A skinned mesh of 100k triangles (the wading preset's leg, made finer by
+    // tools/blender/make_leg.py) posed at 24 times through its walk: each set_time skins
+    // every vertex three times (the pose and its central difference) and refits the mesh.
+    // Without Blender the preset's own 2k-triangle leg is measured (the size field says so).
+    const fs::path source = fs::path(TIDE_SOURCE_DIR);
+    fs::path file = source / "scenes/assets/leg.glb";
+    const fs::path dir =
+        fs::temp_directory_path() / ("tide_bench_refit_" + std::to_string(getpid()));
+    if (std::system("command -v blender >/dev/null 2>&1") == 0) {
+        fs::create_directories(dir);
+        const long sides =
+            args.size > 0 ? std::max(4L, long(std::sqrt(double(args.size) / 2.5))) : 200;
+        const long rings = args.size > 0 ? std::max(2L, args.size / (2 * sides)) : 250;
+        const std::string cmd = "blender -b --factory-startup -P " +
+                                (source / "tools/blender/make_leg.py").string() + " -- " +
+                                (dir / "leg.glb").string() + " " + std::to_string(rings) + " " +
+                                std::to_string(sides) + " >/dev/null 2>&1";
+        if (std::system(cmd.c_str()) == 0) file = dir / "leg.glb";
+    }
+    AnimatedMeshObstacle leg("leg", std::make_shared<const MeshAnimation>(file), {}, file.string());
+    const int poses = 24;
+    Timer timer;
+    for (int k = 0; k < poses; ++k) leg.set_time(Real(3.0 * (k + 0.5) / poses));
+    const double wall = timer.seconds();
+    // Queries against the posed mesh, as a solver makes them near its surface.
+    const Aabb b = leg.bounds().padded(Real(0.02));
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<Real> u(0, 1);
+    std::vector<Vec3> points(200000);
+    for (Vec3& p : points) p = b.min + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(b.size());
+    std::vector<Real> d(points.size());
+    Timer query;
+    parallel_for(
+        0, points.size(), [&](std::size_t i) { d[i] = leg.distance(points[i]); }, 256);
+    const double query_s = query.seconds();
+    std::error_code ignore;
+    fs::remove_all(dir, ignore);
+    const long triangles = long(leg.mesh().triangle_count());
+    return {"mesh_refit",
+            triangles,
+            wall,
+            double(poses) * double(triangles) / wall,
+            "triangles refitted/s",
+            {{"refit_ms", 1e3 * wall / poses},
+             {"distance_queries_per_s", double(points.size()) / query_s}}};
 }
 
 }  // namespace tide::bench

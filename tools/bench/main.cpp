@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
     using namespace tide::bench;
     const std::map<std::string, Case> cases = {
         {"neighbors", bench_neighbors},
+        {"mesh_refit", bench_mesh_refit},
         {"marching_cubes", bench_marching_cubes},
         {"surface_particles", bench_surface_particles},
         {"surface_particles_smooth", bench_surface_particles_smooth},
@@ -81,7 +82,8 @@ int main(int argc, char** argv) {
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
         "0.6 s through the impact; --size = ms simulated), hull (SmallHull against CGAL, us per "
         "hull; --size = points), egg_floor (Mao & Yang Fig. 9(a), s/frame; --size = frames), "
-        "sph_step (the db64k SPH dam break, "
+        "mesh_refit (a skinned 100k-triangle leg posed through its walk: refit_ms; --size = "
+        "triangles), sph_step (the db64k SPH dam break, "
         "1 s; --size = particles, --fluids 2 splits the block), embree_primary (clay camera rays "
         "at 1920x1080 on 1M "
         "triangles filling the frame), embree_frame (a ball_in_tank_final frame at 1920x1080, "

@@ -6,6 +6,9 @@ along +x; the leg hangs straight at x = -0.45 m at the start, its ankle's end 1.
 
     blender -b --factory-startup -P tools/blender/make_leg.py -- scenes/assets/leg.glb
 
+Two more arguments, rings and sides, make a finer leg (tide-bench mesh_refit makes one of
+100k triangles: -- leg.glb 250 200).
+
 Made with Blender 3.4 (Debian 12). The skin weights are set by height, not by Blender's
 heat solve, so the file is the same on every run.
 """
@@ -33,28 +36,29 @@ def radius_at(z):
     return 0.045 + 0.025 * f
 
 
-def leg_mesh():
-    """A closed tube from ankle to hip with a pole at each end (a rounded cap)."""
+def leg_mesh(rings, sides):
+    """A closed tube from ankle to hip with a pole at each end (a rounded cap): 2 x rings x
+    sides + 2 x sides triangles."""
     bm = bmesh.new()
-    rings = []
-    for r in range(RINGS + 1):
-        z = ANKLE + (HIP - ANKLE) * r / RINGS
+    loops = []
+    for r in range(rings + 1):
+        z = ANKLE + (HIP - ANKLE) * r / rings
         ring = []
-        for s in range(SIDES):
-            a = 2 * math.pi * s / SIDES
+        for s in range(sides):
+            a = 2 * math.pi * s / sides
             rad = radius_at(z)
             ring.append(bm.verts.new((rad * math.cos(a), rad * math.sin(a), z)))
-        rings.append(ring)
+        loops.append(ring)
     bottom = bm.verts.new((0, 0, ANKLE - radius_at(ANKLE)))
     top = bm.verts.new((0, 0, HIP + radius_at(HIP)))
-    for r in range(RINGS):
-        for s in range(SIDES):
-            t = (s + 1) % SIDES
-            bm.faces.new((rings[r][s], rings[r][t], rings[r + 1][t], rings[r + 1][s]))
-    for s in range(SIDES):
-        t = (s + 1) % SIDES
-        bm.faces.new((bottom, rings[0][t], rings[0][s]))
-        bm.faces.new((top, rings[RINGS][s], rings[RINGS][t]))
+    for r in range(rings):
+        for s in range(sides):
+            t = (s + 1) % sides
+            bm.faces.new((loops[r][s], loops[r][t], loops[r + 1][t], loops[r + 1][s]))
+    for s in range(sides):
+        t = (s + 1) % sides
+        bm.faces.new((bottom, loops[0][t], loops[0][s]))
+        bm.faces.new((top, loops[rings][s], loops[rings][t]))
     bmesh.ops.recalc_face_normals(bm, faces=bm.faces)
     bmesh.ops.triangulate(bm, faces=bm.faces)
     mesh = bpy.data.meshes.new("leg")
@@ -123,10 +127,12 @@ def animate(rig):
 
 
 def main():
-    out = sys.argv[sys.argv.index("--") + 1]
+    args = sys.argv[sys.argv.index("--") + 1:]
+    out = args[0]
+    rings, sides = (int(args[1]), int(args[2])) if len(args) == 3 else (RINGS, SIDES)
     bpy.ops.object.select_all(action="SELECT")
     bpy.ops.object.delete()
-    leg = bpy.data.objects.new("leg", leg_mesh())
+    leg = bpy.data.objects.new("leg", leg_mesh(rings, sides))
     bpy.context.scene.collection.objects.link(leg)
     rig = armature()
     skin(leg, rig)
