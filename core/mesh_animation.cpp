@@ -1,11 +1,11 @@
 #include "core/mesh_animation.h"
 
-#include <algorithm>
-#include <map>
-
-#include <assimp/Importer.hpp>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
+
+#include <algorithm>
+#include <assimp/Importer.hpp>
+#include <map>
 
 #include "core/error.h"
 
@@ -185,8 +185,8 @@ std::vector<Eigen::Affine3d> MeshAnimation::global_transforms(const Clip& clip, 
                 : interpolate(ch.translation, t, [](const V3& a, const V3& b, double f) {
                       return V3(a + f * (b - a));
                   }).value;
-        const V3 scale =
-            ch.scale.empty() ? V3(rest_scale.diagonal())
+        const V3 scale = ch.scale.empty()
+                             ? V3(rest_scale.diagonal())
                              : interpolate(ch.scale, t, [](const V3& a, const V3& b, double f) {
                                    return V3(a + f * (b - a));
                                }).value;
@@ -203,8 +203,8 @@ std::vector<Eigen::Affine3d> MeshAnimation::global_transforms(const Clip& clip, 
     }
     std::vector<Eigen::Affine3d> global(nodes_.size());
     for (std::size_t n = 0; n < nodes_.size(); ++n)
-        global[n] = nodes_[n].parent < 0 ? local[n]
-                                         : global[std::size_t(nodes_[n].parent)] * local[n];
+        global[n] =
+            nodes_[n].parent < 0 ? local[n] : global[std::size_t(nodes_[n].parent)] * local[n];
     return global;
 }
 

@@ -10,12 +10,11 @@
 /// linear translation and scale, spherical-linear rotation, linear morph weights; before the
 /// first key and after the last a channel holds its end value (the clip holds its first and
 /// last pose).
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
 #include <filesystem>
 #include <string>
 #include <vector>
-
-#include <Eigen/Dense>
-#include <Eigen/Geometry>
 
 #include "core/types.h"
 

@@ -318,8 +318,8 @@ struct MeshObstacle::Impl {
     std::vector<std::array<V3, 3>> corners;  // triangle vertex positions, BVH leaf order
     std::vector<std::array<std::int32_t, 3>> tri_edges;  // edge ids of ab, bc, ca
     std::vector<V3> face_normals;                        // unit
-    std::vector<V3> edge_normals;    // sum of the two face normals (direction only matters)
-    std::vector<V3> vertex_normals;  // angle-weighted sum of face normals
+    std::vector<V3> edge_normals;      // sum of the two face normals (direction only matters)
+    std::vector<V3> vertex_normals;    // angle-weighted sum of face normals
     std::vector<std::int32_t> welded;  // welded vertex of each vertex as given
     std::vector<V3> velocities;        // per welded vertex; empty: the mesh rests
     std::vector<BvhNode> nodes;
@@ -818,8 +818,7 @@ std::unique_ptr<Obstacle> read_mesh_animation(JsonReader& r, const std::string& 
     a.finish();
     place.scale = scale;
     place.translate = translate;
-    return std::make_unique<AnimatedMeshObstacle>(name, std::move(animation), place,
-                                                  file.string());
+    return std::make_unique<AnimatedMeshObstacle>(name, std::move(animation), place, file.string());
 }
 
 }  // namespace
@@ -907,8 +906,9 @@ std::unique_ptr<Obstacle> read_obstacle(JsonReader& r, const std::filesystem::pa
                                                ? std::filesystem::path(file)
                                                : scene_dir / file;
         if (r.has("animation") && r.has("motion"))
-            r.fail("animation", "a mesh plays its file's animation or a keyframed motion, "
-                                "not both; remove one");
+            r.fail("animation",
+                   "a mesh plays its file's animation or a keyframed motion, "
+                   "not both; remove one");
         try {
             if (r.has("animation"))
                 ob = read_mesh_animation(r, name, path, scale, translate);

@@ -49,7 +49,10 @@ TriangleMesh exact_obstacle_mesh(const Obstacle& o) {
         return box_mesh(b.min.cast<float>(), b.max.cast<float>());
     if (dynamic_cast<const SphereObstacle*>(&o))
         return icosphere_mesh(b.center().cast<float>(), float(b.size().x() / 2), 5);
-    if (const auto* mesh = dynamic_cast<const MeshObstacle*>(&o)) {
+    const auto* mesh = dynamic_cast<const MeshObstacle*>(&o);
+    if (const auto* animated = dynamic_cast<const AnimatedMeshObstacle*>(&o))
+        mesh = &animated->mesh();
+    if (mesh) {
         TriangleMesh m = mesh->triangle_mesh();
         m.normals.clear();  // assets are drawn faceted, as modelled
         return m;
@@ -60,7 +63,8 @@ TriangleMesh exact_obstacle_mesh(const Obstacle& o) {
 /// Obstacles drawn by the renderer: the exact surface where the shape has one, else the
 /// displayed zero level set meshed by marching cubes over its display bounds clipped to the
 /// domain (so a plane becomes a finite slab).
-/// A moving obstacle is meshed as written (its body), and posed per frame (posed_mesh).
+/// A moving obstacle is meshed as written (its body), and posed per frame (posed_mesh); an
+/// animated mesh is drawn in its pose of the frame.
 std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aabb& domain) {
     std::vector<TriangleMesh> meshes;
     const Real voxel = domain.size().maxCoeff() / 96;  // a preview: walls of 2+ voxels
@@ -851,13 +855,17 @@ void Shot::render(const StageOptions& o) {
             for (std::size_t q = 0; q < solid_names.size(); ++q)
                 rs.objects.push_back({solid_names[q], &meshes[liquid_meshes + q],
                                       rp.material_for(solid_names[q], false), /*closed=*/true});
-            // (a static obstacle's mesh is drawn as made; a moving one's posed copy)
+            // (a static obstacle's mesh is drawn as made; a moving one's posed copy, an animated
+            // one's pose of the frame)
             std::vector<TriangleMesh> posed(obstacle_meshes_.size());
             for (std::size_t i = 0; i < obstacle_meshes_.size(); ++i) {
                 if (obstacle_meshes_[i].empty()) continue;
                 const TriangleMesh* mesh = &obstacle_meshes_[i];
                 if (const auto* moving = dynamic_cast<const MovingObstacle*>(&obstacles_[i])) {
                     posed[i] = posed_mesh(obstacle_meshes_[i], *moving);
+                    mesh = &posed[i];
+                } else if (dynamic_cast<const AnimatedMeshObstacle*>(&obstacles_[i])) {
+                    posed[i] = exact_obstacle_mesh(obstacles_[i]);
                     mesh = &posed[i];
                 }
                 rs.objects.push_back({obstacles_[i].name(), mesh,
