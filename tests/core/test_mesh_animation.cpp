@@ -97,6 +97,60 @@ TEST(MeshAnimation, TheLegAsSampledEqualsBlendersEvaluationOfTheSameFile) {
     fs::remove_all(dir);
 }
 
+TEST(MeshAnimation, AMorphedTurningBoxAsSampledEqualsBlendersEvaluation) {
+    // A cube whose top face rises 0.5 and widens 1.5 times (a shape key keyed 0 to 1 over a
+    // second) while it moves 1 along x and turns 90 degrees about the vertical, all in one
+    // clip (tests/data/make_morph_box.py).
+    if (std::system("command -v blender >/dev/null 2>&1") != 0)
+        GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+    const fs::path dir = fs::temp_directory_path() / ("tide_morph_" + std::to_string(getpid()));
+    fs::create_directories(dir);
+    const fs::path box = dir / "box.glb";
+    const std::string blender = "blender -b --factory-startup -P ";
+    std::string make = blender + TIDE_TEST_DATA + "/make_morph_box.py -- " + box.string() + " >" +
+                       (dir / "make.txt").string() + " 2>&1";
+    ASSERT_EQ(std::system(make.c_str()), 0) << read_text_file(dir / "make.txt");
+    const std::vector<double> times = {0.25, 0.5, 1.0};
+    std::string sample = blender + TIDE_SOURCE_DIR + "/tools/blender/sample_animation.py -- " +
+                         box.string() + " " + (dir / "blender.json").string();
+    for (double t : times) sample += " " + std::to_string(t);
+    sample += " >" + (dir / "log.txt").string() + " 2>&1";
+    ASSERT_EQ(std::system(sample.c_str()), 0) << read_text_file(dir / "log.txt");
+    const Json theirs = load_json_file((dir / "blender.json").string());
+    const MeshAnimation anim(box);
+    ASSERT_EQ(anim.clips().size(), 1u);
+    for (std::size_t k = 0; k < times.size(); ++k) {
+        std::vector<V3> ours;
+        anim.sample(0, times[k], ours);
+        ASSERT_EQ(theirs["positions"][k].size(), ours.size());
+        double worst = 0;
+        for (const Json& q : theirs["positions"][k]) {
+            const V3 p(q[0].get<double>(), q[1].get<double>(), q[2].get<double>());
+            double best = std::numeric_limits<double>::infinity();
+            for (const V3& o : ours) best = std::min(best, (o - p).norm());
+            worst = std::max(worst, best);
+        }
+        EXPECT_LT(worst, 1e-5) << "t = " << times[k];
+    }
+    // At the end the top face (glTF's y up) is at 0.5 + 0.5 and 1.5 times as wide, its
+    // centre moved to x = 1.
+    std::vector<V3> end;
+    anim.sample(0, 1.0, end);
+    double top = -1e9;
+    V3 centre = V3::Zero();
+    for (const V3& p : end) top = std::max(top, p.y());
+    int on_top = 0;
+    for (const V3& p : end)
+        if (std::abs(p.y() - top) < 1e-9) {
+            EXPECT_NEAR(std::abs(p.z()), 0.75, 1e-6);
+            centre += p, ++on_top;
+        }
+    EXPECT_EQ(on_top, 4);
+    EXPECT_NEAR(top, 1.0, 1e-6);
+    EXPECT_NEAR(centre.x() / on_top, 1.0, 1e-6);
+    fs::remove_all(dir);
+}
+
 AnimatedMeshObstacle walking_leg(Real time_offset = 0, Real time_scale = 1) {
     AnimatedMeshObstacle::Placement place;
     place.time_offset = time_offset;
