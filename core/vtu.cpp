@@ -109,6 +109,33 @@ void write_particles_vtu(const std::filesystem::path& path, const ParticleSet& p
     write_text_atomic(path, xml);
 }
 
+void write_mesh_vtu(const std::filesystem::path& path, const TriangleMesh& mesh) {
+    const std::size_t n = mesh.positions.size(), t = mesh.triangles.size();
+    std::string connectivity, offsets, types;
+    for (std::size_t i = 0; i < t; ++i) {
+        for (int k = 0; k < 3; ++k) connectivity += std::to_string(mesh.triangles[i][k]) + " ";
+        offsets += std::to_string(3 * (i + 1)) + " ";
+        types += "5 ";  // VTK_TRIANGLE
+    }
+    std::vector<float> points;
+    points.reserve(3 * n);
+    for (const Vec3f& p : mesh.positions) points.insert(points.end(), {p.x(), p.y(), p.z()});
+    const std::string xml =
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" "
+        "byte_order=\"LittleEndian\" header_type=\"UInt32\">\n  <UnstructuredGrid>\n"
+        "    <Piece NumberOfPoints=\"" +
+        std::to_string(n) + "\" NumberOfCells=\"" + std::to_string(t) + "\">\n      <Points>\n" +
+        data_array("position", 3, points) +
+        "      </Points>\n      <Cells>\n"
+        "        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">" +
+        connectivity +
+        "</DataArray>\n        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">" +
+        offsets +
+        "</DataArray>\n        <DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">" + types +
+        "</DataArray>\n      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n";
+    write_text_atomic(path, xml);
+}
+
 ParticleSet read_particles_vtu(const std::filesystem::path& path) {
     const std::string xml = read_text_file(path);
     ParticleSet out;

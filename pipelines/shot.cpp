@@ -110,6 +110,28 @@ TriangleMesh posed_mesh(const TriangleMesh& body, const MovingObstacle& moving) 
     return m;
 }
 
+/// How an obstacle moves, as the shot's obstacle files name it.
+const char* motion_kind(const Obstacle& o) {
+    if (dynamic_cast<const AnimatedMeshObstacle*>(&o)) return "animated";
+    return o.moves() ? "rigid" : "none";
+}
+
+/// A rigid motion's current pose as a row-major 4 x 4 matrix from the obstacle as written
+/// (its mesh file) to the scene.
+Json pose_matrix(const MovingObstacle& moving) {
+    const Pose& pose = moving.pose();
+    const Vec3 origin = pose.to_world(Vec3::Zero());
+    Json m = Json::array();
+    for (int r = 0; r < 4; ++r)
+        for (int col = 0; col < 4; ++col) {
+            double v = r == 3     ? (col == 3 ? 1.0 : 0.0)
+                       : col == 3 ? double(origin[r])
+                                  : double((pose.to_world(Vec3::Unit(col)) - origin)[r]);
+            m.push_back(v);
+        }
+    return m;
+}
+
 /// An equirectangular sky from an 8-bit sRGB PNG, decoded to linear RGB.
 render::LinearImage read_environment(const std::filesystem::path& file) {
     const Image png = read_png(file);
@@ -439,6 +461,41 @@ std::vector<std::string> Shot::solids() const {
     return (*s)["solids"].get<std::vector<std::string>>();
 }
 
+void Shot::write_obstacle_meshes(const std::filesystem::path& sim_dir) const {
+    // As written (a moving obstacle's body; an animated mesh at its first pose), drawn as the
+    // renderer draws them.
+    const std::vector<TriangleMesh> meshes = mesh_obstacles(obstacles_, scene_.domain);
+    Json list = Json::array();
+    for (std::size_t i = 0; i < obstacles_.size(); ++i) {
+        if (meshes[i].empty()) continue;
+        const std::string file = "obstacle_" + obstacles_[i].name() + ".ply";
+        write_mesh_ply(sim_dir / file, meshes[i]);
+        list.push_back({{"name", obstacles_[i].name()},
+                        {"mesh", file},
+                        {"motion", motion_kind(obstacles_[i])}});
+    }
+    write_text_atomic(sim_dir / "obstacles.json", Json{{"obstacles", list}}.dump(2) + "\n");
+}
+
+void Shot::write_obstacle_poses(const std::filesystem::path& sim_dir, int f) const {
+    if (!obstacles_.moves()) return;
+    Json poses = Json::object();
+    for (std::size_t i = 0; i < obstacles_.size(); ++i) {
+        const Obstacle& o = obstacles_[i];
+        if (const auto* moving = dynamic_cast<const MovingObstacle*>(&o)) {
+            poses[o.name()] = {{"matrix", pose_matrix(*moving)}};
+        } else if (const auto* animated = dynamic_cast<const AnimatedMeshObstacle*>(&o)) {
+            const auto file = frame_path(sim_dir, "obstacle_" + o.name(), f, "ply");
+            TriangleMesh m = animated->mesh().triangle_mesh();
+            m.normals.clear();
+            write_mesh_ply(file, m);
+            poses[o.name()] = {{"mesh", file.filename().string()}};
+        }
+    }
+    write_text_atomic(frame_path(sim_dir, "obstacles", f, "json"),
+                      Json{{"time", double(frame_time(f))}, {"obstacles", poses}}.dump(2) + "\n");
+}
+
 void Shot::simulate(const StageOptions& o) {
     const int last = last_frame(o);
     lock_stage(kSim, FileLock::Mode::exclusive);
@@ -476,6 +533,7 @@ void Shot::simulate(const StageOptions& o) {
 
     Progress silent;
     Progress& progress = o.progress ? *o.progress : silent;
+    write_obstacle_meshes(sim_dir);
     progress.begin("simulate", last - start);
     const Real frame_dt = 1 / scene_.time.fps;
     for (int f = start + 1; f <= last; ++f) {
@@ -531,6 +589,8 @@ void Shot::simulate(const StageOptions& o) {
                     "solid", std::to_string(names.size() + q) + " " + solid_names[q]);
             const auto frame_file = frame_path(sim_dir, "particles", f, "ply");
             const ParticleSet particles = sim->frame_particles();
+            obstacles_.set_time(sim->time());
+            write_obstacle_poses(sim_dir, f);
             write_particles_ply(frame_file, particles, comments);
             // Each solid's surface mesh, with the particles in the frame's output hash.
             std::string output = hash_file(frame_file);

@@ -153,6 +153,13 @@ class Shot {
     render::RenderParams render_params_;
     /// The obstacles as drawn and the sky, made on the first frame rendered that needs them.
     std::vector<TriangleMesh> obstacle_meshes_;
+    /// For tools outside tide (the Blender import, `tide export`): sim/obstacles.json lists
+    /// the obstacles (name, mesh, motion: none, rigid or animated) and sim/obstacle_NAME.ply
+    /// holds each one's mesh as written.
+    void write_obstacle_meshes(const std::filesystem::path& sim_dir) const;
+    /// When some obstacle moves, sim/obstacles_NNNN.json: each rigid one's matrix from its
+    /// mesh as written to the scene (row-major 4 x 4), each animated mesh's posed mesh file.
+    void write_obstacle_poses(const std::filesystem::path& sim_dir, int f) const;
     render::LinearImage environment_;
     bool render_assets_loaded_ = false;
     Json resolved_;

@@ -54,7 +54,8 @@ auto with_vdb(const std::filesystem::path& path, Use&& use) {
 
 void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet& particles,
                             const std::vector<std::string>& fluids, double voxel_size,
-                            double radius_scale, int smoothing) {
+                            double radius_scale, int smoothing,
+                            const std::map<std::string, std::string>& metadata) {
     initialise();
     if (!(voxel_size > 0)) throw ConfigError("vdb: voxel size must be > 0");
     const auto* phase = particles.has_scalar("phase") ? &particles.scalar("phase") : nullptr;
@@ -83,7 +84,10 @@ void write_fluid_level_sets(const std::filesystem::path& path, const ParticleSet
     // Encoded in memory, then written like every tide file (temporary name, fsync, rename).
     std::ostringstream bytes;
     try {
-        openvdb::io::Stream(bytes).write(grids);
+        openvdb::MetaMap meta;
+        for (const auto& [key, value] : metadata)
+            meta.insertMeta(key, openvdb::StringMetadata(value));
+        openvdb::io::Stream(bytes).write(grids, meta);
     } catch (const openvdb::Exception& e) {
         throw IoError(path.string() + ": cannot encode: " + e.what());
     }
@@ -102,6 +106,17 @@ std::vector<VdbGridInfo> read_vdb_grids(const std::filesystem::path& path) {
             info.level_set = base->getGridClass() == openvdb::GRID_LEVEL_SET;
             out.push_back(info);
         }
+        return out;
+    });
+}
+
+std::map<std::string, std::string> read_vdb_metadata(const std::filesystem::path& path) {
+    return with_vdb(path, [](openvdb::io::File& file) {
+        std::map<std::string, std::string> out;
+        const openvdb::MetaMap::Ptr meta = file.getMetadata();
+        for (auto it = meta->beginMeta(); it != meta->endMeta(); ++it)
+            if (it->second->typeName() == openvdb::StringMetadata::staticTypeName())
+                out[it->first] = it->second->str();
         return out;
     });
 }

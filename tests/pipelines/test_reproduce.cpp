@@ -3,7 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <regex>
+#include <sstream>
 
+#include "core/json_reader.h"
+#include "core/motion.h"
 #include "core/ply.h"
 #include "core/vtu.h"
 #include "pipelines/report.h"
@@ -200,6 +203,83 @@ TEST(Blender, TheImportScriptLoadsEveryMeshOfTheShot) {
     EXPECT_NE(out.find("\"sequences\": {\"white\": 6, \"yolk\": 6}"), std::string::npos) << out;
     EXPECT_NE(out.find("\"materials\": [\"white\", \"yolk\"]"), std::string::npos) << out;
     EXPECT_TRUE(fs::exists(log.parent_path() / "shot.blend"));
+}
+
+/// A rendered tiny shot with a paddle swept on keyframes.
+const fs::path& tiny_paddle_shot() {
+    static const fs::path shot = [] {
+        const auto dir = temp_dir("paddle_shot") / "shot";
+        const auto r = run("tide", "run " + test::kTinyPaddle + " --out " + dir.string() + " -q");
+        EXPECT_EQ(r.code, 0) << r.err;
+        return dir;
+    }();
+    return shot;
+}
+
+TEST(Export, AMovingObstacleIsWrittenAtEveryFramesPose) {
+    // The paddle is a box [0.18, 0.22] x [0.02, 0.28] x [0.03, 0.17] that sweeps and turns
+    // about its centre: ParaView's meshes have that box's centre where the motion puts it at
+    // each frame, and its size; the VDB frames carry the same matrix as metadata.
+    const fs::path shot = tiny_paddle_shot();
+    ASSERT_EQ(run("tide", "export " + shot.string() + " --format vtu,vdb", false).code, 0);
+    const Json scene = load_json_file(test::kTinyPaddle);
+    const Vec3 centre(0.2, 0.15, 0.1);
+    JsonReader keys(scene["obstacles"][0]["motion"], "tiny_paddle.json", "/obstacles/0/motion");
+    const Motion motion = read_motion(keys, centre);
+    for (int f = 1; f <= 8; ++f) {
+        const ParticleSet mesh =
+            read_particles_vtu(frame_path(shot / "export", "obstacle_paddle", f, "vtu"));
+        ASSERT_EQ(mesh.size(), 8u);  // the box's corners
+        Vec3 mean = Vec3::Zero();
+        for (const Vec3& p : mesh.position) mean += p / 8;
+        const Vec3 expected = motion.at(Real(f - 1) / 24).to_world(centre);
+        EXPECT_LT((mean - expected).norm(), 1e-5) << "frame " << f;
+        const auto meta =
+            surfacing::read_vdb_metadata(frame_path(shot / "export", "fluids", f, "vdb"));
+        ASSERT_TRUE(meta.count("tide_obstacle_paddle_matrix")) << "frame " << f;
+        std::istringstream numbers(meta.at("tide_obstacle_paddle_matrix"));
+        double m[16];
+        for (double& v : m) numbers >> v;
+        for (int r = 0; r < 3; ++r)  // the matrix takes the box's centre where it goes
+            EXPECT_NEAR(m[4 * r] * 0.2 + m[4 * r + 1] * 0.15 + m[4 * r + 2] * 0.1 + m[4 * r + 3],
+                        double(expected[r]), 1e-5)
+                << "frame " << f;
+    }
+    EXPECT_TRUE(fs::exists(shot / "export" / "obstacle_paddle.pvd"));
+}
+
+TEST(Blender, AMovingObstacleIsImportedAsAnObjectKeyedToEveryFramesPose) {
+    if (!have("blender")) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+    const fs::path shot = tiny_paddle_shot();
+    const auto dir = temp_dir("blender_paddle");
+    const std::string blend = (dir / "shot.blend").string();
+    std::string cmd = "blender -b --factory-startup -P " + std::string(TIDE_SOURCE_DIR) +
+                      "/tools/blender/import_tide.py -- " + shot.string() + " --save " + blend +
+                      " >" + (dir / "import.txt").string() + " 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dir / "import.txt");
+    EXPECT_NE(read_text_file(dir / "import.txt").find("\"obstacles\": {\"paddle\": \"rigid\"}"),
+              std::string::npos)
+        << read_text_file(dir / "import.txt");
+    // The paddle's transform in Blender at frame 5 is the one the simulation wrote for it.
+    cmd = "blender -b " + blend +
+          " --python-expr 'import bpy, json; bpy.context.scene.frame_set(5); "
+          "o = bpy.data.objects[\"paddle\"]; "
+          "print(\"POSE\", json.dumps([v for row in o.matrix_basis for v in row]))' >" +
+          (dir / "pose.txt").string() + " 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dir / "pose.txt");
+    const std::string out = read_text_file(dir / "pose.txt");
+    const auto at = out.find("POSE ");
+    ASSERT_NE(at, std::string::npos) << out;
+    const Json blender = Json::parse(out.substr(at + 5, out.find('\n', at) - at - 5));
+    const Json written = Json::parse(read_text_file(shot / "sim" / "obstacles_0005.json"));
+    const Json& matrix = written["obstacles"]["paddle"]["matrix"];
+    ASSERT_EQ(blender.size(), 16u);
+    double worst = 0, turn = 0;
+    for (std::size_t k = 0; k < 16; ++k)
+        worst = std::max(worst, std::abs(blender[k].get<double>() - matrix[k].get<double>()));
+    turn = std::abs(matrix[2].get<double>());  // the paddle has turned by frame 5
+    EXPECT_LT(worst, 1e-6);
+    EXPECT_GT(turn, 0.01);
 }
 
 }  // namespace

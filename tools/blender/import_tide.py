@@ -1,5 +1,6 @@
-"""Imports a tide shot into Blender: every fluid's surface mesh sequence and every solid's,
-with the shot's materials, camera, frame range and frame rate.
+"""Imports a tide shot into Blender: every fluid's surface mesh sequence and every solid's, the
+obstacles (still, moving on keyframes, or an animated mesh's sequence), with the shot's
+materials, camera, frame range and frame rate.
 
     blender -P tools/blender/import_tide.py -- shots/egg_floor
     blender -b -P tools/blender/import_tide.py -- shots/egg_floor --save egg_floor.blend
@@ -137,6 +138,61 @@ def import_sequence(root, name, folder, stem, frames, mat):
     return count
 
 
+def mesh_object(root, name, path, mat):
+    """One object holding the PLY mesh at path, under root."""
+    verts, faces = read_ply(path)
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    mesh.update()
+    if mat:
+        mesh.materials.append(mat)
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.parent = root
+    return obj
+
+
+def import_obstacles(root, sim, frames, materials, specs):
+    """The obstacles the simulation wrote (sim/obstacles.json): a still one as one object; a
+    rigid motion as one object keyed at every frame from sim/obstacles_NNNN.json (location,
+    rotation, scale, interpolated linearly between frames); an animated mesh as its sequence
+    of posed meshes. Returns {name: motion} for those imported."""
+    listing = os.path.join(sim, "obstacles.json")
+    if not os.path.exists(listing):
+        return {}
+    with open(listing) as f:
+        obstacles = json.load(f)["obstacles"]
+    imported = {}
+    for ob in obstacles:
+        name, motion = ob["name"], ob["motion"]
+        if not specs.get(name, {}).get("visible", True):
+            continue
+        mat = materials.get(name)
+        if motion == "animated":
+            imported[name] = motion
+            import_sequence(root, name, sim, "obstacle_" + name, frames, mat)
+            continue
+        obj = mesh_object(root, name, os.path.join(sim, ob["mesh"]), mat)
+        imported[name] = motion
+        if motion != "rigid":
+            continue
+        obj.rotation_mode = "QUATERNION"
+        for frame in range(1, frames + 1):
+            path = os.path.join(sim, "obstacles_%04d.json" % frame)
+            if not os.path.exists(path):
+                continue
+            with open(path) as f:
+                m = json.load(f)["obstacles"][name]["matrix"]
+            obj.matrix_basis = mathutils.Matrix([m[0:4], m[4:8], m[8:12], m[12:16]])
+            for channel in ("location", "rotation_quaternion", "scale"):
+                obj.keyframe_insert(channel, frame=frame)
+        if obj.animation_data:
+            for curve in obj.animation_data.action.fcurves:
+                for key in curve.keyframe_points:
+                    key.interpolation = "LINEAR"
+    return imported
+
+
 def camera(root, spec):
     cam = bpy.data.cameras.new("tide_camera")
     cam.sensor_fit = "VERTICAL"
@@ -206,6 +262,8 @@ def main(argv):
     for name in solids:
         summary["sequences"][name] = import_sequence(
             root, name, os.path.join(shot, "sim"), "solid_" + name, frames, materials.get(name))
+    summary["obstacles"] = import_obstacles(root, os.path.join(shot, "sim"), frames, materials,
+                                            specs)
     camera(root, render.get("camera", {}))
     for i, light in enumerate(render.get("lights", [])):
         kind = {"point": "POINT", "area": "AREA", "directional": "SUN"}[light.get("type", "point")]
