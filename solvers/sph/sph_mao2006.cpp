@@ -115,11 +115,10 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
     // layer a particle resting at half a spacing from it would see, like boundary particles).
     wall_density_.resize(kWallSamples);
     wall_gradient_.resize(kWallSamples);
-    wall_square_.resize(kWallSamples);
     const int m = int(std::ceil(h_ / dp));
     for (int q = 0; q < kWallSamples; ++q) {
         const Real d = h_ * Real(q) / Real(kWallSamples - 1);
-        Real rho = 0, grad = 0, square = 0;
+        Real rho = 0, grad = 0;
         for (int k = 0; k <= m; ++k)
             for (int j = -m; j <= m; ++j)
                 for (int i = -m; i <= m; ++i) {
@@ -127,11 +126,9 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
                     const Real r = rel.norm();
                     rho += W.value(r);
                     grad += -W.gradient(rel, r).y();  // towards the wall, as a magnitude
-                    square += W.gradient(rel, r).squaredNorm();
                 }
         wall_density_[std::size_t(q)] = rho;
         wall_gradient_[std::size_t(q)] = grad;
-        wall_square_[std::size_t(q)] = square;
     }
     if (initial_x_.empty())
         throw ConfigError(std::string(kName) + ": no particle: the fluids' regions are empty");
@@ -312,7 +309,6 @@ SphMao2006::WallSums SphMao2006::box_edge_sums(const Vec3& x) const {
                 sums.density += W.value(r);
                 const Vec3 g = W.gradient(rel, r);  // into the fluid, as the tables' push
                 sums.push += g;
-                sums.squares += g.squaredNorm();
             }
     return sums;
 }
@@ -333,7 +329,6 @@ SphMao2006::WallSums SphMao2006::box_walls(const Vec3& x) const {
     if (faces == 1) {
         sums.density = wall_table(wall_density_, distance);
         sums.push = wall_table(wall_gradient_, distance) * normal;
-        sums.squares = wall_table(wall_square_, distance);
     }
     return sums;
 }
@@ -516,7 +511,7 @@ void SphMao2006::densities() {
         // The walls: the domain box's faces, and the nearest obstacle by its half-space
         // tables.
         const WallSums box = box_walls(x[i]);
-        sum += mi * box.density, squares += mi * mi * box.squares;
+        sum += mi * box.density;
         Vec3 wall = mi * box.push;
         if (!w.obstacle.empty()) {
             w.obstacle[i] << Vec3::UnitY(), h_;
@@ -528,7 +523,6 @@ void SphMao2006::densities() {
             if (hit.index >= 0 && hit.distance < h_ && !on_box_face(x[i], hit)) {
                 sum += mi * wall_table(wall_density_, hit.distance);
                 wall += mi * wall_table(wall_gradient_, hit.distance) * hit.normal;
-                squares += mi * mi * wall_table(wall_square_, hit.distance);
                 if (!w.obstacle.empty()) {
                     const Obstacle& o = (*context_.obstacles)[std::size_t(hit.index)];
                     w.obstacle[i] << hit.normal, hit.distance;
@@ -544,9 +538,9 @@ void SphMao2006::densities() {
         }
         w.wall[i] = wall;
         if (dfsph) {
-            // The wall's lattice rows: their gradient sum along the normal, and the sum
-            // of their squared gradients (not the square of the sum: that would
-            // overstate alpha and over-correct next to walls).
+            // The walls' lattice rows join the neighbours' gradient sum; they take no share
+            // of the squared gradients, which stand for the neighbours moved the other way
+            // by i's correction: the walls do not move.
             const Real denominator = (gradient + mi * cross.gradient - wall).squaredNorm() +
                                      squares + mi * mi * cross.squares;
             w.alpha[i] = denominator > 0 ? sum * sum / denominator : Real(0);
@@ -689,8 +683,13 @@ void SphMao2006::accelerations() {
                                     });
             }
             w.a[i] = context_.gravity + m * visc * pv.viscous.head<3>() + other;
-            // The walls push back with the particle's own pressure (a mirror particle).
-            w.push[i] = 2 * pi * w.wall[i] - m * pv.pressure.head<3>();
+            // The walls push back with the particle's own pressure, counted once: the force of
+            // the walls' share of its density, -p_i / rho_i^2 grad rho_wall (Akinci et al.
+            // 2012, eq. 10). Counted twice, as a mirror particle's p_i + p_w, the walls pushed
+            // harder than their share of the density rose: they did work on the particles
+            // they held, and a pool at rest in a box stirred itself up (30 kg: 0.35 J of
+            // kinetic energy to 19 J in a second under eos; dfsph blew apart in two).
+            w.push[i] = pi * w.wall[i] - m * pv.pressure.head<3>();
         },
         256);
 }
@@ -803,8 +802,8 @@ inline Real SphMao2006::density_rate(std::size_t i) const {
 
 void SphMao2006::apply_stiffness(Real dt, std::vector<Real>* stiffness) {
     // v_i -= dt sum_j m_j (kappa_i / rho_i^2 + kappa_j / rho_j^2) grad W_ij, with the
-    // wall's push 2 kappa_i / rho_i^2 m G(d) n (w.scaled = kappa / rho^2, and the push terms
-    // from it).
+    // wall's push kappa_i / rho_i^2 m G(d) n, its pressure counted once as in the force pass
+    // (w.scaled = kappa / rho^2, and the push terms from it).
     Work& w = w_;
     parallel_for(
         0, w.v.size(),
@@ -825,7 +824,7 @@ void SphMao2006::apply_stiffness(Real dt, std::vector<Real>* stiffness) {
                     return ((mi * ki + mj * mj / mi * w.scaled[j]) * s) * (w.x[i] - w.x[j]);
                 });
             }
-            w.v[i].head<3>() += dt * (2 * ki * w.wall[i] - w.mass[i] * dv - crossed.head<3>());
+            w.v[i].head<3>() += dt * (ki * w.wall[i] - w.mass[i] * dv - crossed.head<3>());
             hold_off_walls(i, dt);
             set_rate_terms(i);
             if (stiffness) (*stiffness)[i] += w.kappa[i] * dt * dt;

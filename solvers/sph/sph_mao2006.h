@@ -153,11 +153,11 @@ class SphMao2006 {
     /// (inward) kernel-gradient sum of the lattice rows beyond a plane at distance d, sampled
     /// at kWallSamples distances over [0, h].
     static constexpr int kWallSamples = 64;
-    std::vector<Real> wall_density_, wall_gradient_, wall_square_;
-    /// Per unit mass, a particle's density, push (the gradient sum, into the fluid) and
-    /// squared-gradient sums from walls.
+    std::vector<Real> wall_density_, wall_gradient_;
+    /// Per unit mass, a particle's density and push (the gradient sum, into the fluid) from
+    /// walls.
     struct WallSums {
-        Real density = 0, squares = 0;
+        Real density = 0;
         Vec3 push = Vec3::Zero();
     };
     /// The domain box's faces within h of x (zero sums where none is).
