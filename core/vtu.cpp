@@ -74,6 +74,28 @@ std::vector<double> decode_array(const std::string& tag, const std::string& text
     return out;
 }
 
+/// The file's start up to its points: one piece of n points and `cells` cells.
+std::string piece_start(std::size_t n, std::size_t cells) {
+    return "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" "
+           "header_type=\"UInt32\">\n  <UnstructuredGrid>\n    <Piece NumberOfPoints=\"" +
+           std::to_string(n) + "\" NumberOfCells=\"" + std::to_string(cells) +
+           "\">\n      <Points>\n";
+}
+
+/// The cells (ascii connectivity, offsets and VTK cell types) and the file's end.
+std::string cells_and_end(const std::string& connectivity, const std::string& offsets,
+                          const std::string& types) {
+    return "      <Cells>\n"
+           "        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">" +
+           connectivity +
+           "</DataArray>\n        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">" +
+           offsets +
+           "</DataArray>\n        <DataArray type=\"UInt8\" Name=\"types\" "
+           "format=\"ascii\">" +
+           types +
+           "</DataArray>\n      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n";
+}
+
 }  // namespace
 
 void write_particles_vtu(const std::filesystem::path& path, const ParticleSet& particles,
@@ -81,12 +103,8 @@ void write_particles_vtu(const std::filesystem::path& path, const ParticleSet& p
     const std::size_t n = particles.size();
     std::string xml = "<?xml version=\"1.0\"?>\n";
     for (const auto& [key, value] : comments) xml += "<!-- " + key + " " + value + " -->\n";
-    xml +=
-        "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" "
-        "header_type=\"UInt32\">\n  <UnstructuredGrid>\n    <Piece NumberOfPoints=\"" +
-        std::to_string(n) + "\" NumberOfCells=\"" + std::to_string(n) + "\">\n      <Points>\n" +
-        data_array("position", 3, flatten(particles.position)) +
-        "      </Points>\n      <PointData>\n";
+    xml += piece_start(n, n) + data_array("position", 3, flatten(particles.position)) +
+           "      </Points>\n      <PointData>\n";
     for (const auto& [name, values] : particles.scalars())
         xml += data_array(name, 1, std::vector<float>(values.begin(), values.end()));
     for (const auto& [name, values] : particles.vectors())
@@ -98,14 +116,7 @@ void write_particles_vtu(const std::filesystem::path& path, const ParticleSet& p
         offsets += std::to_string(i + 1) + " ";
         types += "1 ";
     }
-    xml +=
-        "      </PointData>\n      <Cells>\n"
-        "        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">" +
-        connectivity +
-        "</DataArray>\n        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">" +
-        offsets +
-        "</DataArray>\n        <DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">" + types +
-        "</DataArray>\n      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n";
+    xml += "      </PointData>\n" + cells_and_end(connectivity, offsets, types);
     write_text_atomic(path, xml);
 }
 
@@ -120,20 +131,9 @@ void write_mesh_vtu(const std::filesystem::path& path, const TriangleMesh& mesh)
     std::vector<float> points;
     points.reserve(3 * n);
     for (const Vec3f& p : mesh.positions) points.insert(points.end(), {p.x(), p.y(), p.z()});
-    const std::string xml =
-        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" "
-        "byte_order=\"LittleEndian\" header_type=\"UInt32\">\n  <UnstructuredGrid>\n"
-        "    <Piece NumberOfPoints=\"" +
-        std::to_string(n) + "\" NumberOfCells=\"" + std::to_string(t) + "\">\n      <Points>\n" +
-        data_array("position", 3, points) +
-        "      </Points>\n      <Cells>\n"
-        "        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">" +
-        connectivity +
-        "</DataArray>\n        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">" +
-        offsets +
-        "</DataArray>\n        <DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">" + types +
-        "</DataArray>\n      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n";
-    write_text_atomic(path, xml);
+    write_text_atomic(path, "<?xml version=\"1.0\"?>\n" + piece_start(n, t) +
+                                data_array("position", 3, points) + "      </Points>\n" +
+                                cells_and_end(connectivity, offsets, types));
 }
 
 ParticleSet read_particles_vtu(const std::filesystem::path& path) {
