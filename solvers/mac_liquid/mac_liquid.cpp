@@ -265,6 +265,9 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
     b.read("reseed", p.reseed,
            "keep the marker density even: cells inside the liquid are topped up to "
            "markers_per_cell, cells beyond twice it are thinned out");
+    b.read("separating_walls", p.separating_walls,
+           "walls push but never pull: liquid thrown at a wall or a lid falls away from it; "
+           "false holds u.n = v_wall.n both ways (the liquid sticks where it touched)");
     std::string walls = "free_slip";
     b.read_choice("domain_boundary", walls, {"free_slip", "no_slip"},
                   "tangential condition at the walls of the grid box (obstacles set their own)");
@@ -759,25 +762,31 @@ void MacLiquid::enforce_solid_faces(State& s) const {
 }
 
 void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
-                                      std::vector<Real>& rhs) const {
+                                      std::vector<Real>& rhs,
+                                      const std::vector<std::uint8_t>* released) const {
     const Real h = params_.cell_size;
     const Real scale = dt / (params_.density * h * h);
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
     std::vector<std::uint8_t> fluid(s.labels.size());
-    for (std::size_t c = 0; c < fluid.size(); ++c) fluid[c] = s.labels[c] == kFluid;
+    for (std::size_t c = 0; c < fluid.size(); ++c)
+        fluid[c] = s.labels[c] == kFluid && !(released && (*released)[c]);
     A.reset(cells_, fluid);
     rhs.assign(s.labels.size(), Real(0));
     auto label = [&](int i, int j, int k) {
         return cell.in_bounds(i, j, k) ? s.labels[cell.index(i, j, k)] : std::uint8_t(kSolid);
     };
+    auto unknown = [&](int i, int j, int k) {
+        return cell.in_bounds(i, j, k) && fluid[cell.index(i, j, k)];
+    };
     for_each_node(cells_, [&](int i, int j, int k) {
         const std::size_t c = cell.index(i, j, k);
-        if (s.labels[c] != kFluid) return;
+        if (!fluid[c]) return;
         // Bridson 2015 §5.3: a FLUID neighbour adds scale to the diagonal and couples with
         // -scale. An AIR neighbour is the ghost-fluid surface (Gibou et al. 2002): p = 0 at
         // the fraction theta of the way, so it adds scale / theta. SOLID neighbours add
         // nothing: their faces already carry the wall velocity, which -div includes. Each
-        // face's term is weighted by its mobility (1 but where a solid is immersed).
+        // face's term is weighted by its mobility (1 but where a solid is immersed). A
+        // released FLUID neighbour holds p = 0 at its centre: scale on the diagonal alone.
         Real diag = 0;
         const Real air = scale / surface_theta(s, c);
         for (int a = 0; a < 3; ++a)
@@ -789,9 +798,9 @@ void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
                 if (l == kAir) diag += air * w;
             }
         A.diag[c] = diag;
-        if (label(i + 1, j, k) == kFluid) A.plus_x[c] = -scale * face_weight(s, 0, {i + 1, j, k});
-        if (label(i, j + 1, k) == kFluid) A.plus_y[c] = -scale * face_weight(s, 1, {i, j + 1, k});
-        if (label(i, j, k + 1) == kFluid) A.plus_z[c] = -scale * face_weight(s, 2, {i, j, k + 1});
+        if (unknown(i + 1, j, k)) A.plus_x[c] = -scale * face_weight(s, 0, {i + 1, j, k});
+        if (unknown(i, j + 1, k)) A.plus_y[c] = -scale * face_weight(s, 1, {i, j + 1, k});
+        if (unknown(i, j, k + 1)) A.plus_z[c] = -scale * face_weight(s, 2, {i, j, k + 1});
         rhs[c] = -s.grid.divergence(i, j, k);
     });
 }
@@ -929,6 +938,40 @@ void MacLiquid::share_faces_with_immersed_solids(State& s) {
     }
 }
 
+void MacLiquid::release_from_walls(State& s, Real dt, Real tol) {
+    // u.n >= v_wall.n as a complementarity in the solve: a wall cell's pressure p >= 0, and
+    // where p would be negative the wall is pulling, so the cell is freed (p = 0, the liquid
+    // may leave it) and the system solved again, until no wall cell is in tension (an active
+    // set; liquid hanging from a lid frees its top row in one pass, and then nothing pulls).
+    const auto cell = s.grid.make_cell_grid<std::uint8_t>();
+    auto at_wall = [&](std::size_t c) {
+        const Vec3i q = cell_coords(c);
+        for (int a = 0; a < 3; ++a)
+            for (int side : {-1, 1}) {
+                const Vec3i n = q + side * unit(a);
+                if (!cell.in_bounds(n.x(), n.y(), n.z()) ||
+                    s.labels[cell.index(n.x(), n.y(), n.z())] == kSolid)
+                    return true;
+            }
+        return false;
+    };
+    released_.assign(s.labels.size(), 0);
+    constexpr int kPasses = 8;
+    int iterations = pcg_.iterations;
+    for (int pass = 0; pass < kPasses; ++pass) {
+        bool any = false;
+        for (std::uint32_t c : system_.rows)
+            if (s.pressure[c] < 0 && at_wall(c)) released_[c] = 1, any = true;
+        if (!any) break;
+        build_pressure_system(s, dt, system_, rhs_, &released_);
+        pcg_ = solve_pcg(system_, rhs_, s.pressure, tol, params_.pcg_max_iterations, work_);
+        iterations += pcg_.iterations;
+        for (std::size_t c = 0; c < released_.size(); ++c)
+            if (released_[c]) s.pressure[c] = 0;
+    }
+    pcg_.iterations = iterations;
+}
+
 void MacLiquid::project_pressure(State& s, Real dt) {
     PoissonSystem& A = system_;
     std::vector<Real>& rhs = rhs_;
@@ -937,6 +980,7 @@ void MacLiquid::project_pressure(State& s, Real dt) {
     const Real tol =
         std::max(params_.pcg_tolerance, Real(20) * std::numeric_limits<Real>::epsilon());
     pcg_ = solve_pcg(A, rhs, s.pressure, tol, params_.pcg_max_iterations, work_);
+    if (params_.separating_walls) release_from_walls(s, dt, tol);
     if (!pcg_.converged)
         log::warn(
             "{}: pressure solve stopped after {} iterations at residual {:.3g} (target "

@@ -71,6 +71,9 @@ struct MacLiquidParams {
     Real pcg_tolerance = 1e-6;  ///< stop at max|r| <= tol max|b| [-]
     int pcg_max_iterations = 500;
     bool reseed = true;  ///< refill cells inside the liquid that lost their markers
+    /// Walls push but never pull: a liquid cell beside a wall whose pressure would come out
+    /// negative (the wall holding the liquid to it) is freed to p = 0 and the solve repeated.
+    bool separating_walls = true;
     BoundaryCondition domain_boundary = BoundaryCondition::free_slip;  ///< grid-box walls
     std::vector<Region> liquid;
     std::vector<MacInflow> inflow;
@@ -150,11 +153,15 @@ class MacLiquid {
     const MacGrid& solid_velocity_change() const { return solid_change_; }
 
     /// Assembles Bridson's Poisson matrix scaled by dt / (rho h^2) for the FLUID cells of
-    /// `labels`, and the right-hand side -div u.
-    void build_pressure_system(const State& s, Real dt, PoissonSystem& A,
-                               std::vector<Real>& rhs) const;
+    /// `labels`, and the right-hand side -div u. FLUID cells flagged in `released` (if given)
+    /// are no unknowns: they hold p = 0, as a surface at their centre.
+    void build_pressure_system(const State& s, Real dt, PoissonSystem& A, std::vector<Real>& rhs,
+                               const std::vector<std::uint8_t>* released = nullptr) const;
 
     const PcgStats& last_pcg() const { return pcg_; }
+    /// Per cell, 1 where the last projection freed a liquid cell from the wall pulling it
+    /// (separating_walls): p = 0 there, and its divergence is left to the liquid leaving it.
+    const std::vector<std::uint8_t>& released_cells() const { return released_; }
     /// Of the last implicit viscosity solve, summed over the three axes.
     const PcgStats& last_viscosity_pcg() const { return viscosity_pcg_; }
     const MacLiquidParams& params() const { return params_; }
@@ -223,6 +230,9 @@ class MacLiquid {
     PcgStats pcg_, viscosity_pcg_;
     // Reused by every solve (pressure and viscosity): no per-step allocation of grid arrays.
     PoissonSystem system_;
+    std::vector<std::uint8_t> released_;  ///< cells freed from a wall by the last projection
+    /// The separating walls' active set (MacLiquidParams::separating_walls).
+    void release_from_walls(State& s, Real dt, Real tol);
     std::vector<Real> rhs_;
     PcgWorkspace work_;
     StageTimers timers_;

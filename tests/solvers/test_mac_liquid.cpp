@@ -91,14 +91,20 @@ double max_face_speed(const MacGrid& g) {
     return m;
 }
 
-double max_fluid_divergence(const MacLiquid::State& s) {
+/// The largest |div u| over the FLUID cells the projection holds to zero: all of them but
+/// those it freed from a wall pulling them (`solver`'s released_cells(), when given).
+double max_fluid_divergence(const MacLiquid::State& s, const MacLiquid* solver = nullptr) {
     const Vec3i n = s.grid.cells();
     double m = 0;
     for (int k = 0; k < n.z(); ++k)
         for (int j = 0; j < n.y(); ++j)
-            for (int i = 0; i < n.x(); ++i)
-                if (s.labels[(std::size_t(k) * n.y() + j) * n.x() + i] == MacLiquid::kFluid)
+            for (int i = 0; i < n.x(); ++i) {
+                const std::size_t c = (std::size_t(k) * n.y() + j) * n.x() + i;
+                const bool released =
+                    solver && !solver->released_cells().empty() && solver->released_cells()[c];
+                if (s.labels[c] == MacLiquid::kFluid && !released)
                     m = std::max(m, double(std::abs(s.grid.divergence(i, j, k))));
+            }
     return m;
 }
 
@@ -132,7 +138,7 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
         solver.enforce_solid_faces(s);
         const double before = max_fluid_divergence(s);
         solver.project_pressure(s, dt);
-        const double after = max_fluid_divergence(s), umax = max_face_speed(s.grid);
+        const double after = max_fluid_divergence(s, &solver), umax = max_face_speed(s.grid);
         ASSERT_TRUE(solver.last_pcg().converged) << "step " << step;
         // div after projection is minus the PCG residual, plus round-off: of the update and,
         // in float, the drift of CG's recursive residual from the true one.
@@ -140,7 +146,7 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
         worst = std::max(worst, after * h / umax);
         solver.extrapolate_velocity(s);
         // Extrapolation touches only faces away from the liquid.
-        EXPECT_EQ(max_fluid_divergence(s), after);
+        EXPECT_EQ(max_fluid_divergence(s, &solver), after);
         solver.advect_markers(s, dt);
         s.time += dt;
     }
@@ -170,8 +176,8 @@ TEST(MacLiquid, APistonDrivesTheLiquidWithoutLosingIt) {
         tank.obstacles.set_time(s.time);
         const Real dt = std::min({solver.max_stable_dt(s), Real(0.02), Real(2) - s.time});
         solver.step(s, dt);
-        worst_divergence = std::max(worst_divergence,
-                                    max_fluid_divergence(s) * p.cell_size / max_face_speed(s.grid));
+        worst_divergence = std::max(worst_divergence, max_fluid_divergence(s, &solver) *
+                                                          p.cell_size / max_face_speed(s.grid));
         worst_volume = std::max(worst_volume, std::abs(solver.liquid_volume(s) / v0 - 1));
         tank.obstacles.set_time(s.time);
         for (const Vec3& x : s.markers.position)
@@ -184,6 +190,40 @@ TEST(MacLiquid, APistonDrivesTheLiquidWithoutLosingIt) {
     EXPECT_LT(worst_volume, 0.03);
     EXPECT_LT(deepest, 0.5 * p.cell_size);
     EXPECT_LT(worst_divergence, 20 * tol + 1000 * kEps);
+}
+
+/// Liquid filling the upper half of a closed 0.4 x 0.4 x 0.2 m box, let go: the mean fall
+/// speed after 0.1 s of the liquid that started a few cells below the lid (y < 0.3 then;
+/// the rows next to the lid are slowed by its face, which stays at rest) [m/s].
+double fall_speed_under_a_lid(bool separating) {
+    Tank tank(Vec3(0.4, 0.4, 0.2));
+    MacLiquidParams p = params(0.02, {box(Vec3(0, 0.2, 0), Vec3(0.4, 0.4, 0.2))});
+    p.separating_walls = separating;
+    MacLiquid solver(p, tank.context);
+    MacLiquid::State s;
+    solver.init(s);
+    while (s.time < 0.1)
+        solver.step(
+            s, std::min({solver.max_stable_dt(s), Real(0.005), Real(0.1) - s.time + Real(1e-9)}));
+    const ParticleSet frame = solver.frame(s);
+    const auto& v = frame.vector("v");
+    double sum = 0;
+    int n = 0;
+    for (std::size_t m = 0; m < frame.size(); ++m)
+        if (frame.position[m].y() < 0.3) sum += double(v[m].y()), ++n;
+    return -sum / n;
+}
+
+TEST(MacLiquid, LiquidUnderALidFallsAwayFromIt) {
+    // Walls push but never pull. The liquid in the upper half of a closed box falls freely,
+    // at g t, its top row freed from the lid; held by u.n = 0 both ways, the lid held it up
+    // entirely (a splash stuck to a lid, liquid hung from a ceiling).
+    const double g_t = 9.81 * 0.1;
+    const double freed = fall_speed_under_a_lid(true), held = fall_speed_under_a_lid(false);
+    std::printf("[ info ] under a lid after 0.1 s: falls at %.3f m/s (g t = %.3f), held: %.3f\n",
+                freed, g_t, held);
+    EXPECT_NEAR(freed, g_t, 0.05 * g_t);
+    EXPECT_LT(held, 0.01 * g_t);
 }
 
 TEST(MacLiquid, HydrostaticTankStaysAtRest) {
