@@ -728,6 +728,8 @@ void AnimatedMeshObstacle::sample(double t, std::vector<V3>& positions) const {
 }
 
 void AnimatedMeshObstacle::set_time(Real t) {
+    if (t == posed_time_) return;  // (the driver poses at a frame's end and the next start)
+    posed_time_ = t;
     constexpr double kHalfStep = 1e-4;  // [s] of clip time
     const double tau = placement_.time_offset + double(placement_.time_scale) * t;
     const double end = animation_->duration(placement_.clip);

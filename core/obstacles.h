@@ -303,6 +303,7 @@ class AnimatedMeshObstacle : public Obstacle {
     Placement placement_;
     std::unique_ptr<MeshObstacle> mesh_;
     Real max_speed_ = 0;
+    Real posed_time_ = std::numeric_limits<Real>::quiet_NaN();  ///< of the last set_time
     std::vector<Eigen::Vector3d> positions_, before_, after_, velocities_;  // reused
 };
 

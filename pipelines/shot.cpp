@@ -486,9 +486,7 @@ void Shot::write_obstacle_poses(const std::filesystem::path& sim_dir, int f) con
             poses[o.name()] = {{"matrix", pose_matrix(*moving)}};
         } else if (const auto* animated = dynamic_cast<const AnimatedMeshObstacle*>(&o)) {
             const auto file = frame_path(sim_dir, "obstacle_" + o.name(), f, "ply");
-            TriangleMesh m = animated->mesh().triangle_mesh();
-            m.normals.clear();
-            write_mesh_ply(file, m);
+            write_mesh_ply(file, exact_obstacle_mesh(*animated));
             poses[o.name()] = {{"mesh", file.filename().string()}};
         }
     }

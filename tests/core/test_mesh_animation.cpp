@@ -62,38 +62,54 @@ TEST(MeshAnimation, OneStrideLaterTheLegIsThePoseMovedOnByThePaceTimesThePeriod)
     EXPECT_EQ(sampled(leg, 5.0), sampled(leg, 3.0));
 }
 
-TEST(MeshAnimation, TheLegAsSampledEqualsBlendersEvaluationOfTheSameFile) {
-    if (std::system("command -v blender >/dev/null 2>&1") != 0)
-        GTEST_SKIP() << "blender is not installed (apt-get install blender)";
-    const fs::path dir = fs::temp_directory_path() / ("tide_anim_" + std::to_string(getpid()));
-    fs::create_directories(dir);
-    const std::vector<double> times = {0.25, 1.0, 1.75, 2.5};  // on the file's 24 fps keys
+bool have_blender() { return std::system("command -v blender >/dev/null 2>&1") == 0; }
+
+/// Blender's evaluation of `file` (tools/blender/sample_animation.py, into `dir`) against
+/// tide's sampling of its first clip, at each of `times`: the farthest any of Blender's
+/// vertices lies from the nearest of ours (Blender may order them its own way), and the
+/// diagonal of our vertices' bounds [file units].
+struct BlenderDifference {
+    double farthest = 0, size = 0;
+};
+std::vector<BlenderDifference> blender_differences(const fs::path& file,
+                                                   const std::vector<double>& times,
+                                                   const fs::path& dir) {
     std::string cmd = "blender -b --factory-startup -P " + std::string(TIDE_SOURCE_DIR) +
-                      "/tools/blender/sample_animation.py -- " + kLeg.string() + " " +
+                      "/tools/blender/sample_animation.py -- " + file.string() + " " +
                       (dir / "blender.json").string();
     for (double t : times) cmd += " " + std::to_string(t);
     cmd += " >" + (dir / "log.txt").string() + " 2>&1";
-    ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dir / "log.txt");
+    EXPECT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dir / "log.txt");
     const Json blender = load_json_file((dir / "blender.json").string());
-    const MeshAnimation leg(kLeg);
+    const MeshAnimation anim(file);
+    std::vector<BlenderDifference> out;
     for (std::size_t k = 0; k < times.size(); ++k) {
-        const std::vector<V3> ours = sampled(leg, times[k]);
+        const std::vector<V3> ours = sampled(anim, times[k]);
         const Json& theirs = blender["positions"][k];
-        ASSERT_EQ(theirs.size(), ours.size());
+        EXPECT_EQ(theirs.size(), ours.size()) << "t = " << times[k];
+        BlenderDifference d;
         V3 lo = V3::Constant(1e9), hi = -lo;
         for (const V3& p : ours) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
-        const double tolerance = 1e-5 * (hi - lo).norm();
-        // Blender may order the vertices its own way: each of its vertices has one of ours
-        // within the tolerance.
-        double worst = 0;
+        d.size = (hi - lo).norm();
         for (const Json& q : theirs) {
             const V3 p(q[0].get<double>(), q[1].get<double>(), q[2].get<double>());
             double best = std::numeric_limits<double>::infinity();
             for (const V3& o : ours) best = std::min(best, (o - p).norm());
-            worst = std::max(worst, best);
+            d.farthest = std::max(d.farthest, best);
         }
-        EXPECT_LT(worst, tolerance) << "t = " << times[k];
+        out.push_back(d);
     }
+    return out;
+}
+
+TEST(MeshAnimation, TheLegAsSampledEqualsBlendersEvaluationOfTheSameFile) {
+    if (!have_blender()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+    const fs::path dir = fs::temp_directory_path() / ("tide_anim_" + std::to_string(getpid()));
+    fs::create_directories(dir);
+    const std::vector<double> times = {0.25, 1.0, 1.75, 2.5};  // on the file's 24 fps keys
+    const auto differences = blender_differences(kLeg, times, dir);
+    for (std::size_t k = 0; k < differences.size(); ++k)
+        EXPECT_LT(differences[k].farthest, 1e-5 * differences[k].size) << "t = " << times[k];
     fs::remove_all(dir);
 }
 
@@ -101,37 +117,20 @@ TEST(MeshAnimation, AMorphedTurningBoxAsSampledEqualsBlendersEvaluation) {
     // A cube whose top face rises 0.5 and widens 1.5 times (a shape key keyed 0 to 1 over a
     // second) while it moves 1 along x and turns 90 degrees about the vertical, all in one
     // clip (tests/data/make_morph_box.py).
-    if (std::system("command -v blender >/dev/null 2>&1") != 0)
-        GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+    if (!have_blender()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
     const fs::path dir = fs::temp_directory_path() / ("tide_morph_" + std::to_string(getpid()));
     fs::create_directories(dir);
     const fs::path box = dir / "box.glb";
-    const std::string blender = "blender -b --factory-startup -P ";
-    std::string make = blender + TIDE_TEST_DATA + "/make_morph_box.py -- " + box.string() + " >" +
-                       (dir / "make.txt").string() + " 2>&1";
+    const std::string make = "blender -b --factory-startup -P " + std::string(TIDE_TEST_DATA) +
+                             "/make_morph_box.py -- " + box.string() + " >" +
+                             (dir / "make.txt").string() + " 2>&1";
     ASSERT_EQ(std::system(make.c_str()), 0) << read_text_file(dir / "make.txt");
-    const std::vector<double> times = {0.25, 0.5, 1.0};
-    std::string sample = blender + TIDE_SOURCE_DIR + "/tools/blender/sample_animation.py -- " +
-                         box.string() + " " + (dir / "blender.json").string();
-    for (double t : times) sample += " " + std::to_string(t);
-    sample += " >" + (dir / "log.txt").string() + " 2>&1";
-    ASSERT_EQ(std::system(sample.c_str()), 0) << read_text_file(dir / "log.txt");
-    const Json theirs = load_json_file((dir / "blender.json").string());
     const MeshAnimation anim(box);
     ASSERT_EQ(anim.clips().size(), 1u);
-    for (std::size_t k = 0; k < times.size(); ++k) {
-        std::vector<V3> ours;
-        anim.sample(0, times[k], ours);
-        ASSERT_EQ(theirs["positions"][k].size(), ours.size());
-        double worst = 0;
-        for (const Json& q : theirs["positions"][k]) {
-            const V3 p(q[0].get<double>(), q[1].get<double>(), q[2].get<double>());
-            double best = std::numeric_limits<double>::infinity();
-            for (const V3& o : ours) best = std::min(best, (o - p).norm());
-            worst = std::max(worst, best);
-        }
-        EXPECT_LT(worst, 1e-5) << "t = " << times[k];
-    }
+    const std::vector<double> times = {0.25, 0.5, 1.0};
+    const auto differences = blender_differences(box, times, dir);
+    for (std::size_t k = 0; k < differences.size(); ++k)
+        EXPECT_LT(differences[k].farthest, 1e-5) << "t = " << times[k];
     // At the end the top face (glTF's y up) is at 0.5 + 0.5 and 1.5 times as wide, its
     // centre moved to x = 1.
     std::vector<V3> end;

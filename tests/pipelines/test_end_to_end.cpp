@@ -311,58 +311,52 @@ void expect_same_files_after_kill(const fs::path& reference, const fs::path& sho
     }
 }
 
+/// `scene` run uninterrupted, then run again and SIGKILLed while it simulates frame 3 and
+/// resumed: every file of the first run is in the second with the same content. Returns the
+/// uninterrupted shot.
+fs::path expect_resumes_identically_after_sigkill(const std::string& scene,
+                                                  const std::string& name) {
+    auto reference = temp_dir(name + "_reference");
+    Result r = run("tide", "run " + scene + " --out " + reference.string());
+    EXPECT_EQ(r.code, 0) << r.err;
+    auto shot = temp_dir(name + "_killed");
+    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, scene);
+    expect_same_files_after_kill(reference, shot);
+    return reference;
+}
+
 TEST(EndToEnd, MacLiquidShotResumesToIdenticalFiles) {
     // The MAC liquid coupled to a ball through every stage, killed mid-simulation while its
     // nozzle is open: markers, grid, nodes, emitted and reseeded markers all come back from
     // the checkpoint, and the ball's mesh is written and rendered with the liquid.
-    auto reference = temp_dir("mac_reference");
-    Result r = run("tide", "run " + kTinyMac + " --out " + reference.string());
-    ASSERT_EQ(r.code, 0) << r.err;
+    const fs::path reference = expect_resumes_identically_after_sigkill(kTinyMac, "mac");
     EXPECT_GT(fs::file_size(reference / "tiny_mac.mp4"), 1000u);
     EXPECT_TRUE(fs::exists(frame_path(reference / "sim", "solid_ball", 8, "ply")));
-    auto shot = temp_dir("mac_killed");
-    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, kTinyMac);
-    expect_same_files_after_kill(reference, shot);
 }
 
 TEST(EndToEnd, AShotWithAMovingObstacleResumesToIdenticalFiles) {
     // A paddle sweeping and turning through the liquid, killed mid-simulation: its pose is a
     // function of the time alone, and the MAC liquid's cells and faces follow it from the
     // checkpoint as they did without the kill.
-    auto reference = temp_dir("paddle_reference");
-    Result r = run("tide", "run " + kTinyPaddle + " --out " + reference.string());
-    ASSERT_EQ(r.code, 0) << r.err;
-    auto shot = temp_dir("paddle_killed");
-    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, kTinyPaddle);
-    expect_same_files_after_kill(reference, shot);
+    expect_resumes_identically_after_sigkill(kTinyPaddle, "paddle");
 }
 
 TEST(EndToEnd, ViscousShotResumesToIdenticalFiles) {
     // Kim 2000's particles, their glue states and collision history come back from the
     // checkpoint: the frames after a SIGKILL equal an uninterrupted run's, bit for bit.
-    const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_viscous.json";
-    auto reference = temp_dir("viscous_reference");
-    Result r = run("tide", "run " + tiny + " --out " + reference.string());
-    ASSERT_EQ(r.code, 0) << r.err;
-    auto shot = temp_dir("viscous_killed");
-    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, tiny);
-    expect_same_files_after_kill(reference, shot);
+    expect_resumes_identically_after_sigkill(std::string(TIDE_TEST_DATA) + "/tiny_viscous.json",
+                                             "viscous");
 }
 
 TEST(EndToEnd, TwoFluidShotHasAMeshPerFluidAndResumesExactly) {
     // Mao & Yang's two fluids: one surface per fluid; after a SIGKILL the resumed frames
     // equal an uninterrupted run's, bit for bit.
-    const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_sph.json";
-    auto reference = temp_dir("sph_reference");
-    Result r = run("tide", "run " + tiny + " --out " + reference.string());
-    ASSERT_EQ(r.code, 0) << r.err;
+    const fs::path reference = expect_resumes_identically_after_sigkill(
+        std::string(TIDE_TEST_DATA) + "/tiny_sph.json", "sph");
     for (const char* fluid : {"white", "yolk"}) {
         const TriangleMesh mesh = read_mesh_ply(frame_path(reference / "surface", fluid, 6, "ply"));
         EXPECT_GT(mesh.triangles.size(), 100u) << fluid;
     }
-    auto shot = temp_dir("sph_killed");
-    kill_and_resume(shot, shot / "sim/particles_0003.ply", SIGKILL, tiny);
-    expect_same_files_after_kill(reference, shot);
 }
 
 TEST(EndToEnd, ATrackingCameraFollowsItsFluidFromTheViewAsWritten) {

@@ -115,41 +115,32 @@ def show_only_on(obj, frame):
             key.interpolation = "CONSTANT"
 
 
-def import_sequence(root, name, folder, stem, frames, mat):
-    """One object per frame file folder/stem_NNNN.ply found; returns how many were imported."""
-    count = 0
-    for f in range(1, frames + 1):
-        path = os.path.join(folder, "%s_%04d.ply" % (stem, f))
-        if not os.path.exists(path):
-            continue
-        verts, faces = read_ply(path)
-        mesh = bpy.data.meshes.new("%s_%04d" % (name, f))
-        mesh.from_pydata(verts, [], faces)
-        mesh.update()
-        for poly in mesh.polygons:
-            poly.use_smooth = True
-        if mat:
-            mesh.materials.append(mat)
-        obj = bpy.data.objects.new(mesh.name, mesh)
-        bpy.context.scene.collection.objects.link(obj)
-        obj.parent = root
-        show_only_on(obj, f)
-        count += 1
-    return count
-
-
-def mesh_object(root, name, path, mat):
+def mesh_object(root, name, path, mat, smooth):
     """One object holding the PLY mesh at path, under root."""
     verts, faces = read_ply(path)
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts, [], faces)
     mesh.update()
+    for poly in mesh.polygons:
+        poly.use_smooth = smooth
     if mat:
         mesh.materials.append(mat)
     obj = bpy.data.objects.new(name, mesh)
     bpy.context.scene.collection.objects.link(obj)
     obj.parent = root
     return obj
+
+
+def import_sequence(root, name, folder, stem, frames, mat, smooth=True):
+    """One object per frame file folder/stem_NNNN.ply found; returns how many were imported."""
+    count = 0
+    for f in range(1, frames + 1):
+        path = os.path.join(folder, "%s_%04d.ply" % (stem, f))
+        if not os.path.exists(path):
+            continue
+        show_only_on(mesh_object(root, "%s_%04d" % (name, f), path, mat, smooth), f)
+        count += 1
+    return count
 
 
 def import_obstacles(root, sim, frames, materials, specs):
@@ -170,9 +161,9 @@ def import_obstacles(root, sim, frames, materials, specs):
         mat = materials.get(name)
         if motion == "animated":
             imported[name] = motion
-            import_sequence(root, name, sim, "obstacle_" + name, frames, mat)
+            import_sequence(root, name, sim, "obstacle_" + name, frames, mat, smooth=False)
             continue
-        obj = mesh_object(root, name, os.path.join(sim, ob["mesh"]), mat)
+        obj = mesh_object(root, name, os.path.join(sim, ob["mesh"]), mat, smooth=False)
         imported[name] = motion
         if motion != "rigid":
             continue
