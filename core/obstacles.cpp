@@ -24,6 +24,11 @@
 
 namespace tide {
 
+Real restitution_damping_ratio(Real restitution) {
+    const Real ln_e = std::log(std::max(restitution, Real(1e-4)));
+    return -ln_e / std::sqrt(Real(std::numbers::pi * std::numbers::pi) + ln_e * ln_e);
+}
+
 namespace {
 
 constexpr Real kInf = std::numeric_limits<Real>::infinity();
@@ -321,6 +326,7 @@ struct MeshObstacle::Impl {
     std::vector<V3> edge_normals;      // sum of the two face normals (direction only matters)
     std::vector<V3> vertex_normals;    // angle-weighted sum of face normals
     std::vector<std::int32_t> welded;  // welded vertex of each vertex as given
+    std::vector<std::uint32_t> given;  // the first vertex as given of each welded vertex
     std::vector<V3> velocities;        // per welded vertex; empty: the mesh rests
     std::vector<BvhNode> nodes;
     V3 lo = V3::Constant(std::numeric_limits<double>::max());
@@ -337,8 +343,11 @@ struct MeshObstacle::Impl {
     void build_bvh();
     /// Corners, pseudo-normals and the hierarchy's boxes from the vertices.
     void update_geometry();
-    Query closest(const V3& p) const;
+    /// The closest point within sqrt(reach2) (triangle -1 when there is none).
+    Query closest(const V3& p, double reach2 = std::numeric_limits<double>::infinity()) const;
     double signed_distance(const V3& p, Query* q = nullptr) const;
+    /// The closest point's barycentric weights on its triangle.
+    std::array<double, 3> barycentric(const Query& q) const;
 };
 
 void MeshObstacle::Impl::build(std::vector<V3> verts, std::vector<Tri> tris,
@@ -352,7 +361,7 @@ void MeshObstacle::Impl::build(std::vector<V3> verts, std::vector<Tri> tris,
             throw IoError("mesh '" + source + "': vertex " + std::to_string(i) + " is not finite");
         auto [it, added] = index_of.try_emplace({verts[i].x(), verts[i].y(), verts[i].z()},
                                                 std::int32_t(vertices.size()));
-        if (added) vertices.push_back(verts[i]);
+        if (added) vertices.push_back(verts[i]), given.push_back(std::uint32_t(i));
         remap[i] = it->second;
     }
     for (const Tri& t : tris) {
@@ -571,8 +580,9 @@ void MeshObstacle::Impl::build_bvh() {
     triangles = std::move(sorted);
 }
 
-MeshObstacle::Impl::Query MeshObstacle::Impl::closest(const V3& p) const {
+MeshObstacle::Impl::Query MeshObstacle::Impl::closest(const V3& p, double reach2) const {
     Query best;
+    best.dist2 = reach2;
     std::int32_t best_tri = -1;
     ClosestOnTriangle best_hit{};
     std::uint32_t stack[64];
@@ -611,6 +621,7 @@ MeshObstacle::Impl::Query MeshObstacle::Impl::closest(const V3& p) const {
     }
     best.point = best_hit.point;
     best.triangle = best_tri;
+    if (best_tri < 0) return best;
     switch (best_hit.feature) {
         case Feature::face:
             best.pseudo_normal = face_normals[best_tri];
@@ -661,21 +672,45 @@ Vec3 MeshObstacle::normal(const Vec3& p) const {
     return unit_or_up(q.pseudo_normal.cast<Real>());
 }
 
+std::array<double, 3> MeshObstacle::Impl::barycentric(const Query& q) const {
+    // From the areas the closest point cuts.
+    const auto& c = corners[std::size_t(q.triangle)];
+    const V3 n = (c[1] - c[0]).cross(c[2] - c[0]);
+    const double area2 = n.squaredNorm();
+    if (!(area2 > 0)) return {1, 0, 0};
+    std::array<double, 3> w;
+    for (int k = 0; k < 3; ++k)
+        w[k] = (c[(k + 1) % 3] - q.point).cross(c[(k + 2) % 3] - q.point).dot(n) / area2;
+    return w;
+}
+
 Vec3 MeshObstacle::velocity(const Vec3& p) const {
     if (impl_->velocities.empty()) return Vec3::Zero();
     const Impl::Query q = impl_->closest(p.cast<double>());
-    // The closest point's barycentric weights on its triangle, from the areas it cuts.
-    const auto& c = impl_->corners[std::size_t(q.triangle)];
-    const V3 n = (c[1] - c[0]).cross(c[2] - c[0]);
-    const double area2 = n.squaredNorm();
+    const std::array<double, 3> w = impl_->barycentric(q);
     const Tri& t = impl_->triangles[std::size_t(q.triangle)];
-    if (!(area2 > 0)) return impl_->velocities[t[0]].cast<Real>();
     V3 v = V3::Zero();
-    for (int k = 0; k < 3; ++k) {
-        const double w = (c[(k + 1) % 3] - q.point).cross(c[(k + 2) % 3] - q.point).dot(n) / area2;
-        v += w * impl_->velocities[t[k]];
-    }
+    for (int k = 0; k < 3; ++k) v += w[k] * impl_->velocities[t[k]];
     return v.cast<Real>();
+}
+
+std::optional<MeshObstacle::SurfacePoint> MeshObstacle::closest_point(const Vec3& p,
+                                                                      Real reach) const {
+    const V3 pd = p.cast<double>();
+    const Impl::Query q = impl_->closest(pd, double(reach) * double(reach));
+    if (q.triangle < 0) return std::nullopt;
+    const double d = std::sqrt(q.dist2);
+    const bool inside = (pd - q.point).dot(q.pseudo_normal) < 0;
+    SurfacePoint out;
+    out.distance = Real(inside ? -d : d);
+    const double scale = (impl_->hi - impl_->lo).norm();
+    out.normal = d > 1e-12 * scale ? ((inside ? -1.0 : 1.0) * (pd - q.point) / d).cast<Real>()
+                                   : unit_or_up(q.pseudo_normal.cast<Real>());
+    const std::array<double, 3> w = impl_->barycentric(q);
+    const Tri& t = impl_->triangles[std::size_t(q.triangle)];
+    for (int k = 0; k < 3; ++k)
+        out.vertices[k] = impl_->given[std::size_t(t[k])], out.weights[k] = Real(w[k]);
+    return out;
 }
 
 void MeshObstacle::refit(const std::vector<Eigen::Vector3d>& positions,

@@ -6,10 +6,12 @@
 /// solid into free space. All queries are const, so they may be called concurrently from
 /// parallel_for; only set_time, which poses a moving obstacle, changes one, between a
 /// solver's passes. The up axis is +y (gravity points along -y).
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -29,6 +31,11 @@ struct ContactParams {
     Real restitution = 0.3;  ///< e in [0, 1]: 0 = inelastic (stops), 1 = elastic bounce [-]
     Real friction = 0.2;     ///< mu >= 0, Coulomb coefficient, tangential/normal impulse [-]
 };
+
+/// Damping ratio of a linear spring-dashpot contact that rebounds at `restitution` e:
+/// zeta = -ln e / sqrt(pi^2 + ln^2 e) (a damped linear oscillator's half period); the
+/// dashpot is then c = 2 zeta sqrt(m k) for effective mass m and stiffness k.
+Real restitution_damping_ratio(Real restitution);
 
 /// Velocity boundary condition imposed on the liquid at the obstacle surface.
 enum class BoundaryCondition {
@@ -206,6 +213,18 @@ class MeshObstacle : public Obstacle {
     const char* type() const override { return "mesh"; }
     /// The vertex velocities of the last refit, interpolated over the closest triangle.
     Vec3 velocity(const Vec3& p) const override;
+
+    /// The closest surface point to p within `reach` [m] (none when the surface is farther):
+    /// its signed distance, the unit outward normal there, and its triangle's vertices (as
+    /// given to the constructor; of welded ones the first) with the point's barycentric
+    /// weights, which sum to 1. A force at the point spread by them keeps its sum.
+    struct SurfacePoint {
+        Real distance = 0;
+        Vec3 normal = Vec3::UnitY();
+        std::array<std::uint32_t, 3> vertices{};
+        std::array<Real, 3> weights{};
+    };
+    std::optional<SurfacePoint> closest_point(const Vec3& p, Real reach) const;
 
     /// Moves the vertices, given in the order the constructor took them (before welding),
     /// and refits the pseudo-normals and the hierarchy's boxes over the same tree: O(n), no

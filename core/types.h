@@ -38,6 +38,9 @@ struct Aabb {
     bool contains(const Vec3& p) const {
         return (p.array() >= min.array()).all() && (p.array() <= max.array()).all();
     }
+    bool overlaps(const Aabb& b) const {
+        return (min.array() <= b.max.array()).all() && (b.min.array() <= max.array()).all();
+    }
     Vec3 size() const { return max - min; }
     Vec3 center() const { return Real(0.5) * (min + max); }
     Aabb padded(Real r) const { return {min.array() - r, max.array() + r}; }

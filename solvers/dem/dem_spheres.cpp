@@ -40,13 +40,10 @@ DemSpheres::DemSpheres(DemParams params, const SceneContext& context)
             phases_.push_back(src.fluid);
 }
 
-/// Dashpot c_n giving restitution e for a contact of effective mass m:
-/// zeta = -ln e / sqrt(pi^2 + ln^2 e), c = 2 zeta sqrt(m k) (damped linear oscillator).
+/// Dashpot c_n giving restitution e for a contact of effective mass m (c = 2 zeta sqrt(m k)).
 Real DemSpheres::dashpot(Real restitution, Real effective_mass) const {
-    const Real e = std::max(restitution, Real(1e-4));
-    const Real ln_e = std::log(e);
-    const Real zeta = -ln_e / std::sqrt(Real(std::numbers::pi * std::numbers::pi) + ln_e * ln_e);
-    return 2 * zeta * std::sqrt(effective_mass * params_.stiffness);
+    return 2 * restitution_damping_ratio(restitution) *
+           std::sqrt(effective_mass * params_.stiffness);
 }
 
 DemParams DemSpheres::read_params(JsonReader& b) {

@@ -256,7 +256,6 @@ void Genevaux2003::step(State& s, Real dt) {
         }
         for (std::size_t i = 0; i < x.size(); ++i) marker_sum[i] += marker_force[i];
         for (const Vec3& f : node_force) exchange_.force_on_nodes += f / Real(n_sub);
-        auto t = timers_.time("solids");
         solid_.substep(s.solid, dt / Real(n_sub), &node_force);
     }
     {
@@ -298,6 +297,7 @@ void Genevaux2003::step(State& s, Real dt) {
 const StageTimers& Genevaux2003::timers() const {
     all_timers_ = timers_;
     for (const auto& [name, e] : fluid_.timers().entries()) all_timers_.add(name, e.seconds);
+    for (const auto& [name, e] : solid_.timers().entries()) all_timers_.add(name, e.seconds);
     return all_timers_;
 }
 

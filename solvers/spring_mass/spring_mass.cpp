@@ -8,6 +8,7 @@
 
 #include "core/checkpoint.h"
 #include "core/log.h"
+#include "core/neighbors.h"
 #include "core/parallel.h"
 
 namespace tide::solvers {
@@ -77,7 +78,9 @@ Real SolidSpec::volume() const {
 
 SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
     : params_(std::move(params)), context_(context) {
-    for (std::size_t i = 0; i < params_.solids.size(); ++i) build_solid(i);
+    const std::size_t solids = params_.solids.size();
+    for (std::size_t i = 0; i < solids; ++i) build_solid(i);
+    first_node_.push_back(rest_.size());
     node_k_.assign(mass_.size(), 0);
     node_damping_.assign(mass_.size(), 0);
     for (const Spring& sp : springs_) {
@@ -86,6 +89,23 @@ SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
         node_damping_[sp.i] += sp.damping;
         node_damping_[sp.j] += sp.damping;
     }
+    // Contact: each solid's surface as a closed mesh to query, and a node's contact
+    // stiffness a quarter of its springs' mean sum: stiff enough to hold a body's weight on
+    // a few nodes at a fraction of a spacing, soft enough to add at most half the springs'
+    // omega^2 (substeps()).
+    body_mass_.assign(solids, 0);
+    contact_k_.assign(solids, 0);
+    for (std::size_t b = 0; b < solids; ++b) {
+        const std::size_t first = first_node_[b], last = first_node_[b + 1];
+        for (std::size_t n = first; n < last; ++n)
+            body_mass_[b] += mass_[n], contact_k_[b] += node_k_[n];
+        contact_k_[b] /= Real(8 * (last - first));
+        contacts_ = contacts_ || params_.solids[b].self_contact;
+        hulls_.push_back(std::make_unique<MeshObstacle>(params_.solids[b].name, surfaces_[b].rest,
+                                                        "solid '" + params_.solids[b].name + "'"));
+        vertex_velocity_.emplace_back(surfaces_[b].rest.positions.size(), Vec3::Zero());
+    }
+    contacts_ = contacts_ || solids > 1;
 }
 
 void SpringMass::build_solid(std::size_t index) {
@@ -122,6 +142,7 @@ void SpringMass::build_solid(std::size_t index) {
         keep = [&](const Vec3& p) { return spec.mesh->distance(p) < 0; };
     }
     const std::size_t first = rest_.size();
+    first_node_.push_back(first);
     std::vector<std::int32_t> node_at(std::size_t(count.prod()), -1);
     auto lattice_index = [&](const Vec3i& c) {
         return (std::size_t(c.z()) * count.y() + c.y()) * count.x() + c.x();
@@ -199,11 +220,14 @@ void SpringMass::build_solid(std::size_t index) {
                 break;
             }
         }
-        // An axis with no neighbour at all (a one-node-thick solid) follows the node.
+        // An axis with no neighbour at all (a one-node-thick solid) follows the node; the
+        // translation a missing axis cannot express is the rest offset the weights leave.
         e.nodes.push_back(ids);
         e.weights.push_back(w);
+        Vec3 carried = Vec3::Zero();
+        for (int q = 0; q < 4; ++q) carried += w[q] * rest_[ids[q]];
+        e.offset.push_back(v - carried);
     }
-    // The translation a missing axis cannot express is the rest offset itself.
     surfaces_.push_back(std::move(e));
 }
 
@@ -254,9 +278,14 @@ std::vector<SolidSpec> SpringMass::read_solids(JsonReader& b) {
                "raw spring damping lambda [N s/m]; overrides damping_ratio when >= 0");
         r.read("velocity", s.velocity, Range{}, "initial velocity [m/s]");
         r.read("restitution", s.contact.restitution, Range::closed(0, 1),
-               "normal velocity kept after hitting a wall or obstacle [-]");
+               "normal velocity kept after hitting a wall, an obstacle or another solid (of "
+               "two solids the lower) [-]");
         r.read("friction", s.contact.friction, Range::non_negative(),
-               "Coulomb friction with walls and obstacles [-]");
+               "Coulomb friction with walls, obstacles and other solids (of two solids the "
+               "geometric mean) [-]");
+        r.read("self_contact", s.self_contact,
+               "nodes far apart in the lattice repel when they meet (a soft body folding onto "
+               "itself)");
         r.finish();
         solids.push_back(s);
     }
@@ -291,7 +320,10 @@ Real SpringMass::max_stable_dt(const State& s) const {
 int SpringMass::substeps(Real dt, Real extra_omega) const {
     Real h = std::numeric_limits<Real>::infinity();
     for (std::size_t n = 0; n < mass_.size(); ++n) {
-        const Real omega = std::sqrt(2 * node_k_[n] / mass_[n]) + extra_omega;
+        // A contact adds k_c on the node and up to as much again spread from the other
+        // side's nodes (Gershgorin); its dashpot is implicit (contact_forces).
+        const Real k_contact = contacts_ ? 2 * contact_k_[solid_of_[n]] : Real(0);
+        const Real omega = std::sqrt(2 * (node_k_[n] + k_contact) / mass_[n]) + extra_omega;
         if (omega > 0) h = std::min(h, Real(0.5) / omega);
         if (node_damping_[n] > 0) h = std::min(h, mass_[n] / node_damping_[n]);
     }
@@ -313,9 +345,17 @@ void SpringMass::spring_forces(const State& s, std::vector<Vec3>& f) const {
     }
 }
 
-void SpringMass::substep(State& s, Real h, const std::vector<Vec3>* external) const {
+void SpringMass::substep(State& s, Real h, const std::vector<Vec3>* external) {
     std::vector<Vec3> f;
-    spring_forces(s, f);
+    {
+        auto t = timers_.time("solids");
+        spring_forces(s, f);
+    }
+    if (contacts_) {
+        auto t = timers_.time("contact");
+        contact_forces(s, h, f);
+    }
+    auto t = timers_.time("solids");
     const Vec3 g = context_.gravity;
     for (std::size_t n = 0; n < s.x.size(); ++n) {
         Vec3 a = g + f[n] / mass_[n];
@@ -371,8 +411,163 @@ void SpringMass::contact(State& s) const {
     }
 }
 
+void SpringMass::pose_surface(const State& s, std::size_t b) {
+    const Embedding& e = surfaces_[b];
+    std::vector<Eigen::Vector3d> x(e.rest.positions.size()), v(x.size());
+    for (std::size_t k = 0; k < x.size(); ++k) {
+        vertex_velocity_[b][k] = e.carried(k, s.v, false);
+        x[k] = e.carried(k, s.x).cast<double>();
+        v[k] = vertex_velocity_[b][k].cast<double>();
+    }
+    hulls_[b]->refit(x, v);
+}
+
+namespace {
+
+/// A node of one solid touching another's surface (or, in self contact, another node).
+struct Touch {
+    std::uint32_t node = 0;
+    Real depth = 0;  ///< how far the node is within its radius of the surface [m]
+    Vec3 normal = Vec3::UnitY();
+    Vec3 velocity = Vec3::Zero();  ///< the node's relative to the surface [m/s]
+    MeshObstacle::SurfacePoint at;
+};
+
+/// The penalty force of one contact [N] on the node: the spring k depth, a dashpot c on the
+/// normal velocity `approach` made implicit over the substep h for the mass it brakes
+/// (c v / (1 + c h / m): never more than stops that mass within the substep), and Coulomb
+/// friction on the node's sliding, regularised the same way (at most the force that stops
+/// the sliding within two substeps). Zero when the dashpot would pull.
+Vec3 penalty_force(const Touch& t, Real k, Real c, Real approach, Real braked_mass, Real friction,
+                   Real reduced_mass, Real h) {
+    const Real fn = k * t.depth - c * approach / (1 + c * h / braked_mass);
+    if (!(fn > 0)) return Vec3::Zero();
+    const Vec3 vt = t.velocity - t.velocity.dot(t.normal) * t.normal;
+    const Real slide = vt.norm();
+    Vec3 f = fn * t.normal;
+    if (slide > 0) f -= std::min(friction * fn, Real(0.5) * reduced_mass * slide / h) / slide * vt;
+    return f;
+}
+
+}  // namespace
+
+void SpringMass::contact_forces(const State& s, Real h, std::vector<Vec3>& f) {
+    // Every node of solid a against solid b's closed surface as the nodes pose it: a node is
+    // a ball of half a spacing, so the surfaces, which lie half a spacing out from the
+    // outer nodes, meet as the node touches. Forces are equal and opposite: the surface
+    // point's share goes to b's nodes by its barycentric and embedding weights (each set
+    // sums to 1).
+    const std::size_t solids = params_.solids.size();
+    std::vector<Aabb> nodes(solids);
+    for (std::size_t n = 0; n < s.x.size(); ++n) nodes[solid_of_[n]].extend(s.x[n]);
+    auto reach = [&](std::size_t a) { return 2 * params_.solids[a].spacing; };
+    // Broad phase: the pairs whose node boxes come within both reaches (a surface lies
+    // within a spacing of its nodes), then b's surface posed once for all its pairs.
+    std::vector<std::pair<std::size_t, std::size_t>> pairs;
+    std::vector<bool> posed(solids, false);
+    for (std::size_t a = 0; a < solids; ++a)
+        for (std::size_t b = a + 1; b < solids; ++b)
+            if (nodes[a].padded(reach(a) + reach(b)).overlaps(nodes[b])) {
+                pairs.emplace_back(a, b), pairs.emplace_back(b, a);
+                posed[a] = posed[b] = true;
+            }
+    for (std::size_t b = 0; b < solids; ++b)
+        if (posed[b]) pose_surface(s, b);
+    // Narrow phase, in parallel over each pair's nodes; applied in order (deterministic).
+    std::vector<std::vector<Touch>> touches(pairs.size());
+    std::vector<Touch> found;
+    std::vector<std::uint8_t> hit;
+    for (std::size_t p = 0; p < pairs.size(); ++p) {
+        const auto [a, b] = pairs[p];
+        const Aabb near = hulls_[b]->bounds().padded(reach(a));
+        const Real radius = params_.solids[a].spacing / 2;
+        const std::size_t first = first_node_[a], count = first_node_[a + 1] - first;
+        found.assign(count, Touch{});
+        hit.assign(count, 0);
+        parallel_for(0, count, [&](std::size_t k) {
+            const std::size_t n = first + k;
+            if (!near.contains(s.x[n])) return;
+            const auto at = hulls_[b]->closest_point(s.x[n], reach(a));
+            if (!at || !(at->distance < radius)) return;
+            Vec3 surface = Vec3::Zero();
+            for (int c = 0; c < 3; ++c)
+                surface += at->weights[c] * vertex_velocity_[b][at->vertices[c]];
+            found[k] = {std::uint32_t(n), radius - at->distance, at->normal, s.v[n] - surface, *at};
+            hit[k] = 1;
+        });
+        for (std::size_t k = 0; k < count; ++k)
+            if (hit[k]) touches[p].push_back(found[k]);
+    }
+    // The bodies' centres of mass move at their momentum over their mass.
+    std::vector<Vec3> centre_velocity(solids, Vec3::Zero());
+    for (std::size_t n = 0; n < s.x.size(); ++n)
+        centre_velocity[solid_of_[n]] += mass_[n] / body_mass_[solid_of_[n]] * s.v[n];
+    for (std::size_t p = 0; p < pairs.size(); ++p) {
+        const auto [a, b] = pairs[p];
+        const SolidSpec &sa = params_.solids[a], &sb = params_.solids[b];
+        // The pair's dashpot is a rigid contact's, 2 zeta sqrt(K mu) on the approach of the
+        // two centres of mass (mu the bodies' reduced mass), shared by its N touching nodes
+        // (K = N k), so that the bodies rebound at the lower of their restitutions however
+        // large the patch. On the touching nodes' own approach it would stop them alone
+        // while the bodies behind them went on: a ball rebounded at 0.93 whatever e.
+        const std::size_t touching = touches[p].size() + touches[p ^ 1].size();
+        if (touches[p].empty()) continue;
+        const Real k = std::min(contact_k_[a], contact_k_[b]);
+        const Real bodies = body_mass_[a] * body_mass_[b] / (body_mass_[a] + body_mass_[b]);
+        const Real zeta =
+            restitution_damping_ratio(std::min(sa.contact.restitution, sb.contact.restitution));
+        const Real c = 2 * zeta * std::sqrt(k * bodies / Real(touching));
+        const Real friction = std::sqrt(sa.contact.friction * sb.contact.friction);
+        const Real mb = mass_[first_node_[b]];
+        const Vec3 closing = centre_velocity[a] - centre_velocity[b];
+        const Embedding& e = surfaces_[b];
+        for (const Touch& t : touches[p]) {
+            const Real ma = mass_[t.node];
+            const Vec3 force =
+                penalty_force(t, k, c, closing.dot(t.normal), bodies / Real(touching), friction,
+                              ma * mb / (ma + mb), h);
+            f[t.node] += force;
+            for (int v = 0; v < 3; ++v)
+                for (int q = 0; q < 4; ++q)
+                    f[e.nodes[t.at.vertices[v]][q]] -=
+                        (t.at.weights[v] * e.weights[t.at.vertices[v]][q]) * force;
+        }
+    }
+    for (std::size_t b = 0; b < solids; ++b)
+        if (params_.solids[b].self_contact) self_contact_forces(s, b, h, f);
+}
+
+void SpringMass::self_contact_forces(const State& s, std::size_t b, Real h,
+                                     std::vector<Vec3>& f) const {
+    // Nodes of one solid that were more than 1.9 spacings apart at rest (beyond the 26
+    // neighbours the springs join) repel as balls of half a spacing when they meet: a soft
+    // body folding onto itself. Node pairs, with each node's own dashpot.
+    const SolidSpec& spec = params_.solids[b];
+    const std::size_t first = first_node_[b], last = first_node_[b + 1];
+    const std::vector<Vec3> x(s.x.begin() + std::ptrdiff_t(first),
+                              s.x.begin() + std::ptrdiff_t(last));
+    NeighborGrid grid;
+    grid.build(x, spec.spacing);
+    const Real k = contact_k_[b], m = mass_[first], reduced = m / 2;
+    const Real c = 2 * restitution_damping_ratio(spec.contact.restitution) * std::sqrt(k * reduced);
+    const Real far2 = Real(1.9 * 1.9) * spec.spacing * spec.spacing;
+    for (std::size_t i = 0; i < x.size(); ++i)
+        grid.for_each_neighbor(x[i], spec.spacing, [&](std::uint32_t j, Real d2) {
+            if (j <= i || !(d2 > 0) || (rest_[first + i] - rest_[first + j]).squaredNorm() <= far2)
+                return;
+            const Real d = std::sqrt(d2);
+            Touch t;
+            t.depth = spec.spacing - d;
+            t.normal = (x[i] - x[j]) / d;
+            t.velocity = s.v[first + i] - s.v[first + j];
+            const Vec3 force = penalty_force(t, k, c, t.velocity.dot(t.normal), reduced,
+                                             spec.contact.friction, reduced, h);
+            f[first + i] += force;
+            f[first + j] -= force;
+        });
+}
+
 void SpringMass::step(State& s, Real dt) {
-    auto t = timers_.time("solids");
     const int n = substeps(dt);
     for (int i = 0; i < n; ++i) substep(s, dt / Real(n), nullptr);
 }
@@ -412,16 +607,8 @@ std::vector<TriangleMesh> SpringMass::solid_meshes(const State& s) const {
     std::vector<TriangleMesh> out;
     for (const Embedding& e : surfaces_) {
         TriangleMesh m = e.rest;
-        for (std::size_t v = 0; v < m.positions.size(); ++v) {
-            // Weights sum to 1, so the rest offset not covered by an axis (weight left on
-            // the nearest node) is carried along with it.
-            Vec3 p = Vec3::Zero(), p0 = Vec3::Zero();
-            for (int q = 0; q < 4; ++q) {
-                p += e.weights[v][q] * s.x[e.nodes[v][q]];
-                p0 += e.weights[v][q] * rest_[e.nodes[v][q]];
-            }
-            m.positions[v] = (p + (e.rest.positions[v].cast<Real>() - p0)).cast<float>();
-        }
+        for (std::size_t v = 0; v < m.positions.size(); ++v)
+            m.positions[v] = e.carried(v, s.x).cast<float>();
         m.normals.clear();
         compute_vertex_normals(m);
         out.push_back(std::move(m));

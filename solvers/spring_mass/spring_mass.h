@@ -1,7 +1,9 @@
 #pragma once
 /// Spring-mass solids of Genevaux, Habibi & Dischler 2003 (§2.2, PHYSICS.md §1.5): nodes on
 /// a cubic lattice joined by visco-elastic springs to their 26 lattice neighbours (structural,
-/// shear and volume springs), gravity, contact with the obstacles and the domain walls, and
+/// shear and volume springs), gravity, contact with the obstacles, the domain walls and the
+/// other solids (every node against every other solid's closed surface; optionally a solid
+/// against itself), and
 /// symplectic Euler sub-cycled at the network's own stable step, so a stiff, nearly rigid
 /// body is as stable as a rubbery one. Each solid carries a surface mesh embedded in its
 /// lattice (affine-exact weights) that follows the nodes, for rendering.
@@ -33,7 +35,8 @@ struct SolidSpec {
     Real damping_ratio = 0.1;      ///< zeta of a spring between two nodes [-]
     Real spring_damping = -1;      ///< lambda [N s/m]; overrides damping_ratio when >= 0
     Vec3 velocity = Vec3::Zero();  ///< initial [m/s]
-    ContactParams contact;         ///< with obstacles and walls
+    ContactParams contact;         ///< with obstacles, walls and the other solids
+    bool self_contact = false;     ///< nodes far apart in the lattice repel when they meet
 
     /// Inside the solid's rest shape.
     bool contains(const Vec3& p) const;
@@ -65,7 +68,7 @@ class SpringMass {
     /// Advances by dt in substeps() symplectic Euler substeps, without external forces.
     void step(State& s, Real dt);
     /// One symplectic Euler substep of h with per-node external forces [N] (may be null).
-    void substep(State& s, Real h, const std::vector<Vec3>* external) const;
+    void substep(State& s, Real h, const std::vector<Vec3>* external);
     /// Substeps of dt that keep symplectic Euler within its stability bound with margin:
     /// h <= 0.5 / omega_max (Gershgorin: omega_max^2 <= 2 sum k / m at a node) and
     /// h <= m / sum(lambda), plus `extra_omega` (a coupling spring's) in the first bound.
@@ -91,10 +94,21 @@ class SpringMass {
     void spring_forces(const State& s, std::vector<Vec3>& f) const;
     /// Kinetic + gravitational + elastic energy [J].
     double energy(const State& s) const;
+    /// The contact forces between solids and within a self-contacting one [N], added to f
+    /// (equal and opposite: they sum to zero), for a substep of h.
+    void contact_forces(const State& s, Real h, std::vector<Vec3>& f);
+    /// Solid b's surface as posed by the nodes (refitted by the last contact_forces that
+    /// found it near another solid, else at rest).
+    const MeshObstacle& contact_surface(std::size_t b) const { return *hulls_[b]; }
+    /// Whether contact_forces has any work: two solids or one with self_contact.
+    bool has_contacts() const { return contacts_; }
 
   private:
     void build_solid(std::size_t index);
     void contact(State& s) const;
+    /// Refits solid b's surface to the nodes' positions and velocities.
+    void pose_surface(const State& s, std::size_t b);
+    void self_contact_forces(const State& s, std::size_t b, Real h, std::vector<Vec3>& f) const;
 
     SpringMassParams params_;
     SceneContext context_;
@@ -104,13 +118,30 @@ class SpringMass {
     std::vector<Spring> springs_;
     /// Per node: sum of the stiffness and of the damping of its springs.
     std::vector<Real> node_k_, node_damping_;
-    /// Surface mesh per solid, with each vertex's 4 nodes and affine weights.
+    /// Surface mesh per solid, with each vertex's 4 nodes and affine weights, and the rest
+    /// offset the weights leave: a vertex is at sum_q w_q x_q + offset.
     struct Embedding {
         TriangleMesh rest;
         std::vector<std::array<std::uint32_t, 4>> nodes;
         std::vector<std::array<Real, 4>> weights;
+        std::vector<Vec3> offset;
+        /// Vertex v carried by node values x (positions; velocities with `offset` false).
+        Vec3 carried(std::size_t v, const std::vector<Vec3>& x, bool offset = true) const {
+            Vec3 p = offset ? this->offset[v] : Vec3(Vec3::Zero());
+            for (int q = 0; q < 4; ++q) p += weights[v][q] * x[nodes[v][q]];
+            return p;
+        }
     };
     std::vector<Embedding> surfaces_;
+    /// Per solid: its first node (and the node count at the end), its mass [kg], its
+    /// surface as a closed mesh for contact with its vertices' velocities, and a node's
+    /// contact stiffness [N/m].
+    std::vector<std::size_t> first_node_;
+    std::vector<Real> body_mass_;
+    std::vector<std::unique_ptr<MeshObstacle>> hulls_;
+    std::vector<std::vector<Vec3>> vertex_velocity_;
+    std::vector<Real> contact_k_;
+    bool contacts_ = false;
     StageTimers timers_;
 };
 
