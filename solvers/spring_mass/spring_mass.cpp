@@ -103,7 +103,12 @@ SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
         contacts_ = contacts_ || params_.solids[b].self_contact;
         hulls_.push_back(std::make_unique<MeshObstacle>(params_.solids[b].name, surfaces_[b].rest,
                                                         "solid '" + params_.solids[b].name + "'"));
-        vertex_velocity_.emplace_back(surfaces_[b].rest.positions.size(), Vec3::Zero());
+        const std::size_t vertices = surfaces_[b].rest.positions.size();
+        vertex_velocity_.emplace_back(vertices, Vec3::Zero());
+        vertex_fitted_.emplace_back();
+        for (const Vec3f& p : surfaces_[b].rest.positions)
+            vertex_fitted_.back().push_back(p.cast<Real>());
+        vertex_position_.push_back(vertex_fitted_.back());
     }
     contacts_ = contacts_ || solids > 1;
 }
@@ -412,14 +417,25 @@ void SpringMass::contact(State& s) const {
 }
 
 void SpringMass::pose_surface(const State& s, std::size_t b) {
+    // The vertices where the nodes carry them now; the hierarchy is refitted only once one
+    // has moved a twentieth of a spacing from where it was fitted (the queries correct the
+    // closest point by that offset): refitting at every substep, at the springs' pace, cost
+    // more than the springs.
     const Embedding& e = surfaces_[b];
-    std::vector<Eigen::Vector3d> x(e.rest.positions.size()), v(x.size());
+    std::vector<Vec3>& x = vertex_position_[b];
+    const Real fit = params_.solids[b].spacing / 20;
+    bool moved = false;
     for (std::size_t k = 0; k < x.size(); ++k) {
+        x[k] = e.carried(k, s.x);
         vertex_velocity_[b][k] = e.carried(k, s.v, false);
-        x[k] = e.carried(k, s.x).cast<double>();
-        v[k] = vertex_velocity_[b][k].cast<double>();
+        moved = moved || (x[k] - vertex_fitted_[b][k]).squaredNorm() > fit * fit;
     }
-    hulls_[b]->refit(x, v);
+    if (!moved) return;
+    std::vector<Eigen::Vector3d> xd(x.size()), vd(x.size());
+    for (std::size_t k = 0; k < x.size(); ++k)
+        xd[k] = x[k].cast<double>(), vd[k] = vertex_velocity_[b][k].cast<double>();
+    hulls_[b]->refit(xd, vd);
+    vertex_fitted_[b] = x;
 }
 
 namespace {
@@ -484,17 +500,26 @@ void SpringMass::contact_forces(const State& s, Real h, std::vector<Vec3>& f) {
         const std::size_t first = first_node_[a], count = first_node_[a + 1] - first;
         found.assign(count, Touch{});
         hit.assign(count, 0);
-        parallel_for(0, count, [&](std::size_t k) {
-            const std::size_t n = first + k;
-            if (!near.contains(s.x[n])) return;
-            const auto at = hulls_[b]->closest_point(s.x[n], reach(a));
-            if (!at || !(at->distance < radius)) return;
-            Vec3 surface = Vec3::Zero();
-            for (int c = 0; c < 3; ++c)
-                surface += at->weights[c] * vertex_velocity_[b][at->vertices[c]];
-            found[k] = {std::uint32_t(n), radius - at->distance, at->normal, s.v[n] - surface, *at};
-            hit[k] = 1;
-        });
+        parallel_for(
+            0, count,
+            [&](std::size_t k) {
+                const std::size_t n = first + k;
+                if (!near.contains(s.x[n])) return;
+                const auto at = hulls_[b]->closest_point(s.x[n], reach(a));
+                if (!at) return;
+                // (the point where the nodes carry it now, not where the surface was fitted)
+                Vec3 surface = Vec3::Zero(), moved = Vec3::Zero();
+                for (int c = 0; c < 3; ++c) {
+                    const std::uint32_t v = at->vertices[c];
+                    surface += at->weights[c] * vertex_velocity_[b][v];
+                    moved += at->weights[c] * (vertex_position_[b][v] - vertex_fitted_[b][v]);
+                }
+                const Real distance = at->distance - moved.dot(at->normal);
+                if (!(distance < radius)) return;
+                found[k] = {std::uint32_t(n), radius - distance, at->normal, s.v[n] - surface, *at};
+                hit[k] = 1;
+            },
+            1024);
         for (std::size_t k = 0; k < count; ++k)
             if (hit[k]) touches[p].push_back(found[k]);
     }

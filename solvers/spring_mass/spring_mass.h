@@ -97,8 +97,8 @@ class SpringMass {
     /// The contact forces between solids and within a self-contacting one [N], added to f
     /// (equal and opposite: they sum to zero), for a substep of h.
     void contact_forces(const State& s, Real h, std::vector<Vec3>& f);
-    /// Solid b's surface as posed by the nodes (refitted by the last contact_forces that
-    /// found it near another solid, else at rest).
+    /// Solid b's surface as last refitted for contact (within a twentieth of a spacing of
+    /// the nodes' pose when contact_forces last found it near another solid; else at rest).
     const MeshObstacle& contact_surface(std::size_t b) const { return *hulls_[b]; }
     /// Whether contact_forces has any work: two solids or one with self_contact.
     bool has_contacts() const { return contacts_; }
@@ -134,12 +134,12 @@ class SpringMass {
     };
     std::vector<Embedding> surfaces_;
     /// Per solid: its first node (and the node count at the end), its mass [kg], its
-    /// surface as a closed mesh for contact with its vertices' velocities, and a node's
-    /// contact stiffness [N/m].
+    /// surface as a closed mesh for contact with its vertices' positions, velocities and
+    /// positions when last fitted, and a node's contact stiffness [N/m].
     std::vector<std::size_t> first_node_;
     std::vector<Real> body_mass_;
     std::vector<std::unique_ptr<MeshObstacle>> hulls_;
-    std::vector<std::vector<Vec3>> vertex_velocity_;
+    std::vector<std::vector<Vec3>> vertex_position_, vertex_velocity_, vertex_fitted_;
     std::vector<Real> contact_k_;
     bool contacts_ = false;
     StageTimers timers_;
