@@ -90,9 +90,11 @@ SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
         node_damping_[sp.j] += sp.damping;
     }
     // Contact: each solid's surface as a closed mesh to query, and a node's contact
-    // stiffness a quarter of its springs' mean sum: stiff enough to hold a body's weight on
-    // a few nodes at a fraction of a spacing, soft enough to add at most half the springs'
-    // omega^2 (substeps()).
+    // stiffness an eighth of its springs' mean sum: stiff enough to hold a body's weight on
+    // a few nodes at a fraction of a spacing; softer, the contact would dominate the bodies'
+    // own compliance and rebound alike. Two solids touch with the stiffer one's, so that
+    // the soft one deforms rather than being entered (a 2.6 kg ball dropped on a jelly
+    // ball went 2 cm into it with the jelly's).
     body_mass_.assign(solids, 0);
     contact_k_.assign(solids, 0);
     for (std::size_t b = 0; b < solids; ++b) {
@@ -100,6 +102,7 @@ SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
         for (std::size_t n = first; n < last; ++n)
             body_mass_[b] += mass_[n], contact_k_[b] += node_k_[n];
         contact_k_[b] /= Real(8 * (last - first));
+        stiffest_contact_ = std::max(stiffest_contact_, contact_k_[b]);
         contacts_ = contacts_ || params_.solids[b].self_contact;
         hulls_.push_back(std::make_unique<MeshObstacle>(params_.solids[b].name, surfaces_[b].rest,
                                                         "solid '" + params_.solids[b].name + "'"));
@@ -325,9 +328,10 @@ Real SpringMass::max_stable_dt(const State& s) const {
 int SpringMass::substeps(Real dt, Real extra_omega) const {
     Real h = std::numeric_limits<Real>::infinity();
     for (std::size_t n = 0; n < mass_.size(); ++n) {
-        // A contact adds k_c on the node and up to as much again spread from the other
-        // side's nodes (Gershgorin); its dashpot is implicit (contact_forces).
-        const Real k_contact = contacts_ ? 2 * contact_k_[solid_of_[n]] : Real(0);
+        // A contact adds k_c (the stiffest solid's, at most) on the node and up to as much
+        // again spread from the other side's nodes (Gershgorin); its dashpot is implicit
+        // (contact_forces).
+        const Real k_contact = contacts_ ? 2 * stiffest_contact_ : Real(0);
         const Real omega = std::sqrt(2 * (node_k_[n] + k_contact) / mass_[n]) + extra_omega;
         if (omega > 0) h = std::min(h, Real(0.5) / omega);
         if (node_damping_[n] > 0) h = std::min(h, mass_[n] / node_damping_[n]);
@@ -537,7 +541,7 @@ void SpringMass::contact_forces(const State& s, Real h, std::vector<Vec3>& f) {
         // while the bodies behind them went on: a ball rebounded at 0.93 whatever e.
         const std::size_t touching = touches[p].size() + touches[p ^ 1].size();
         if (touches[p].empty()) continue;
-        const Real k = std::min(contact_k_[a], contact_k_[b]);
+        const Real k = std::max(contact_k_[a], contact_k_[b]);
         const Real bodies = body_mass_[a] * body_mass_[b] / (body_mass_[a] + body_mass_[b]);
         const Real zeta =
             restitution_damping_ratio(std::min(sa.contact.restitution, sb.contact.restitution));

@@ -141,6 +141,7 @@ class SpringMass {
     std::vector<std::unique_ptr<MeshObstacle>> hulls_;
     std::vector<std::vector<Vec3>> vertex_position_, vertex_velocity_, vertex_fitted_;
     std::vector<Real> contact_k_;
+    Real stiffest_contact_ = 0;
     bool contacts_ = false;
     StageTimers timers_;
 };

@@ -44,6 +44,7 @@ Result bench_osmesa_frame(const Args& args);
 Result bench_mac_step(const Args& args);      ///< db dam break, 1 s simulated, CFL 5
 Result bench_mac_pressure(const Args& args);  ///< db dam break, one pressure solve at 0.25 s
 Result bench_coupled_step(const Args& args);  ///< ball_in_tank, 0.6 s (--size: ms simulated)
+Result bench_contact(const Args& args);       ///< balls_in_tank, 1 s: contact_share (--size: ms)
 Result bench_egg_floor(const Args& args);     ///< Mao & Yang Fig. 9(a), s/frame (--size: frames)
 Result bench_hull(const Args& args);          ///< SmallHull vs CGAL, us per hull (--size: points)
 Result bench_sph_step(const Args& args);      ///< db64k SPH dam break, 1 s (--size: particles)

@@ -111,11 +111,13 @@ Result bench_mac_pressure(const Args& args) {
 
 namespace tide::bench {
 
-Result bench_coupled_step(const Args& args) {
-    // The ball_in_tank preset at its own resolution: 0.6 s from the drop, through the impact.
-    const double simulated = args.size > 0 ? double(args.size) / 1000 : 0.6;
-    pipelines::Shot shot(pipelines::load_scene("ball_in_tank"),
-                         std::filesystem::temp_directory_path() / "tide_bench_coupled");
+namespace {
+
+/// A genevaux2003 preset at its own resolution, `simulated` seconds from its start.
+Result coupled_preset(const char* case_name, const char* preset, double simulated) {
+    pipelines::Shot shot(
+        pipelines::load_scene(preset),
+        std::filesystem::temp_directory_path() / ("tide_bench_" + std::string(case_name)));
     auto sim = shot.make_simulation();
     const Real dt_max = shot.scene().time.dt_max;
     long steps = 0;
@@ -128,7 +130,7 @@ Result bench_coupled_step(const Args& args) {
     const auto& t = sim->timers();
     const double total = t.total();
     auto share = [&](const char* name) { return t.seconds(name) / total; };
-    return {"coupled_step",
+    return {case_name,
             long(simulated * 1000),
             wall,
             double(steps) / wall,
@@ -138,8 +140,24 @@ Result bench_coupled_step(const Args& args) {
              {"wall_s_per_simulated_s", wall / simulated},
              {"coupling_share", share("coupling")},
              {"solids_share", share("solids")},
+             {"contact_share", share("contact")},
              {"pressure_share", share("project_pressure")},
              {"markers_share", share("advect_markers")}}};
+}
+
+}  // namespace
+
+Result bench_coupled_step(const Args& args) {
+    // The ball_in_tank preset: 0.6 s from the drop, through the impact.
+    return coupled_preset("coupled_step", "ball_in_tank",
+                          args.size > 0 ? double(args.size) / 1000 : 0.6);
+}
+
+Result bench_contact(const Args& args) {
+    // The balls_in_tank preset: five balls dropped together, 1 s (they meet in the air and
+    // in the water), the contact share of the step.
+    return coupled_preset("contact", "balls_in_tank",
+                          args.size > 0 ? double(args.size) / 1000 : 1.0);
 }
 
 }  // namespace tide::bench

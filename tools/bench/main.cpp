@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
         {"mac_step", bench_mac_step},
         {"mac_pressure", bench_mac_pressure},
         {"coupled_step", bench_coupled_step},
+        {"contact", bench_contact},
         {"sph_step", bench_sph_step},
         {"moving_obstacle", bench_moving_obstacle},
         {"hull", bench_hull},
@@ -80,7 +81,8 @@ int main(int argc, char** argv) {
         "mac_step and mac_pressure (the db dam "
         "break: "
         "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
-        "0.6 s through the impact; --size = ms simulated), hull (SmallHull against CGAL, us per "
+        "0.6 s through the impact; --size = ms simulated), contact (balls_in_tank, 1 s: "
+        "contact_share of the step; --size = ms simulated), hull (SmallHull against CGAL, us per "
         "hull; --size = points), egg_floor (Mao & Yang Fig. 9(a), s/frame; --size = frames), "
         "mesh_refit (a skinned 100k-triangle leg posed through its walk: refit_ms; --size = "
         "triangles), sph_step (the db64k SPH dam break, "
