@@ -108,10 +108,10 @@ SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
                                                         "solid '" + params_.solids[b].name + "'"));
         const std::size_t vertices = surfaces_[b].rest.positions.size();
         vertex_velocity_.emplace_back(vertices, Vec3::Zero());
-        vertex_fitted_.emplace_back();
+        hull_fit_.emplace_back();
         for (const Vec3f& p : surfaces_[b].rest.positions)
-            vertex_fitted_.back().push_back(p.cast<Real>());
-        vertex_position_.push_back(vertex_fitted_.back());
+            hull_fit_.back().push_back(p.cast<Real>());
+        vertex_position_.push_back(hull_fit_.back());
     }
     contacts_ = contacts_ || solids > 1;
 }
@@ -312,6 +312,11 @@ void SpringMass::init(State& s) const {
     s.x = rest_;
     s.v.resize(rest_.size());
     for (std::size_t n = 0; n < rest_.size(); ++n) s.v[n] = params_.solids[solid_of_[n]].velocity;
+    s.fitted.clear();
+    for (const Embedding& e : surfaces_) {
+        s.fitted.emplace_back();
+        for (const Vec3f& p : e.rest.positions) s.fitted.back().push_back(p.cast<Real>());
+    }
 }
 
 Real SpringMass::max_stable_dt(const State& s) const {
@@ -420,26 +425,28 @@ void SpringMass::contact(State& s) const {
     }
 }
 
-void SpringMass::pose_surface(const State& s, std::size_t b) {
+void SpringMass::pose_surface(State& s, std::size_t b) {
     // The vertices where the nodes carry them now; the hierarchy is refitted only once one
     // has moved a twentieth of a spacing from where it was fitted (the queries correct the
     // closest point by that offset): refitting at every substep, at the springs' pace, cost
-    // more than the springs.
+    // more than the springs. The fit is the state's, so a resumed run queries the same.
     const Embedding& e = surfaces_[b];
     std::vector<Vec3>& x = vertex_position_[b];
+    std::vector<Vec3>& fitted = s.fitted[b];
     const Real fit = params_.solids[b].spacing / 20;
     bool moved = false;
     for (std::size_t k = 0; k < x.size(); ++k) {
         x[k] = e.carried(k, s.x);
         vertex_velocity_[b][k] = e.carried(k, s.v, false);
-        moved = moved || (x[k] - vertex_fitted_[b][k]).squaredNorm() > fit * fit;
+        moved = moved || (x[k] - fitted[k]).squaredNorm() > fit * fit;
     }
-    if (!moved) return;
+    if (moved) fitted = x;
+    if (fitted == hull_fit_[b]) return;
     std::vector<Eigen::Vector3d> xd(x.size()), vd(x.size());
     for (std::size_t k = 0; k < x.size(); ++k)
-        xd[k] = x[k].cast<double>(), vd[k] = vertex_velocity_[b][k].cast<double>();
+        xd[k] = fitted[k].cast<double>(), vd[k] = vertex_velocity_[b][k].cast<double>();
     hulls_[b]->refit(xd, vd);
-    vertex_fitted_[b] = x;
+    hull_fit_[b] = fitted;
 }
 
 namespace {
@@ -471,7 +478,7 @@ Vec3 penalty_force(const Touch& t, Real k, Real c, Real approach, Real braked_ma
 
 }  // namespace
 
-void SpringMass::contact_forces(const State& s, Real h, std::vector<Vec3>& f) {
+void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
     // Every node of solid a against solid b's closed surface as the nodes pose it: a node is
     // a ball of half a spacing, so the surfaces, which lie half a spacing out from the
     // outer nodes, meet as the node touches. Forces are equal and opposite: the surface
@@ -516,7 +523,7 @@ void SpringMass::contact_forces(const State& s, Real h, std::vector<Vec3>& f) {
                 for (int c = 0; c < 3; ++c) {
                     const std::uint32_t v = at->vertices[c];
                     surface += at->weights[c] * vertex_velocity_[b][v];
-                    moved += at->weights[c] * (vertex_position_[b][v] - vertex_fitted_[b][v]);
+                    moved += at->weights[c] * (vertex_position_[b][v] - s.fitted[b][v]);
                 }
                 const Real distance = at->distance - moved.dot(at->normal);
                 if (!(distance < radius)) return;
@@ -660,6 +667,7 @@ void SpringMass::save(const State& s, std::ostream& out) const {
     w.pod(s.time);
     w.array(s.x);
     w.array(s.v);
+    for (const std::vector<Vec3>& fitted : s.fitted) w.array(fitted);
 }
 
 SpringMass::State SpringMass::load(std::istream& in) const {
@@ -671,6 +679,11 @@ SpringMass::State SpringMass::load(std::istream& in) const {
     s.v = r.array<Vec3>();
     if (s.x.size() != rest_.size() || s.v.size() != rest_.size())
         throw IoError(std::string(kName) + " checkpoint has another node count than the scene");
+    for (const Embedding& e : surfaces_) {
+        s.fitted.push_back(r.array<Vec3>());
+        if (s.fitted.back().size() != e.rest.positions.size())
+            throw IoError(std::string(kName) + " checkpoint has another surface than the scene");
+    }
     return s;
 }
 

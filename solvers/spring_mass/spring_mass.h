@@ -52,6 +52,9 @@ class SpringMass {
     struct State {
         std::vector<Vec3> x, v;  ///< node positions [m] and velocities [m/s]
         Real time = 0;
+        /// Per solid, its surface's vertices where contact last fitted its hierarchy (a
+        /// part of the state: the queries between two fits depend on it).
+        std::vector<std::vector<Vec3>> fitted;
     };
     struct Spring {
         std::uint32_t i, j;
@@ -96,10 +99,7 @@ class SpringMass {
     double energy(const State& s) const;
     /// The contact forces between solids and within a self-contacting one [N], added to f
     /// (equal and opposite: they sum to zero), for a substep of h.
-    void contact_forces(const State& s, Real h, std::vector<Vec3>& f);
-    /// Solid b's surface as last refitted for contact (within a twentieth of a spacing of
-    /// the nodes' pose when contact_forces last found it near another solid; else at rest).
-    const MeshObstacle& contact_surface(std::size_t b) const { return *hulls_[b]; }
+    void contact_forces(State& s, Real h, std::vector<Vec3>& f);
     /// Whether contact_forces has any work: two solids or one with self_contact.
     bool has_contacts() const { return contacts_; }
 
@@ -107,7 +107,7 @@ class SpringMass {
     void build_solid(std::size_t index);
     void contact(State& s) const;
     /// Refits solid b's surface to the nodes' positions and velocities.
-    void pose_surface(const State& s, std::size_t b);
+    void pose_surface(State& s, std::size_t b);
     void self_contact_forces(const State& s, std::size_t b, Real h, std::vector<Vec3>& f) const;
 
     SpringMassParams params_;
@@ -134,12 +134,12 @@ class SpringMass {
     };
     std::vector<Embedding> surfaces_;
     /// Per solid: its first node (and the node count at the end), its mass [kg], its
-    /// surface as a closed mesh for contact with its vertices' positions, velocities and
-    /// positions when last fitted, and a node's contact stiffness [N/m].
+    /// surface as a closed mesh for contact (fitted to hull_fit_) with its vertices'
+    /// positions and velocities now, and a node's contact stiffness [N/m].
     std::vector<std::size_t> first_node_;
     std::vector<Real> body_mass_;
     std::vector<std::unique_ptr<MeshObstacle>> hulls_;
-    std::vector<std::vector<Vec3>> vertex_position_, vertex_velocity_, vertex_fitted_;
+    std::vector<std::vector<Vec3>> vertex_position_, vertex_velocity_, hull_fit_;
     std::vector<Real> contact_k_;
     Real stiffest_contact_ = 0;
     bool contacts_ = false;

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <sstream>
 
 #include "solvers/spring_mass/spring_mass.h"
 
@@ -182,6 +183,29 @@ TEST(SolidContact, AFoldedStripMeetsItselfOnlyWithSelfContact) {
                 double(with), double(without));
     EXPECT_GT(with, Real(0.5));
     EXPECT_LT(without, Real(0.3));
+}
+
+TEST(SolidContact, AResumedCollisionIsBitIdentical) {
+    // Saved mid-contact: the surfaces' last fit is part of the state, so the queries after
+    // the resume are the same.
+    const std::vector<SolidSpec> balls = {ball("left", Vec3(-0.11, 0, 0), Vec3(1, 0, 0)),
+                                          ball("right", Vec3(0.11, 0, 0), Vec3(-1, 0, 0))};
+    SpringMass solid({balls}, air(Vec3::Zero()));
+    SpringMass::State a;
+    solid.init(a);
+    for (int n = 0; n < 14; ++n) solid.step(a, Real(1e-3));
+    std::stringstream buffer;
+    solid.save(a, buffer);
+    SpringMass resumed({balls}, air(Vec3::Zero()));
+    SpringMass::State b = resumed.load(buffer);
+    for (int n = 0; n < 10; ++n) {
+        solid.step(a, Real(1e-3));
+        resumed.step(b, Real(1e-3));
+    }
+    EXPECT_GT(std::abs(a.v[0].x() - Real(1)), Real(0.01));  // they did touch
+    EXPECT_EQ(a.x, b.x);
+    EXPECT_EQ(a.v, b.v);
+    EXPECT_EQ(a.fitted, b.fitted);
 }
 
 }  // namespace
