@@ -449,30 +449,52 @@ void SpringMass::pose_surface(State& s, std::size_t b) {
     hull_fit_[b] = fitted;
 }
 
-namespace {
-
-/// A node of one solid touching another's surface (or, in self contact, another node).
-struct Touch {
+/// A node touching another solid's surface (or, in self contact, another node): the other
+/// side's nodes with the weights its reaction goes to them by (summing to 1), and the
+/// contact's law.
+struct SpringMass::Touch {
     std::uint32_t node = 0;
-    Real depth = 0;  ///< how far the node is within its radius of the surface [m]
+    Real depth = 0;  ///< how far the node is within its radius of the other side [m]
     Vec3 normal = Vec3::UnitY();
-    Vec3 velocity = Vec3::Zero();  ///< the node's relative to the surface [m/s]
-    MeshObstacle::SurfacePoint at;
+    Vec3 velocity = Vec3::Zero();  ///< the node's relative to the other side [m/s]
+    std::array<std::uint32_t, 12> others{};
+    std::array<Real, 12> weights{};
+    int count = 0;
+    Real k = 0;         ///< stiffness [N/m]
+    Real c = 0;         ///< dashpot [N s/m] on `approach` [m/s], braking `braked` [kg]
+    Real approach = 0;  ///< normal velocity the dashpot acts on (negative closing)
+    Real braked = 0;
+    Real friction = 0;
+    Real reduced = 0;  ///< the node pair's reduced mass [kg], for the friction's bound
+
+    void add_other(std::uint32_t n, Real w) {
+        for (int i = 0; i < count; ++i)
+            if (others[i] == n) {
+                weights[i] += w;
+                return;
+            }
+        others[count] = n, weights[count++] = w;
+    }
 };
 
-/// The penalty force of one contact [N] on the node: the spring k depth, a dashpot c on the
-/// normal velocity `approach` made implicit over the substep h for the mass it brakes
-/// (c v / (1 + c h / m): never more than stops that mass within the substep), and Coulomb
+namespace {
+
+/// The penalty force of one contact [N] on the node: the spring k depth; the dashpot made
+/// implicit over the substep h for the mass it brakes (c v / (1 + c h / m): never more than
+/// stops that mass within the substep) and never more than the spring's force; Coulomb
 /// friction on the node's sliding, regularised the same way (at most the force that stops
-/// the sliding within two substeps). Zero when the dashpot would pull.
-Vec3 penalty_force(const Touch& t, Real k, Real c, Real approach, Real braked_mass, Real friction,
-                   Real reduced_mass, Real h) {
-    const Real fn = k * t.depth - c * approach / (1 + c * h / braked_mass);
+/// the sliding within two substeps). Zero when the dashpot would pull. (Unbounded, a
+/// dashpot jumps to c v at the first touch.)
+template <class Touch>
+Vec3 penalty_force(const Touch& t, Real k, Real h) {
+    const Real spring = k * t.depth;
+    const Real dashpot = std::clamp(t.c * t.approach / (1 + t.c * h / t.braked), -spring, spring);
+    const Real fn = spring - dashpot;
     if (!(fn > 0)) return Vec3::Zero();
     const Vec3 vt = t.velocity - t.velocity.dot(t.normal) * t.normal;
     const Real slide = vt.norm();
     Vec3 f = fn * t.normal;
-    if (slide > 0) f -= std::min(friction * fn, Real(0.5) * reduced_mass * slide / h) / slide * vt;
+    if (slide > 0) f -= std::min(t.friction * fn, Real(0.5) * t.reduced * slide / h) / slide * vt;
     return f;
 }
 
@@ -500,7 +522,7 @@ void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
             }
     for (std::size_t b = 0; b < solids; ++b)
         if (posed[b]) pose_surface(s, b);
-    // Narrow phase, in parallel over each pair's nodes; applied in order (deterministic).
+    // Narrow phase, in parallel over each pair's nodes; kept in order (deterministic).
     std::vector<std::vector<Touch>> touches(pairs.size());
     std::vector<Touch> found;
     std::vector<std::uint8_t> hit;
@@ -509,6 +531,7 @@ void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
         const Aabb near = hulls_[b]->bounds().padded(reach(a));
         const Real radius = params_.solids[a].spacing / 2;
         const std::size_t first = first_node_[a], count = first_node_[a + 1] - first;
+        const Embedding& e = surfaces_[b];
         found.assign(count, Touch{});
         hit.assign(count, 0);
         parallel_for(
@@ -519,15 +542,21 @@ void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
                 const auto at = hulls_[b]->closest_point(s.x[n], reach(a));
                 if (!at) return;
                 // (the point where the nodes carry it now, not where the surface was fitted)
+                Touch& t = found[k];
                 Vec3 surface = Vec3::Zero(), moved = Vec3::Zero();
                 for (int c = 0; c < 3; ++c) {
                     const std::uint32_t v = at->vertices[c];
                     surface += at->weights[c] * vertex_velocity_[b][v];
                     moved += at->weights[c] * (vertex_position_[b][v] - s.fitted[b][v]);
+                    for (int q = 0; q < 4; ++q)
+                        t.add_other(e.nodes[v][q], at->weights[c] * e.weights[v][q]);
                 }
                 const Real distance = at->distance - moved.dot(at->normal);
                 if (!(distance < radius)) return;
-                found[k] = {std::uint32_t(n), radius - distance, at->normal, s.v[n] - surface, *at};
+                t.node = std::uint32_t(n);
+                t.depth = radius - distance;
+                t.normal = at->normal;
+                t.velocity = s.v[n] - surface;
                 hit[k] = 1;
             },
             1024);
@@ -538,53 +567,49 @@ void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
     std::vector<Vec3> centre_velocity(solids, Vec3::Zero());
     for (std::size_t n = 0; n < s.x.size(); ++n)
         centre_velocity[solid_of_[n]] += mass_[n] / body_mass_[solid_of_[n]] * s.v[n];
+    std::vector<Touch> all;
     for (std::size_t p = 0; p < pairs.size(); ++p) {
         const auto [a, b] = pairs[p];
         const SolidSpec &sa = params_.solids[a], &sb = params_.solids[b];
         // The pair's dashpot is a rigid contact's, 2 zeta sqrt(K mu) on the approach of the
         // two centres of mass (mu the bodies' reduced mass), shared by its N touching nodes
-        // (K = N k), so that the bodies rebound at the lower of their restitutions however
+        // (K = N k), so that the bodies rebound near the lower of their restitutions however
         // large the patch. On the touching nodes' own approach it would stop them alone
         // while the bodies behind them went on: a ball rebounded at 0.93 whatever e.
         const std::size_t touching = touches[p].size() + touches[p ^ 1].size();
-        if (touches[p].empty()) continue;
         const Real k = std::max(contact_k_[a], contact_k_[b]);
         const Real bodies = body_mass_[a] * body_mass_[b] / (body_mass_[a] + body_mass_[b]);
         const Real zeta =
             restitution_damping_ratio(std::min(sa.contact.restitution, sb.contact.restitution));
-        const Real c = 2 * zeta * std::sqrt(k * bodies / Real(touching));
-        const Real friction = std::sqrt(sa.contact.friction * sb.contact.friction);
-        const Real mb = mass_[first_node_[b]];
         const Vec3 closing = centre_velocity[a] - centre_velocity[b];
-        const Embedding& e = surfaces_[b];
-        for (const Touch& t : touches[p]) {
+        const Real mb = mass_[first_node_[b]];
+        for (Touch& t : touches[p]) {
             const Real ma = mass_[t.node];
-            const Vec3 force =
-                penalty_force(t, k, c, closing.dot(t.normal), bodies / Real(touching), friction,
-                              ma * mb / (ma + mb), h);
-            f[t.node] += force;
-            for (int v = 0; v < 3; ++v)
-                for (int q = 0; q < 4; ++q)
-                    f[e.nodes[t.at.vertices[v]][q]] -=
-                        (t.at.weights[v] * e.weights[t.at.vertices[v]][q]) * force;
+            t.k = k;
+            t.c = 2 * zeta * std::sqrt(k * bodies / Real(touching));
+            t.approach = closing.dot(t.normal);
+            t.braked = bodies / Real(touching);
+            t.friction = std::sqrt(sa.contact.friction * sb.contact.friction);
+            t.reduced = ma * mb / (ma + mb);
+            all.push_back(t);
         }
     }
     for (std::size_t b = 0; b < solids; ++b)
-        if (params_.solids[b].self_contact) self_contact_forces(s, b, h, f);
+        if (params_.solids[b].self_contact) self_touches(s, b, all);
+    apply_touches(all, h, f);
 }
 
-void SpringMass::self_contact_forces(const State& s, std::size_t b, Real h,
-                                     std::vector<Vec3>& f) const {
+void SpringMass::self_touches(const State& s, std::size_t b, std::vector<Touch>& out) const {
     // Nodes of one solid that were more than 1.9 spacings apart at rest (beyond the 26
     // neighbours the springs join) repel as balls of half a spacing when they meet: a soft
-    // body folding onto itself. Node pairs, with each node's own dashpot.
+    // body folding onto itself. Node pairs, with the pair's own dashpot.
     const SolidSpec& spec = params_.solids[b];
     const std::size_t first = first_node_[b], last = first_node_[b + 1];
     const std::vector<Vec3> x(s.x.begin() + std::ptrdiff_t(first),
                               s.x.begin() + std::ptrdiff_t(last));
     NeighborGrid grid;
     grid.build(x, spec.spacing);
-    const Real k = contact_k_[b], m = mass_[first], reduced = m / 2;
+    const Real k = contact_k_[b], reduced = mass_[first] / 2;
     const Real c = 2 * restitution_damping_ratio(spec.contact.restitution) * std::sqrt(k * reduced);
     const Real far2 = Real(1.9 * 1.9) * spec.spacing * spec.spacing;
     for (std::size_t i = 0; i < x.size(); ++i)
@@ -593,14 +618,43 @@ void SpringMass::self_contact_forces(const State& s, std::size_t b, Real h,
                 return;
             const Real d = std::sqrt(d2);
             Touch t;
+            t.node = std::uint32_t(first + i);
+            t.add_other(std::uint32_t(first + j), 1);
             t.depth = spec.spacing - d;
             t.normal = (x[i] - x[j]) / d;
             t.velocity = s.v[first + i] - s.v[first + j];
-            const Vec3 force = penalty_force(t, k, c, t.velocity.dot(t.normal), reduced,
-                                             spec.contact.friction, reduced, h);
-            f[first + i] += force;
-            f[first + j] -= force;
+            t.k = k, t.c = c, t.approach = t.velocity.dot(t.normal), t.braked = reduced;
+            t.friction = spec.contact.friction, t.reduced = reduced;
+            out.push_back(t);
         });
+}
+
+void SpringMass::apply_touches(const std::vector<Touch>& touches, Real h,
+                               std::vector<Vec3>& f) const {
+    // The stiffness the contacts add at each node, sum k w^2 (a reaction spread onto a
+    // surface reaches a node through several vertices, by weights up to 1.6 where the
+    // surface lies beyond the outer nodes), is held to what the substep keeps stable with
+    // the same margin as the springs (substeps(): 2 (sum k + K) / m <= 1 / (4 h^2)); a
+    // touch whose nodes would exceed it is softened by the ratio. A 4 kg steel ball on a
+    // jelly ball of 81 nodes gave its nodes 10 times their own springs' stiffness.
+    std::vector<Real> added(mass_.size(), 0);
+    for (const Touch& t : touches) {
+        added[t.node] += t.k;
+        for (int i = 0; i < t.count; ++i) added[t.others[i]] += t.k * t.weights[i] * t.weights[i];
+    }
+    auto room = [&](std::uint32_t n) {
+        const Real allowed = mass_[n] / (8 * h * h) - node_k_[n];
+        return added[n] > allowed ? std::max(Real(0), allowed) / added[n] : Real(1);
+    };
+    for (const Touch& t : touches) {
+        Real softened = room(t.node);
+        for (int i = 0; i < t.count; ++i)
+            if (std::abs(t.weights[i]) > Real(0.05))
+                softened = std::min(softened, room(t.others[i]));
+        const Vec3 force = penalty_force(t, softened * t.k, h);
+        f[t.node] += force;
+        for (int i = 0; i < t.count; ++i) f[t.others[i]] -= t.weights[i] * force;
+    }
 }
 
 void SpringMass::step(State& s, Real dt) {

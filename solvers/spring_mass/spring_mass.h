@@ -108,7 +108,10 @@ class SpringMass {
     void contact(State& s) const;
     /// Refits solid b's surface to the nodes' positions and velocities.
     void pose_surface(State& s, std::size_t b);
-    void self_contact_forces(const State& s, std::size_t b, Real h, std::vector<Vec3>& f) const;
+    struct Touch;
+    /// Solid b's nodes touching each other (self_contact).
+    void self_touches(const State& s, std::size_t b, std::vector<Touch>& out) const;
+    void apply_touches(const std::vector<Touch>& touches, Real h, std::vector<Vec3>& f) const;
 
     SpringMassParams params_;
     SceneContext context_;
