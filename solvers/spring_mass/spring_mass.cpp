@@ -92,9 +92,9 @@ SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
     // Contact: each solid's surface as a closed mesh to query, and a node's contact
     // stiffness an eighth of its springs' mean sum: stiff enough to hold a body's weight on
     // a few nodes at a fraction of a spacing; softer, the contact would dominate the bodies'
-    // own compliance and rebound alike. Two solids touch with the stiffer one's, so that
-    // the soft one deforms rather than being entered (a 2.6 kg ball dropped on a jelly
-    // ball went 2 cm into it with the jelly's).
+    // own compliance and rebound alike. Two solids touch with the geometric mean of theirs:
+    // with the softer one's a 4 kg steel ball went through a jelly ball to the floor, with
+    // the stiffer one's it crushed the jelly's nodes locally into a tangle.
     body_mass_.assign(solids, 0);
     contact_k_.assign(solids, 0);
     for (std::size_t b = 0; b < solids; ++b) {
@@ -577,7 +577,7 @@ void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
         // large the patch. On the touching nodes' own approach it would stop them alone
         // while the bodies behind them went on: a ball rebounded at 0.93 whatever e.
         const std::size_t touching = touches[p].size() + touches[p ^ 1].size();
-        const Real k = std::max(contact_k_[a], contact_k_[b]);
+        const Real k = std::sqrt(contact_k_[a] * contact_k_[b]);
         const Real bodies = body_mass_[a] * body_mass_[b] / (body_mass_[a] + body_mass_[b]);
         const Real zeta =
             restitution_damping_ratio(std::min(sa.contact.restitution, sb.contact.restitution));
