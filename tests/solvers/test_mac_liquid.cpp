@@ -226,6 +226,46 @@ TEST(MacLiquid, LiquidUnderALidFallsAwayFromIt) {
     EXPECT_LT(held, 0.01 * g_t);
 }
 
+TEST(MacLiquid, StillWaterOnASlopeTiltedThirtyDegreesStaysStill) {
+    // Water let go level in a box whose floor is a slab tilted 30 degrees (a staircase of
+    // cells): it rests, its fastest marker below 1 % of sqrt(g h) over 1 s, with the walls
+    // separating (hydrostatic pressure is never a pull) and without.
+    for (bool separating : {true, false}) {
+        ObstacleSet obstacles;
+        obstacles.add(std::make_unique<BoxContainerObstacle>(
+            "tank", Vec3::Zero(), Vec3(0.6, 0.5, 0.2), Real(0.02), false));
+        Keyframe tilt;
+        tilt.rotate_deg = Vec3(0, 0, 30);
+        auto slab = std::make_unique<MovingObstacle>(
+            std::make_unique<BoxObstacle>("slope", Vec3(-0.6, -0.4, -0.1), Vec3(1.2, 0, 0.3)),
+            Motion({tilt}, Motion::Interpolation::linear, Motion::Extrapolation::hold,
+                   Vec3(0.3, 0.05, 0.1)));
+        slab->set_time(0);
+        obstacles.add(std::move(slab));
+        SceneContext context;
+        context.domain = {Vec3::Zero(), Vec3(0.6, 0.5, 0.2)};
+        context.obstacles = &obstacles;
+        MacLiquidParams p = params(0.02, {box(Vec3::Zero(), Vec3(0.6, 0.3, 0.2))});
+        p.separating_walls = separating;
+        MacLiquid solver(p, context);
+        MacLiquid::State s;
+        solver.init(s);
+        const double depth = 0.3 - (0.05 - 0.3 * std::tan(std::numbers::pi / 6));  // deepest
+        double fastest = 0;
+        while (s.time < 1) {
+            solver.step(s, std::min(solver.max_stable_dt(s), Real(1) / 60));
+            const ParticleSet frame = solver.frame(s);
+            for (const Vec3& u : frame.vector("v")) fastest = std::max(fastest, double(u.norm()));
+        }
+        const double bound = 0.01 * std::sqrt(9.81 * depth);
+        std::printf(
+            "[ info ] still water on a 30 degree slope (%s walls): fastest marker %.3g "
+            "m/s over 1 s (bound %.3g), %zu markers\n",
+            separating ? "separating" : "holding", fastest, bound, s.markers.size());
+        EXPECT_LT(fastest, bound);
+    }
+}
+
 TEST(MacLiquid, HydrostaticTankStaysAtRest) {
     // PHYSICS T1: a tank half full at rest. The ghost-fluid surface of a column that fills
     // whole cells lies on the face above the top cells, so rho g (H - y_c) is exact.
