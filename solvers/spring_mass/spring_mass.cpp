@@ -391,13 +391,17 @@ void SpringMass::substep(State& s, Real h, const std::vector<Vec3>* external) {
 }
 
 void SpringMass::contact(State& s) const {
-    // A node inside a wall or an obstacle goes back to its surface; the normal velocity
-    // reverses with the restitution, the tangential one loses at most mu times the normal
-    // change (Coulomb). The domain box is a wall like the fluid's.
+    // A node is a ball of half a spacing, as in contact between solids: one within that of
+    // a wall or an obstacle goes back to that distance; the normal velocity reverses with
+    // the restitution, the tangential one loses at most mu times the normal change
+    // (Coulomb). The domain box is a wall like the fluid's. (As points, the nodes let a
+    // solid's surface, half a spacing out from them, sink that far into a floor.)
     const ObstacleSet* obstacles = context_.obstacles;
     const Aabb& d = context_.domain;
     for (std::size_t n = 0; n < s.x.size(); ++n) {
-        const ContactParams& c = params_.solids[solid_of_[n]].contact;
+        const SolidSpec& spec = params_.solids[solid_of_[n]];
+        const ContactParams& c = spec.contact;
+        const Real radius = spec.spacing / 2;
         // (velocities relative to the surface, which may move)
         auto resolve = [&](Real depth, const Vec3& normal, const Vec3& surface) {
             s.x[n] += depth * normal;
@@ -412,15 +416,16 @@ void SpringMass::contact(State& s) const {
         };
         if (obstacles && !obstacles->empty()) {
             const ObstacleHit hit = obstacles->closest(s.x[n]);
-            if (hit.index >= 0 && hit.distance < 0)
-                resolve(-hit.distance, hit.normal,
+            if (hit.index >= 0 && hit.distance < radius)
+                resolve(radius - hit.distance, hit.normal,
                         (*obstacles)[std::size_t(hit.index)].velocity(s.x[n]));
         }
         const Vec3 still = Vec3::Zero();
         if (!d.empty())
             for (int a = 0; a < 3; ++a) {
-                if (s.x[n][a] < d.min[a]) resolve(d.min[a] - s.x[n][a], Vec3::Unit(a), still);
-                if (s.x[n][a] > d.max[a]) resolve(s.x[n][a] - d.max[a], -Vec3::Unit(a), still);
+                const Real lo = d.min[a] + radius, hi = d.max[a] - radius;
+                if (s.x[n][a] < lo) resolve(lo - s.x[n][a], Vec3::Unit(a), still);
+                if (s.x[n][a] > hi) resolve(s.x[n][a] - hi, -Vec3::Unit(a), still);
             }
     }
 }
@@ -527,7 +532,7 @@ void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
     std::vector<Touch> found;
     std::vector<std::uint8_t> hit;
     for (std::size_t p = 0; p < pairs.size(); ++p) {
-        const auto [a, b] = pairs[p];
+        const std::size_t a = pairs[p].first, b = pairs[p].second;
         const Aabb near = hulls_[b]->bounds().padded(reach(a));
         const Real radius = params_.solids[a].spacing / 2;
         const std::size_t first = first_node_[a], count = first_node_[a + 1] - first;
@@ -569,7 +574,7 @@ void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
         centre_velocity[solid_of_[n]] += mass_[n] / body_mass_[solid_of_[n]] * s.v[n];
     std::vector<Touch> all;
     for (std::size_t p = 0; p < pairs.size(); ++p) {
-        const auto [a, b] = pairs[p];
+        const std::size_t a = pairs[p].first, b = pairs[p].second;
         const SolidSpec &sa = params_.solids[a], &sb = params_.solids[b];
         // The pair's dashpot is a rigid contact's, 2 zeta sqrt(K mu) on the approach of the
         // two centres of mass (mu the bodies' reduced mass), shared by its N touching nodes
