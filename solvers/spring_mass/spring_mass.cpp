@@ -25,6 +25,13 @@ const std::array<Vec3i, 13> kHalfNeighbours = {
 
 /// A box with every face cut into m x m squares (two triangles each), outward.
 TriangleMesh subdivided_box_mesh(const Vec3f& lo, const Vec3f& hi, int m) {
+    // The corners exactly, so that the faces share their edges' vertices bit for bit and the
+    // mesh is closed (lo + (hi - lo) * 1 need not round to hi).
+    auto along = [&](int axis, int a) {
+        return a == 0   ? lo[axis]
+               : a == m ? hi[axis]
+                        : lo[axis] + (hi[axis] - lo[axis]) * float(a) / float(m);
+    };
     TriangleMesh mesh;
     for (int axis = 0; axis < 3; ++axis)
         for (int side : {0, 1}) {
@@ -34,8 +41,8 @@ TriangleMesh subdivided_box_mesh(const Vec3f& lo, const Vec3f& hi, int m) {
                 for (int a = 0; a <= m; ++a) {
                     Vec3f p;
                     p[axis] = side ? hi[axis] : lo[axis];
-                    p[u] = lo[u] + (hi[u] - lo[u]) * float(a) / float(m);
-                    p[v] = lo[v] + (hi[v] - lo[v]) * float(b) / float(m);
+                    p[u] = along(u, a);
+                    p[v] = along(v, b);
                     mesh.positions.push_back(p);
                 }
             for (int b = 0; b < m; ++b)

@@ -185,6 +185,23 @@ TEST(SolidContact, AFoldedStripMeetsItselfOnlyWithSelfContact) {
     EXPECT_LT(without, Real(0.3));
 }
 
+TEST(SolidContact, EveryBoxSolidHasAClosedSurfaceToTouch) {
+    // Its surface's faces must share their edges' vertices bit for bit: at some sizes and
+    // spacings lo + (hi - lo) * 1 did not round to hi, the mesh was open, and a scene of two
+    // boxes (the U-tube at preview quality) could not start.
+    for (Real spacing : {Real(0.02), Real(0.0267), Real(0.02 / 0.75), Real(0.013)})
+        for (Real size : {Real(0.1), Real(0.17), Real(0.23)}) {
+            SolidSpec a, b;
+            a.name = "a", b.name = "b";
+            a.shape = b.shape = "box";
+            a.min = Vec3(0.21, 0.75, 0.21), a.max = a.min + Vec3(size, size * 0.9, size * 1.1);
+            b.min = Vec3(0.61, 0.33, 0.17), b.max = b.min + Vec3::Constant(size);
+            a.spacing = b.spacing = spacing;
+            EXPECT_NO_THROW(SpringMass({{a, b}}, air(Vec3::Zero())))
+                << "spacing " << spacing << ", size " << size;
+        }
+}
+
 TEST(SolidContact, AResumedCollisionIsBitIdentical) {
     // Saved mid-contact: the surfaces' last fit is part of the state, so the queries after
     // the resume are the same.
