@@ -113,12 +113,9 @@ SpringMass::SpringMass(SpringMassParams params, const SceneContext& context)
         contacts_ = contacts_ || params_.solids[b].self_contact;
         hulls_.push_back(std::make_unique<MeshObstacle>(params_.solids[b].name, surfaces_[b].rest,
                                                         "solid '" + params_.solids[b].name + "'"));
-        const std::size_t vertices = surfaces_[b].rest.positions.size();
-        vertex_velocity_.emplace_back(vertices, Vec3::Zero());
-        hull_fit_.emplace_back();
-        for (const Vec3f& p : surfaces_[b].rest.positions)
-            hull_fit_.back().push_back(p.cast<Real>());
+        hull_fit_.push_back(surfaces_[b].rest_vertices());
         vertex_position_.push_back(hull_fit_.back());
+        vertex_velocity_.emplace_back(hull_fit_.back().size(), Vec3::Zero());
     }
     contacts_ = contacts_ || solids > 1;
 }
@@ -320,10 +317,7 @@ void SpringMass::init(State& s) const {
     s.v.resize(rest_.size());
     for (std::size_t n = 0; n < rest_.size(); ++n) s.v[n] = params_.solids[solid_of_[n]].velocity;
     s.fitted.clear();
-    for (const Embedding& e : surfaces_) {
-        s.fitted.emplace_back();
-        for (const Vec3f& p : e.rest.positions) s.fitted.back().push_back(p.cast<Real>());
-    }
+    for (const Embedding& e : surfaces_) s.fitted.push_back(e.rest_vertices());
 }
 
 Real SpringMass::max_stable_dt(const State& s) const {
@@ -487,30 +481,25 @@ struct SpringMass::Touch {
             }
         others[count] = n, weights[count++] = w;
     }
+
+    /// The penalty force [N] on the node with stiffness k_used: the spring k depth; the
+    /// dashpot made implicit over the substep h for the mass it brakes (c v / (1 + c h / m):
+    /// never more than stops that mass within the substep) and never more than the spring's
+    /// force (unbounded, it jumps to c v at the first touch); Coulomb friction on the node's
+    /// sliding, regularised the same way (at most the force that stops the sliding within
+    /// two substeps). Zero when the dashpot would pull.
+    Vec3 force(Real k_used, Real h) const {
+        const Real spring = k_used * depth;
+        const Real dashpot = std::clamp(c * approach / (1 + c * h / braked), -spring, spring);
+        const Real fn = spring - dashpot;
+        if (!(fn > 0)) return Vec3::Zero();
+        const Vec3 vt = velocity - velocity.dot(normal) * normal;
+        const Real slide = vt.norm();
+        Vec3 f = fn * normal;
+        if (slide > 0) f -= std::min(friction * fn, Real(0.5) * reduced * slide / h) / slide * vt;
+        return f;
+    }
 };
-
-namespace {
-
-/// The penalty force of one contact [N] on the node: the spring k depth; the dashpot made
-/// implicit over the substep h for the mass it brakes (c v / (1 + c h / m): never more than
-/// stops that mass within the substep) and never more than the spring's force; Coulomb
-/// friction on the node's sliding, regularised the same way (at most the force that stops
-/// the sliding within two substeps). Zero when the dashpot would pull. (Unbounded, a
-/// dashpot jumps to c v at the first touch.)
-template <class Touch>
-Vec3 penalty_force(const Touch& t, Real k, Real h) {
-    const Real spring = k * t.depth;
-    const Real dashpot = std::clamp(t.c * t.approach / (1 + t.c * h / t.braked), -spring, spring);
-    const Real fn = spring - dashpot;
-    if (!(fn > 0)) return Vec3::Zero();
-    const Vec3 vt = t.velocity - t.velocity.dot(t.normal) * t.normal;
-    const Real slide = vt.norm();
-    Vec3 f = fn * t.normal;
-    if (slide > 0) f -= std::min(t.friction * fn, Real(0.5) * t.reduced * slide / h) / slide * vt;
-    return f;
-}
-
-}  // namespace
 
 void SpringMass::contact_forces(State& s, Real h, std::vector<Vec3>& f) {
     // Every node of solid a against solid b's closed surface as the nodes pose it: a node is
@@ -663,7 +652,7 @@ void SpringMass::apply_touches(const std::vector<Touch>& touches, Real h,
         for (int i = 0; i < t.count; ++i)
             if (std::abs(t.weights[i]) > Real(0.05))
                 softened = std::min(softened, room(t.others[i]));
-        const Vec3 force = penalty_force(t, softened * t.k, h);
+        const Vec3 force = t.force(softened * t.k, h);
         f[t.node] += force;
         for (int i = 0; i < t.count; ++i) f[t.others[i]] -= t.weights[i] * force;
     }

@@ -100,8 +100,6 @@ class SpringMass {
     /// The contact forces between solids and within a self-contacting one [N], added to f
     /// (equal and opposite: they sum to zero), for a substep of h.
     void contact_forces(State& s, Real h, std::vector<Vec3>& f);
-    /// Whether contact_forces has any work: two solids or one with self_contact.
-    bool has_contacts() const { return contacts_; }
 
   private:
     void build_solid(std::size_t index);
@@ -128,6 +126,12 @@ class SpringMass {
         std::vector<std::array<std::uint32_t, 4>> nodes;
         std::vector<std::array<Real, 4>> weights;
         std::vector<Vec3> offset;
+        /// The vertices at rest.
+        std::vector<Vec3> rest_vertices() const {
+            std::vector<Vec3> out;
+            for (const Vec3f& p : rest.positions) out.push_back(p.cast<Real>());
+            return out;
+        }
         /// Vertex v carried by node values x (positions; velocities with `offset` false).
         Vec3 carried(std::size_t v, const std::vector<Vec3>& x, bool offset = true) const {
             Vec3 p = offset ? this->offset[v] : Vec3(Vec3::Zero());

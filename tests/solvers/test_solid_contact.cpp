@@ -138,7 +138,7 @@ TEST(SolidContact, ABallRestingOnAnotherForTwoSecondsHardlySinksIntoIt) {
     // the other ball means the surfaces overlap by less than a quarter spacing.
     EXPECT_LT(deepest_node, -double(spacing) / 4);
     // At rest over the second second: no creep into the lower ball.
-    EXPECT_LT(std::abs(up.centroid.y() - Real(start)), spacing / 4);
+    EXPECT_LT(std::abs(up.centroid.y() - Real(start)), spacing / 10);
     EXPECT_LT(up.velocity.norm(), Real(0.01));
     EXPECT_GT(up.centroid.y(), low.centroid.y() + Real(0.17));  // on top, not beside
 }
