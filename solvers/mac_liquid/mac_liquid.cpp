@@ -1,6 +1,7 @@
 #include "solvers/mac_liquid/mac_liquid.h"
 
 #include <cmath>
+#include <optional>
 #include <random>
 
 #include "core/checkpoint.h"
@@ -17,6 +18,12 @@ Vec3i unit(int axis) { return Vec3i::Unit(axis); }
 /// The smallest fractional surface distance of the ghost-fluid boundary: closer surfaces are
 /// clamped, which keeps the Poisson matrix's diagonal within 1/kThetaMin of its off-diagonals.
 constexpr Real kThetaMin = Real(0.05);
+
+/// Fractional walls: a face open by less is closed. A sliver of a face lets almost no flux
+/// through, so the solve barely constrains its velocity, which the free surface's ghost
+/// pressure in a sliver of a cell beside it would then drive to metres per second, and the
+/// markers beside the wall read it.
+constexpr Real kOpenMin = Real(0.1);
 
 /// Deterministic jitter in [-1/2, 1/2) from three integers (SplitMix64 finaliser), so emitted
 /// and reseeded markers do not depend on a random-number stream that a checkpoint would need.
@@ -64,7 +71,8 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
     {
         // Before anything is allocated: per cell the face grids (state, advection copy,
         // coupling field), pressure, the solver's system and workspace, labels and counts
-        // (about 25 Reals and 8 bytes); per marker its position and phase, the frame's copy
+        // (about 25 Reals and 8 bytes), the walls' open fractions, velocities and node
+        // distances (7 Reals); per marker its position and phase, the frame's copy
         // with velocity and radius, and the sort (about 12 Reals and 16 bytes). The markers
         // are counted from the sources' bounds, an upper bound.
         const double cells = double(cells_.prod());
@@ -75,7 +83,7 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
         }
         const double markers = volume / double(h * h * h) * params_.markers_per_cell;
         const double bytes =
-            cells * (25.0 * sizeof(Real) + 8) + markers * (12.0 * sizeof(Real) + 16);
+            cells * (32.0 * sizeof(Real) + 8) + markers * (12.0 * sizeof(Real) + 16);
         check_memory_budget(
             context_, kName, bytes,
             std::to_string(long(cells)) + " cells, " + std::to_string(long(markers)) + " markers");
@@ -119,41 +127,188 @@ int nearest_obstacle(const ObstacleSet& obstacles, const Vec3& x, Real reach, bo
 
 }  // namespace
 
+namespace {
+
+/// Fraction of a triangle's area where psi, linear over it from its corner values, is > 0.
+Real triangle_open_fraction(Real a, Real b, Real c) {
+    const int open = (a > 0) + (b > 0) + (c > 0);
+    if (open == 0 || open == 3) return Real(open / 3);
+    // The corner alone on its side (a after the rotation) cuts off a similar triangle.
+    if ((open == 1) != (a > 0)) {
+        if ((open == 1) == (b > 0))
+            std::swap(a, b);
+        else
+            std::swap(a, c);
+    }
+    const Real corner = a / (a - b) * (a / (a - c));
+    return open == 1 ? corner : 1 - corner;
+}
+
+/// Fraction of a square face open to the liquid from psi at its corners in turn and at its
+/// centre, psi linear over each of the four triangles the centre makes with a side: the
+/// exact area for a plane. (The centre tells a face lying on a wall, psi = 0 all over, from
+/// one along the edge where two walls meet, psi = 0 on two sides and > 0 inside.)
+Real square_open_fraction(const Real (&corner)[4], Real centre) {
+    Real sum = 0;
+    for (int n = 0; n < 4; ++n)
+        sum += triangle_open_fraction(centre, corner[n], corner[(n + 1) % 4]);
+    return sum / 4;
+}
+
+}  // namespace
+
+Real MacLiquid::static_distance(const Vec3& x) const {
+    const Aabb& d = context_.domain;
+    Real psi = std::min((x - d.min).minCoeff(), (d.max - x).minCoeff());
+    if (const ObstacleSet* obstacles = context_.obstacles) {
+        // Farther than two cells an obstacle cuts no face whose corner is here.
+        const Real reach = 2 * params_.cell_size;
+        for (std::size_t o = 0; o < obstacles->size(); ++o) {
+            const Obstacle& ob = (*obstacles)[o];
+            if (ob.moves() || !ob.bounds().padded(reach).contains(x)) continue;
+            psi = std::min(psi, ob.distance(x));
+        }
+    }
+    return psi;
+}
+
+Real MacLiquid::snapped(Real psi) const {
+    // A wall through a node (a tank's side on the grid's edge, a box on the lattice) gives
+    // psi = 0 there up to round-off; on either side of 0 it would close half of every face
+    // along the wall.
+    return std::abs(psi) < Real(1e-5) * params_.cell_size ? Real(0) : psi;
+}
+
+template <class Psi>
+Real MacLiquid::face_open_fraction(int axis, const Vec3i& face, Psi&& psi, Real centre) const {
+    if (face[axis] == 0 || face[axis] == cells_[axis]) return 0;  // the grid box's walls
+    const Vec3i b = unit((axis + 1) % 3), c = unit((axis + 2) % 3);
+    const Real open =
+        square_open_fraction({psi(face), psi(face + b), psi(face + b + c), psi(face + c)}, centre);
+    return open < kOpenMin ? Real(0) : open;
+}
+
+template <class Psi, class Distance>
+Real MacLiquid::cell_open_volume(const Vec3i& c, Psi&& psi, Distance&& distance) const {
+    // The share of the sub-cell centres where markers are seeded (markers_per_cell of them)
+    // outside the walls: what a full cut cell holds. Only cells whose corners differ in
+    // sign are cut.
+    int open = 0;
+    for (int n = 0; n < 8; ++n) open += psi(c + Vec3i(n & 1, n >> 1 & 1, n >> 2)) >= 0;
+    if (open == 8) return 1;
+    if (open == 0) return 0;
+    const int per_axis = int(std::lround(std::cbrt(double(params_.markers_per_cell))));
+    const Real h = params_.cell_size, sub = h / Real(per_axis);
+    int inside = 0;
+    for (int b = 0; b < params_.markers_per_cell; ++b) {
+        const Vec3 local(b % per_axis + Real(0.5), (b / per_axis) % per_axis + Real(0.5),
+                         b / (per_axis * per_axis) + Real(0.5));
+        inside += distance(origin_ + h * c.cast<Real>() + sub * local) >= 0;
+    }
+    return Real(inside) / Real(params_.markers_per_cell);
+}
+
+std::optional<Vec3> MacLiquid::open_marker_site(const Vec3& jittered, const Vec3& centre) const {
+    const ObstacleSet* obstacles = context_.obstacles;
+    if (!obstacles) return jittered;
+    if (!fractional())
+        return obstacles->distance(jittered) >= 0 ? std::optional(jittered) : std::nullopt;
+    // Fractional walls: a site whose sub-cell centre is open, at the centre if the jitter
+    // took it inside, so a full cut cell holds what cell_open_volume counts.
+    if (obstacles->distance(centre) < 0) return std::nullopt;
+    return obstacles->distance(jittered) >= 0 ? jittered : centre;
+}
+
+bool MacLiquid::cell_closed(const Vec3i& c) const {
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = external_.face(a);
+        const Vec3i hi = c + unit(a);
+        if (open_[a][f.index(c.x(), c.y(), c.z())] > 0 ||
+            open_[a][f.index(hi.x(), hi.y(), hi.z())] > 0)
+            return false;
+    }
+    return true;
+}
+
+Real MacLiquid::open_fraction(int axis, const Vec3i& face) const {
+    return open_[axis][external_.face(axis).index(face.x(), face.y(), face.z())];
+}
+
 void MacLiquid::label_static_solids(const MacGrid& layout) {
-    // A cell is solid when its centre is inside an obstacle or outside the domain; faces on
-    // the grid boundary are walls too, so the domain is a closed box. A moving obstacle's
-    // cells and faces are added at each step (pose_moving_solids).
+    // Voxel walls: a cell is solid when its centre is inside an obstacle or outside the
+    // domain, and its faces are walls. Fractional walls: each face is open by the fraction
+    // of it outside, from psi at the grid nodes, and a cell is solid when all its faces are
+    // closed. Faces on the grid boundary are walls either way, so the domain is a closed box.
+    // A moving obstacle's cells and faces are added at each step (pose_moving_solids).
     const Aabb& d = context_.domain;
     const Real h = params_.cell_size;
     const auto centres = layout.make_cell_grid<std::uint8_t>();
     static_solid_.assign(layout.cell_count(), 0);
     const ObstacleSet* obstacles = context_.obstacles;
-    for_each_node(cells_, [&](int i, int j, int k) {
-        const Vec3 c = centres.position(i, j, k);
-        bool solid = !d.contains(c);
-        if (!solid && obstacles)
-            for (std::size_t o = 0; o < obstacles->size() && !solid; ++o)
-                solid = !(*obstacles)[o].moves() && (*obstacles)[o].distance(c) < 0;
-        static_solid_[centres.index(i, j, k)] = solid ? 1 : 0;
-    });
-    solid_ = static_solid_;
-    // Each face with a solid cell on a side is a wall at rest; which condition it imposes
-    // on tangential flow: the nearest obstacle's within a cell, else the grid box's.
+    for (int a = 0; a < 3; ++a) {
+        static_open_[a].assign(layout.face(a).size(), Real(1));
+        wall_velocity_[a].assign(layout.face(a).size(), Real(0));
+    }
+    if (fractional()) {
+        const Vec3i nodes = cells_ + Vec3i::Ones();
+        static_node_distance_.resize(std::size_t(nodes.prod()));
+        for_each_node(nodes, [&](int i, int j, int k) {
+            static_node_distance_[node_index({i, j, k})] =
+                snapped(static_distance(origin_ + h * Vec3(i, j, k)));
+        });
+        for (int a = 0; a < 3; ++a)
+            for_each_node(layout.face(a).dims(), [&](int i, int j, int k) {
+                static_open_[a][layout.face(a).index(i, j, k)] = face_open_fraction(
+                    a, {i, j, k},
+                    [&](const Vec3i& q) { return static_node_distance_[node_index(q)]; },
+                    snapped(static_distance(layout.face(a).position(i, j, k))));
+            });
+        open_[0] = static_open_[0], open_[1] = static_open_[1], open_[2] = static_open_[2];
+        for_each_node(cells_, [&](int i, int j, int k) {
+            static_solid_[centres.index(i, j, k)] = cell_closed({i, j, k});
+        });
+        solid_ = static_solid_;
+    } else {
+        for_each_node(cells_, [&](int i, int j, int k) {
+            const Vec3 c = centres.position(i, j, k);
+            bool solid = !d.contains(c);
+            if (!solid && obstacles)
+                for (std::size_t o = 0; o < obstacles->size() && !solid; ++o)
+                    solid = !(*obstacles)[o].moves() && (*obstacles)[o].distance(c) < 0;
+            static_solid_[centres.index(i, j, k)] = solid ? 1 : 0;
+        });
+        solid_ = static_solid_;
+        for (int a = 0; a < 3; ++a)
+            for_each_node(layout.face(a).dims(), [&](int i, int j, int k) {
+                if (face_touches_solid(a, {i, j, k}))
+                    static_open_[a][layout.face(a).index(i, j, k)] = 0;
+            });
+        open_[0] = static_open_[0], open_[1] = static_open_[1], open_[2] = static_open_[2];
+    }
+    open_volume_.assign(layout.cell_count(), Real(1));
+    if (fractional()) {
+        for_each_node(cells_, [&](int i, int j, int k) {
+            open_volume_[centres.index(i, j, k)] = cell_open_volume(
+                {i, j, k}, [&](const Vec3i& q) { return static_node_distance_[node_index(q)]; },
+                [&](const Vec3& x) { return static_distance(x); });
+        });
+    }
+    // Each closed face is a wall at rest; which condition it imposes on tangential flow:
+    // the nearest obstacle's within a cell, else the grid box's.
     for (int a = 0; a < 3; ++a) {
         const ScalarGrid<Real>& f = layout.face(a);
         face_boundary_[a].assign(f.size(), 0);
         for (int k = 0; k < f.dims().z(); ++k)  // (in order: the lists grow)
             for (int j = 0; j < f.dims().y(); ++j)
                 for (int i = 0; i < f.dims().x(); ++i) {
-                    if (!face_touches_solid(a, Vec3i(i, j, k))) continue;
                     const std::uint32_t n = std::uint32_t(f.index(i, j, k));
+                    if (static_open_[a][n] > 0) continue;
                     const int o = obstacles
                                       ? nearest_obstacle(*obstacles, f.position(i, j, k), h, false)
                                       : -1;
                     const BoundaryCondition bc =
                         o >= 0 ? (*obstacles)[std::size_t(o)].boundary : params_.domain_boundary;
                     solid_faces_[a].push_back(n);
-                    solid_face_velocity_[a].push_back(0);
                     face_boundary_[a][n] = std::uint8_t(1 + int(bc));
                 }
     }
@@ -181,9 +336,9 @@ bool MacLiquid::face_touches_moving_solid(int axis, const Vec3i& face) const {
 
 void MacLiquid::pose_moving_solids() {
     // Where the moving obstacles are now (the driver posed them at the step's start): their
-    // cells over the static ones, and their walls' velocity, the surface velocity at each
-    // face (free slip takes its normal component from it, no slip all of it). Only the
-    // cells the obstacles cover now or covered at the last pose are visited, so the cost
+    // cells and faces over the static ones, and their walls' velocity, the surface velocity
+    // at each face (free slip takes its normal component from it, no slip all of it). Only
+    // the cells the obstacles cover now or covered at the last pose are visited, so the cost
     // follows the obstacles, not the grid.
     const ObstacleSet& obstacles = *context_.obstacles;
     const Real h = params_.cell_size;
@@ -200,38 +355,85 @@ void MacLiquid::pose_moving_solids() {
     }
     const Vec3i visit_lo = lo.cwiseMin(moving_lo_), visit_hi = hi.cwiseMax(moving_hi_);
     moving_lo_ = lo, moving_hi_ = hi;
+    if ((visit_lo.array() >= visit_hi.array()).any()) {
+        for (int a = 0; a < 3; ++a) moving_faces_[a].clear();
+        return;
+    }
     const MacGrid layout(cells_, origin_, h);
     const auto centres = layout.make_cell_grid<std::uint8_t>();
-    for (int k = visit_lo.z(); k < visit_hi.z(); ++k)
-        for (int j = visit_lo.y(); j < visit_hi.y(); ++j)
-            for (int i = visit_lo.x(); i < visit_hi.x(); ++i) {
-                const std::size_t c = centres.index(i, j, k);
-                bool solid = static_solid_[c];
-                const Vec3 x = centres.position(i, j, k);
-                for (std::size_t o = 0; o < obstacles.size() && !solid; ++o)
-                    solid = obstacles[o].moves() && obstacles[o].distance(x) < 0;
-                solid_[c] = solid;
-            }
+    auto moving_distance = [&](const Vec3& x) {
+        Real psi = std::numeric_limits<Real>::infinity();
+        for (std::size_t o = 0; o < obstacles.size(); ++o)
+            if (obstacles[o].moves()) psi = std::min(psi, obstacles[o].distance(x));
+        return psi;
+    };
+    // psi over the visited box's nodes, static and moving walls together (fractional walls).
+    const Vec3i box = visit_hi - visit_lo + Vec3i::Ones();
+    std::vector<Real> psi;
+    auto box_node = [&](const Vec3i& q) {
+        const Vec3i r = q - visit_lo;
+        return (std::size_t(r.z()) * box.y() + r.y()) * box.x() + r.x();
+    };
+    if (fractional()) {
+        psi.resize(std::size_t(box.prod()));
+        for_each_node(box, [&](int i, int j, int k) {
+            const Vec3i q = visit_lo + Vec3i(i, j, k);
+            const Real fixed = static_node_distance_[node_index(q)];
+            psi[box_node(q)] =
+                std::min(fixed, snapped(moving_distance(origin_ + h * q.cast<Real>())));
+        });
+    } else {
+        for (int k = visit_lo.z(); k < visit_hi.z(); ++k)
+            for (int j = visit_lo.y(); j < visit_hi.y(); ++j)
+                for (int i = visit_lo.x(); i < visit_hi.x(); ++i) {
+                    const std::size_t c = centres.index(i, j, k);
+                    solid_[c] = static_solid_[c] || moving_distance(centres.position(i, j, k)) < 0;
+                }
+    }
     for (int a = 0; a < 3; ++a) {
         const ScalarGrid<Real>& f = layout.face(a);
-        moving_faces_[a].clear(), moving_face_velocity_[a].clear();
+        moving_faces_[a].clear();
         const Vec3i face_hi = (visit_hi + unit(a)).cwiseMin(f.dims());
         for (int k = visit_lo.z(); k < face_hi.z(); ++k)
             for (int j = visit_lo.y(); j < face_hi.y(); ++j)
                 for (int i = visit_lo.x(); i < face_hi.x(); ++i) {
                     const std::uint32_t n = std::uint32_t(f.index(i, j, k));
                     face_boundary_[a][n] = static_face_boundary_[a][n];
-                    // A face of a moving obstacle's cell takes that obstacle's surface; the
-                    // static walls' faces keep theirs even beside it.
-                    if (!face_touches_moving_solid(a, Vec3i(i, j, k))) continue;
+                    wall_velocity_[a][n] = 0;
+                    // A face a moving obstacle closes (more of) takes that obstacle's
+                    // surface; the static walls' faces keep theirs even beside it.
                     const Vec3 x = f.position(i, j, k);
+                    Real open = static_open_[a][n];
+                    if (!fractional())
+                        open = face_touches_moving_solid(a, {i, j, k}) ? Real(0) : open;
+                    else if (open > 0)
+                        open = face_open_fraction(
+                            a, {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
+                            std::min(snapped(static_distance(x)), snapped(moving_distance(x))));
+                    open_[a][n] = open;
+                    const bool moved = fractional() ? open < static_open_[a][n]
+                                                    : face_touches_moving_solid(a, {i, j, k});
+                    if (!moved) continue;
                     const Obstacle& o = obstacles[std::size_t(nearest_obstacle(
                         obstacles, x, std::numeric_limits<Real>::infinity(), true))];
+                    wall_velocity_[a][n] = o.velocity(x)[a];
+                    if (open > 0) continue;
                     moving_faces_[a].push_back(n);
-                    moving_face_velocity_[a].push_back(o.velocity(x)[a]);
                     face_boundary_[a][n] = std::uint8_t(1 + int(o.boundary));
                 }
     }
+    if (fractional())
+        for (int k = visit_lo.z(); k < visit_hi.z(); ++k)
+            for (int j = visit_lo.y(); j < visit_hi.y(); ++j)
+                for (int i = visit_lo.x(); i < visit_hi.x(); ++i) {
+                    const std::size_t c = centres.index(i, j, k);
+                    solid_[c] = cell_closed({i, j, k});
+                    open_volume_[c] = cell_open_volume(
+                        {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
+                        [&](const Vec3& x) {
+                            return std::min(static_distance(x), moving_distance(x));
+                        });
+                }
 }
 
 Vec3 MacShake::at(Real t) const {
@@ -268,6 +470,12 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
     b.read("separating_walls", p.separating_walls,
            "walls push but never pull: liquid thrown at a wall or a lid falls away from it; "
            "false holds u.n = v_wall.n both ways (the liquid sticks where it touched)");
+    std::string model = "fractional";
+    b.read_choice("walls", model, {"fractional", "voxel"},
+                  "how obstacles meet the pressure solve: fractional = each face open by its "
+                  "area outside them, smooth sloped and curved walls (Batty et al. 2007); voxel "
+                  "= cells whose centre is inside are solid, a staircase (as the paper)");
+    p.walls = model == "voxel" ? WallModel::voxel : WallModel::fractional;
     std::string walls = "free_slip";
     b.read_choice("domain_boundary", walls, {"free_slip", "no_slip"},
                   "tangential condition at the walls of the grid box (obstacles set their own)");
@@ -331,12 +539,14 @@ void MacLiquid::init(State& s) const {
                     const Vec3 local(c % n + Real(0.5), (c / n) % n + Real(0.5),
                                      c / (n * n) + Real(0.5));
                     const Vec3 jit(jitter(rng), jitter(rng), jitter(rng));
-                    const Vec3 x = corner + sub * (local + jit);
+                    const Vec3 jittered = corner + sub * (local + jit);
                     for (std::size_t q = 0; q < params_.liquid.size(); ++q) {
                         const auto& src = params_.liquid[q];
-                        if (!src.contains(x)) continue;
-                        if (context_.obstacles && context_.obstacles->distance(x) < 0) break;
-                        s.markers.position.push_back(x);
+                        if (!src.contains(jittered)) continue;
+                        const std::optional<Vec3> x =
+                            open_marker_site(jittered, corner + sub * local);
+                        if (!x) break;
+                        s.markers.position.push_back(*x);
                         velocity.push_back(src.velocity);
                         ++seeded[q];
                         break;
@@ -478,6 +688,7 @@ void MacLiquid::label_cells(State& s) const {
     s.labels.assign(s.grid.cell_count(), kAir);
     for (std::size_t c = 0; c < solid_.size(); ++c)
         s.labels[c] = solid_[c] ? kSolid : s.counts[c] > 0 ? kFluid : kAir;
+    if (fractional()) wet_cut_cells(s);
     // A cell an immersed solid reaches is part of the incompressible body too, markers or not.
     if (immersed_.cell_volume.size() == s.labels.size())
         for (std::size_t c = 0; c < solid_.size(); ++c)
@@ -487,6 +698,33 @@ void MacLiquid::label_cells(State& s) const {
     for (std::size_t e = 0; e < inflow_cells_.size(); ++e)
         if (params_.inflow[e].active(s.time))
             for (std::uint32_t c : inflow_cells_[e]) s.labels[c] = kSolid;
+}
+
+void MacLiquid::wet_cut_cells(State& s) const {
+    // A cell a wall cuts holds markers only in its open part, and one cut thin may hold none
+    // though liquid fills it all round: as AIR it would be a free surface (p = 0) inside the
+    // liquid, against the wall, and the liquid would pour into it. Its fill is read over it
+    // and its open neighbours instead (cut_cell_fill), and at 1/2 or more it is FLUID.
+    std::vector<std::uint32_t> wet;
+    for (std::size_t c = 0; c < solid_.size(); ++c)
+        if (s.labels[c] == kAir && open_volume_[c] < 1 && cut_cell_fill(s, c) >= Real(0.5))
+            wet.push_back(std::uint32_t(c));
+    for (std::uint32_t c : wet) s.labels[c] = kFluid;
+}
+
+Real MacLiquid::cut_cell_fill(const State& s, std::size_t cell) const {
+    const Vec3i q = cell_coords(cell);
+    Real markers = s.counts[cell], volume = open_volume_[cell];
+    for (int a = 0; a < 3; ++a)
+        for (int side : {-1, 1}) {
+            const Vec3i n = q + side * unit(a);
+            if ((n.array() < 0).any() || (n.array() >= cells_.array()).any() ||
+                !(open_fraction(a, side > 0 ? n : q) > 0))
+                continue;
+            const std::size_t m = (std::size_t(n.z()) * cells_.y() + n.y()) * cells_.x() + n.x();
+            markers += s.counts[m], volume += open_volume_[m];
+        }
+    return markers / (Real(params_.markers_per_cell) * volume);
 }
 
 Real MacLiquid::surface_theta(const State& s, std::size_t cell) const {
@@ -499,7 +737,10 @@ Real MacLiquid::surface_theta(const State& s, std::size_t cell) const {
 }
 
 Real MacLiquid::cell_fill(const State& s, std::size_t cell) const {
-    Real fill = Real(s.counts[cell]) / Real(params_.markers_per_cell);
+    // (a cut cell is full with its open share of markers_per_cell; one too thin for any
+    // reads its fill off its neighbours)
+    const Real capacity = Real(params_.markers_per_cell) * open_volume_[cell];
+    Real fill = capacity > Real(0.5) ? Real(s.counts[cell]) / capacity : cut_cell_fill(s, cell);
     if (immersed_.cell_volume.size() == s.counts.size()) {
         const Real h = params_.cell_size;
         fill += immersed_.cell_volume.values()[cell] / (h * h * h);
@@ -592,7 +833,8 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
                 const Vec3i q = Vec3i(i, j, k) + side * unit(a);
                 if (!cell.in_bounds(q.x(), q.y(), q.z())) continue;
                 const std::size_t m = cell.index(q.x(), q.y(), q.z());
-                if (!solid_[m] && 4 * int(s.counts[m]) < 3 * per_cell) return false;
+                if (!solid_[m] && 4 * Real(s.counts[m]) < 3 * per_cell * open_volume_[m])
+                    return false;
             }
         return true;
     };
@@ -682,10 +924,11 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
             Vec3 jit;
             for (int a = 0; a < 3; ++a)
                 jit[a] = params_.jitter * hash_unit(s.steps, std::uint64_t(c) * 64 + b, a);
-            const Vec3 x = corner + sub * (local + jit);
             // (not where an obstacle is: a cell its surface crosses holds less liquid)
-            if (context_.obstacles && context_.obstacles->distance(x) < 0) continue;
-            s.markers.position.push_back(x);
+            const std::optional<Vec3> x =
+                open_marker_site(corner + sub * (local + jit), corner + sub * local);
+            if (!x) continue;
+            s.markers.position.push_back(*x);
             phase.push_back(0);
             ++added;
             --missing;
@@ -754,10 +997,8 @@ void MacLiquid::enforce_solid_faces(State& s) const {
     // The walls at rest, then the moving obstacles' (which override the rest where both are).
     for (int a = 0; a < 3; ++a) {
         std::vector<Real>& v = s.grid.face(a).values();
-        for (std::size_t n = 0; n < solid_faces_[a].size(); ++n)
-            v[solid_faces_[a][n]] = solid_face_velocity_[a][n];
-        for (std::size_t n = 0; n < moving_faces_[a].size(); ++n)
-            v[moving_faces_[a][n]] = moving_face_velocity_[a][n];
+        for (std::uint32_t n : solid_faces_[a]) v[n] = wall_velocity_[a][n];
+        for (std::uint32_t n : moving_faces_[a]) v[n] = wall_velocity_[a][n];
     }
 }
 
@@ -793,16 +1034,37 @@ void MacLiquid::build_pressure_system(const State& s, Real dt, PoissonSystem& A,
             for (int side : {-1, 1}) {
                 const Vec3i q = Vec3i(i, j, k) + side * unit(a);
                 const std::uint8_t l = label(q.x(), q.y(), q.z());
-                const Real w = face_weight(s, a, side > 0 ? q : Vec3i(i, j, k));
+                const Vec3i face = side > 0 ? q : Vec3i(i, j, k);
+                const Real w = face_weight(s, a, face) * open_fraction(a, face);
                 if (l == kFluid) diag += scale * w;
                 if (l == kAir) diag += air * w;
             }
         A.diag[c] = diag;
-        if (unknown(i + 1, j, k)) A.plus_x[c] = -scale * face_weight(s, 0, {i + 1, j, k});
-        if (unknown(i, j + 1, k)) A.plus_y[c] = -scale * face_weight(s, 1, {i, j + 1, k});
-        if (unknown(i, j, k + 1)) A.plus_z[c] = -scale * face_weight(s, 2, {i, j, k + 1});
-        rhs[c] = -s.grid.divergence(i, j, k);
+        for (int a = 0; a < 3; ++a) {
+            const Vec3i q = Vec3i(i, j, k) + unit(a);
+            if (unknown(q.x(), q.y(), q.z()))
+                (a == 0   ? A.plus_x
+                 : a == 1 ? A.plus_y
+                          : A.plus_z)[c] = -scale * face_weight(s, a, q) * open_fraction(a, q);
+        }
+        rhs[c] = -divergence(s, i, j, k);
     });
+}
+
+Real MacLiquid::divergence(const State& s, int i, int j, int k) const {
+    // Batty et al. 2007: a face's flux is its open share's velocity plus the wall's share's.
+    Real net = 0;
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = s.grid.face(a);
+        for (int side : {0, 1}) {
+            const std::size_t n =
+                f.index(i + side * (a == 0), j + side * (a == 1), k + side * (a == 2));
+            const Real w = open_[a][n];
+            const Real flux = w * f.values()[n] + (1 - w) * wall_velocity_[a][n];
+            net += side ? flux : -flux;
+        }
+    }
+    return net / params_.cell_size;
 }
 
 bool MacLiquid::viscosity_is_implicit(Real dt) const {
@@ -827,7 +1089,7 @@ void MacLiquid::build_viscosity_system(const State& s, int a, Real dt, PoissonSy
                    s.labels[(std::size_t(c.z()) * cells_.y() + c.y()) * cells_.x() + c.x()] ==
                        kSolid;
         };
-        return solid(lo) || solid(hi);
+        return solid(lo) || solid(hi) || open_[a][f.index(i, j, k)] == 0;
     };
     std::vector<std::uint8_t> unknown(f.size(), 0);
     for_each_node(d, [&](int i, int j, int k) {
@@ -950,7 +1212,8 @@ void MacLiquid::release_from_walls(State& s, Real dt, Real tol) {
             for (int side : {-1, 1}) {
                 const Vec3i n = q + side * unit(a);
                 if (!cell.in_bounds(n.x(), n.y(), n.z()) ||
-                    s.labels[cell.index(n.x(), n.y(), n.z())] == kSolid)
+                    s.labels[cell.index(n.x(), n.y(), n.z())] == kSolid ||
+                    open_fraction(a, side > 0 ? n : q) < 1)
                     return true;
             }
         return false;
@@ -1015,6 +1278,8 @@ void MacLiquid::project_pressure(State& s, Real dt) {
             const std::size_t cl = cell.index(lo.x(), lo.y(), lo.z()), ch = cell.index(i, j, k);
             const std::uint8_t ll = s.labels[cl], lh = s.labels[ch];
             if (ll == kSolid || lh == kSolid || (ll != kFluid && lh != kFluid)) return;
+            const std::size_t n = f.index(i, j, k);
+            if (open_[a][n] == 0) return;
             // The AIR side's ghost pressure extends the linear profile that is 0 at the
             // surface: p_ghost = p (1 - 1/theta).
             const Real pl =
@@ -1022,7 +1287,6 @@ void MacLiquid::project_pressure(State& s, Real dt) {
             const Real ph =
                 lh == kFluid ? s.pressure[ch] : s.pressure[cl] * (1 - 1 / surface_theta(s, cl));
             const Real du = -k_grad * (ph - pl);  // of liquid; a solid's share: rho_l / rho_s du
-            const std::size_t n = f.index(i, j, k);
             if (!immersed || !(immersed_.mass.face(a).values()[n] > 0)) {
                 f.values()[n] += face_weight(s, a, hi) * du;
                 return;
@@ -1044,16 +1308,20 @@ void MacLiquid::project_pressure(State& s, Real dt) {
 
 void MacLiquid::extrapolate_velocity(State& s) const {
     // Foster & Fedkiw 2001: layer by layer, each unknown face takes the mean of its known
-    // neighbours on its own lattice; known = beside a FLUID cell. Faces still unknown after
-    // the band are zeroed, then walls re-imposed. Each layer reads only the previous layer's
-    // knowns, so the result does not depend on the order (or thread) of the updates.
+    // neighbours on its own lattice; known = beside a FLUID cell (and open, with fractional
+    // walls: the closed faces are extrapolated into too). Faces still unknown after the band
+    // are zeroed, then walls re-imposed. Each layer reads only the previous layer's knowns,
+    // so the result does not depend on the order (or thread) of the updates.
     const int layers = extrapolation_layers();
+    std::vector<std::uint8_t> reached[3];
     for (int a = 0; a < 3; ++a) {
         ScalarGrid<Real>& f = s.grid.face(a);
         const Vec3i d = f.dims();
-        std::vector<std::uint8_t> known(f.size(), 0);
+        std::vector<std::uint8_t>& known = reached[a];
+        known.assign(f.size(), 0);
         for_each_node(d, [&](int i, int j, int k) {
-            known[f.index(i, j, k)] = face_touches_fluid(s, a, i, j, k) ? 1 : 0;
+            const std::size_t n = f.index(i, j, k);
+            known[n] = face_touches_fluid(s, a, i, j, k) && (!fractional() || open_[a][n] > 0);
         });
         // An open nozzle's faces are known too: liquid leaving it keeps the nozzle velocity
         // instead of meeting still air faces.
@@ -1114,7 +1382,55 @@ void MacLiquid::extrapolate_velocity(State& s) const {
         for (std::size_t n = 0; n < f.size(); ++n)
             if (!known[n]) f.values()[n] = 0;
     }
+    if (fractional())
+        constrain_closed_faces(s, reached);
+    else
+        enforce_solid_faces(s);
+}
+
+void MacLiquid::constrain_closed_faces(State& s,
+                                       const std::vector<std::uint8_t> (&reached)[3]) const {
+    // Bridson 2015 §5.1 (constrain_velocity): u - ((u - v_wall).n) n at each closed face the
+    // extrapolation reached, n the nearest wall's normal (the domain box's or an obstacle's);
+    // all read before any is written, so the result does not depend on the order.
+    const Aabb& d = context_.domain;
+    const ObstacleSet* obstacles = context_.obstacles;
+    std::vector<std::pair<std::uint32_t, Real>> constrained[3];
+    for (int a = 0; a < 3; ++a) {
+        const ScalarGrid<Real>& f = s.grid.face(a);
+        for (const auto* list : {&solid_faces_[a], &moving_faces_[a]})
+            for (std::uint32_t n : *list) {
+                const Vec3i q(int(n % f.dims().x()), int(n / f.dims().x() % f.dims().y()),
+                              int(n / (std::size_t(f.dims().x()) * f.dims().y())));
+                if (!reached[a][n] || q[a] == 0 || q[a] == cells_[a]) continue;
+                const Vec3 x = f.position(q.x(), q.y(), q.z());
+                // The domain box's nearest side, unless an obstacle is nearer.
+                const Vec3 below = x - d.min, above = d.max - x;
+                int side_axis = 0;
+                Real nearest = std::numeric_limits<Real>::infinity();
+                Vec3 normal = Vec3::Zero(), wall = Vec3::Zero();
+                for (int b = 0; b < 3; ++b)
+                    for (Real gap : {below[b], above[b]})
+                        if (gap < nearest) nearest = gap, side_axis = b;
+                normal[side_axis] = below[side_axis] <= above[side_axis] ? 1 : -1;
+                BoundaryCondition bc = params_.domain_boundary;
+                if (obstacles && !obstacles->empty()) {
+                    const ObstacleHit hit = obstacles->closest(x);
+                    if (hit.index >= 0 && hit.distance < nearest) {
+                        const Obstacle& o = (*obstacles)[std::size_t(hit.index)];
+                        normal = hit.normal, wall = o.velocity(x), bc = o.boundary;
+                    }
+                }
+                const Vec3 u = s.grid.velocity(x);
+                const Real value = bc == BoundaryCondition::no_slip
+                                       ? wall[a]
+                                       : u[a] - (u - wall).dot(normal) * normal[a];
+                constrained[a].emplace_back(n, value);
+            }
+    }
     enforce_solid_faces(s);
+    for (int a = 0; a < 3; ++a)
+        for (const auto& [n, value] : constrained[a]) s.grid.face(a).values()[n] = value;
 }
 
 void MacLiquid::advect_markers(State& s, Real dt) const {
@@ -1124,7 +1440,10 @@ void MacLiquid::advect_markers(State& s, Real dt) const {
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
     // Markers stay a hair inside the grid box so they always label a cell.
     const Vec3 lo = origin_.array() + Real(1e-3) * h;
-    const Vec3 hi = (origin_ + h * cells_.cast<Real>()).array() - Real(1e-3) * h;
+    // (fractional walls: inside the domain box too, whose walls may cut the last cells)
+    const Vec3 top = origin_ + h * cells_.cast<Real>();
+    const Vec3 hi =
+        (fractional() ? top.cwiseMin(context_.domain.max) : top).array() - Real(1e-3) * h;
     parallel_for(
         0, x.size(),
         [&](std::size_t m) {

@@ -3,7 +3,8 @@
 /// Genevaux, Habibi & Dischler 2003 (PHYSICS.md §1.1-1.4, §1.8). Cells holding a marker are
 /// liquid; velocities are advected semi-Lagrangian, made viscous (explicit FTCS where stable,
 /// backward Euler otherwise), projected with a MIC(0)-preconditioned CG (ghost-fluid free
-/// surface, solid faces at the obstacle velocity) and extrapolated into the air; the markers
+/// surface; walls as the open fraction of each face, from the obstacles' signed distance, at
+/// the obstacle velocity) and extrapolated into the air and the walls; the markers
 /// ride the projected field, holes inside the bulk are reseeded, nozzles inject liquid.
 ///
 /// The coupling force of the solids (§1.6) enters through external_acceleration().
@@ -13,8 +14,11 @@
 /// @see R. Bridson, Fluid Simulation for Computer Graphics, 2nd ed. 2015 (projection, MIC(0))
 /// @see F. Gibou et al., A second-order-accurate symmetric discretization of the Poisson
 ///      equation on irregular domains, JCP 2002 (ghost-fluid free surface)
+/// @see C. Batty, F. Bertails, R. Bridson, A fast variational framework for accurate
+///      solid-fluid coupling, SIGGRAPH 2007 (fractional walls)
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -60,6 +64,13 @@ struct ImmersedSolids {
     bool empty() const { return cell_volume.size() == 0; }
 };
 
+/// How walls meet the pressure solve. `fractional`: each face is open by the fraction of its
+/// area outside the obstacles and the domain box (from their signed distance at the face's
+/// corners), which weighs its flux and its pressure term (Batty, Bertails & Bridson 2007), so
+/// sloped and curved walls are smooth. `voxel`: a cell whose centre is inside an obstacle is
+/// solid and its faces are walls, a staircase (Genevaux et al. 2003, as the paper's figures).
+enum class WallModel { fractional, voxel };
+
 struct MacLiquidParams {
     Real cell_size = 0.02;      ///< h [m], edge of the cubic MAC cells
     Real density = 1000;        ///< rho [kg/m^3]
@@ -74,6 +85,7 @@ struct MacLiquidParams {
     /// Walls push but never pull: a liquid cell beside a wall whose pressure would come out
     /// negative (the wall holding the liquid to it) is freed to p = 0 and the solve repeated.
     bool separating_walls = true;
+    WallModel walls = WallModel::fractional;
     BoundaryCondition domain_boundary = BoundaryCondition::free_slip;  ///< grid-box walls
     std::vector<Region> liquid;
     std::vector<MacInflow> inflow;
@@ -152,6 +164,13 @@ class MacLiquid {
     /// (with sample(), the adjoint of the splat). Kept only while immersed_solids() is set.
     const MacGrid& solid_velocity_change() const { return solid_change_; }
 
+    /// The divergence of cell (i, j, k) [1/s] that the projection removes: the net volume flux
+    /// out of it over h^3, each face's flux its open fraction's velocity plus the rest's wall
+    /// velocity (the plain grid divergence where no wall cuts the cell).
+    Real divergence(const State& s, int i, int j, int k) const;
+    /// The open fraction of face `face` of axis `axis` as posed now: 1 = free, 0 = wall.
+    Real open_fraction(int axis, const Vec3i& face) const;
+
     /// Assembles Bridson's Poisson matrix scaled by dt / (rho h^2) for the FLUID cells of
     /// `labels`, and the right-hand side -div u. FLUID cells flagged in `released` (if given)
     /// are no unknowns: they hold p = 0, as a surface at their centre.
@@ -178,7 +197,13 @@ class MacLiquid {
     /// Fractional distance from a FLUID cell's centre to the surface towards an AIR
     /// neighbour, from its fill: phi = 1/2 - fill at both centres, AIR having fill 0.
     Real surface_theta(const State& s, std::size_t cell) const;
-    /// min(1, markers / markers_per_cell + immersed solid volume / h^3) of a cell.
+    /// Fractional walls: the empty cut cells whose cut_cell_fill is 1/2 or more are FLUID.
+    void wet_cut_cells(State& s) const;
+    /// A cut cell's fill read over it and its open face neighbours: their markers over
+    /// markers_per_cell times their open volume.
+    Real cut_cell_fill(const State& s, std::size_t cell) const;
+    /// min(1, markers / (markers_per_cell x open volume) + immersed solid volume / h^3) of a
+    /// cell; cut_cell_fill where the open volume holds no marker site.
     Real cell_fill(const State& s, std::size_t cell) const;
     /// On each face an immersed solid reaches: the face's velocity becomes the volume flux of
     /// its liquid and solid shares, face_weight_ their mobility (1 - phi) + phi rho_l / rho_s,
@@ -198,6 +223,7 @@ class MacLiquid {
     SceneContext context_;
     Vec3i cells_ = Vec3i::Zero();
     Vec3 origin_ = Vec3::Zero();
+    bool fractional() const { return params_.walls == WallModel::fractional; }
     /// Labels the cells and faces of the domain's box and the static obstacles.
     void label_static_solids(const MacGrid& layout);
     /// Adds the moving obstacles' cells and faces where they are posed now.
@@ -205,14 +231,48 @@ class MacLiquid {
     bool face_touches_solid(int axis, const Vec3i& face) const;
     /// A side is a cell a moving obstacle makes solid now.
     bool face_touches_moving_solid(int axis, const Vec3i& face) const;
+    /// Open fraction of a face from the signed distance psi at the grid nodes (`psi(node)`)
+    /// and at the face's centre.
+    template <class Psi>
+    Real face_open_fraction(int axis, const Vec3i& face, Psi&& psi, Real centre) const;
+    /// The share of a cell's marker sites (its markers_per_cell sub-cell centres) where the
+    /// walls' `distance` is >= 0, 1 or 0 where psi at its corners (`psi(node)`) has one
+    /// sign: its open volume, as markers fill it.
+    template <class Psi, class Distance>
+    Real cell_open_volume(const Vec3i& c, Psi&& psi, Distance&& distance) const;
+    /// Where a seeded or reseeded marker goes: its jittered site if outside the obstacles
+    /// (fractional walls: if its sub-cell's centre is, and else that centre), else nowhere.
+    std::optional<Vec3> open_marker_site(const Vec3& jittered, const Vec3& centre) const;
+    /// Of a grid node (cells_ + 1 per axis) in static_node_distance_.
+    std::size_t node_index(const Vec3i& q) const {
+        return (std::size_t(q.z()) * (cells_.y() + 1) + q.y()) * (cells_.x() + 1) + q.x();
+    }
+    /// psi with round-off about 0 made 0.
+    Real snapped(Real psi) const;
+    /// Solid (fractional walls): all six faces closed.
+    bool cell_closed(const Vec3i& c) const;
+    /// Fractional walls: the closed faces near the liquid take the extrapolated velocity
+    /// with its normal component relative to the wall removed (free slip) or the wall's
+    /// velocity (no slip), so liquid slides along a sloped wall instead of stopping at it.
+    void constrain_closed_faces(State& s, const std::vector<std::uint8_t> (&reached)[3]) const;
+    /// Signed distance [m] of the domain box's inside and the static obstacles (< 0 in solid).
+    Real static_distance(const Vec3& x) const;
 
-    /// per cell: centre inside an obstacle or outside the domain, now
+    /// per cell: solid now (voxel: centre inside an obstacle or outside the domain;
+    /// fractional: every face closed)
     std::vector<std::uint8_t> solid_;
     std::vector<std::uint8_t> static_solid_;  ///< the same for the static obstacles alone
-    /// Faces with a solid cell (or the grid boundary) on a side: index and wall velocity,
-    /// of the walls at rest, and of the cells the moving obstacles make solid as posed now.
+    /// Per cell its open volume fraction, 1 with voxel walls: a full cell a wall cuts holds
+    /// that fraction of markers_per_cell.
+    std::vector<Real> open_volume_;
+    /// Per face its open fraction (now, and of the walls at rest alone) and the velocity of
+    /// the wall covering the rest [m/s] (0 but at moving obstacles).
+    std::vector<Real> open_[3], static_open_[3], wall_velocity_[3];
+    /// psi at the grid nodes of the walls at rest (fractional walls).
+    std::vector<Real> static_node_distance_;
+    /// The closed faces (open fraction 0), which carry the wall velocity: of the walls at
+    /// rest, and of the moving obstacles as posed now.
     std::vector<std::uint32_t> solid_faces_[3], moving_faces_[3];
-    std::vector<Real> solid_face_velocity_[3], moving_face_velocity_[3];
     /// Per face: 0 = free, else 1 + BoundaryCondition of the solid it borders (now, and of
     /// the walls at rest alone).
     std::vector<std::uint8_t> face_boundary_[3], static_face_boundary_[3];

@@ -91,19 +91,21 @@ double max_face_speed(const MacGrid& g) {
     return m;
 }
 
-/// The largest |div u| over the FLUID cells the projection holds to zero: all of them but
-/// those it freed from a wall pulling them (`solver`'s released_cells(), when given).
-double max_fluid_divergence(const MacLiquid::State& s, const MacLiquid* solver = nullptr) {
+/// The largest |div u| (as the projection measures it: walls cut cells) over the FLUID cells
+/// the projection holds to zero: all of them, or (skip_released) all but those it freed from
+/// a wall pulling them.
+double max_fluid_divergence(const MacLiquid::State& s, const MacLiquid& solver,
+                            bool skip_released = true) {
     const Vec3i n = s.grid.cells();
+    const auto& freed = solver.released_cells();
     double m = 0;
     for (int k = 0; k < n.z(); ++k)
         for (int j = 0; j < n.y(); ++j)
             for (int i = 0; i < n.x(); ++i) {
                 const std::size_t c = (std::size_t(k) * n.y() + j) * n.x() + i;
-                const bool released =
-                    solver && !solver->released_cells().empty() && solver->released_cells()[c];
+                const bool released = skip_released && !freed.empty() && freed[c];
                 if (s.labels[c] == MacLiquid::kFluid && !released)
-                    m = std::max(m, double(std::abs(s.grid.divergence(i, j, k))));
+                    m = std::max(m, double(std::abs(solver.divergence(s, i, j, k))));
             }
     return m;
 }
@@ -136,9 +138,9 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
         solver.advect_velocity(s, dt);
         solver.add_forces(s, dt);
         solver.enforce_solid_faces(s);
-        const double before = max_fluid_divergence(s);
+        const double before = max_fluid_divergence(s, solver, false);
         solver.project_pressure(s, dt);
-        const double after = max_fluid_divergence(s, &solver), umax = max_face_speed(s.grid);
+        const double after = max_fluid_divergence(s, solver), umax = max_face_speed(s.grid);
         ASSERT_TRUE(solver.last_pcg().converged) << "step " << step;
         // div after projection is minus the PCG residual, plus round-off: of the update and,
         // in float, the drift of CG's recursive residual from the true one.
@@ -146,7 +148,7 @@ TEST(MacLiquid, ProjectionMakesEveryLiquidCellDivergenceFree) {
         worst = std::max(worst, after * h / umax);
         solver.extrapolate_velocity(s);
         // Extrapolation touches only faces away from the liquid.
-        EXPECT_EQ(max_fluid_divergence(s, &solver), after);
+        EXPECT_EQ(max_fluid_divergence(s, solver), after);
         solver.advect_markers(s, dt);
         s.time += dt;
     }
@@ -176,7 +178,7 @@ TEST(MacLiquid, APistonDrivesTheLiquidWithoutLosingIt) {
         tank.obstacles.set_time(s.time);
         const Real dt = std::min({solver.max_stable_dt(s), Real(0.02), Real(2) - s.time});
         solver.step(s, dt);
-        worst_divergence = std::max(worst_divergence, max_fluid_divergence(s, &solver) *
+        worst_divergence = std::max(worst_divergence, max_fluid_divergence(s, solver) *
                                                           p.cell_size / max_face_speed(s.grid));
         worst_volume = std::max(worst_volume, std::abs(solver.liquid_volume(s) / v0 - 1));
         tank.obstacles.set_time(s.time);
@@ -264,6 +266,152 @@ TEST(MacLiquid, StillWaterOnASlopeTiltedThirtyDegreesStaysStill) {
             separating ? "separating" : "holding", fastest, bound, s.markers.size());
         EXPECT_LT(fastest, bound);
     }
+}
+
+/// Free space inside a sphere or (axis z) a cylinder of radius R about `centre`, solid
+/// outside: a bowl or a drum to hold liquid, curved walls every cell cuts differently.
+class RoundContainer : public Obstacle {
+  public:
+    RoundContainer(Vec3 centre, Real radius, bool cylinder)
+        : Obstacle("container"), centre_(centre), radius_(radius), cylinder_(cylinder) {}
+    Real distance(const Vec3& p) const override {
+        Vec3 r = p - centre_;
+        if (cylinder_) r.z() = 0;
+        return radius_ - r.norm();
+    }
+    Aabb bounds() const override {
+        const Real inf = std::numeric_limits<Real>::infinity();
+        return {Vec3::Constant(-inf), Vec3::Constant(inf)};
+    }
+    const char* type() const override { return "round_container"; }
+
+  private:
+    Vec3 centre_;
+    Real radius_;
+    bool cylinder_;
+};
+
+TEST(MacLiquid, FaceFractionsOfATiltedPlaneAreItsAreas) {
+    // psi of a plane is linear, so each face's open fraction (marching squares over its four
+    // triangles) is the exact area of the face above the plane (below a tenth: closed),
+    // checked against a 200 x 200 midpoint count.
+    ObstacleSet obstacles;
+    const Vec3 point(0.2, 0.13, 0.2), normal = Vec3(0.4, 1, 0.25).normalized();
+    obstacles.add(std::make_unique<PlaneObstacle>("floor", point, normal));
+    SceneContext context;
+    context.domain = {Vec3::Zero(), Vec3::Constant(0.4)};
+    context.obstacles = &obstacles;
+    const Real h = 0.04;
+    MacLiquid solver(params(h, {box(Vec3(0, 0.2, 0), Vec3(0.4, 0.3, 0.4))}), context);
+    constexpr int kSamples = 200;
+    double worst = 0;
+    int cut = 0;
+    for (int a = 0; a < 3; ++a) {
+        const int b = (a + 1) % 3, c = (a + 2) % 3;
+        // (off the grid box's walls: where the plane meets them psi is the smaller of two
+        // distances, not linear)
+        for (int k = 1; k < 9; ++k)
+            for (int j = 1; j < 9; ++j)
+                for (int i = 1; i < 10; ++i) {
+                    Vec3i face;
+                    face[a] = i, face[b] = j, face[c] = k;
+                    int open = 0;
+                    for (int u = 0; u < kSamples; ++u)
+                        for (int v = 0; v < kSamples; ++v) {
+                            Vec3 x = h * face.cast<Real>();
+                            x[b] += h * (u + Real(0.5)) / kSamples;
+                            x[c] += h * (v + Real(0.5)) / kSamples;
+                            open += (x - point).dot(normal) > 0;
+                        }
+                    double exact = double(open) / (kSamples * kSamples);
+                    if (exact < 0.1) exact = 0;  // a sliver is closed
+                    cut += exact > 0 && exact < 1;
+                    worst = std::max(worst, std::abs(solver.open_fraction(a, face) - exact));
+                }
+    }
+    std::printf("[ info ] tilted plane: %d faces cut, worst open fraction error %.2g\n", cut,
+                worst);
+    EXPECT_GT(cut, 50);
+    EXPECT_LT(worst, 2.0 / kSamples);
+}
+
+TEST(MacLiquid, StillWaterInASphericalBowlStaysStill) {
+    // A sphere half full of water at rest, its wall cut by every cell differently: the
+    // fractional walls hold it still, the fastest marker below 1 % of sqrt(g R) over 1 s.
+    const Real R = 0.2;
+    ObstacleSet obstacles;
+    obstacles.add(std::make_unique<RoundContainer>(Vec3::Constant(0.22), R, false));
+    SceneContext context;
+    context.domain = {Vec3::Zero(), Vec3::Constant(0.44)};
+    context.obstacles = &obstacles;
+    MacLiquid solver(params(0.02, {box(Vec3::Zero(), Vec3(0.44, 0.22, 0.44))}), context);
+    MacLiquid::State s;
+    solver.init(s);
+    const double v0 = solver.liquid_volume(s);
+    double fastest = 0;
+    while (s.time < 1) {
+        solver.step(s, std::min(solver.max_stable_dt(s), Real(1) / 60));
+        const ParticleSet frame = solver.frame(s);
+        double f = 0;
+        Vec3 at;
+        for (std::size_t m = 0; m < frame.size(); ++m)
+            if (frame.vector("v")[m].norm() > f)
+                f = frame.vector("v")[m].norm(), at = frame.position[m];
+        for (const Vec3& u : frame.vector("v")) fastest = std::max(fastest, double(u.norm()));
+    }
+    const double bound = 0.01 * std::sqrt(9.81 * R);
+    const double volume = solver.liquid_volume(s) / v0 - 1;
+    std::printf(
+        "[ info ] still water in a sphere: fastest marker %.3g m/s over 1 s (bound %.3g), "
+        "volume %+.2f %%\n",
+        fastest, bound, 100 * volume);
+    EXPECT_LT(fastest, bound);
+    EXPECT_LT(std::abs(volume), 0.03);
+}
+
+/// The kinetic energy left after `seconds` of a drum of liquid set spinning as a rigid body
+/// at 2 rad/s about its axis round an air core of radius R/4, without gravity, free slip:
+/// p = rho omega^2 (r^2 - r_core^2) / 2 holds it, and the exact solution keeps spinning.
+double spin_energy_left(WallModel walls, Real seconds, Real h) {
+    const Real R = 0.2, omega = 2;
+    const Vec3 centre(0.22, 0.22, 0.02);
+    ObstacleSet obstacles;
+    obstacles.add(std::make_unique<RoundContainer>(centre, R, true));
+    SceneContext context = weightless(Vec3(0.44, 0.44, 0.04));
+    context.obstacles = &obstacles;
+    MacLiquidParams p = params(h, {box(Vec3::Zero(), Vec3(0.44, 0.44, 0.04))});
+    p.walls = walls;
+    p.separating_walls = false;  // a full drum: no wall pulls, none is freed
+    MacLiquid solver(p, context);
+    MacLiquid::State s;
+    solver.init(s);
+    std::vector<std::uint8_t> outside_core(s.markers.size());
+    for (std::size_t m = 0; m < outside_core.size(); ++m)
+        outside_core[m] = (s.markers.position[m] - centre).head<2>().norm() > R / 4;
+    s.markers.keep_if(outside_core);
+    fill_faces(s.grid, 0, [&](const Vec3& x) { return -omega * (x.y() - centre.y()); });
+    fill_faces(s.grid, 1, [&](const Vec3& x) { return omega * (x.x() - centre.x()); });
+    fill_faces(s.grid, 2, [&](const Vec3&) { return Real(0); });
+    solver.label_cells(s);
+    solver.project_pressure(s, Real(1e-3));  // the field as the walls let it through
+    solver.extrapolate_velocity(s);
+    const double e0 = solver.stats(s)["kinetic_energy_j"].get<double>();
+    while (s.time < seconds) solver.step(s, std::min(solver.max_stable_dt(s), Real(1) / 60));
+    return solver.stats(s)["kinetic_energy_j"].get<double>() / e0;
+}
+
+TEST(MacLiquid, FractionalWallsKeepADrumOfLiquidSpinning) {
+    // Rigid rotation in a round drum is a steady flow of the Euler equations. Against a
+    // staircase of voxels it sheds energy into eddies at every step; along fractional walls
+    // it slides, and mostly the advection's own dissipation remains. At R = 10 cells after
+    // 1 s: 0.62 of the energy left against 0.32; at R = 20 cells 0.84 against 0.47.
+    const double fractional = spin_energy_left(WallModel::fractional, 1, 0.02);
+    const double voxel = spin_energy_left(WallModel::voxel, 1, 0.02);
+    std::printf(
+        "[ info ] spinning drum after 1 s: kinetic energy left %.3f fractional, %.3f voxel\n",
+        fractional, voxel);
+    EXPECT_GT(fractional, 0.55);
+    EXPECT_GT(fractional, 1.6 * voxel);
 }
 
 TEST(MacLiquid, HydrostaticTankStaysAtRest) {
