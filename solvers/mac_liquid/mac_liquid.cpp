@@ -179,13 +179,17 @@ Real MacLiquid::snapped(Real psi) const {
     return std::abs(psi) < Real(1e-5) * params_.cell_size ? Real(0) : psi;
 }
 
-template <class Psi>
-Real MacLiquid::face_open_fraction(int axis, const Vec3i& face, Psi&& psi, Real centre) const {
+template <class Psi, class Centre>
+Real MacLiquid::face_open_fraction(int axis, const Vec3i& face, Psi&& psi, Centre&& centre) const {
     if (face[axis] == 0 || face[axis] == cells_[axis]) return 0;  // the grid box's walls
     const Vec3i b = unit((axis + 1) % 3), c = unit((axis + 2) % 3);
-    const Real open =
-        square_open_fraction({psi(face), psi(face + b), psi(face + b + c), psi(face + c)}, centre);
-    return open < kOpenMin ? Real(0) : open;
+    const Real corner[4] = {psi(face), psi(face + b), psi(face + b + c), psi(face + c)};
+    int open = 0, closed = 0;
+    for (Real v : corner) open += v > 0, closed += v < 0;
+    if (open == 4) return 1;
+    if (closed == 4) return 0;
+    const Real fraction = square_open_fraction(corner, centre());
+    return fraction < kOpenMin ? Real(0) : fraction;
 }
 
 template <class Psi, class Distance>
@@ -261,7 +265,7 @@ void MacLiquid::label_static_solids(const MacGrid& layout) {
                 static_open_[a][layout.face(a).index(i, j, k)] = face_open_fraction(
                     a, {i, j, k},
                     [&](const Vec3i& q) { return static_node_distance_[node_index(q)]; },
-                    snapped(static_distance(layout.face(a).position(i, j, k))));
+                    [&] { return snapped(static_distance(layout.face(a).position(i, j, k))); });
             });
         open_[0] = static_open_[0], open_[1] = static_open_[1], open_[2] = static_open_[2];
         for_each_node(cells_, [&](int i, int j, int k) {
@@ -409,7 +413,10 @@ void MacLiquid::pose_moving_solids() {
                     else if (open > 0)
                         open = face_open_fraction(
                             a, {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
-                            std::min(snapped(static_distance(x)), snapped(moving_distance(x))));
+                            [&] {
+                                return std::min(snapped(static_distance(x)),
+                                                snapped(moving_distance(x)));
+                            });
                     open_[a][n] = open;
                     const bool moved = fractional() ? open < static_open_[a][n]
                                                     : face_touches_moving_solid(a, {i, j, k});

@@ -232,9 +232,9 @@ class MacLiquid {
     /// A side is a cell a moving obstacle makes solid now.
     bool face_touches_moving_solid(int axis, const Vec3i& face) const;
     /// Open fraction of a face from the signed distance psi at the grid nodes (`psi(node)`)
-    /// and at the face's centre.
-    template <class Psi>
-    Real face_open_fraction(int axis, const Vec3i& face, Psi&& psi, Real centre) const;
+    /// and, where its corners do not settle it, at the face's centre (`centre()`).
+    template <class Psi, class Centre>
+    Real face_open_fraction(int axis, const Vec3i& face, Psi&& psi, Centre&& centre) const;
     /// The share of a cell's marker sites (its markers_per_cell sub-cell centres) where the
     /// walls' `distance` is >= 0, 1 or 0 where psi at its corners (`psi(node)`) has one
     /// sign: its open volume, as markers fill it.
