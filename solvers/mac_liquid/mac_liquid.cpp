@@ -759,7 +759,8 @@ Real MacLiquid::liquid_volume(const State& s) const {
     double sum = 0;
     for (std::size_t c = 0; c < s.counts.size(); ++c)
         if (!solid_[c])
-            sum += std::min(1.0, double(s.counts[c]) / double(params_.markers_per_cell));
+            sum += std::min(double(open_volume_[c]),
+                            double(s.counts[c]) / double(params_.markers_per_cell));
     const double h = params_.cell_size;
     return Real(sum * h * h * h);
 }
@@ -832,6 +833,13 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
     count_markers(s);
     const int per_cell = params_.markers_per_cell;
     const int n = int(std::lround(std::cbrt(double(per_cell))));
+    // What a full cell holds: a cut one only its open share (open_marker_site never seeds
+    // more), at least one. Topping up or thinning cut cells to markers_per_cell grew the
+    // liquid along a sloped beach by 5 % in a second: markers bunch in cut cells, whose
+    // velocities are divergence-free as fluxes, not pointwise.
+    auto full = [&](std::size_t c) {
+        return std::max(1, int(std::lround(Real(per_cell) * open_volume_[c])));
+    };
     const Real h = params_.cell_size, sub = h / Real(n);
     const auto cell = s.grid.make_cell_grid<std::uint8_t>();
     auto interior = [&](int i, int j, int k) {
@@ -853,9 +861,9 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
             for (int i = 0; i < cells_.x(); ++i) {
                 const std::size_t c = cell.index(i, j, k);
                 if (solid_[c] || s.labels[c] == kSolid) continue;  // solids and open nozzles
-                if (int(s.counts[c]) > 2 * per_cell) {
+                if (int(s.counts[c]) > 2 * full(c)) {
                     thin.push_back(std::uint32_t(c));
-                } else if (s.counts[c] < per_cell && interior(i, j, k) &&
+                } else if (s.counts[c] < full(c) && interior(i, j, k) &&
                            (reseed_exclusion_.empty() || !reseed_exclusion_[c])) {
                     slot[c] = std::int32_t(fill.size());
                     fill.push_back(std::uint32_t(c));
@@ -889,7 +897,7 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
                 const std::size_t qi = cell.index(q.x(), q.y(), q.z());
                 if (solid_[qi] || s.labels[qi] == kSolid || s.counts[qi] == 0 || slot[qi] >= 0)
                     continue;
-                const int free = per_cell - int(s.counts[qi]) - int(moved_in[qi]);
+                const int free = full(qi) - int(s.counts[qi]) - int(moved_in[qi]);
                 if (free > room) room = free, best = int(qi);
             }
         if (best < 0) return false;
@@ -909,7 +917,7 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
         const Vec3i c = g.array().floor().cast<int>();
         if (!cell.in_bounds(c.x(), c.y(), c.z())) continue;
         const std::size_t ci = cell.index(c.x(), c.y(), c.z());
-        if (crowded[ci] && kept[ci]++ >= per_cell && !(near_moving(c) && relocate(m, c)))
+        if (crowded[ci] && kept[ci]++ >= full(ci) && !(near_moving(c) && relocate(m, c)))
             keep[m] = 0;
         if (slot[ci] >= 0) {
             const Vec3i b = ((g - c.cast<Real>()) * Real(n)).array().floor().cast<int>().min(n - 1);
@@ -924,7 +932,7 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
     for (std::size_t q = 0; q < fill.size(); ++q) {
         const std::uint32_t c = fill[q];
         const Vec3 corner = origin_ + h * cell_coords(c).cast<Real>();
-        int missing = per_cell - s.counts[c];
+        int missing = full(c) - s.counts[c];
         for (int b = 0; b < n * n * n && missing > 0; ++b) {
             if (occupied[q] >> b & 1) continue;
             const Vec3 local(b % n + Real(0.5), (b / n) % n + Real(0.5), b / (n * n) + Real(0.5));
@@ -1551,7 +1559,8 @@ Json MacLiquid::stats(const State& s) const {
                 const std::size_t c = (std::size_t(k) * n.y() + j) * n.x() + i;
                 if (s.labels.empty() || s.labels[c] != kFluid) continue;
                 const double fill =
-                    std::min(1.0, double(s.counts[c]) / double(params_.markers_per_cell));
+                    std::min(double(open_volume_[c]),
+                             double(s.counts[c]) / double(params_.markers_per_cell));
                 const Vec3 centre = s.grid.origin() + h * Vec3(i + 0.5, j + 0.5, k + 0.5);
                 volume += fill * cell_volume;
                 energy += 0.5 * params_.density * fill * cell_volume *

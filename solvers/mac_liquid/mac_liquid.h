@@ -118,7 +118,8 @@ class MacLiquid {
     Real max_stable_dt(const State& s) const;
     void step(State& s, Real dt);
     ParticleSet frame(const State& s) const;
-    /// Liquid volume (the filled cells' fill, min(1, markers / markers_per_cell), times h^3),
+    /// Liquid volume (the filled cells' fill, min(open volume, markers / markers_per_cell),
+    /// times h^3),
     /// its kinetic energy from the cell-centre velocities, and the last pressure solve.
     Json stats(const State& s) const;
     std::vector<std::string> phase_names() const { return {"liquid"}; }
@@ -145,8 +146,8 @@ class MacLiquid {
     /// Viscosity is explicit (FTCS) when nu dt / h^2 <= 1/6, its stability bound, and
     /// implicit (backward Euler, solved by PCG) above it.
     bool viscosity_is_implicit(Real dt) const;
-    /// The liquid volume the markers fill: sum over cells of min(1, count/markers_per_cell)
-    /// h^3 [m^3], from the counts of the last label_cells.
+    /// The liquid volume the markers fill: sum over cells of min(open volume,
+    /// count/markers_per_cell) h^3 [m^3], from the counts of the last label_cells.
     Real liquid_volume(const State& s) const;
 
     /// Extra acceleration [m/s^2] on the faces (the coupling field a_int of §1.6), added to

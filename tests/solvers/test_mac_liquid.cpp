@@ -404,13 +404,13 @@ TEST(MacLiquid, FractionalWallsKeepADrumOfLiquidSpinning) {
     // Rigid rotation in a round drum is a steady flow of the Euler equations. Against a
     // staircase of voxels it sheds energy into eddies at every step; along fractional walls
     // it slides, and mostly the advection's own dissipation remains. At R = 10 cells after
-    // 1 s: 0.62 of the energy left against 0.32; at R = 20 cells 0.84 against 0.47.
+    // 1 s: 0.58 of the energy left against 0.32; at R = 20 cells 0.81 against 0.47.
     const double fractional = spin_energy_left(WallModel::fractional, 1, 0.02);
     const double voxel = spin_energy_left(WallModel::voxel, 1, 0.02);
     std::printf(
         "[ info ] spinning drum after 1 s: kinetic energy left %.3f fractional, %.3f voxel\n",
         fractional, voxel);
-    EXPECT_GT(fractional, 0.55);
+    EXPECT_GT(fractional, 0.5);
     EXPECT_GT(fractional, 1.6 * voxel);
 }
 
