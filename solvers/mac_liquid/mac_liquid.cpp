@@ -471,6 +471,12 @@ MacLiquidParams MacLiquid::read_params(JsonReader& b) {
            "pressure solve stops at max|residual| <= tolerance * max|divergence| [-]");
     b.read("pcg_max_iterations", p.pcg_max_iterations, Range::closed(1, 100000),
            "iteration cap of the pressure solve [-]");
+    std::string preconditioner = "multigrid";
+    b.read_choice("preconditioner", preconditioner, {"multigrid", "mic0"},
+                  "of the pressure (and implicit viscosity) solve: multigrid = a V-cycle per "
+                  "iteration, iterations nearly independent of the grid, parallel; mic0 = "
+                  "incomplete Cholesky, cheaper per iteration, more of them on big grids");
+    p.preconditioner = preconditioner == "mic0" ? Preconditioner::mic0 : Preconditioner::multigrid;
     b.read("reseed", p.reseed,
            "keep the marker density even: cells inside the liquid are topped up to "
            "markers_per_cell, cells beyond twice it are thinned out");
@@ -1155,7 +1161,8 @@ void MacLiquid::apply_viscosity(State& s, Real dt) {
         std::vector<Real>& face = s.grid.face(a).values();
         if (implicit) {
             const PcgStats st =
-                solve_pcg(A, rhs, u, params_.pcg_tolerance, params_.pcg_max_iterations, work_);
+                solve_pcg(A, rhs, u, params_.pcg_tolerance, params_.pcg_max_iterations, work_,
+                          params_.preconditioner);
             viscosity_pcg_.iterations += st.iterations;
             viscosity_pcg_.residual = std::max(viscosity_pcg_.residual, st.residual);
             viscosity_pcg_.rhs = std::max(viscosity_pcg_.rhs, st.rhs);
@@ -1242,7 +1249,8 @@ void MacLiquid::release_from_walls(State& s, Real dt, Real tol) {
             if (s.pressure[c] < 0 && at_wall(c)) released_[c] = 1, any = true;
         if (!any) break;
         build_pressure_system(s, dt, system_, rhs_, &released_);
-        pcg_ = solve_pcg(system_, rhs_, s.pressure, tol, params_.pcg_max_iterations, work_);
+        pcg_ = solve_pcg(system_, rhs_, s.pressure, tol, params_.pcg_max_iterations, work_,
+                         params_.preconditioner);
         iterations += pcg_.iterations;
         for (std::size_t c = 0; c < released_.size(); ++c)
             if (released_[c]) s.pressure[c] = 0;
@@ -1257,7 +1265,8 @@ void MacLiquid::project_pressure(State& s, Real dt) {
     // Below ~20 ulps the residual recurrence of CG in float stagnates: never ask for less.
     const Real tol =
         std::max(params_.pcg_tolerance, Real(20) * std::numeric_limits<Real>::epsilon());
-    pcg_ = solve_pcg(A, rhs, s.pressure, tol, params_.pcg_max_iterations, work_);
+    pcg_ = solve_pcg(A, rhs, s.pressure, tol, params_.pcg_max_iterations, work_,
+                     params_.preconditioner);
     if (params_.separating_walls) release_from_walls(s, dt, tol);
     if (!pcg_.converged)
         log::warn(

@@ -81,6 +81,8 @@ struct MacLiquidParams {
     Real cfl = 1;               ///< max cells a sample moves per substep [-]
     Real pcg_tolerance = 1e-6;  ///< stop at max|r| <= tol max|b| [-]
     int pcg_max_iterations = 500;
+    /// Of the pressure and implicit viscosity solves (pressure_solver.h).
+    Preconditioner preconditioner = Preconditioner::multigrid;
     bool reseed = true;  ///< refill cells inside the liquid that lost their markers
     /// Walls push but never pull: a liquid cell beside a wall whose pressure would come out
     /// negative (the wall holding the liquid to it) is freed to p = 0 and the solve repeated.

@@ -7,9 +7,14 @@
 namespace tide::solvers {
 namespace {
 
-/// Calls body(row) for every unknown, slab by slab in parallel.
+/// Calls body(row) for every unknown, slab by slab in parallel (in order on a small system,
+/// where the threads would cost more than the work: the multigrid's coarse levels).
 template <class Body>
 void for_rows(const PoissonSystem& A, Body&& body) {
+    if (A.rows.size() < 8192) {
+        for (std::uint32_t c : A.rows) body(c);
+        return;
+    }
     parallel_for(
         0, std::size_t(A.dims.z()),
         [&](std::size_t k) {
@@ -116,7 +121,169 @@ void apply_mic0(const PoissonSystem& A, const std::vector<Real>& precon, const s
     });
 }
 
+/// A V-cycle's smoothing: red-black Gauss-Seidel sweeps (a red then a black half each)
+/// before the coarse correction, black-red ones after it.
+constexpr int kSmoothingSweeps = 2;
+/// Coarsening stops at this many unknowns, which kCoarsestSweeps symmetric sweeps solve.
+constexpr std::size_t kCoarsestUnknowns = 64;
+constexpr int kCoarsestSweeps = 8;
+/// Piecewise-constant aggregation makes P^T A P twice as stiff as the coarse grid's own
+/// Laplacian (its coarse correction comes out half as large); halving it is the usual remedy.
+constexpr Real kGalerkinScale = Real(0.5);
+
+Vec3i coords(const Vec3i& dims, std::size_t c) {
+    return {int(c % std::size_t(dims.x())), int(c / std::size_t(dims.x()) % std::size_t(dims.y())),
+            int(c / (std::size_t(dims.x()) * std::size_t(dims.y())))};
+}
+
+std::size_t index(const Vec3i& dims, const Vec3i& q) {
+    return (std::size_t(q.z()) * std::size_t(dims.y()) + std::size_t(q.y())) *
+               std::size_t(dims.x()) +
+           std::size_t(q.x());
+}
+
+/// The coarse level of `fine`: 2x2x2 cells aggregated, the Galerkin operator P^T A P (scaled)
+/// of piecewise-constant prolongation, which keeps the 7-point layout: a coarse coupling
+/// sums the fine couplings across the coarse face, a coarse diagonal the children's
+/// diagonals and twice their couplings among themselves.
+void coarsen(const PoissonSystem& fine, PoissonSystem& coarse) {
+    const Vec3i cd = (fine.dims + Vec3i::Ones()) / 2;
+    std::vector<std::uint8_t> unknown(std::size_t(cd.prod()), 0);
+    for (std::uint32_t c : fine.rows) unknown[index(cd, coords(fine.dims, c) / 2)] = 1;
+    coarse.reset(cd, unknown);
+    for_rows(coarse, [&](std::uint32_t parent) {
+        const Vec3i base = 2 * coords(cd, parent);
+        Real diag = 0, plus[3] = {0, 0, 0};
+        for (int child = 0; child < 8; ++child) {
+            const Vec3i d(child & 1, child >> 1 & 1, child >> 2);
+            const Vec3i f = base + d;
+            if ((f.array() >= fine.dims.array()).any()) continue;
+            const std::size_t c = index(fine.dims, f);
+            diag += fine.diag[c];
+            const Real couplings[3] = {fine.plus_x[c], fine.plus_y[c], fine.plus_z[c]};
+            for (int a = 0; a < 3; ++a)
+                (d[a] == 0 ? diag : plus[a]) += (d[a] == 0 ? 2 : 1) * couplings[a];
+        }
+        coarse.diag[parent] = kGalerkinScale * diag;
+        coarse.plus_x[parent] = kGalerkinScale * plus[0];
+        coarse.plus_y[parent] = kGalerkinScale * plus[1];
+        coarse.plus_z[parent] = kGalerkinScale * plus[2];
+    });
+}
+
+/// The unknowns of A split by the parity of i + j + k (red 0, black 1), in row order.
+void split_colours(const PoissonSystem& A, std::vector<std::uint32_t> (&colours)[2]) {
+    const std::size_t sy = std::size_t(A.dims.x()), sz = sy * std::size_t(A.dims.y());
+    colours[0].clear(), colours[1].clear();
+    for (std::uint32_t c : A.rows)
+        colours[(c % sy + c / sy % std::size_t(A.dims.y()) + c / sz) % 2].push_back(c);
+}
+
+/// One half sweep of red-black Gauss-Seidel over the unknowns of one colour, each from its
+/// neighbours of the other (so the half sweep is parallel and its result independent of the
+/// order). A zero row (a cell walled in) is left as it is.
+void gauss_seidel(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& x,
+                  const std::vector<std::uint32_t>& colour) {
+    const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
+                      sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y()), n = A.cells();
+    auto relax = [&](std::size_t r) {
+        const std::uint32_t c = colour[r];
+        if (!(A.diag[c] > 0)) return;
+        Real sum = b[c];
+        if (c >= sx) sum -= A.plus_x[c - sx] * x[c - sx];
+        if (c + sx < n) sum -= A.plus_x[c] * x[c + sx];
+        if (c >= sy) sum -= A.plus_y[c - sy] * x[c - sy];
+        if (c + sy < n) sum -= A.plus_y[c] * x[c + sy];
+        if (c >= sz) sum -= A.plus_z[c - sz] * x[c - sz];
+        if (c + sz < n) sum -= A.plus_z[c] * x[c + sz];
+        x[c] = sum / A.diag[c];
+    };
+    if (colour.size() < 4096)
+        for (std::size_t r = 0; r < colour.size(); ++r) relax(r);
+    else
+        parallel_for(0, colour.size(), relax, 2048);
+}
+
+/// r = b - A x on the unknowns.
+void residual(const PoissonSystem& A, const std::vector<Real>& b, const std::vector<Real>& x,
+              std::vector<Real>& r) {
+    const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
+                      sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y()), n = A.cells();
+    for_rows(A, [&](std::uint32_t c) {
+        Real v = b[c] - A.diag[c] * x[c];
+        if (c >= sx) v -= A.plus_x[c - sx] * x[c - sx];
+        if (c + sx < n) v -= A.plus_x[c] * x[c + sx];
+        if (c >= sy) v -= A.plus_y[c - sy] * x[c - sy];
+        if (c + sy < n) v -= A.plus_y[c] * x[c + sy];
+        if (c >= sz) v -= A.plus_z[c - sz] * x[c - sz];
+        if (c + sz < n) v -= A.plus_z[c] * x[c + sz];
+        r[c] = v;
+    });
+}
+
+/// x = the V-cycle's approximation of A^-1 b from x = 0, at `level` of the hierarchy
+/// (0 = A itself, whose b, x and residual scratch the caller gives).
+void v_cycle(const PoissonSystem& A0, PcgWorkspace& w, std::size_t level,
+             const std::vector<Real>& b, std::vector<Real>& x, std::vector<Real>& r) {
+    const PoissonSystem& A = level == 0 ? A0 : w.levels[level - 1].A;
+    const auto& [red, black] = level == 0 ? w.fine_colours : w.levels[level - 1].colours;
+    for (std::uint32_t c : A.rows) x[c] = 0;
+    const int sweeps = level == w.levels.size() ? kCoarsestSweeps : kSmoothingSweeps;
+    for (int sweep = 0; sweep < sweeps; ++sweep)
+        gauss_seidel(A, b, x, red), gauss_seidel(A, b, x, black);
+    if (level == w.levels.size()) {
+        for (int sweep = 0; sweep < sweeps; ++sweep)
+            gauss_seidel(A, b, x, black), gauss_seidel(A, b, x, red);
+        return;
+    }
+    residual(A, b, x, r);
+    // Restrict (P^T: the sum of the children's residuals), solve coarse, prolong (copy the
+    // coarse value to the children). Zero rows take no part either way.
+    MultigridLevel& coarse = w.levels[level];
+    const Vec3i cd = coarse.A.dims;
+    for_rows(coarse.A, [&](std::uint32_t parent) {
+        const Vec3i base = 2 * coords(cd, parent);
+        Real sum = 0;
+        for (int child = 0; child < 8; ++child) {
+            const Vec3i f = base + Vec3i(child & 1, child >> 1 & 1, child >> 2);
+            if ((f.array() >= A.dims.array()).any()) continue;
+            const std::size_t c = index(A.dims, f);
+            if (A.diag[c] > 0) sum += r[c];
+        }
+        coarse.b[parent] = sum;
+    });
+    v_cycle(A0, w, level + 1, coarse.b, coarse.x, coarse.r);
+    for_rows(A, [&](std::uint32_t c) {
+        if (A.diag[c] > 0) x[c] += coarse.x[index(cd, coords(A.dims, c) / 2)];
+    });
+    for (int sweep = 0; sweep < sweeps; ++sweep)
+        gauss_seidel(A, b, x, black), gauss_seidel(A, b, x, red);
+}
+
 }  // namespace
+
+void build_multigrid(const PoissonSystem& A, PcgWorkspace& w) {
+    split_colours(A, w.fine_colours);
+    std::size_t count = 0;
+    auto finest = [&]() -> const PoissonSystem& { return count == 0 ? A : w.levels[count - 1].A; };
+    while (finest().rows.size() > kCoarsestUnknowns && (finest().dims.array() > 1).any()) {
+        if (w.levels.size() <= count) w.levels.emplace_back();  // (may move the levels)
+        MultigridLevel& level = w.levels[count];
+        coarsen(finest(), level.A);
+        split_colours(level.A, level.colours);
+        for (auto* v : {&level.x, &level.b, &level.r})
+            if (v->size() != level.A.cells()) v->assign(level.A.cells(), Real(0));
+        ++count;
+    }
+    w.levels.resize(count);
+}
+
+void apply_multigrid(const PoissonSystem& A, PcgWorkspace& w, const std::vector<Real>& r,
+                     std::vector<Real>& z) {
+    if (w.fine_r.size() != A.cells()) w.fine_r.assign(A.cells(), Real(0));
+    if (z.size() != A.cells()) z.assign(A.cells(), Real(0));
+    v_cycle(A, w, 0, r, z, w.fine_r);
+}
 
 void PoissonSystem::reset(const Vec3i& d, const std::vector<std::uint8_t>& unknown) {
     dims = d;
@@ -154,7 +321,8 @@ void PoissonSystem::apply(const std::vector<Real>& x, std::vector<Real>& y) cons
 }
 
 PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& p,
-                   Real tolerance, int max_iterations, PcgWorkspace& w) {
+                   Real tolerance, int max_iterations, PcgWorkspace& w,
+                   Preconditioner preconditioner) {
     const std::size_t n = A.cells();
     PcgStats stats;
     p.assign(n, Real(0));
@@ -169,8 +337,18 @@ PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vect
     for (auto* v : {&w.r, &w.q, &w.z, &w.s, &w.as})
         if (v->size() != n) v->assign(n, Real(0));
     for (std::uint32_t c : A.rows) w.r[c] = b[c];
-    mic0(A, w.precon);
-    apply_mic0(A, w.precon, w.r, w.q, w.z);
+    const bool multigrid = preconditioner == Preconditioner::multigrid;
+    auto precondition = [&] {  // z = M^-1 r
+        if (multigrid)
+            apply_multigrid(A, w, w.r, w.z);
+        else
+            apply_mic0(A, w.precon, w.r, w.q, w.z);
+    };
+    if (multigrid)
+        build_multigrid(A, w);
+    else
+        mic0(A, w.precon);
+    precondition();
     for (std::uint32_t c : A.rows) w.s[c] = w.z[c];
     double sigma = sum_rows(A, w.partial, [&](std::uint32_t c) { return double(w.z[c]) * w.r[c]; });
     stats.converged = false;
@@ -190,7 +368,7 @@ PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vect
             stats.converged = true;
             break;
         }
-        apply_mic0(A, w.precon, w.r, w.q, w.z);
+        precondition();
         const double sigma_new =
             sum_rows(A, w.partial, [&](std::uint32_t c) { return double(w.z[c]) * w.r[c]; });
         const Real beta = Real(sigma_new / sigma);

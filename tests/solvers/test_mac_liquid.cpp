@@ -514,18 +514,85 @@ TEST(MacLiquid, PcgAgreesWithADirectSolve) {
         EXPECT_NEAR(y[A.rows[std::size_t(r)]], ye[r], 20 * kEps * ye.cwiseAbs().maxCoeff());
 
     const double tol = effective_tolerance(1e-10);
-    std::vector<Real> pressure;
+    for (Preconditioner preconditioner : {Preconditioner::mic0, Preconditioner::multigrid}) {
+        std::vector<Real> pressure;
+        PcgWorkspace work;
+        PcgStats stats = solve_pcg(A, b, pressure, Real(tol), 1000, work, preconditioner);
+        EXPECT_TRUE(stats.converged);
+        EXPECT_LT(stats.iterations, n);
+        double err = 0;
+        for (int r = 0; r < n; ++r)
+            err = std::max(err, std::abs(pressure[A.rows[std::size_t(r)]] - reference[r]));
+        // Error <= cond(A) * relative residual; cond(A) of this small grid is below 1e3.
+        EXPECT_LT(err, 1e3 * tol * reference.cwiseAbs().maxCoeff());
+        std::printf("[ info ] PCG (%s) vs LDLT: %d unknowns, %d iterations, max rel. error %.3g\n",
+                    preconditioner == Preconditioner::mic0 ? "mic0" : "multigrid", n,
+                    stats.iterations, err / reference.cwiseAbs().maxCoeff());
+    }
+}
+
+/// The pressure system of a tank of `cells`^3 cells three quarters full, random face
+/// velocities, a sphere inside cut by the fractional walls.
+void random_pressure_system(int cells, PoissonSystem& A, std::vector<Real>& b) {
+    Tank tank(Vec3::Constant(1), true);
+    MacLiquidParams p = params(Real(1) / cells, {box(Vec3::Zero(), Vec3(1, 0.75, 1))});
+    p.markers_per_cell = 1;
+    MacLiquid solver(p, tank.context);
+    MacLiquid::State s;
+    solver.init(s);
+    solver.label_cells(s);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<Real> uni(-1, 1);
+    for (int a = 0; a < 3; ++a)
+        for (Real& v : s.grid.face(a).values()) v = uni(rng);
+    solver.build_pressure_system(s, Real(0.01), A, b);
+}
+
+TEST(MacLiquid, MultigridPreconditionerIsSymmetricAndItsIterationsHoldAsTheGridGrows) {
+    // PCG needs M symmetric: y.(M^-1 x) = x.(M^-1 y) to round-off, which the V-cycle's
+    // mirrored smoothing (red-black before, black-red after) gives. And multigrid's point:
+    // its iterations stay nearly flat as the grid is refined, where MIC(0)'s grow with it.
+    PoissonSystem A;
+    std::vector<Real> b;
+    random_pressure_system(16, A, b);
     PcgWorkspace work;
-    PcgStats stats = solve_pcg(A, b, pressure, Real(tol), 1000, work);
-    EXPECT_TRUE(stats.converged);
-    EXPECT_LT(stats.iterations, n);
-    double err = 0;
-    for (int r = 0; r < n; ++r)
-        err = std::max(err, std::abs(pressure[A.rows[std::size_t(r)]] - reference[r]));
-    // Error <= cond(A) * relative residual; cond(A) of this small grid is below 1e3.
-    EXPECT_LT(err, 1e3 * tol * reference.cwiseAbs().maxCoeff());
-    std::printf("[ info ] PCG vs LDLT: %d unknowns, %d iterations, max rel. error %.3g\n", n,
-                stats.iterations, err / reference.cwiseAbs().maxCoeff());
+    build_multigrid(A, work);
+    EXPECT_GE(work.levels.size(), 2u);
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<Real> uni(-1, 1);
+    std::vector<Real> x(A.cells(), 0), y(A.cells(), 0), mx, my;
+    for (std::uint32_t c : A.rows) x[c] = uni(rng), y[c] = uni(rng);
+    apply_multigrid(A, work, x, mx);
+    apply_multigrid(A, work, y, my);
+    double ymx = 0, xmy = 0, scale = 0;
+    for (std::uint32_t c : A.rows) {
+        ymx += double(y[c]) * mx[c], xmy += double(x[c]) * my[c];
+        scale += std::abs(double(y[c]) * mx[c]);
+    }
+    EXPECT_NEAR(ymx, xmy, 100 * kEps * scale);
+    EXPECT_GT(ymx * xmy, 0);
+
+    int iterations[2][3];
+    const int sizes[3] = {12, 24, 48};
+    for (int n = 0; n < 3; ++n) {
+        random_pressure_system(sizes[n], A, b);
+        for (int m = 0; m < 2; ++m) {
+            std::vector<Real> p;
+            const PcgStats stats =
+                solve_pcg(A, b, p, Real(effective_tolerance(1e-6)), 1000, work,
+                          m == 0 ? Preconditioner::mic0 : Preconditioner::multigrid);
+            EXPECT_TRUE(stats.converged);
+            iterations[m][n] = stats.iterations;
+        }
+    }
+    std::printf(
+        "[ info ] PCG iterations at 12^3, 24^3, 48^3 cells: mic0 %d %d %d, multigrid %d %d "
+        "%d\n",
+        iterations[0][0], iterations[0][1], iterations[0][2], iterations[1][0], iterations[1][1],
+        iterations[1][2]);
+    EXPECT_LE(iterations[1][2], iterations[1][0] + 4);
+    EXPECT_LT(iterations[1][2], iterations[0][2]);
+    EXPECT_GT(iterations[0][2], iterations[0][0] + 8);
 }
 
 TEST(MacLiquid, DamBreakConservesMarkersAndLiquidVolume) {

@@ -20,6 +20,8 @@ struct Args {
     /// iterations; "" / < 0: the case's own
     std::string method;
     int mesh_smoothing = -1;
+    /// mac_step, mac_pressure: multigrid or mic0; "" = the solver's default
+    std::string preconditioner;
 };
 
 struct Result {

@@ -24,7 +24,8 @@ struct DamBreak {
 
     explicit DamBreak(const Args& args, Real cfl = 5) {
         nx = args.size > 0 ? args.size : 128;
-        if (nx != 64 && nx != 128) throw ConfigError("the db workload has --size 64 or 128");
+        if (nx != 64 && nx != 128 && nx != 256)
+            throw ConfigError("the db workload has --size 64, 128 or 256");
         context.domain = {Vec3::Zero(), Vec3(4, 3, 1.5)};
         params.cell_size = Real(4) / Real(nx);
         params.markers_per_cell = 8;
@@ -33,6 +34,10 @@ struct DamBreak {
         block.min = Vec3::Zero();
         block.max = Vec3(1, 1, 1);
         params.liquid = {block};
+        if (!args.preconditioner.empty())
+            params.preconditioner = args.preconditioner == "mic0"
+                                        ? solvers::Preconditioner::mic0
+                                        : solvers::Preconditioner::multigrid;
     }
     double cells() const { return double(nx) * double(nx * 3 / 4) * double(nx * 3 / 8); }
 };

@@ -67,6 +67,10 @@ int main(int argc, char** argv) {
     app.add_option("--method", args.method,
                    "surface_still, surface_particles_smooth: surface method (default: the "
                    "case's own)");
+    app.add_option("--preconditioner", args.preconditioner,
+                   "mac_step, mac_pressure: the pressure solve's preconditioner (default: the "
+                   "solver's)")
+        ->check(CLI::IsMember({"multigrid", "mic0"}));
     app.add_option("--mesh-smoothing", args.mesh_smoothing,
                    "surface_still, surface_particles_smooth: Taubin iterations of the mesh");
     app.add_option("--seconds", args.seconds,
@@ -80,7 +84,8 @@ int main(int argc, char** argv) {
         "frame_to_frame_voxels; --size = particles), osmesa_frame (1920x1080, 1M triangles), "
         "mac_step and mac_pressure (the db dam "
         "break: "
-        "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24), coupled_step (ball_in_tank, "
+        "--size 128 = 128 x 96 x 48 cells, 64 = 64 x 48 x 24, 256 = 256 x 192 x 96), coupled_step "
+        "(ball_in_tank, "
         "0.6 s through the impact; --size = ms simulated), contact (balls_in_tank, 1 s: "
         "contact_share of the step; --size = ms simulated), hull (SmallHull against CGAL, us per "
         "hull; --size = points), egg_floor (Mao & Yang Fig. 9(a), s/frame; --size = frames), "
