@@ -184,19 +184,9 @@ void split_colours(const PoissonSystem& A, std::vector<std::uint32_t> (&colours)
 /// order). A zero row (a cell walled in) is left as it is.
 void gauss_seidel(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& x,
                   const std::vector<std::uint32_t>& colour) {
-    const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
-                      sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y()), n = A.cells();
     auto relax = [&](std::size_t r) {
         const std::uint32_t c = colour[r];
-        if (!(A.diag[c] > 0)) return;
-        Real sum = b[c];
-        if (c >= sx) sum -= A.plus_x[c - sx] * x[c - sx];
-        if (c + sx < n) sum -= A.plus_x[c] * x[c + sx];
-        if (c >= sy) sum -= A.plus_y[c - sy] * x[c - sy];
-        if (c + sy < n) sum -= A.plus_y[c] * x[c + sy];
-        if (c >= sz) sum -= A.plus_z[c - sz] * x[c - sz];
-        if (c + sz < n) sum -= A.plus_z[c] * x[c + sz];
-        x[c] = sum / A.diag[c];
+        if (A.diag[c] > 0) x[c] = (b[c] - A.off_diagonal(x, c)) / A.diag[c];
     };
     if (colour.size() < 4096)
         for (std::size_t r = 0; r < colour.size(); ++r) relax(r);
@@ -207,18 +197,7 @@ void gauss_seidel(const PoissonSystem& A, const std::vector<Real>& b, std::vecto
 /// r = b - A x on the unknowns.
 void residual(const PoissonSystem& A, const std::vector<Real>& b, const std::vector<Real>& x,
               std::vector<Real>& r) {
-    const std::size_t sx = 1, sy = std::size_t(A.dims.x()),
-                      sz = std::size_t(A.dims.x()) * std::size_t(A.dims.y()), n = A.cells();
-    for_rows(A, [&](std::uint32_t c) {
-        Real v = b[c] - A.diag[c] * x[c];
-        if (c >= sx) v -= A.plus_x[c - sx] * x[c - sx];
-        if (c + sx < n) v -= A.plus_x[c] * x[c + sx];
-        if (c >= sy) v -= A.plus_y[c - sy] * x[c - sy];
-        if (c + sy < n) v -= A.plus_y[c] * x[c + sy];
-        if (c >= sz) v -= A.plus_z[c - sz] * x[c - sz];
-        if (c + sz < n) v -= A.plus_z[c] * x[c + sz];
-        r[c] = v;
-    });
+    for_rows(A, [&](std::uint32_t c) { r[c] = b[c] - A.diag[c] * x[c] - A.off_diagonal(x, c); });
 }
 
 /// x = the V-cycle's approximation of A^-1 b from x = 0, at `level` of the hierarchy
@@ -303,21 +282,23 @@ void PoissonSystem::reset(const Vec3i& d, const std::vector<std::uint8_t>& unkno
     for (std::size_t k = 0; k < std::size_t(d.z()); ++k) slab[k + 1] += slab[k];
 }
 
-void PoissonSystem::apply(const std::vector<Real>& x, std::vector<Real>& y) const {
+Real PoissonSystem::off_diagonal(const std::vector<Real>& x, std::uint32_t c) const {
+    // (a neighbour index that wraps to another row or slab has a zero coupling)
     const std::size_t sx = 1, sy = std::size_t(dims.x()),
-                      sz = std::size_t(dims.x()) * std::size_t(dims.y());
-    const std::size_t n = cells();
-    if (y.size() != n) y.assign(n, Real(0));
-    for_rows(*this, [&](std::uint32_t c) {
-        Real v = diag[c] * x[c];
-        if (c >= sx) v += plus_x[c - sx] * x[c - sx];
-        if (c + sx < n) v += plus_x[c] * x[c + sx];
-        if (c >= sy) v += plus_y[c - sy] * x[c - sy];
-        if (c + sy < n) v += plus_y[c] * x[c + sy];
-        if (c >= sz) v += plus_z[c - sz] * x[c - sz];
-        if (c + sz < n) v += plus_z[c] * x[c + sz];
-        y[c] = v;
-    });
+                      sz = std::size_t(dims.x()) * std::size_t(dims.y()), n = cells();
+    Real v = 0;
+    if (c >= sx) v += plus_x[c - sx] * x[c - sx];
+    if (c + sx < n) v += plus_x[c] * x[c + sx];
+    if (c >= sy) v += plus_y[c - sy] * x[c - sy];
+    if (c + sy < n) v += plus_y[c] * x[c + sy];
+    if (c >= sz) v += plus_z[c - sz] * x[c - sz];
+    if (c + sz < n) v += plus_z[c] * x[c + sz];
+    return v;
+}
+
+void PoissonSystem::apply(const std::vector<Real>& x, std::vector<Real>& y) const {
+    if (y.size() != cells()) y.assign(cells(), Real(0));
+    for_rows(*this, [&](std::uint32_t c) { y[c] = diag[c] * x[c] + off_diagonal(x, c); });
 }
 
 PcgStats solve_pcg(const PoissonSystem& A, const std::vector<Real>& b, std::vector<Real>& p,

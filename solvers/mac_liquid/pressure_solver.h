@@ -30,6 +30,8 @@ struct PoissonSystem {
     /// y = A x on the unknowns (x and y are full per-cell arrays). y is sized and zeroed
     /// when its size is not cells(); otherwise only the unknowns' entries are written.
     void apply(const std::vector<Real>& x, std::vector<Real>& y) const;
+    /// Row c of A x without its diagonal: the couplings times x at the six neighbours.
+    Real off_diagonal(const std::vector<Real>& x, std::uint32_t c) const;
 };
 
 /// How solve_pcg preconditions. `mic0`: modified incomplete Cholesky (Bridson 2015), cheap
