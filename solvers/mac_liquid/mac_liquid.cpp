@@ -188,7 +188,12 @@ Real MacLiquid::face_open_fraction(int axis, const Vec3i& face, Psi&& psi, Centr
     for (Real v : corner) open += v > 0, closed += v < 0;
     if (open == 4) return 1;
     if (closed == 4) return 0;
-    const Real fraction = square_open_fraction(corner, centre());
+    // The centre is read where a corner lies on a wall (psi = 0: a face on a wall or along
+    // two walls' edge, which the corners cannot tell apart); elsewhere the corners' mean,
+    // exact for a plane, saves a distance query per cut face.
+    const bool on_wall = corner[0] == 0 || corner[1] == 0 || corner[2] == 0 || corner[3] == 0;
+    const Real fraction = square_open_fraction(
+        corner, on_wall ? centre() : (corner[0] + corner[1] + corner[2] + corner[3]) / 4);
     return fraction < kOpenMin ? Real(0) : fraction;
 }
 
@@ -435,10 +440,18 @@ void MacLiquid::pose_moving_solids() {
                 for (int i = visit_lo.x(); i < visit_hi.x(); ++i) {
                     const std::size_t c = centres.index(i, j, k);
                     solid_[c] = cell_closed({i, j, k});
+                    // (the static walls are read only where they may reach into the cell:
+                    // psi is 1-Lipschitz, so a corner sqrt(3) h clear of them clears it)
+                    bool static_clear = false;
+                    for (int n = 0; n < 8 && !static_clear; ++n)
+                        static_clear = static_node_distance_[node_index(
+                                           Vec3i(i, j, k) + Vec3i(n & 1, n >> 1 & 1, n >> 2))] >=
+                                       Real(1.75) * h;
                     open_volume_[c] = cell_open_volume(
                         {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
                         [&](const Vec3& x) {
-                            return std::min(static_distance(x), moving_distance(x));
+                            return static_clear ? moving_distance(x)
+                                                : std::min(static_distance(x), moving_distance(x));
                         });
                 }
 }

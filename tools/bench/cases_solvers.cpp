@@ -263,6 +263,8 @@ Result bench_moving_obstacle(const Args& args) {
                    Motion::Interpolation::smooth, Motion::Extrapolation::cycle, Vec3::Zero())));
         return set;
     };
+    // The moving run's pose of the paddle (MacLiquid's "moving_obstacles" phase) [s].
+    double mac_pose = 1e30;
     auto mac_seconds = [&](bool moving) {
         Args small = args;
         small.size = 64;
@@ -277,6 +279,7 @@ Result bench_moving_obstacle(const Args& args) {
             obstacles.set_time(s.time);
             solver.step(s, Real(0.01));
         }
+        if (moving) mac_pose = std::min(mac_pose, solver.timers().seconds("moving_obstacles"));
         return timer.seconds();
     };
     auto sph_seconds = [&](bool moving) {
@@ -323,6 +326,7 @@ Result bench_moving_obstacle(const Args& args) {
             {{"mac_static_s", mac_static},
              {"mac_moving_s", mac_moving},
              {"mac_overhead", mac_moving / mac_static},
+             {"mac_pose_s", mac_pose},
              {"sph_static_s", sph_static},
              {"sph_moving_s", sph_moving},
              {"sph_overhead", sph_moving / sph_static},
