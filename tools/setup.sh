@@ -28,9 +28,10 @@ packages=(
   ffmpeg
 )
 # The farm tests start a private Slurm on this host; the report test loads a report in
-# headless Chromium; the Blender import script is run in Blender.
+# headless Chromium; the Blender import script is run in Blender, whose glTF add-on and the
+# animation sampler need NumPy (not a dependency of Debian's blender package).
 if [ "$mode" = test ]; then
-  packages+=(slurm-wlm slurmctld slurmd slurm-client munge chromium blender)
+  packages+=(slurm-wlm slurmctld slurmd slurm-client munge chromium blender python3-numpy)
 fi
 # Fuzzing and the sanitizers with clang: libFuzzer and the sanitizer runtimes.
 case "${CMAKE_ARGS:-}" in *TIDE_FUZZ=ON*) packages+=(clang libclang-rt-14-dev) ;; esac
