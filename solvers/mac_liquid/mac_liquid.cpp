@@ -370,11 +370,19 @@ void MacLiquid::pose_moving_solids() {
     }
     const MacGrid layout(cells_, origin_, h);
     const auto centres = layout.make_cell_grid<std::uint8_t>();
+    std::vector<std::size_t> movers;
+    for (std::size_t o = 0; o < obstacles.size(); ++o)
+        if (obstacles[o].moves()) movers.push_back(o);
     auto moving_distance = [&](const Vec3& x) {
         Real psi = std::numeric_limits<Real>::infinity();
-        for (std::size_t o = 0; o < obstacles.size(); ++o)
-            if (obstacles[o].moves()) psi = std::min(psi, obstacles[o].distance(x));
+        for (std::size_t o : movers) psi = std::min(psi, obstacles[o].distance(x));
         return psi;
+    };
+    // The moving obstacle a face belongs to: the nearest (no query when there is one).
+    auto mover_at = [&](const Vec3& x) -> const Obstacle& {
+        if (movers.size() == 1) return obstacles[movers[0]];
+        return obstacles[std::size_t(
+            nearest_obstacle(obstacles, x, std::numeric_limits<Real>::infinity(), true))];
     };
     // psi over the visited box's nodes, static and moving walls together (fractional walls).
     const Vec3i box = visit_hi - visit_lo + Vec3i::Ones();
@@ -401,59 +409,70 @@ void MacLiquid::pose_moving_solids() {
     }
     for (int a = 0; a < 3; ++a) {
         const ScalarGrid<Real>& f = layout.face(a);
-        moving_faces_[a].clear();
         const Vec3i face_hi = (visit_hi + unit(a)).cwiseMin(f.dims());
-        for (int k = visit_lo.z(); k < face_hi.z(); ++k)
-            for (int j = visit_lo.y(); j < face_hi.y(); ++j)
-                for (int i = visit_lo.x(); i < face_hi.x(); ++i) {
-                    const std::uint32_t n = std::uint32_t(f.index(i, j, k));
-                    face_boundary_[a][n] = static_face_boundary_[a][n];
-                    wall_velocity_[a][n] = 0;
-                    // A face a moving obstacle closes (more of) takes that obstacle's
-                    // surface; the static walls' faces keep theirs even beside it.
-                    const Vec3 x = f.position(i, j, k);
-                    Real open = static_open_[a][n];
-                    if (!fractional())
-                        open = face_touches_moving_solid(a, {i, j, k}) ? Real(0) : open;
-                    else if (open > 0)
-                        open = face_open_fraction(
-                            a, {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
-                            [&] {
-                                return std::min(snapped(static_distance(x)),
-                                                snapped(moving_distance(x)));
-                            });
-                    open_[a][n] = open;
-                    const bool moved = fractional() ? open < static_open_[a][n]
-                                                    : face_touches_moving_solid(a, {i, j, k});
-                    if (!moved) continue;
-                    const Obstacle& o = obstacles[std::size_t(nearest_obstacle(
-                        obstacles, x, std::numeric_limits<Real>::infinity(), true))];
-                    wall_velocity_[a][n] = o.velocity(x)[a];
-                    if (open > 0) continue;
-                    moving_faces_[a].push_back(n);
-                    face_boundary_[a][n] = std::uint8_t(1 + int(o.boundary));
-                }
+        // z slabs in parallel, each listing its closed faces; the lists joined in order.
+        std::vector<std::vector<std::uint32_t>> closed(std::size_t(face_hi.z() - visit_lo.z()));
+        parallel_for(
+            0, closed.size(),
+            [&](std::size_t slab) {
+                const int k = visit_lo.z() + int(slab);
+                for (int j = visit_lo.y(); j < face_hi.y(); ++j)
+                    for (int i = visit_lo.x(); i < face_hi.x(); ++i) {
+                        const std::uint32_t n = std::uint32_t(f.index(i, j, k));
+                        face_boundary_[a][n] = static_face_boundary_[a][n];
+                        wall_velocity_[a][n] = 0;
+                        // A face a moving obstacle closes (more of) takes that obstacle's
+                        // surface; the static walls' faces keep theirs even beside it.
+                        const Vec3 x = f.position(i, j, k);
+                        Real open = static_open_[a][n];
+                        if (!fractional())
+                            open = face_touches_moving_solid(a, {i, j, k}) ? Real(0) : open;
+                        else if (open > 0)
+                            open = face_open_fraction(
+                                a, {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
+                                [&] {
+                                    return std::min(snapped(static_distance(x)),
+                                                    snapped(moving_distance(x)));
+                                });
+                        open_[a][n] = open;
+                        const bool moved = fractional() ? open < static_open_[a][n]
+                                                        : face_touches_moving_solid(a, {i, j, k});
+                        if (!moved) continue;
+                        const Obstacle& o = mover_at(x);
+                        wall_velocity_[a][n] = o.velocity(x)[a];
+                        if (open > 0) continue;
+                        closed[slab].push_back(n);
+                        face_boundary_[a][n] = std::uint8_t(1 + int(o.boundary));
+                    }
+            },
+            1);
+        moving_faces_[a].clear();
+        for (const auto& list : closed)
+            moving_faces_[a].insert(moving_faces_[a].end(), list.begin(), list.end());
     }
     if (fractional())
-        for (int k = visit_lo.z(); k < visit_hi.z(); ++k)
-            for (int j = visit_lo.y(); j < visit_hi.y(); ++j)
-                for (int i = visit_lo.x(); i < visit_hi.x(); ++i) {
-                    const std::size_t c = centres.index(i, j, k);
-                    solid_[c] = cell_closed({i, j, k});
-                    // (the static walls are read only where they may reach into the cell:
-                    // psi is 1-Lipschitz, so a corner sqrt(3) h clear of them clears it)
-                    bool static_clear = false;
-                    for (int n = 0; n < 8 && !static_clear; ++n)
-                        static_clear = static_node_distance_[node_index(
-                                           Vec3i(i, j, k) + Vec3i(n & 1, n >> 1 & 1, n >> 2))] >=
-                                       Real(1.75) * h;
-                    open_volume_[c] = cell_open_volume(
-                        {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
-                        [&](const Vec3& x) {
-                            return static_clear ? moving_distance(x)
-                                                : std::min(static_distance(x), moving_distance(x));
-                        });
-                }
+        for_each_node(visit_hi - visit_lo, [&](int di, int dj, int dk) {
+            const int i = visit_lo.x() + di, j = visit_lo.y() + dj, k = visit_lo.z() + dk;
+            const std::size_t c = centres.index(i, j, k);
+            solid_[c] = cell_closed({i, j, k});
+            // (from psi at its corners, trilinear: exact sites cost a distance
+            // query each, 16 per cut cell and most of the pose, for a count a
+            // moving wall changes every step anyway)
+            Real corner[8];
+            for (int n = 0; n < 8; ++n)
+                corner[n] = psi[box_node(Vec3i(i, j, k) + Vec3i(n & 1, n >> 1 & 1, n >> 2))];
+            const Vec3 cell_min = origin_ + h * Vec3(i, j, k);
+            open_volume_[c] = cell_open_volume(
+                {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
+                [&](const Vec3& x) {
+                    const Vec3 t = (x - cell_min) / h;
+                    Real v = 0;
+                    for (int n = 0; n < 8; ++n)
+                        v += corner[n] * (n & 1 ? t.x() : 1 - t.x()) *
+                             (n >> 1 & 1 ? t.y() : 1 - t.y()) * (n >> 2 ? t.z() : 1 - t.z());
+                    return v;
+                });
+        });
 }
 
 Vec3 MacShake::at(Real t) const {
