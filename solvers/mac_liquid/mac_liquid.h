@@ -2,10 +2,11 @@
 /// Eulerian liquid on a staggered MAC grid with marker particles: the liquid half of
 /// Genevaux, Habibi & Dischler 2003 (PHYSICS.md §1.1-1.4, §1.8). Cells holding a marker are
 /// liquid; velocities are advected semi-Lagrangian, made viscous (explicit FTCS where stable,
-/// backward Euler otherwise), projected with a MIC(0)-preconditioned CG (ghost-fluid free
-/// surface; walls as the open fraction of each face, from the obstacles' signed distance, at
-/// the obstacle velocity) and extrapolated into the air and the walls; the markers
-/// ride the projected field, holes inside the bulk are reseeded, nozzles inject liquid.
+/// backward Euler otherwise), projected with a multigrid- or MIC(0)-preconditioned CG
+/// (ghost-fluid free surface; walls as the open fraction of each face, from the obstacles'
+/// signed distance, at the obstacle velocity) and extrapolated into the air and the walls;
+/// the markers ride the projected field, holes inside the bulk are reseeded, nozzles inject
+/// liquid.
 ///
 /// The coupling force of the solids (§1.6) enters through external_acceleration().
 ///
@@ -121,8 +122,8 @@ class MacLiquid {
     void step(State& s, Real dt);
     ParticleSet frame(const State& s) const;
     /// Liquid volume (the filled cells' fill, min(open volume, markers / markers_per_cell),
-    /// times h^3),
-    /// its kinetic energy from the cell-centre velocities, and the last pressure solve.
+    /// times h^3), its kinetic energy from the cell-centre velocities, and the last pressure
+    /// solve.
     Json stats(const State& s) const;
     std::vector<std::string> phase_names() const { return {"liquid"}; }
     void save(const State& s, std::ostream& out) const;
