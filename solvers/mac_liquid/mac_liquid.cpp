@@ -72,9 +72,9 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
         // Before anything is allocated: per cell the face grids (state, advection copy,
         // coupling field), pressure, the solver's system and workspace, labels and counts
         // (about 25 Reals and 8 bytes), the walls' open fractions, velocities and node
-        // distances (7 Reals); per marker its position and phase, the frame's copy
-        // with velocity and radius, and the sort (about 12 Reals and 16 bytes). The markers
-        // are counted from the sources' bounds, an upper bound.
+        // distances (7 Reals), the multigrid's coarse levels and residual (2 Reals); per marker its
+        // position and phase, the frame's copy with velocity and radius, and the sort (about 12
+        // Reals and 16 bytes). The markers are counted from the sources' bounds, an upper bound.
         const double cells = double(cells_.prod());
         double volume = 0;
         for (const Region& r : params_.liquid) {
@@ -83,7 +83,7 @@ MacLiquid::MacLiquid(MacLiquidParams params, const SceneContext& context)
         }
         const double markers = volume / double(h * h * h) * params_.markers_per_cell;
         const double bytes =
-            cells * (32.0 * sizeof(Real) + 8) + markers * (12.0 * sizeof(Real) + 16);
+            cells * (34.0 * sizeof(Real) + 8) + markers * (12.0 * sizeof(Real) + 16);
         check_memory_budget(
             context_, kName, bytes,
             std::to_string(long(cells)) + " cells, " + std::to_string(long(markers)) + " markers");
