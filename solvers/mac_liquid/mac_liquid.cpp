@@ -37,6 +37,11 @@ Real hash_unit(std::uint64_t a, std::uint64_t b, std::uint64_t c) {
     return Real(double(z >> 11) * 0x1.0p-53 - 0.5);
 }
 
+/// The centre of marker site b of a cell split n x n x n, in sub-cell units from its corner.
+Vec3 site_centre(int b, int n) {
+    return Vec3(b % n + Real(0.5), (b / n) % n + Real(0.5), b / (n * n) + Real(0.5));
+}
+
 std::string where(const Vec3& p) {
     return "(" + std::to_string(double(p.x())) + ", " + std::to_string(double(p.y())) + ", " +
            std::to_string(double(p.z())) + ") m";
@@ -209,11 +214,8 @@ Real MacLiquid::cell_open_volume(const Vec3i& c, Psi&& psi, Distance&& distance)
     const int per_axis = int(std::lround(std::cbrt(double(params_.markers_per_cell))));
     const Real h = params_.cell_size, sub = h / Real(per_axis);
     int inside = 0;
-    for (int b = 0; b < params_.markers_per_cell; ++b) {
-        const Vec3 local(b % per_axis + Real(0.5), (b / per_axis) % per_axis + Real(0.5),
-                         b / (per_axis * per_axis) + Real(0.5));
-        inside += distance(origin_ + h * c.cast<Real>() + sub * local) >= 0;
-    }
+    for (int b = 0; b < params_.markers_per_cell; ++b)
+        inside += distance(origin_ + h * c.cast<Real>() + sub * site_centre(b, per_axis)) >= 0;
     return Real(inside) / Real(params_.markers_per_cell);
 }
 
@@ -258,6 +260,7 @@ void MacLiquid::label_static_solids(const MacGrid& layout) {
         static_open_[a].assign(layout.face(a).size(), Real(1));
         wall_velocity_[a].assign(layout.face(a).size(), Real(0));
     }
+    open_volume_.assign(layout.cell_count(), Real(1));
     if (fractional()) {
         const Vec3i nodes = cells_ + Vec3i::Ones();
         static_node_distance_.resize(std::size_t(nodes.prod()));
@@ -275,6 +278,9 @@ void MacLiquid::label_static_solids(const MacGrid& layout) {
         open_[0] = static_open_[0], open_[1] = static_open_[1], open_[2] = static_open_[2];
         for_each_node(cells_, [&](int i, int j, int k) {
             static_solid_[centres.index(i, j, k)] = cell_closed({i, j, k});
+            open_volume_[centres.index(i, j, k)] = cell_open_volume(
+                {i, j, k}, [&](const Vec3i& q) { return static_node_distance_[node_index(q)]; },
+                [&](const Vec3& x) { return static_distance(x); });
         });
         solid_ = static_solid_;
     } else {
@@ -293,14 +299,6 @@ void MacLiquid::label_static_solids(const MacGrid& layout) {
                     static_open_[a][layout.face(a).index(i, j, k)] = 0;
             });
         open_[0] = static_open_[0], open_[1] = static_open_[1], open_[2] = static_open_[2];
-    }
-    open_volume_.assign(layout.cell_count(), Real(1));
-    if (fractional()) {
-        for_each_node(cells_, [&](int i, int j, int k) {
-            open_volume_[centres.index(i, j, k)] = cell_open_volume(
-                {i, j, k}, [&](const Vec3i& q) { return static_node_distance_[node_index(q)]; },
-                [&](const Vec3& x) { return static_distance(x); });
-        });
     }
     // Each closed face is a wall at rest; which condition it imposes on tangential flow:
     // the nearest obstacle's within a cell, else the grid box's.
@@ -424,10 +422,10 @@ void MacLiquid::pose_moving_solids() {
                         // A face a moving obstacle closes (more of) takes that obstacle's
                         // surface; the static walls' faces keep theirs even beside it.
                         const Vec3 x = f.position(i, j, k);
-                        Real open = static_open_[a][n];
-                        if (!fractional())
-                            open = face_touches_moving_solid(a, {i, j, k}) ? Real(0) : open;
-                        else if (open > 0)
+                        const bool voxel_moved =
+                            !fractional() && face_touches_moving_solid(a, {i, j, k});
+                        Real open = voxel_moved ? Real(0) : static_open_[a][n];
+                        if (fractional() && open > 0)
                             open = face_open_fraction(
                                 a, {i, j, k}, [&](const Vec3i& q) { return psi[box_node(q)]; },
                                 [&] {
@@ -435,8 +433,7 @@ void MacLiquid::pose_moving_solids() {
                                                     snapped(moving_distance(x)));
                                 });
                         open_[a][n] = open;
-                        const bool moved = fractional() ? open < static_open_[a][n]
-                                                        : face_touches_moving_solid(a, {i, j, k});
+                        const bool moved = fractional() ? open < static_open_[a][n] : voxel_moved;
                         if (!moved) continue;
                         const Obstacle& o = mover_at(x);
                         wall_velocity_[a][n] = o.velocity(x)[a];
@@ -581,8 +578,7 @@ void MacLiquid::init(State& s) const {
                 if (solid_[cells.index(i, j, k)]) continue;
                 const Vec3 corner = origin_ + h * Vec3(i, j, k);
                 for (int c = 0; c < n * n * n; ++c) {
-                    const Vec3 local(c % n + Real(0.5), (c / n) % n + Real(0.5),
-                                     c / (n * n) + Real(0.5));
+                    const Vec3 local = site_centre(c, n);
                     const Vec3 jit(jitter(rng), jitter(rng), jitter(rng));
                     const Vec3 jittered = corner + sub * (local + jit);
                     for (std::size_t q = 0; q < params_.liquid.size(); ++q) {
@@ -793,12 +789,15 @@ Real MacLiquid::cell_fill(const State& s, std::size_t cell) const {
     return std::min(Real(1), fill);
 }
 
+double MacLiquid::filled_share(const State& s, std::size_t cell) const {
+    return std::min(double(open_volume_[cell]),
+                    double(s.counts[cell]) / double(params_.markers_per_cell));
+}
+
 Real MacLiquid::liquid_volume(const State& s) const {
     double sum = 0;
     for (std::size_t c = 0; c < s.counts.size(); ++c)
-        if (!solid_[c])
-            sum += std::min(double(open_volume_[c]),
-                            double(s.counts[c]) / double(params_.markers_per_cell));
+        if (!solid_[c]) sum += filled_share(s, c);
     const double h = params_.cell_size;
     return Real(sum * h * h * h);
 }
@@ -941,7 +940,7 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
         if (best < 0) return false;
         const std::size_t qi = std::size_t(best);
         const int b = int(s.counts[qi] + moved_in[qi]) % (n * n * n);
-        const Vec3 local(b % n + Real(0.5), (b / n) % n + Real(0.5), b / (n * n) + Real(0.5));
+        const Vec3 local = site_centre(b, n);
         Vec3 jit;
         for (int a = 0; a < 3; ++a) jit[a] = params_.jitter * hash_unit(s.steps, m, 3 + a);
         const Vec3 x = origin_ + h * cell_coords(qi).cast<Real>() + sub * (local + jit);
@@ -973,7 +972,7 @@ std::size_t MacLiquid::reseed_markers(State& s) const {
         int missing = full(c) - s.counts[c];
         for (int b = 0; b < n * n * n && missing > 0; ++b) {
             if (occupied[q] >> b & 1) continue;
-            const Vec3 local(b % n + Real(0.5), (b / n) % n + Real(0.5), b / (n * n) + Real(0.5));
+            const Vec3 local = site_centre(b, n);
             Vec3 jit;
             for (int a = 0; a < 3; ++a)
                 jit[a] = params_.jitter * hash_unit(s.steps, std::uint64_t(c) * 64 + b, a);
@@ -1456,9 +1455,10 @@ void MacLiquid::constrain_closed_faces(State& s,
         const ScalarGrid<Real>& f = s.grid.face(a);
         for (const auto* list : {&solid_faces_[a], &moving_faces_[a]})
             for (std::uint32_t n : *list) {
+                if (!reached[a][n]) continue;
                 const Vec3i q(int(n % f.dims().x()), int(n / f.dims().x() % f.dims().y()),
                               int(n / (std::size_t(f.dims().x()) * f.dims().y())));
-                if (!reached[a][n] || q[a] == 0 || q[a] == cells_[a]) continue;
+                if (q[a] == 0 || q[a] == cells_[a]) continue;
                 const Vec3 x = f.position(q.x(), q.y(), q.z());
                 // The domain box's nearest side, unless an obstacle is nearer.
                 const Vec3 below = x - d.min, above = d.max - x;
@@ -1599,9 +1599,7 @@ Json MacLiquid::stats(const State& s) const {
             for (int i = 0; i < n.x(); ++i) {
                 const std::size_t c = (std::size_t(k) * n.y() + j) * n.x() + i;
                 if (s.labels.empty() || s.labels[c] != kFluid) continue;
-                const double fill =
-                    std::min(double(open_volume_[c]),
-                             double(s.counts[c]) / double(params_.markers_per_cell));
+                const double fill = filled_share(s, c);
                 const Vec3 centre = s.grid.origin() + h * Vec3(i + 0.5, j + 0.5, k + 0.5);
                 volume += fill * cell_volume;
                 energy += 0.5 * params_.density * fill * cell_volume *

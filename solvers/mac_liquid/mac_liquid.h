@@ -209,6 +209,9 @@ class MacLiquid {
     /// min(1, markers / (markers_per_cell x open volume) + immersed solid volume / h^3) of a
     /// cell; cut_cell_fill where the open volume holds no marker site.
     Real cell_fill(const State& s, std::size_t cell) const;
+    /// The share of a cell its markers fill, for the volume: min(open volume, markers /
+    /// markers_per_cell).
+    double filled_share(const State& s, std::size_t cell) const;
     /// On each face an immersed solid reaches: the face's velocity becomes the volume flux of
     /// its liquid and solid shares, face_weight_ their mobility (1 - phi) + phi rho_l / rho_s,
     /// and liquid_velocity_ keeps the liquid's own velocity for after the projection.

@@ -410,7 +410,7 @@ TEST(MacLiquid, FractionalWallsKeepADrumOfLiquidSpinning) {
     std::printf(
         "[ info ] spinning drum after 1 s: kinetic energy left %.3f fractional, %.3f voxel\n",
         fractional, voxel);
-    EXPECT_GT(fractional, 0.5);
+    EXPECT_GT(fractional, 0.55);
     EXPECT_GT(fractional, 1.6 * voxel);
 }
 
