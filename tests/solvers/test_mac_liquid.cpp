@@ -194,6 +194,53 @@ TEST(MacLiquid, APistonDrivesTheLiquidWithoutLosingIt) {
     EXPECT_LT(worst_divergence, 20 * tol + 1000 * kEps);
 }
 
+TEST(MacLiquid, APistonPushedIntoAClosedBoxDrivesUATOutOfItsOutlet) {
+    // A 0.4 x 0.4 x 0.1 m tank full of liquid to y = 0.2 m, closed on top by a piston that
+    // spans it but for a 0.1 m slot along one wall: the outlet. The piston descends at
+    // U = 0.04 m/s for 1 s, so the liquid risen above its starting face y = 0.2 (up the slot)
+    // must be U A t, A = 0.3 x 0.1 m^2, the volume it swept. Measured twice: as the liquid
+    // volume above y = 0.2 (the cells' fill, the solver's own measure), and as the flux of
+    // the face velocities through the outlet plane integrated over the steps.
+    const double U = 0.04, A = 0.3 * 0.1, t_end = 1.2, t_start = 0.2, h = 0.01;
+    Tank tank(Vec3(0.4, 0.4, 0.1));
+    tank.obstacles.add(std::make_unique<MovingObstacle>(
+        std::make_unique<BoxObstacle>("piston", Vec3(-0.1, 0.2, -0.1), Vec3(0.3, 0.6, 0.2)),
+        Motion({{Real(t_start), Vec3::Zero(), Vec3::Zero(), 1},
+                {Real(t_end), Vec3(0, Real(-U * (t_end - t_start)), 0), Vec3::Zero(), 1}},
+               Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
+    MacLiquidParams p = params(Real(h), {box(Vec3::Zero(), Vec3(0.4, 0.2, 0.1))});
+    MacLiquid solver(p, tank.context);
+    MacLiquid::State s;
+    solver.init(s);
+    const int outlet_face = 20;  // the y-faces at y = 0.2
+    const Vec3i n = s.grid.cells();
+    double flux = 0;  // through the outlet plane, within the slot [m^3]
+    while (s.time < t_end - 1e-9) {
+        tank.obstacles.set_time(s.time);
+        const Real dt = std::min({solver.max_stable_dt(s), Real(0.01), Real(t_end) - s.time});
+        solver.step(s, dt);
+        for (int k = 0; k < n.z(); ++k)
+            for (int i = 30; i < n.x(); ++i)
+                flux += double(s.grid.face(1)(i, outlet_face, k)) * h * h * double(dt);
+    }
+    tank.obstacles.set_time(s.time);
+    solver.label_cells(s);
+    double above = 0;  // the liquid risen above y = 0.2 [m^3]
+    for (int k = 0; k < n.z(); ++k)
+        for (int j = outlet_face; j < n.y(); ++j)
+            for (int i = 0; i < n.x(); ++i) {
+                const std::size_t c = (std::size_t(k) * n.y() + j) * n.x() + i;
+                above += std::min(1.0, s.counts[c] / double(p.markers_per_cell)) * h * h * h;
+            }
+    const double swept = U * A * (t_end - t_start);
+    std::printf(
+        "[ info ] MAC piston into a closed box: above the outlet %.4f of U A t, flux through "
+        "it %.4f\n",
+        above / swept, flux / swept);
+    EXPECT_NEAR(above / swept, 1, 0.02);
+    EXPECT_NEAR(flux / swept, 1, 0.02);
+}
+
 /// Liquid filling the upper half of a closed 0.4 x 0.4 x 0.2 m box, let go: the mean fall
 /// speed after 0.1 s of the liquid that started a few cells below the lid (y < 0.3 then;
 /// the rows next to the lid are slowed by its face, which stays at rest) [m/s].
@@ -870,12 +917,32 @@ TEST(MacLiquid, NoSlipFloorMatchesStokesFirstProblem) {
         t_end, free, stuck, expected);
 }
 
+/// The mean x velocity of the faces between liquid cells `r` rows above a plate whose top
+/// is the cells' face y = h, over the columns whose centres lie in [x0, x1] [m/s].
+double row_speed(const MacLiquid::State& s, int r, double x0, double x1) {
+    const Vec3i n = s.grid.cells();
+    const double h = double(s.grid.cell_size());
+    const int j = 1 + r;
+    double sum = 0;
+    int faces = 0;
+    for (int k = 0; k < n.z(); ++k)
+        for (int i = std::max(1, int(x0 / h)); i < std::min(n.x(), int(x1 / h)); ++i) {
+            const std::size_t c = (std::size_t(k) * n.y() + j) * n.x() + i;
+            if (s.labels[c] == MacLiquid::kFluid && s.labels[c - 1] == MacLiquid::kFluid)
+                sum += double(s.grid.face(0)(i, j, k)), ++faces;
+        }
+    return sum / faces;
+}
+
 TEST(MacLiquid, ANoSlipPlateSlidingUnderStillLiquidDragsItAsStokesSays) {
-    // The moving wall's tangential velocity enters the viscous solve: liquid at rest on a
-    // no-slip plate that slides at U along x (free-slip walls elsewhere). Stokes' first
-    // problem seen from the plate: its boundary layer takes U 2 sqrt(nu t / pi) per unit of
-    // width, so the mean speed is U 2 sqrt(nu t / pi) / H.
-    const double H = 0.2, nu = 0.01, t_end = 0.5, U = 1;
+    // The moving wall's tangential velocity enters the viscous solve: a layer of liquid at
+    // rest on a no-slip plate that slides at U along x (free-slip walls elsewhere, no
+    // gravity). Stokes' first problem seen from the plate, u = U erfc(d / (2 sqrt(nu t))):
+    // at 0.2 s, in the layer's middle (which its ends, carried along by the plate, have not
+    // reached), the first three rows of faces follow that profile and the line through the
+    // first two meets the plate at U, both within 2 % of U; the layer carries U 2 sqrt(nu t
+    // / pi) of x momentum per unit area (and density), within 5 %.
+    const double H = 0.2, nu = 0.01, t_profile = 0.2, U = 1;
     ObstacleSet plate;
     auto floor = std::make_unique<BoxObstacle>("plate", Vec3(-2, -1, -1), Vec3(3, 0.02, 2));
     floor->boundary = BoundaryCondition::no_slip;
@@ -883,27 +950,37 @@ TEST(MacLiquid, ANoSlipPlateSlidingUnderStillLiquidDragsItAsStokesSays) {
         std::move(floor),
         Motion({{0, Vec3::Zero(), Vec3::Zero(), 1}, {1, Vec3(U, 0, 0), Vec3::Zero(), 1}},
                Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
-    SceneContext c = weightless(Vec3(1, 0.4, 1));
+    SceneContext c = weightless(Vec3(1, 0.4, 0.4));
     c.obstacles = &plate;
-    MacLiquidParams p = params(0.02, {box(Vec3(0.1, 0.02, 0), Vec3(0.5, Real(0.02 + H), 1))});
+    MacLiquidParams p = params(0.02, {box(Vec3(0.05, 0.02, 0), Vec3(0.65, Real(0.02 + H), 0.4))});
     p.viscosity = Real(nu);
     MacLiquid solver(p, c);
     MacLiquid::State s;
     solver.init(s);
-    while (s.time < t_end - 1e-9) {
+    while (s.time < t_profile - 1e-9) {
         plate.set_time(s.time);
         solver.step(s, Real(0.005));
     }
-    double mean = 0;
-    const ParticleSet frame = solver.frame(s);
-    for (const Vec3& v : frame.vector("v")) mean += double(v.x());
-    mean /= double(s.markers.size());
-    const double expected = U * 2 * std::sqrt(nu * t_end / std::numbers::pi) / H;
+    const double layer = 2 * std::sqrt(nu * t_profile), h = double(p.cell_size);
+    double row[3], worst_profile = 0;
+    for (int r = 0; r < 3; ++r) {
+        row[r] = row_speed(s, r, 0.35, 0.6) / U;
+        const double stokes = std::erfc((r + 0.5) * h / layer);
+        worst_profile = std::max(worst_profile, std::abs(row[r] - stokes));
+        std::printf("[ info ]   row %d above the plate at %.1f s: %.4f U, Stokes %.4f U\n", r,
+                    t_profile, row[r], stokes);
+    }
+    const double at_plate = 1.5 * row[0] - 0.5 * row[1];
+    double carried = 0;  // the middle's x momentum per unit area and density [m^2/s]
+    for (int r = 0; r < int(H / h); ++r) carried += row_speed(s, r, 0.35, 0.6) * h;
+    const double expected = U * 2 * std::sqrt(nu * t_profile / std::numbers::pi);
     std::printf(
-        "[ info ] plate sliding %.1f s under still liquid: mean speed %.4f (Stokes: "
-        "%.4f)\n",
-        t_end, mean, expected);
-    EXPECT_NEAR(mean / expected, 1, 0.05);
+        "[ info ] plate sliding %.1f s: the liquid at it %.4f U, rows within %.4f U of Stokes' "
+        "profile, carried %.4f of Stokes' U 2 sqrt(nu t / pi)\n",
+        t_profile, at_plate, worst_profile, carried / expected);
+    EXPECT_NEAR(at_plate, 1, 0.02);
+    EXPECT_LT(worst_profile, 0.02);
+    EXPECT_NEAR(carried / expected, 1, 0.05);
 }
 
 TEST(MacLiquid, HoneyRunsAtTheInviscidTimeStep) {
