@@ -132,6 +132,9 @@ SphMao2006::SphMao2006(SphParams params, const SceneContext& context)
     }
     if (initial_x_.empty())
         throw ConfigError(std::string(kName) + ": no particle: the fluids' regions are empty");
+    if (context_.obstacles && !context_.obstacles->empty())
+        obstacle_lattice_ =
+            std::make_shared<ObstacleLattice>(*context_.obstacles, context_.domain, dp, h_);
     // State, forces, stress and its rate, and the per-step neighbour lists.
     const double bytes = double(initial_x_.size()) *
                          (80.0 * sizeof(Real) + 64 + listed_capacity_ * (4.0 + sizeof(float)));
@@ -357,6 +360,7 @@ void SphMao2006::gather(const State& s) {
     const bool holds_obstacles = params_.pressure == PressureSolver::dfsph && context_.obstacles &&
                                  !context_.obstacles->empty();
     w.obstacle.resize(holds_obstacles ? n : 0), w.friction.resize(holds_obstacles ? n : 0);
+    w.obstacle_share.resize(holds_obstacles ? n : 0);
     const bool moving = holds_obstacles && context_.obstacles->moves();
     w.obstacle_velocity.resize(moving ? n : 0), w.wall_rate.resize(moving ? n : 0);
     if (elastic_) w.stress.resize(n), w.artificial.resize(n), w.rate.resize(n);
@@ -508,32 +512,28 @@ void SphMao2006::densities() {
         run.at += kept, run.next = i + 1;
         const Real mi = w.mass[i];
         sum = mi * (sum + cross.density), gradient *= mi, squares *= mi * mi;
-        // The walls: the domain box's faces, and the nearest obstacle by its half-space
-        // tables.
+        // The walls: the domain box's faces, and the obstacles' continued lattice.
         const WallSums box = box_walls(x[i]);
         sum += mi * box.density;
         Vec3 wall = mi * box.push;
+        if (obstacle_lattice_) {
+            const ObstacleLattice::Sums b = obstacle_lattice_->sums(x[i], W);
+            sum += mi * b.density;
+            wall += mi * b.push;
+            if (!w.obstacle_share.empty()) w.obstacle_share[i] << mi * b.push, mi * b.density;
+            if (!w.wall_rate.empty()) w.wall_rate[i] = mi * b.rate;
+        }
         if (!w.obstacle.empty()) {
+            // dfsph: the nearest obstacle holds the particle off (hold_off_walls).
             w.obstacle[i] << Vec3::UnitY(), h_;
             w.friction[i] = 0;
-        }
-        if (!w.obstacle_velocity.empty()) w.obstacle_velocity[i].setZero(), w.wall_rate[i] = 0;
-        if (context_.obstacles && !context_.obstacles->empty()) {
+            if (!w.obstacle_velocity.empty()) w.obstacle_velocity[i].setZero();
             const ObstacleHit hit = context_.obstacles->closest(x[i]);
             if (hit.index >= 0 && hit.distance < h_ && !on_box_face(x[i], hit)) {
-                sum += mi * wall_table(wall_density_, hit.distance);
-                wall += mi * wall_table(wall_gradient_, hit.distance) * hit.normal;
-                if (!w.obstacle.empty()) {
-                    const Obstacle& o = (*context_.obstacles)[std::size_t(hit.index)];
-                    w.obstacle[i] << hit.normal, hit.distance;
-                    w.friction[i] = o.contact.friction;
-                    if (!w.obstacle_velocity.empty()) {
-                        // (a moving wall is a mirror particle moving with the surface)
-                        w.obstacle_velocity[i] = o.velocity(x[i]);
-                        w.wall_rate[i] = mi * wall_table(wall_gradient_, hit.distance) *
-                                         hit.normal.dot(w.obstacle_velocity[i]);
-                    }
-                }
+                const Obstacle& o = (*context_.obstacles)[std::size_t(hit.index)];
+                w.obstacle[i] << hit.normal, hit.distance;
+                w.friction[i] = o.contact.friction;
+                if (!w.obstacle_velocity.empty()) w.obstacle_velocity[i] = o.velocity(x[i]);
             }
         }
         w.wall[i] = wall;
@@ -1023,13 +1023,11 @@ Real SphMao2006::check_prediction(Real dt) {
                 const Real mi = w.mass[i];
                 const Vec3 vi = w.v[i].head<3>(), x = pi.head<3>() + grid_->origin();
                 Real exact = mi * (sum + box_walls(x).density);
-                if (!w.obstacle.empty()) {
-                    const Real d = w.obstacle[i].w();
-                    const Vec3 relative =
-                        w.obstacle_velocity.empty() ? vi : Vec3(vi - w.obstacle_velocity[i]);
-                    exact += mi * (wall_table(wall_density_, d) -
-                                   dt * wall_table(wall_gradient_, d) *
-                                       relative.dot(w.obstacle[i].head<3>()));
+                if (!w.obstacle_share.empty()) {
+                    // (m sum grad W and m sum W over the obstacles' sites; m sum v.grad W)
+                    const Vec4& b = w.obstacle_share[i];
+                    const Real moving = w.wall_rate.empty() ? Real(0) : w.wall_rate[i];
+                    exact += b.w() - dt * (vi.dot(b.head<3>()) - moving);
                 }
                 const Real rest = rest_[w.fluid[i]];
                 if (exact > (1 + Real(0.5) * params_.peak_density_tolerance) * rest) {
@@ -1059,6 +1057,7 @@ void SphMao2006::advance(State& s, Real dt, int halvings) {
     {
         auto t = timers_.time("neighbors");
         build_neighbors(s);
+        if (obstacle_lattice_) obstacle_lattice_->pose(*context_.obstacles);
         gather(s);
     }
     {

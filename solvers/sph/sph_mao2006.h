@@ -18,6 +18,7 @@
 #include "core/region.h"
 #include "solvers/simulation.h"
 #include "solvers/sph/hull.h"
+#include "solvers/sph/obstacle_lattice.h"
 
 namespace tide::solvers {
 
@@ -171,6 +172,8 @@ class SphMao2006 {
     /// counted once by box_walls (counted twice, a dfsph start lattice in a corner read
     /// twice its density and blew apart in the first step).
     bool on_box_face(const Vec3& x, const ObstacleHit& hit) const;
+    /// The obstacles' walls (none without obstacles), shared as the grid is.
+    std::shared_ptr<ObstacleLattice> obstacle_lattice_;
     /// Neighbour grid of the current positions (rebuilt by build_neighbors; shared so that
     /// const queries can use it and copies of the solver stay cheap).
     std::shared_ptr<NeighborGrid> grid_ = std::make_shared<NeighborGrid>();
@@ -204,8 +207,11 @@ class SphMao2006 {
         /// dfsph with obstacles: the nearest one's inward normal and distance (h when farther)
         std::vector<Vec4> obstacle;
         std::vector<Real> friction;  ///< and its friction coefficient
-        /// dfsph with a moving obstacle: its surface velocity at the particle, and the density
-        /// rate the motion adds, m G(d) n.v_obstacle (see density_rate)
+        /// dfsph with obstacles: their sites' m sum grad W (the push) and m sum W (see
+        /// ObstacleLattice), for the check of the prediction
+        std::vector<Vec4> obstacle_share;
+        /// dfsph with a moving obstacle: its surface velocity at the particle (nearest), and
+        /// the density rate the sites' motion adds, m sum v_site.grad W (see density_rate)
         std::vector<Vec3> obstacle_velocity;
         std::vector<Real> wall_rate;
         std::vector<Eigen::Matrix<Real, 3, 3>> stress, artificial, rate;

@@ -442,9 +442,62 @@ void expect_plunger_sweeps_its_volume(PressureSolver pressure) {
         "deepest inside %.2f spacings; compression mean %.3g %%, largest %.3g %%\n",
         name, swept, double(deepest / p.spacing), 100 * sph.mean_compression(),
         100 * sph.max_compression());
-    EXPECT_NEAR(swept, 1, 0.02) << name;
+    // (the state equation is weakly compressible: under the plunger's load eos holds 0.8 %
+    // more particles than rest density would, which the fill counts; dfsph none)
+    const double compressed = pressure == PressureSolver::eos ? sph.max_compression() : 0;
+    EXPECT_NEAR(swept, 1, 0.02 + compressed) << name;
     EXPECT_LT(sph.max_compression(), 0.01) << name;  // and not by squeezing it
     EXPECT_LT(deepest, 0.5 * p.spacing) << name;
+}
+
+TEST(Sph, APistonPushedIntoAClosedBoxDrivesUATOutOfItsOutlet) {
+    // A piston pushed into a closed box with one outlet: the box (the domain, 0.4 x 0.4 x
+    // 0.1 m) is full of water to y = 0.2 m and closed on top by a piston that spans it but
+    // for a 0.1 m slot along one wall. From t = 0.2 s the piston descends at U = 0.04 m/s for
+    // 1 s. The water risen above y = 0.2 (up the slot) must be U A t, A = 0.3 x 0.1 m^2: its
+    // particles, spacing^3 each, within 2 %, and none deeper than half a spacing inside the
+    // piston. dfsph, the solver that holds the density: eos at c0 = 20 m/s drives 0.93 of it
+    // out, at c0 = 60 m/s 0.965 (docs/solvers/sph_mao2006.md).
+    const double U = 0.04, A = 0.3 * 0.1, t_start = 0.2, t_end = 1.2;
+    ObstacleSet piston;
+    piston.add(std::make_unique<MovingObstacle>(
+        std::make_unique<BoxObstacle>("piston", Vec3(-0.1, 0.2, -0.1), Vec3(0.3, 0.6, 0.2)),
+        Motion({{Real(t_start), Vec3::Zero(), Vec3::Zero(), 1},
+                {Real(t_end), Vec3(0, Real(-U * (t_end - t_start)), 0), Vec3::Zero(), 1}},
+               Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
+    SceneContext c;
+    c.domain = {Vec3::Zero(), Vec3(0.4, 0.4, 0.1)};
+    c.gravity = Vec3(0, -9.81, 0);
+    c.obstacles = &piston;
+    Region water;
+    water.min = Vec3::Zero();
+    water.max = Vec3(0.4, 0.2, 0.1);
+    SphParams p;
+    p.fluids = {fluid("water", water)};
+    p.fluids[0].viscosity = 5;
+    p.pressure = PressureSolver::dfsph;
+    p.divergence_solve = true;
+    SphMao2006 sph(p, c);
+    SphMao2006::State s;
+    sph.init(s);
+    Real deepest = 0;               // inside the piston [m]
+    while (s.time < t_end + 0.3) {  // and 0.3 s for the slot to settle
+        piston.set_time(s.time);
+        sph.step(s, std::min(sph.max_stable_dt(s), Real(2e-3)));
+        piston.set_time(s.time);
+        for (const Vec3& x : s.x) deepest = std::max(deepest, -piston.distance(x));
+    }
+    int above = 0;
+    for (const Vec3& x : s.x) above += x.y() > 0.2;
+    const double risen =
+        double(above) * std::pow(double(p.spacing), 3) / (U * A * (t_end - t_start));
+    std::printf(
+        "[ info ] SPH piston into a closed box: above the outlet %.4f of U A t; deepest inside "
+        "%.2f spacings; compression mean %.3g %%, largest %.3g %%\n",
+        risen, double(deepest / p.spacing), 100 * sph.mean_compression(),
+        100 * sph.max_compression());
+    EXPECT_NEAR(risen, 1, 0.02);
+    EXPECT_LT(deepest, 0.5 * p.spacing);
 }
 
 /// A pool of water (viscosity 0.01 Pa s), 0.5 x 0.3 x 0.2 m on a 2 cm lattice, in the domain
@@ -881,7 +934,7 @@ std::pair<double, double> corner_column_start(PressureSolver solver, const Obsta
     std::printf(
         "[ info ] %s%s: largest compression %.2g %%, fastest particle %.3g m/s after 2 ms "
         "(free fall: %.3g m/s)\n",
-        solver == PressureSolver::eos ? "eos" : "dfsph", tank ? " in a tank" : "", 100 * worst,
+        solver == PressureSolver::eos ? "eos" : "dfsph", tank ? " with obstacles" : "", 100 * worst,
         fastest, 9.81 * 0.002);
     return {worst, fastest};
 }
@@ -910,6 +963,20 @@ TEST(Sph, ATankAsLargeAsTheBoxIsTheBoxsWallsCountedOnce) {
                                                     Real(0.02), /*open_top=*/true));
     for (PressureSolver solver : {PressureSolver::eos, PressureSolver::dfsph}) {
         const auto [worst, fastest] = corner_column_start(solver, &tank);
+        EXPECT_LT(worst, 5e-3);
+        EXPECT_LT(fastest, 2 * 9.81 * 0.002);
+    }
+}
+
+TEST(Sph, ALatticeUnderAnObstaclesEdgeStartsAtRest) {
+    // The same column touching a lid that covers its right half: the particles under the
+    // lid's edge and beside it see the lid's continued lattice, which ends at the edge. A
+    // plane through the nearest surface point (its half-space tables) read them compressed
+    // as if the lid went on past its edge, and threw them out of a piston's slot at 14 m/s.
+    ObstacleSet lid;
+    lid.add(std::make_unique<BoxObstacle>("lid", Vec3(0.05, 0.2, -1), Vec3(0.3, 0.4, 1)));
+    for (PressureSolver solver : {PressureSolver::eos, PressureSolver::dfsph}) {
+        const auto [worst, fastest] = corner_column_start(solver, &lid);
         EXPECT_LT(worst, 5e-3);
         EXPECT_LT(fastest, 2 * 9.81 * 0.002);
     }
