@@ -747,6 +747,11 @@ TriangleMesh MeshObstacle::triangle_mesh() const {
     return m;
 }
 
+const std::vector<V3>& MeshObstacle::vertices() const { return impl_->vertices; }
+const std::vector<Tri>& MeshObstacle::triangles() const { return impl_->triangles; }
+const std::vector<V3>& MeshObstacle::vertex_normals() const { return impl_->vertex_normals; }
+const std::vector<V3>& MeshObstacle::vertex_velocities() const { return impl_->velocities; }
+
 AnimatedMeshObstacle::AnimatedMeshObstacle(std::string name,
                                            std::shared_ptr<const MeshAnimation> animation,
                                            const Placement& placement, const std::string& source)

@@ -241,6 +241,13 @@ class MeshObstacle : public Obstacle {
     std::size_t triangle_count() const;
     /// The mesh as used (welded, outward-oriented), e.g. for drawing.
     TriangleMesh triangle_mesh() const;
+    /// The same mesh in double precision, its triangles in a fixed order (the hierarchy's;
+    /// a refit keeps it), with per vertex the angle-weighted pseudo-normal (a direction, not
+    /// of unit length) and the velocity of the last refit (empty: at rest).
+    const std::vector<Eigen::Vector3d>& vertices() const;
+    const std::vector<Tri>& triangles() const;
+    const std::vector<Eigen::Vector3d>& vertex_normals() const;
+    const std::vector<Eigen::Vector3d>& vertex_velocities() const;
 
   private:
     struct Impl;

@@ -2,14 +2,40 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <memory>
 
+#include "core/mesh.h"
 #include "core/parallel.h"
 
 namespace tide::solvers {
 namespace {
 
+using V3 = Eigen::Vector3d;
+
 Aabb overlap(const Aabb& a, const Aabb& b) {
     return {a.min.cwiseMax(b.min), a.max.cwiseMin(b.max)};
+}
+
+/// A sphere as a mesh for its layers' quadrature: an icosphere of edges under two spacings
+/// (its facets' sag, edge^2 / 8 R, is then under spacing^2 / 2 R).
+std::unique_ptr<MeshObstacle> sphere_mesh(const SphereObstacle& sphere, Real spacing) {
+    const Aabb b = sphere.bounds();
+    const double radius = double(b.size().x()) / 2;
+    const int levels =
+        std::clamp(int(std::ceil(std::log2(1.05 * radius / (2 * double(spacing))))), 2, 7);
+    return std::make_unique<MeshObstacle>(
+        sphere.name(), icosphere_mesh(b.center().cast<float>(), float(radius), levels),
+        sphere.name());
+}
+
+/// The mesh an obstacle is, if it is one: itself, a moving body's, an animated mesh's.
+const MeshObstacle* mesh_of(const Obstacle& o) {
+    if (const auto* moving = dynamic_cast<const MovingObstacle*>(&o))
+        return mesh_of(moving->body());
+    if (const auto* animated = dynamic_cast<const AnimatedMeshObstacle*>(&o))
+        return &animated->mesh();
+    return dynamic_cast<const MeshObstacle*>(&o);
 }
 
 }  // namespace
@@ -24,32 +50,68 @@ ObstacleLattice::ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domai
     const Vec3 anchor = domain.min + Vec3::Constant(spacing / 2);
     for (std::size_t k = 0; k < obstacles.size(); ++k) {
         const Obstacle& o = obstacles[k];
+        const MeshObstacle* mesh = mesh_of(o);
+        // (a sphere, a moving body's too, is sampled as a fine mesh: the lattice's points
+        // moved onto its layers read from 0.5 to 1.5 of a flat wall's share)
+        std::unique_ptr<MeshObstacle> tessellated;
+        const auto* moving_body = dynamic_cast<const MovingObstacle*>(&o);
+        const Real scale = moving_body ? moving_body->pose().scale : Real(1);
+        if (const auto* sphere =
+                dynamic_cast<const SphereObstacle*>(moving_body ? &moving_body->body() : &o)) {
+            tessellated = sphere_mesh(*sphere, spacing / scale);
+            mesh = tessellated.get();
+        }
         Body body;
         body.obstacle = k;
-        if (const auto* moving = dynamic_cast<const MovingObstacle*>(&o)) {
-            // In the body's own frame, its lattice aligned with the fluid's at the pose of
-            // now; within the box the domain's pre-image spans, widened by the domain's size
-            // (a plane is unbounded).
+        if (dynamic_cast<const AnimatedMeshObstacle*>(&o)) {
+            body.kind = Kind::skinned;
+            body.skin = mesh_sites(*mesh,
+                                   Aabb{Vec3::Constant(std::numeric_limits<Real>::lowest()),
+                                        Vec3::Constant(std::numeric_limits<Real>::max())},
+                                   spacing);
+            moves_ = true;
+        } else if (const auto* moving = dynamic_cast<const MovingObstacle*>(&o)) {
+            // In the body's own frame (its lattice aligned with the fluid's at the pose of
+            // now), within the domain's pre-images over the keys' span (a plane is unbounded).
+            body.kind = Kind::rigid;
             const Pose& pose = moving->pose();
+            body.scale = pose.scale;
+            const Real body_spacing = spacing / pose.scale;
+            const Motion& motion = moving->motion();
+            const Real first = motion.keys().front().time, last = motion.keys().back().time;
+            const Aabb around = domain.padded(2 * support);
             Aabb clip;
-            const Aabb around = domain.padded(support + domain.size().norm());
-            for (int c = 0; c < 8; ++c) clip.extend(pose.to_body(around.corner(c)));
-            body.rigid = true;
-            body.local = sample(moving->body(), overlap(moving->body().bounds(), clip),
-                                pose.to_body(anchor), spacing / pose.scale);
+            constexpr int kPoses = 64;
+            for (int p = 0; p <= kPoses; ++p) {
+                const Pose at = motion.at(first + (last - first) * Real(p) / kPoses);
+                for (int c = 0; c < 8; ++c) clip.extend(at.to_body(around.corner(c)));
+            }
+            if (mesh) {
+                lay_out(*mesh, mesh_sites(*mesh, clip, body_spacing), body_spacing, body.local,
+                        body.volume, nullptr);
+            } else {
+                body.local = shape_sites(moving->body(), overlap(moving->body().bounds(), clip),
+                                         pose.to_body(anchor), body_spacing);
+                body.volume.assign(body.local.size(), 1);
+            }
             moves_ |= o.moves();
-        } else if (o.moves()) {
-            moves_ = true;  // sampled again at each pose
+        } else if (mesh) {
+            lay_out(*mesh, mesh_sites(*mesh, domain, spacing), spacing, body.local, body.volume,
+                    nullptr);
+        } else if (const auto* plane = dynamic_cast<const PlaneObstacle*>(&o)) {
+            body.local = plane_sites(*plane, spacing);
+            body.volume.assign(body.local.size(), 1);
         } else {
-            body.local = sample(o, overlap(o.bounds(), domain), anchor, spacing);
+            body.local = shape_sites(o, overlap(o.bounds(), domain), anchor, spacing);
+            body.volume.assign(body.local.size(), 1);
         }
         bodies_.push_back(std::move(body));
     }
     collect(obstacles);
 }
 
-std::vector<Vec3> ObstacleLattice::sample(const Obstacle& o, const Aabb& region, const Vec3& anchor,
-                                          Real spacing) const {
+std::vector<Vec3> ObstacleLattice::shape_sites(const Obstacle& o, const Aabb& region,
+                                               const Vec3& anchor, Real spacing) const {
     if (region.empty()) return {};
     const Vec3i lo = ((region.min - anchor) / spacing).array().floor().cast<int>();
     const Vec3i hi = ((region.max - anchor) / spacing).array().ceil().cast<int>();
@@ -64,7 +126,7 @@ std::vector<Vec3> ObstacleLattice::sample(const Obstacle& o, const Aabb& region,
                     const Vec3 q = anchor + spacing * Vec3(Real(i), Real(j), Real(k));
                     const Real d = o.distance(q);
                     if (!(d <= 0 && d > deepest)) continue;
-                    // Onto its layer's offset surface, at depth (layer + 1/2) spacings.
+                    // Onto its layer's middle surface, at depth (layer + 1/2) spacings.
                     const int layer = std::min(layers_ - 1, int(-d / spacing));
                     const Real depth = (Real(layer) + Real(0.5)) * spacing;
                     slabs[slab].push_back(q - (depth + d) * o.normal(q));
@@ -76,27 +138,162 @@ std::vector<Vec3> ObstacleLattice::sample(const Obstacle& o, const Aabb& region,
     return sites;
 }
 
+std::vector<Vec3> ObstacleLattice::plane_sites(const PlaneObstacle& plane, Real spacing) const {
+    // The lattice in the plane's own frame (its normal the frame's y), rows at the layers'
+    // depths: exact at any tilt.
+    const Vec3 centre = domain_.center();
+    const Vec3 n = plane.normal(centre).normalized();
+    const Vec3 foot = centre - plane.distance(centre) * n;
+    const Vec3 t1 =
+        (std::abs(n.x()) < Real(0.9) ? Vec3::UnitX() : Vec3::UnitZ()).cross(n).normalized();
+    Mat3 frame;
+    frame << t1, n, n.cross(t1);
+    Aabb region;
+    for (int c = 0; c < 8; ++c)
+        region.extend(frame.transpose() * (domain_.padded(support_).corner(c) - foot));
+    const PlaneObstacle level("level", Vec3::Zero(), Vec3::UnitY());
+    std::vector<Vec3> sites = shape_sites(level, region, Vec3(0, -spacing / 2, 0), spacing);
+    for (Vec3& x : sites) x = foot + frame * x;
+    return sites;
+}
+
+std::vector<ObstacleLattice::MeshSite> ObstacleLattice::mesh_sites(const MeshObstacle& mesh,
+                                                                   const Aabb& region,
+                                                                   Real spacing) const {
+    const auto& x = mesh.vertices();
+    const auto& triangles = mesh.triangles();
+    const Aabb near = region.padded(2 * Real(layers_) * spacing);
+    std::vector<std::vector<MeshSite>> per(triangles.size());
+    parallel_for(
+        0, triangles.size(),
+        [&](std::size_t t) {
+            const Tri& tri = triangles[t];
+            const V3 &a = x[std::size_t(tri[0])], &b = x[std::size_t(tri[1])],
+                     &c = x[std::size_t(tri[2])];
+            Aabb box;
+            for (const V3* corner : {&a, &b, &c}) box.extend(corner->cast<Real>());
+            if (!box.overlaps(near)) return;
+            const double longest = std::max({(b - a).norm(), (c - b).norm(), (a - c).norm()});
+            // (sub-triangles under 2/3 spacing across: the layer's kernel sum is then even)
+            const int n = std::max(1, int(std::ceil(1.5 * longest / double(spacing))));
+            const Real share = Real(1) / Real(n * n);
+            for (int layer = 0; layer < layers_; ++layer) {
+                const Real depth = (Real(layer) + Real(0.5)) * spacing;
+                for (int i = 0; i < n; ++i)
+                    for (int j = 0; i + j < n; ++j) {
+                        // The centres of the sub-triangle up and, but on the diagonal, down.
+                        for (int down = 0; down < (i + j < n - 1 ? 2 : 1); ++down) {
+                            const Real u = (Real(3 * i + 1 + down)) / Real(3 * n);
+                            const Real w = (Real(3 * j + 1 + down)) / Real(3 * n);
+                            per[t].push_back({std::uint32_t(t), u, w, depth, share});
+                        }
+                    }
+            }
+        },
+        64);
+    std::vector<MeshSite> all;
+    for (const auto& p : per) all.insert(all.end(), p.begin(), p.end());
+    // A site nearer another face than its depth (beside a convex edge, where the faces'
+    // layers overlap; past the middle of a thin wall or a narrow limb) is that face's: out.
+    std::vector<Vec3> at;
+    std::vector<Real> volume;
+    lay_out(mesh, all, spacing, at, volume, nullptr);
+    std::vector<char> keep(all.size());
+    parallel_for(
+        0, all.size(),
+        [&](std::size_t i) {
+            keep[i] = volume[i] > 0 && std::abs(mesh.distance(at[i]) + all[i].depth) < spacing / 4;
+        },
+        256);
+    std::vector<MeshSite> kept;
+    for (std::size_t i = 0; i < all.size(); ++i)
+        if (keep[i]) kept.push_back(all[i]);
+    return kept;
+}
+
+void ObstacleLattice::lay_out(const MeshObstacle& mesh, const std::vector<MeshSite>& sites,
+                              Real spacing, std::vector<Vec3>& x, std::vector<Real>& volume,
+                              std::vector<Vec3>* v) const {
+    const auto& p = mesh.vertices();
+    const auto& velocity = mesh.vertex_velocities();
+    const auto& triangles = mesh.triangles();
+    x.resize(sites.size()), volume.resize(sites.size());
+    if (v) v->resize(sites.size());
+    const double cell = double(spacing) * double(spacing);
+    parallel_for(
+        0, sites.size(),
+        [&](std::size_t i) {
+            const MeshSite& s = sites[i];
+            const Tri& tri = triangles[s.triangle];
+            const V3 &a = p[std::size_t(tri[0])], &b = p[std::size_t(tri[1])],
+                     &c = p[std::size_t(tri[2])];
+            // On the triangle moved inwards by the site's depth along its normal (a vertex
+            // normal at a box's corner points along the diagonal, and moved the layers under
+            // its faces to 0.58 of their depth); its area times a spacing in particle volumes.
+            const V3 n = (b - a).cross(c - a);
+            const double area = 0.5 * n.norm();
+            const double b0 = double(s.b0), b1 = double(s.b1), b2 = 1 - b0 - b1;
+            const V3 on = b0 * a + b1 * b + b2 * c;
+            x[i] = (area > 0 ? V3(on - double(s.depth) * n / (2 * area)) : on).cast<Real>();
+            volume[i] = Real(double(s.share) * area / cell);
+            if (v) {
+                if (velocity.empty()) {
+                    (*v)[i].setZero();
+                } else {
+                    const V3 u = b0 * velocity[std::size_t(tri[0])] +
+                                 b1 * velocity[std::size_t(tri[1])] +
+                                 b2 * velocity[std::size_t(tri[2])];
+                    (*v)[i] = u.cast<Real>();
+                }
+            }
+        },
+        1024);
+}
+
 void ObstacleLattice::collect(const ObstacleSet& obstacles) {
-    x_.clear(), v_.clear();
-    const Vec3 anchor = domain_.min + Vec3::Constant(spacing_ / 2);
-    auto keep = [&](const Vec3& p, const Vec3& v) {
+    x_.clear(), v_.clear(), volume_.clear();
+    auto keep = [&](const Vec3& p, const Vec3& v, Real volume) {
         // (beyond the domain's faces the box's own continued lattice stands)
         if ((p.array() > domain_.min.array()).all() && (p.array() < domain_.max.array()).all())
-            x_.push_back(p), v_.push_back(v);
+            x_.push_back(p), v_.push_back(v), volume_.push_back(volume);
     };
+    std::vector<Vec3> x, v;
+    std::vector<Real> volume;
     for (const Body& body : bodies_) {
         const Obstacle& o = obstacles[body.obstacle];
-        if (body.rigid) {
-            const Pose& pose = static_cast<const MovingObstacle&>(o).pose();
-            for (const Vec3& l : body.local) {
-                const Vec3 p = pose.to_world(l);
-                keep(p, pose.velocity_at(p));
+        switch (body.kind) {
+            case Kind::fixed:
+                for (std::size_t i = 0; i < body.local.size(); ++i)
+                    keep(body.local[i], Vec3::Zero(), body.volume[i]);
+                break;
+            case Kind::rigid: {
+                const Pose& pose = static_cast<const MovingObstacle&>(o).pose();
+                for (std::size_t i = 0; i < body.local.size(); ++i) {
+                    const Vec3 p = pose.to_world(body.local[i]);
+                    keep(p, pose.velocity_at(p),
+                         body.volume[i] * std::pow(pose.scale / body.scale, 3));
+                }
+                break;
             }
-        } else if (o.moves()) {
-            for (const Vec3& p : sample(o, overlap(o.bounds(), domain_), anchor, spacing_))
-                keep(p, o.velocity(p));
-        } else {
-            for (const Vec3& p : body.local) keep(p, Vec3::Zero());
+            case Kind::skinned: {
+                // A skin bent at a joint folds into itself (linear blend skinning collapses
+                // the back of a bent knee): a site it leaves outside, or nearer another face
+                // than its depth, is left out in this pose. Kept, one site a particle's
+                // spacing inside the fluid threw a wading pool about at 10 m/s.
+                const MeshObstacle& mesh = *mesh_of(o);
+                lay_out(mesh, body.skin, spacing_, x, volume, &v);
+                std::vector<char> inside(x.size());
+                parallel_for(
+                    0, x.size(),
+                    [&](std::size_t i) {
+                        inside[i] =
+                            std::abs(mesh.distance(x[i]) + body.skin[i].depth) < spacing_ / 2;
+                    },
+                    256);
+                for (std::size_t i = 0; i < x.size(); ++i)
+                    if (inside[i]) keep(x[i], v[i], volume[i]);
+                break;
+            }
         }
     }
     grid_.build(x_, support_);
@@ -110,8 +307,8 @@ ObstacleLattice::Sums ObstacleLattice::sums(const Vec3& x, const CubicKernel& W)
     Sums s;
     grid_.for_each_neighbor(x, support_, [&](std::uint32_t j, Real d2) {
         const Real r = std::sqrt(d2);
-        const Vec3 g = W.gradient(x_[j] - x, r);
-        s.density += W.value(r);
+        const Vec3 g = volume_[j] * W.gradient(x_[j] - x, r);
+        s.density += volume_[j] * W.value(r);
         s.push += g;
         s.rate += v_[j].dot(g);
     });

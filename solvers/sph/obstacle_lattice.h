@@ -1,23 +1,35 @@
 #pragma once
-/// Obstacles as the SPH solver's walls: the particle lattice continued inside each obstacle.
+/// Obstacles as the SPH solver's walls: the particle lattice continued inside each obstacle,
+/// as sites that each stand for a share of one particle's volume.
 ///
-/// The sites of a lattice of the particle spacing dp that lie within the support of an
-/// obstacle's surface, inside it, are moved along the normal onto the offset surfaces at
-/// depths dp/2, 3dp/2, 5dp/2 (each site onto the one of its own layer), so that the first
-/// layer is where the next row of a lattice resting against the wall would be. Each site
-/// stands for one particle's volume, as the domain box's continued lattice does. A flat wall
-/// is then the half-space tables' wall; a convex edge holds fewer sites than a plane through
-/// its nearest point (which read a particle beside a piston's edge 10 % compressed and threw
-/// it out at 14 m/s), and a crease holds both of its faces' (the nearest surface alone is one
-/// wall of two in the fold of a bending knee).
+/// The solid within the kernel's support of its surface is cut into layers one spacing dp
+/// thick, and each layer is sampled on its middle surface, at depths dp/2, 3dp/2, 5dp/2: the
+/// first layer is where the next row of a lattice resting against the wall would be. A flat
+/// wall is then the half-space tables' wall; a convex edge holds fewer sites than a plane
+/// through its nearest point (which read a particle beside a piston's edge 10 % compressed
+/// and threw it out at 14 m/s), and a crease holds both of its faces' (the nearest surface
+/// alone is one wall of two in the fold of a bending knee). Like Akinci et al. 2012's
+/// boundary particles (Versatile rigid-fluid coupling for incompressible SPH, SIGGRAPH),
+/// but in layers with volumes from the geometry instead of one layer with volumes from the
+/// particles' own crowding.
 ///
-/// Like Akinci et al. 2012's boundary particles (Versatile rigid-fluid coupling for
-/// incompressible SPH, SIGGRAPH), but in layers of the fluid's own lattice instead of one
-/// layer with normalised volumes.
+/// - Boxes, tanks, cylinders, capsules: the lattice points of spacing dp inside, each moved
+///   along the normal onto its layer's surface, of one particle's volume. Exact where a face
+///   runs along the lattice (a moving body's lattice is its own, so a turned box is exact
+///   too); across it the points crowd and thin out (beside a floor tilted 25 degrees a
+///   particle read 0.82-1.25 of a level floor's share, beside a sphere 0.5-1.5). A plane is
+///   sampled in its own frame: exact. A sphere is sampled as a fine mesh (below).
+/// - Triangle meshes: each layer is the mesh moved inwards by its depth along the vertex
+///   normals, each triangle cut into sub-triangles under 2/3 dp across, a site at each one's
+///   centre with its area times dp as volume (a quadrature of the layer, even on any surface).
+///   A site farther than a quarter spacing from its depth (a layer past a thin wall's middle)
+///   is left out.
 ///
-/// A rigidly moving obstacle is sampled once in its own frame and posed each step; an
-/// animated mesh is sampled again at each pose; a static one once. Sites outside the domain
-/// box are left to the box's own continued lattice.
+/// A rigidly moving obstacle is sampled once in its own frame and posed each step. An
+/// animated mesh's sites keep their triangle and barycentric place and are laid out again on
+/// each pose, with the skin's velocity. Sites outside the domain box are left to the box's
+/// own continued lattice.
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -36,9 +48,10 @@ class ObstacleLattice {
     /// Moves the sites to the obstacles' current time (a no-op when none moves).
     void pose(const ObstacleSet& obstacles);
 
-    /// Of the sites within the support of x: sum W, sum grad W (the gradient with respect to
-    /// the site, pointing into the fluid, as the walls' push) and sum v.grad W with each site's
-    /// velocity (the density rate the motion adds), per unit particle mass.
+    /// Of the sites within the support of x, each weighted by its volume in particles: sum W,
+    /// sum grad W (the gradient with respect to the site, pointing into the fluid, as the
+    /// walls' push) and sum v.grad W with each site's velocity (the density rate the motion
+    /// adds), per unit particle mass.
     struct Sums {
         Real density = 0;
         Vec3 push = Vec3::Zero();
@@ -48,26 +61,49 @@ class ObstacleLattice {
 
     std::size_t size() const { return x_.size(); }
     const std::vector<Vec3>& sites() const { return x_; }
+    /// Each site's volume in particles (spacing^3).
+    const std::vector<Real>& volumes() const { return volume_; }
 
   private:
-    /// The lattice sites inside `o` within `layers` spacings of its surface, projected onto
-    /// their layers' offset surfaces, within `region`; the lattice has a site at `anchor`.
-    std::vector<Vec3> sample(const Obstacle& o, const Aabb& region, const Vec3& anchor,
-                             Real spacing) const;
+    /// A site on a mesh's layer: barycentric place on a triangle, depth, and its share of the
+    /// triangle's area.
+    struct MeshSite {
+        std::uint32_t triangle = 0;
+        Real b0 = 0, b1 = 0;
+        Real depth = 0, share = 0;
+    };
+    /// The lattice points (spacing, one at `anchor`) within `region` inside `o` within the
+    /// support's layers of its surface, each moved onto its layer's middle surface.
+    std::vector<Vec3> shape_sites(const Obstacle& o, const Aabb& region, const Vec3& anchor,
+                                  Real spacing) const;
+    /// A plane's layers: the lattice in its own frame, within the domain.
+    std::vector<Vec3> plane_sites(const PlaneObstacle& plane, Real spacing) const;
+    /// The layers under a mesh's surface, in its current pose (see the header's comment), of
+    /// the triangles within reach of `region`.
+    std::vector<MeshSite> mesh_sites(const MeshObstacle& mesh, const Aabb& region,
+                                     Real spacing) const;
+    /// Where a mesh's sites lie in its current pose, their volumes and velocities.
+    void lay_out(const MeshObstacle& mesh, const std::vector<MeshSite>& sites, Real spacing,
+                 std::vector<Vec3>& x, std::vector<Real>& volume, std::vector<Vec3>* v) const;
     void collect(const ObstacleSet& obstacles);
 
+    enum class Kind { fixed, rigid, skinned };
     struct Body {
         std::size_t obstacle = 0;
-        /// rigid motion: the sites in the body's frame, posed each step
-        bool rigid = false;
+        Kind kind = Kind::fixed;
+        /// fixed: the sites; rigid: the sites in the body's frame, posed each step
         std::vector<Vec3> local;
+        std::vector<Real> volume;
+        std::vector<MeshSite> skin;  ///< skinned: laid out at each pose
+        Real scale = 1;              ///< rigid: the pose's scale when sampled
     };
     std::vector<Body> bodies_;
     Aabb domain_;
     Real spacing_ = 0, support_ = 0;
     int layers_ = 0;
     bool moves_ = false;
-    std::vector<Vec3> x_, v_;  ///< the sites and their velocities, in the grid's order
+    std::vector<Vec3> x_, v_;  ///< the sites and their velocities
+    std::vector<Real> volume_;
     NeighborGrid grid_;
 };
 

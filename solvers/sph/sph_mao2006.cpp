@@ -868,13 +868,15 @@ void SphMao2006::hold_off_walls(std::size_t i, Real dt) {
     if (speed > 0) v.head<3>() -= std::min(Real(1), w.friction[i] * held / speed) * tangential;
 }
 
-void SphMao2006::warm_start(std::vector<Real>& stiffness, Real dt, std::vector<Real>& scaled) {
-    // Half the stiffness applied in the last step (kappa dt^2, which does not depend on dt),
-    // where the particle is compressed now: a particle leaving the bulk would otherwise be
-    // thrown out by a push nothing answers, and the full stiffness blows a dam break up in
-    // the tank's corners, where the wall model overstates the density.
+void SphMao2006::warm_start(std::vector<Real>& stiffness, Real dt, Real rescale,
+                            std::vector<Real>& scaled) {
+    // Half the stiffness applied in the last step, where the particle is compressed now: a
+    // particle leaving the bulk would otherwise be thrown out by a push nothing answers, and
+    // the full stiffness blows a dam break up in the tank's corners, where the wall model
+    // overstates the density. The stiffness kappa dt^2 gives a velocity change of
+    // stiffness / dt: `rescale` carries it to this step's length (see advance).
     Work& w = w_;
-    const Real inv_dt2 = 1 / (dt * dt);
+    const Real inv_dt2 = rescale / (dt * dt);
     parallel_for(
         0, w.v.size(),
         [&](std::size_t i) {
@@ -919,7 +921,7 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
         return std::max(Real(0), found + dt * rate + w.offset[i]);
     };
     if (divergence) {
-        warm_start(stiffness, dt, w.scaled);
+        warm_start(stiffness, dt, divergence_rescale_, w.scaled);
         apply_stiffness(dt);
     }
     int iteration = 0, checks = 0;
@@ -1054,6 +1056,13 @@ void SphMao2006::step(State& s, Real dt) { advance(s, dt, 0); }
 
 void SphMao2006::advance(State& s, Real dt, int halvings) {
     const std::size_t n = s.x.size();
+    // The warm starts' stiffness, kappa dt^2 of the last step, to this step's length: the
+    // divergence solve's velocity change does not depend on dt (stiffness ~ dt), the density
+    // solve's holding a column against gravity grows as g dt (stiffness ~ dt^2). Taken as
+    // it was, a step cut short at a frame's end (9.6 ms, then 2.2) pushed 10 times too hard:
+    // a wading pool's kinetic energy rose tenfold at frame ends.
+    const Real ratio = s.last_dt > 0 ? dt / s.last_dt : Real(1);
+    divergence_rescale_ = ratio, density_rescale_ = ratio * ratio;
     {
         auto t = timers_.time("neighbors");
         build_neighbors(s);
@@ -1068,7 +1077,7 @@ void SphMao2006::advance(State& s, Real dt, int halvings) {
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     // dfsph: the density solve's warm start acts as a pressure in the force pass (the same
     // push as a correction, without its own pass over the neighbours).
-    if (dfsph) warm_start(w_.stiffness, dt, w_.p_over_rho2);
+    if (dfsph) warm_start(w_.stiffness, dt, density_rescale_, w_.p_over_rho2);
     if (dfsph && params_.divergence_solve) {
         // DFSPH: the velocities made divergence-free at the current positions first, so the
         // density solve after the forces has only the new compression to remove.
@@ -1136,6 +1145,7 @@ void SphMao2006::advance(State& s, Real dt, int halvings) {
         handle_collisions(s);
     }
     s.time += dt;
+    s.last_dt = dt;
     ++s.steps;
 }
 
@@ -1441,6 +1451,7 @@ void SphMao2006::save(const State& s, std::ostream& out) const {
     w.pod(s.steps);
     w.pod(s.max_acceleration);
     w.pod(s.bulk_acceleration);
+    w.pod(s.last_dt);
     w.array(s.x);
     w.array(s.v);
     w.array(s.stress);
@@ -1456,6 +1467,7 @@ SphMao2006::State SphMao2006::load(std::istream& in) const {
     s.steps = r.pod<std::uint64_t>();
     s.max_acceleration = r.pod<Real>();
     s.bulk_acceleration = r.pod<Real>();
+    s.last_dt = r.pod<Real>();
     s.x = r.array<Vec3>();
     s.v = r.array<Vec3>();
     s.stress = r.array<Mat3>();

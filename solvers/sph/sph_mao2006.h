@@ -78,8 +78,9 @@ class SphMao2006 {
         /// particle (a quantile), for its bound
         Real bulk_acceleration = 0;
         /// dfsph: the stiffness kappa dt^2 each solve (density, divergence) applied last
-        /// step, its warm start
+        /// step, its warm start, and that step's length [s]
         std::vector<Real> stiffness, stiffness_v;
+        Real last_dt = 0;
     };
 
     SphMao2006(SphParams params, const SceneContext& context);
@@ -241,7 +242,9 @@ class SphMao2006 {
     int solve_pressure(Real dt, bool divergence);
     /// dfsph: halves the stiffness where the particle is not compressed now, zeroes it
     /// elsewhere, and gives its kappa / rho^2 in `scaled` (and the push terms).
-    void warm_start(std::vector<Real>& stiffness, Real dt, std::vector<Real>& scaled);
+    void warm_start(std::vector<Real>& stiffness, Real dt, Real rescale, std::vector<Real>& scaled);
+    /// dfsph: this step's warm-start factors (see advance)
+    Real divergence_rescale_ = 1, density_rescale_ = 1;
     /// sum_j s_ij terms[j] over the own-fluid neighbours j of slot i (grad W_ij = s_ij (x_i -
     /// x_j)), from the density pass's list when it fits, else from the grid.
     Vec4 sum_slopes(std::size_t i, const std::vector<Vec4>& terms) const;

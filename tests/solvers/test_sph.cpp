@@ -452,16 +452,16 @@ void expect_plunger_sweeps_its_volume(PressureSolver pressure) {
 
 TEST(Sph, APistonPushedIntoAClosedBoxDrivesUATOutOfItsOutlet) {
     // A piston pushed into a closed box with one outlet: the box (the domain, 0.4 x 0.4 x
-    // 0.1 m) is full of water to y = 0.2 m and closed on top by a piston that spans it but
-    // for a 0.1 m slot along one wall. From t = 0.2 s the piston descends at U = 0.04 m/s for
-    // 1 s. The water risen above y = 0.2 (up the slot) must be U A t, A = 0.3 x 0.1 m^2: its
-    // particles, spacing^3 each, within 2 %, and none deeper than half a spacing inside the
-    // piston. dfsph, the solver that holds the density: eos at c0 = 20 m/s drives 0.93 of it
-    // out, at c0 = 60 m/s 0.965 (docs/solvers/sph_mao2006.md).
-    const double U = 0.04, A = 0.3 * 0.1, t_start = 0.2, t_end = 1.2;
+    // 0.1 m) is full of water to y = 0.1 m and closed on top by a piston that spans it but
+    // for a 0.1 m slot along one wall. From t = 0.3 s (the start lattice settled) the piston
+    // descends at U = 0.05 m/s for 1 s. The water risen above y = 0.1 (up the slot) must be
+    // U A t, A = 0.3 x 0.1 m^2: its particles, spacing^3 each, within 2 %, and none deeper
+    // than half a spacing inside the piston. dfsph, the solver that holds the density: eos at c0 =
+    // 20 m/s drives 0.93 of it out, at c0 = 60 m/s 0.965 (docs/solvers/sph_mao2006.md).
+    const double U = 0.05, A = 0.3 * 0.1, t_start = 0.3, t_end = 1.3, top = 0.1;
     ObstacleSet piston;
     piston.add(std::make_unique<MovingObstacle>(
-        std::make_unique<BoxObstacle>("piston", Vec3(-0.1, 0.2, -0.1), Vec3(0.3, 0.6, 0.2)),
+        std::make_unique<BoxObstacle>("piston", Vec3(-0.1, top, -0.1), Vec3(0.3, 0.6, 0.2)),
         Motion({{Real(t_start), Vec3::Zero(), Vec3::Zero(), 1},
                 {Real(t_end), Vec3(0, Real(-U * (t_end - t_start)), 0), Vec3::Zero(), 1}},
                Motion::Interpolation::linear, Motion::Extrapolation::hold, Vec3::Zero())));
@@ -471,7 +471,7 @@ TEST(Sph, APistonPushedIntoAClosedBoxDrivesUATOutOfItsOutlet) {
     c.obstacles = &piston;
     Region water;
     water.min = Vec3::Zero();
-    water.max = Vec3(0.4, 0.2, 0.1);
+    water.max = Vec3(0.4, Real(top), 0.1);
     SphParams p;
     p.fluids = {fluid("water", water)};
     p.fluids[0].viscosity = 5;
@@ -488,7 +488,7 @@ TEST(Sph, APistonPushedIntoAClosedBoxDrivesUATOutOfItsOutlet) {
         for (const Vec3& x : s.x) deepest = std::max(deepest, -piston.distance(x));
     }
     int above = 0;
-    for (const Vec3& x : s.x) above += x.y() > 0.2;
+    for (const Vec3& x : s.x) above += x.y() > top;
     const double risen =
         double(above) * std::pow(double(p.spacing), 3) / (U * A * (t_end - t_start));
     std::printf(
