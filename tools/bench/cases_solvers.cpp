@@ -280,10 +280,6 @@ Result bench_moving_obstacle(const Args& args) {
             solver.step(s, Real(0.01));
         }
         if (moving) mac_pose = std::min(mac_pose, solver.timers().seconds("moving_obstacles"));
-        if (moving)
-            std::fprintf(
-                stderr, "nodes %.3f faces %.3f cells %.3f\n", solver.timers().seconds("pose_nodes"),
-                solver.timers().seconds("pose_faces"), solver.timers().seconds("pose_cells"));
         return timer.seconds();
     };
     auto sph_seconds = [&](bool moving) {
