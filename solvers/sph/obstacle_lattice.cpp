@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <optional>
 
 #include "core/mesh.h"
 #include "core/parallel.h"
@@ -55,7 +56,12 @@ ObstacleLattice::ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domai
         // moved onto its layers read from 0.5 to 1.5 of a flat wall's share)
         std::unique_ptr<MeshObstacle> tessellated;
         const auto* moving_body = dynamic_cast<const MovingObstacle*>(&o);
-        const Real scale = moving_body ? moving_body->pose().scale : Real(1);
+        // (a moving body is sampled at the pose of its first key, whatever the time now: a
+        // run resumed from a checkpoint samples it as the uninterrupted run did)
+        const Pose written =
+            moving_body ? moving_body->motion().at(moving_body->motion().keys().front().time)
+                        : Pose();
+        const Real scale = written.scale;
         if (const auto* sphere =
                 dynamic_cast<const SphereObstacle*>(moving_body ? &moving_body->body() : &o)) {
             tessellated = sphere_mesh(*sphere, spacing / scale);
@@ -65,18 +71,16 @@ ObstacleLattice::ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domai
         body.obstacle = k;
         if (dynamic_cast<const AnimatedMeshObstacle*>(&o)) {
             body.kind = Kind::skinned;
-            body.skin = mesh_sites(*mesh,
-                                   Aabb{Vec3::Constant(std::numeric_limits<Real>::lowest()),
-                                        Vec3::Constant(std::numeric_limits<Real>::max())},
-                                   spacing);
+            // (every site of every triangle: which ones a pose keeps is decided at each pose,
+            // so a resumed run keeps the same ones)
+            body.skin = mesh_sites(*mesh, std::nullopt, spacing);
             moves_ = true;
         } else if (const auto* moving = dynamic_cast<const MovingObstacle*>(&o)) {
-            // In the body's own frame (its lattice aligned with the fluid's at the pose of
-            // now), within the domain's pre-images over the keys' span (a plane is unbounded).
+            // In the body's own frame (its lattice aligned with the fluid's at its first key's
+            // pose), within the domain's pre-images over the keys' span (a plane is unbounded).
             body.kind = Kind::rigid;
-            const Pose& pose = moving->pose();
-            body.scale = pose.scale;
-            const Real body_spacing = spacing / pose.scale;
+            body.scale = scale;
+            const Real body_spacing = spacing / scale;
             const Motion& motion = moving->motion();
             const Real first = motion.keys().front().time, last = motion.keys().back().time;
             const Aabb around = domain.padded(2 * support);
@@ -91,7 +95,7 @@ ObstacleLattice::ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domai
                         body.volume, nullptr);
             } else {
                 body.local = shape_sites(moving->body(), overlap(moving->body().bounds(), clip),
-                                         pose.to_body(anchor), body_spacing);
+                                         written.to_body(anchor), body_spacing);
                 body.volume.assign(body.local.size(), 1);
             }
             moves_ |= o.moves();
@@ -157,12 +161,13 @@ std::vector<Vec3> ObstacleLattice::plane_sites(const PlaneObstacle& plane, Real 
     return sites;
 }
 
-std::vector<ObstacleLattice::MeshSite> ObstacleLattice::mesh_sites(const MeshObstacle& mesh,
-                                                                   const Aabb& region,
-                                                                   Real spacing) const {
+std::vector<ObstacleLattice::MeshSite> ObstacleLattice::mesh_sites(
+    const MeshObstacle& mesh, const std::optional<Aabb>& region, Real spacing) const {
     const auto& x = mesh.vertices();
     const auto& triangles = mesh.triangles();
-    const Aabb near = region.padded(2 * Real(layers_) * spacing);
+    const Aabb near = region ? region->padded(2 * Real(layers_) * spacing)
+                             : Aabb{Vec3::Constant(std::numeric_limits<Real>::lowest()),
+                                    Vec3::Constant(std::numeric_limits<Real>::max())};
     std::vector<std::vector<MeshSite>> per(triangles.size());
     parallel_for(
         0, triangles.size(),
@@ -193,6 +198,7 @@ std::vector<ObstacleLattice::MeshSite> ObstacleLattice::mesh_sites(const MeshObs
         64);
     std::vector<MeshSite> all;
     for (const auto& p : per) all.insert(all.end(), p.begin(), p.end());
+    if (!region) return all;
     // A site nearer another face than its depth (beside a convex edge, where the faces'
     // layers overlap; past the middle of a thin wall or a narrow limb) is that face's: out.
     std::vector<Vec3> at;

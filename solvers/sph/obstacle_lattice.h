@@ -31,6 +31,7 @@
 /// own continued lattice.
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "core/neighbors.h"
@@ -79,8 +80,9 @@ class ObstacleLattice {
     /// A plane's layers: the lattice in its own frame, within the domain.
     std::vector<Vec3> plane_sites(const PlaneObstacle& plane, Real spacing) const;
     /// The layers under a mesh's surface, in its current pose (see the header's comment), of
-    /// the triangles within reach of `region`.
-    std::vector<MeshSite> mesh_sites(const MeshObstacle& mesh, const Aabb& region,
+    /// the triangles within reach of `region`, the sites off their depth left out; without a
+    /// region, every site of every triangle.
+    std::vector<MeshSite> mesh_sites(const MeshObstacle& mesh, const std::optional<Aabb>& region,
                                      Real spacing) const;
     /// Where a mesh's sites lie in its current pose, their volumes and velocities.
     void lay_out(const MeshObstacle& mesh, const std::vector<MeshSite>& sites, Real spacing,

@@ -341,6 +341,14 @@ TEST(EndToEnd, AShotWithAMovingObstacleResumesToIdenticalFiles) {
     expect_resumes_identically_after_sigkill(kTinyPaddle, "paddle");
 }
 
+TEST(EndToEnd, AnSphShotWithAMovingObstacleResumesToIdenticalFiles) {
+    // The paddle through a dfsph pool, killed mid-simulation: the paddle's sites are sampled
+    // at its first key's pose whatever the time the solver starts at, and the warm starts'
+    // last step length comes back from the checkpoint, so the resumed frames are the same.
+    expect_resumes_identically_after_sigkill(std::string(TIDE_TEST_DATA) + "/tiny_sph_paddle.json",
+                                             "sph_paddle");
+}
+
 TEST(EndToEnd, ViscousShotResumesToIdenticalFiles) {
     // Kim 2000's particles, their glue states and collision history come back from the
     // checkpoint: the frames after a SIGKILL equal an uninterrupted run's, bit for bit.
