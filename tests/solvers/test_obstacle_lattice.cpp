@@ -3,7 +3,9 @@
 // carried with a moving obstacle at its surface velocity.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 #include "solvers/sph/obstacle_lattice.h"
@@ -12,6 +14,8 @@ namespace tide::solvers {
 namespace {
 
 constexpr Real kSpacing = 0.01, kSupport = 0.025;
+/// Round-off of the build's Real over a few hundred sums, relative.
+constexpr double kRoundOff = std::max(1e-9, 100.0 * std::numeric_limits<Real>::epsilon());
 const Aabb kDomain{Vec3::Zero(), Vec3(0.4, 0.4, 0.4)};
 
 /// sum W over the lattice points (spacing kSpacing, half a spacing off the domain's corner)
@@ -41,7 +45,7 @@ TEST(ObstacleLattice, ALatticeAlignedBoxIsTheLatticeContinuedInsideIt) {
     for (const Vec3& x : {Vec3(0.2, 0.205, 0.2), Vec3(0.2, 0.212, 0.2), Vec3(0.305, 0.205, 0.2),
                           Vec3(0.305, 0.205, 0.305), Vec3(0.2, 0.095, 0.2)}) {
         const double expected = lattice_sum(x, inside);
-        EXPECT_NEAR(double(lattice.sums(x, W).density), expected, 1e-9 * expected + 1e-6)
+        EXPECT_NEAR(double(lattice.sums(x, W).density), expected, kRoundOff * expected)
             << x.transpose();
     }
 }
@@ -143,7 +147,7 @@ TEST(ObstacleLattice, SitesMoveWithTheObstacleAtItsSurfaceVelocity) {
     }
     const double measured = double(lattice.sums(probe, W).rate);
     EXPECT_NE(rate, 0);
-    EXPECT_NEAR(measured, rate, 1e-9 * std::abs(rate));
+    EXPECT_NEAR(measured, rate, kRoundOff * std::abs(rate));
 }
 
 }  // namespace
