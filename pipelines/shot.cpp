@@ -563,12 +563,13 @@ void Shot::simulate(const StageOptions& o) {
                                              std::to_string(substeps + 1) +
                                              ": stable time step is " + std::to_string(double(dt)) +
                                              ". " + kept());
-                    // The frame's end in one step, or two even ones: a sliver of a step
-                    // (3e-5 s after 8e-3) had the SPH density solve remove within it what the
-                    // step before left, and threw a pool about at 20 m/s.
+                    // The frame's end in one step, or, where a step would leave a sliver of
+                    // under a quarter of itself, in two even ones: a sliver (3e-5 s after
+                    // 8e-3) had the SPH density solve remove within it what the step before
+                    // left, and threw a pool about at 20 m/s.
                     if (dt >= remaining * Real(0.999))
                         dt = remaining;
-                    else if (dt > remaining / 2)
+                    else if (remaining - dt < Real(0.25) * dt)
                         dt = remaining / 2;
                     try {
                         sim->step(dt);
