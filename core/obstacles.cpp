@@ -749,7 +749,6 @@ TriangleMesh MeshObstacle::triangle_mesh() const {
 
 const std::vector<V3>& MeshObstacle::vertices() const { return impl_->vertices; }
 const std::vector<Tri>& MeshObstacle::triangles() const { return impl_->triangles; }
-const std::vector<V3>& MeshObstacle::vertex_normals() const { return impl_->vertex_normals; }
 const std::vector<V3>& MeshObstacle::vertex_velocities() const { return impl_->velocities; }
 
 AnimatedMeshObstacle::AnimatedMeshObstacle(std::string name,

@@ -242,11 +242,9 @@ class MeshObstacle : public Obstacle {
     /// The mesh as used (welded, outward-oriented), e.g. for drawing.
     TriangleMesh triangle_mesh() const;
     /// The same mesh in double precision, its triangles in a fixed order (the hierarchy's;
-    /// a refit keeps it), with per vertex the angle-weighted pseudo-normal (a direction, not
-    /// of unit length) and the velocity of the last refit (empty: at rest).
+    /// a refit keeps it), with per vertex the velocity of the last refit (empty: at rest).
     const std::vector<Eigen::Vector3d>& vertices() const;
     const std::vector<Tri>& triangles() const;
-    const std::vector<Eigen::Vector3d>& vertex_normals() const;
     const std::vector<Eigen::Vector3d>& vertex_velocities() const;
 
   private:

@@ -109,8 +109,14 @@ ObstacleLattice::ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domai
             body.local = shape_sites(o, overlap(o.bounds(), domain), anchor, spacing);
             body.volume.assign(body.local.size(), 1);
         }
+        if (body.kind == Kind::fixed) {
+            for (std::size_t i = 0; i < body.local.size(); ++i)
+                keep(still_, body.local[i], Vec3::Zero(), body.volume[i]);
+            continue;  // (sampled once: nothing of it is needed again)
+        }
         bodies_.push_back(std::move(body));
     }
+    still_.grid.build(still_.x, support_);
     collect(obstacles);
 }
 
@@ -256,53 +262,44 @@ void ObstacleLattice::lay_out(const MeshObstacle& mesh, const std::vector<MeshSi
         1024);
 }
 
+void ObstacleLattice::keep(Sites& sites, const Vec3& x, const Vec3& v, Real volume) const {
+    // (beyond the domain's faces the box's own continued lattice stands)
+    if ((x.array() > domain_.min.array()).all() && (x.array() < domain_.max.array()).all())
+        sites.x.push_back(x), sites.v.push_back(v), sites.volume.push_back(volume);
+}
+
 void ObstacleLattice::collect(const ObstacleSet& obstacles) {
-    x_.clear(), v_.clear(), volume_.clear();
-    auto keep = [&](const Vec3& p, const Vec3& v, Real volume) {
-        // (beyond the domain's faces the box's own continued lattice stands)
-        if ((p.array() > domain_.min.array()).all() && (p.array() < domain_.max.array()).all())
-            x_.push_back(p), v_.push_back(v), volume_.push_back(volume);
-    };
+    moving_.clear();
     std::vector<Vec3> x, v;
     std::vector<Real> volume;
+    std::vector<char> inside;
     for (const Body& body : bodies_) {
         const Obstacle& o = obstacles[body.obstacle];
-        switch (body.kind) {
-            case Kind::fixed:
-                for (std::size_t i = 0; i < body.local.size(); ++i)
-                    keep(body.local[i], Vec3::Zero(), body.volume[i]);
-                break;
-            case Kind::rigid: {
-                const Pose& pose = static_cast<const MovingObstacle&>(o).pose();
-                for (std::size_t i = 0; i < body.local.size(); ++i) {
-                    const Vec3 p = pose.to_world(body.local[i]);
-                    keep(p, pose.velocity_at(p),
-                         body.volume[i] * std::pow(pose.scale / body.scale, 3));
-                }
-                break;
+        if (body.kind == Kind::rigid) {
+            const Pose& pose = static_cast<const MovingObstacle&>(o).pose();
+            const Real grown = std::pow(pose.scale / body.scale, 3);
+            for (std::size_t i = 0; i < body.local.size(); ++i) {
+                const Vec3 p = pose.to_world(body.local[i]);
+                keep(moving_, p, pose.velocity_at(p), body.volume[i] * grown);
             }
-            case Kind::skinned: {
-                // A skin bent at a joint folds into itself (linear blend skinning collapses
-                // the back of a bent knee): a site it leaves outside, or nearer another face
-                // than its depth, is left out in this pose. Kept, one site a particle's
-                // spacing inside the fluid threw a wading pool about at 10 m/s.
-                const MeshObstacle& mesh = *mesh_of(o);
-                lay_out(mesh, body.skin, spacing_, x, volume, &v);
-                std::vector<char> inside(x.size());
-                parallel_for(
-                    0, x.size(),
-                    [&](std::size_t i) {
-                        inside[i] =
-                            std::abs(mesh.distance(x[i]) + body.skin[i].depth) < spacing_ / 2;
-                    },
-                    256);
-                for (std::size_t i = 0; i < x.size(); ++i)
-                    if (inside[i]) keep(x[i], v[i], volume[i]);
-                break;
-            }
+        } else if (body.kind == Kind::skinned) {
+            // A site is kept in a pose only at its depth: the layers past the middle of a
+            // limb (the leg is five spacings across) belong to the other side, and linear
+            // blend skinning folds the back of a bent knee into itself.
+            const MeshObstacle& mesh = *mesh_of(o);
+            lay_out(mesh, body.skin, spacing_, x, volume, &v);
+            inside.resize(x.size());
+            parallel_for(
+                0, x.size(),
+                [&](std::size_t i) {
+                    inside[i] = std::abs(mesh.distance(x[i]) + body.skin[i].depth) < spacing_ / 2;
+                },
+                256);
+            for (std::size_t i = 0; i < x.size(); ++i)
+                if (inside[i]) keep(moving_, x[i], v[i], volume[i]);
         }
     }
-    grid_.build(x_, support_);
+    moving_.grid.build(moving_.x, support_);
 }
 
 void ObstacleLattice::pose(const ObstacleSet& obstacles) {
@@ -311,13 +308,14 @@ void ObstacleLattice::pose(const ObstacleSet& obstacles) {
 
 ObstacleLattice::Sums ObstacleLattice::sums(const Vec3& x, const CubicKernel& W) const {
     Sums s;
-    grid_.for_each_neighbor(x, support_, [&](std::uint32_t j, Real d2) {
-        const Real r = std::sqrt(d2);
-        const Vec3 g = volume_[j] * W.gradient(x_[j] - x, r);
-        s.density += volume_[j] * W.value(r);
-        s.push += g;
-        s.rate += v_[j].dot(g);
-    });
+    for (const Sites* sites : {&still_, &moving_})
+        sites->grid.for_each_neighbor(x, support_, [&](std::uint32_t j, Real d2) {
+            const Real r = std::sqrt(d2);
+            const Vec3 g = sites->volume[j] * W.gradient(sites->x[j] - x, r);
+            s.density += sites->volume[j] * W.value(r);
+            s.push += g;
+            s.rate += sites->v[j].dot(g);
+        });
     return s;
 }
 

@@ -60,10 +60,9 @@ class ObstacleLattice {
     };
     Sums sums(const Vec3& x, const CubicKernel& W) const;
 
-    std::size_t size() const { return x_.size(); }
-    const std::vector<Vec3>& sites() const { return x_; }
-    /// Each site's volume in particles (spacing^3).
-    const std::vector<Real>& volumes() const { return volume_; }
+    std::size_t size() const { return still_.x.size() + moving_.x.size(); }
+    /// The sites of the moving obstacles, in their current pose.
+    const std::vector<Vec3>& moving_sites() const { return moving_.x; }
 
   private:
     /// A site on a mesh's layer: barycentric place on a triangle, depth, and its share of the
@@ -87,13 +86,15 @@ class ObstacleLattice {
     /// Where a mesh's sites lie in its current pose, their volumes and velocities.
     void lay_out(const MeshObstacle& mesh, const std::vector<MeshSite>& sites, Real spacing,
                  std::vector<Vec3>& x, std::vector<Real>& volume, std::vector<Vec3>* v) const;
+    /// The moving obstacles' sites in their current pose.
     void collect(const ObstacleSet& obstacles);
 
     enum class Kind { fixed, rigid, skinned };
     struct Body {
         std::size_t obstacle = 0;
         Kind kind = Kind::fixed;
-        /// fixed: the sites; rigid: the sites in the body's frame, posed each step
+        /// (fixed: the sites, kept in still_) rigid: the sites in the body's frame, posed
+        /// each step
         std::vector<Vec3> local;
         std::vector<Real> volume;
         std::vector<MeshSite> skin;  ///< skinned: laid out at each pose
@@ -104,9 +105,16 @@ class ObstacleLattice {
     Real spacing_ = 0, support_ = 0;
     int layers_ = 0;
     bool moves_ = false;
-    std::vector<Vec3> x_, v_;  ///< the sites and their velocities
-    std::vector<Real> volume_;
-    NeighborGrid grid_;
+    /// Sites with their velocities and volumes, indexed for the queries.
+    struct Sites {
+        std::vector<Vec3> x, v;
+        std::vector<Real> volume;
+        NeighborGrid grid;
+        void clear() { x.clear(), v.clear(), volume.clear(); }
+    };
+    void keep(Sites& sites, const Vec3& x, const Vec3& v, Real volume) const;
+    /// The still obstacles' sites, sampled and indexed once; the moving ones', at each pose.
+    Sites still_, moving_;
 };
 
 }  // namespace tide::solvers

@@ -921,7 +921,7 @@ int SphMao2006::solve_pressure(Real dt, bool divergence) {
         return std::max(Real(0), found + dt * rate + w.offset[i]);
     };
     if (divergence) {
-        warm_start(stiffness, dt, divergence_rescale_, w.scaled);
+        warm_start(stiffness, dt, dt_ratio_, w.scaled);
         apply_stiffness(dt);
     }
     int iteration = 0, checks = 0;
@@ -1061,8 +1061,7 @@ void SphMao2006::advance(State& s, Real dt, int halvings) {
     // solve's holding a column against gravity grows as g dt (stiffness ~ dt^2). Taken as
     // it was, a step cut short at a frame's end (9.6 ms, then 2.2) pushed 10 times too hard:
     // a wading pool's kinetic energy rose tenfold at frame ends.
-    const Real ratio = s.last_dt > 0 ? dt / s.last_dt : Real(1);
-    divergence_rescale_ = ratio, density_rescale_ = ratio * ratio;
+    dt_ratio_ = s.last_dt > 0 ? dt / s.last_dt : Real(1);
     {
         auto t = timers_.time("neighbors");
         build_neighbors(s);
@@ -1077,7 +1076,7 @@ void SphMao2006::advance(State& s, Real dt, int halvings) {
     const bool dfsph = params_.pressure == PressureSolver::dfsph;
     // dfsph: the density solve's warm start acts as a pressure in the force pass (the same
     // push as a correction, without its own pass over the neighbours).
-    if (dfsph) warm_start(w_.stiffness, dt, density_rescale_, w_.p_over_rho2);
+    if (dfsph) warm_start(w_.stiffness, dt, dt_ratio_ * dt_ratio_, w_.p_over_rho2);
     if (dfsph && params_.divergence_solve) {
         // DFSPH: the velocities made divergence-free at the current positions first, so the
         // density solve after the forces has only the new compression to remove.

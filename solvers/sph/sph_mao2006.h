@@ -243,8 +243,8 @@ class SphMao2006 {
     /// dfsph: halves the stiffness where the particle is not compressed now, zeroes it
     /// elsewhere, and gives its kappa / rho^2 in `scaled` (and the push terms).
     void warm_start(std::vector<Real>& stiffness, Real dt, Real rescale, std::vector<Real>& scaled);
-    /// dfsph: this step's warm-start factors (see advance)
-    Real divergence_rescale_ = 1, density_rescale_ = 1;
+    /// dfsph: this step's length over the last one's, for the warm starts (see advance)
+    Real dt_ratio_ = 1;
     /// sum_j s_ij terms[j] over the own-fluid neighbours j of slot i (grad W_ij = s_ij (x_i -
     /// x_j)), from the density pass's list when it fits, else from the grid.
     Vec4 sum_slopes(std::size_t i, const std::vector<Vec4>& terms) const;

@@ -131,7 +131,7 @@ TEST(ObstacleLattice, SitesMoveWithTheObstacleAtItsSurfaceVelocity) {
     const auto& moving = static_cast<const MovingObstacle&>(set[0]);
     const CubicKernel W(kSupport);
     for (std::size_t i = 0; i < count; i += 7) {
-        const Vec3& x = lattice.sites()[i];
+        const Vec3& x = lattice.moving_sites()[i];
         // inside, at one of the layers' depths
         const Real depth = -set[0].distance(x) / kSpacing;
         EXPECT_NEAR(depth - std::floor(depth), 0.5, 1e-4) << i;
@@ -140,7 +140,7 @@ TEST(ObstacleLattice, SitesMoveWithTheObstacleAtItsSurfaceVelocity) {
     // pose's surface velocity.
     const Vec3 probe(0.2, 0.262, 0.2);
     double rate = 0;
-    for (const Vec3& x : lattice.sites()) {
+    for (const Vec3& x : lattice.moving_sites()) {
         const Real r = (x - probe).norm();
         if (r < kSupport)
             rate += double(moving.pose().velocity_at(x).dot(W.gradient(x - probe, r)));
