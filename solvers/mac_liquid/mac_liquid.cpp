@@ -321,7 +321,8 @@ void MacLiquid::label_static_solids(const MacGrid& layout) {
     }
     static_face_boundary_[0] = face_boundary_[0], static_face_boundary_[1] = face_boundary_[1],
     static_face_boundary_[2] = face_boundary_[2];
-    moving_lo_ = cells_, moving_hi_ = Vec3i::Zero();  // no moving obstacle posed yet
+    moving_lo_ = posed_lo_ = cells_;  // no moving obstacle posed yet
+    moving_hi_ = posed_hi_ = Vec3i::Zero();
 }
 
 bool MacLiquid::face_touches_solid(int axis, const Vec3i& face) const {
@@ -345,23 +346,29 @@ void MacLiquid::pose_moving_solids() {
     // Where the moving obstacles are now (the driver posed them at the step's start): their
     // cells and faces over the static ones, and their walls' velocity, the surface velocity
     // at each face (free slip takes its normal component from it, no slip all of it). Only
-    // the cells the obstacles cover now or covered at the last pose are visited, so the cost
-    // follows the obstacles, not the grid.
+    // the cells within a cell of the obstacles' bounds now or at the last pose are visited,
+    // so the cost follows the obstacles, not the grid. (Farther out a face or cell has all
+    // its corners outside the moving obstacles, and keeps what the walls at rest give it.)
     const ObstacleSet& obstacles = *context_.obstacles;
     const Real h = params_.cell_size;
     Aabb now;
     for (std::size_t o = 0; o < obstacles.size(); ++o)
         if (obstacles[o].moves()) now.extend(obstacles[o].bounds());
-    Vec3i lo = cells_, hi = Vec3i::Zero();  // the cell box [lo, hi), empty when lo >= hi
-    if (!now.empty()) {
+    // The cell box [lo, hi) of `now` padded by `pad`, empty when lo >= hi.
+    auto cell_box = [&](Real pad, Vec3i& lo, Vec3i& hi) {
+        lo = cells_, hi = Vec3i::Zero();
+        if (now.empty()) return;
         // (clamped to the grid before the cast: an obstacle keyed far away is no overflow)
         const Eigen::Array<Real, 3, 1> top = cells_.cast<Real>().array();
-        now = now.padded(2 * h);
-        lo = ((now.min - origin_) / h).array().floor().cwiseMax(Real(0)).cwiseMin(top).cast<int>();
-        hi = ((now.max - origin_) / h).array().ceil().cwiseMax(Real(0)).cwiseMin(top).cast<int>();
-    }
-    const Vec3i visit_lo = lo.cwiseMin(moving_lo_), visit_hi = hi.cwiseMax(moving_hi_);
-    moving_lo_ = lo, moving_hi_ = hi;
+        const Aabb b = now.padded(pad);
+        lo = ((b.min - origin_) / h).array().floor().cwiseMax(Real(0)).cwiseMin(top).cast<int>();
+        hi = ((b.max - origin_) / h).array().ceil().cwiseMax(Real(0)).cwiseMin(top).cast<int>();
+    };
+    cell_box(2 * h, moving_lo_, moving_hi_);
+    Vec3i lo, hi;
+    cell_box(h, lo, hi);
+    const Vec3i visit_lo = lo.cwiseMin(posed_lo_), visit_hi = hi.cwiseMax(posed_hi_);
+    posed_lo_ = lo, posed_hi_ = hi;
     if ((visit_lo.array() >= visit_hi.array()).any()) {
         for (int a = 0; a < 3; ++a) moving_faces_[a].clear();
         return;

@@ -283,8 +283,11 @@ class MacLiquid {
     /// Per face: 0 = free, else 1 + BoundaryCondition of the solid it borders (now, and of
     /// the walls at rest alone).
     std::vector<std::uint8_t> face_boundary_[3], static_face_boundary_[3];
-    /// The cell box [lo, hi) the moving obstacles covered at their last pose (empty: lo >= hi).
+    /// The cell box [lo, hi) about the moving obstacles at their last pose, two cells past
+    /// their bounds, where crowded markers are moved rather than dropped (empty: lo >= hi);
+    /// and the box one cell past them whose cells and faces the pose set.
     Vec3i moving_lo_ = Vec3i::Zero(), moving_hi_ = Vec3i::Zero();
+    Vec3i posed_lo_ = Vec3i::Zero(), posed_hi_ = Vec3i::Zero();
     std::vector<std::vector<std::uint32_t>> inflow_cells_;  ///< per nozzle
     MacGrid external_;
     ImmersedSolids immersed_;

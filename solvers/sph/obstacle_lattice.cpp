@@ -114,10 +114,20 @@ ObstacleLattice::ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domai
                 keep(still_, body.local[i], Vec3::Zero(), body.volume[i]);
             continue;  // (sampled once: nothing of it is needed again)
         }
+        if (body.kind == Kind::rigid) {
+            body.grid.build(body.local, support_ / scale);
+            rigid_.push_back(bodies_.size());
+        }
         bodies_.push_back(std::move(body));
     }
     still_.grid.build(still_.x, support_);
-    collect(obstacles);
+    pose(obstacles);
+}
+
+std::size_t ObstacleLattice::size() const {
+    std::size_t n = still_.x.size() + skinned_.x.size();
+    for (std::size_t b : rigid_) n += bodies_[b].local.size();
+    return n;
 }
 
 std::vector<Vec3> ObstacleLattice::shape_sites(const Obstacle& o, const Aabb& region,
@@ -264,51 +274,76 @@ void ObstacleLattice::lay_out(const MeshObstacle& mesh, const std::vector<MeshSi
 
 void ObstacleLattice::keep(Sites& sites, const Vec3& x, const Vec3& v, Real volume) const {
     // (beyond the domain's faces the box's own continued lattice stands)
-    if ((x.array() > domain_.min.array()).all() && (x.array() < domain_.max.array()).all())
-        sites.x.push_back(x), sites.v.push_back(v), sites.volume.push_back(volume);
+    if (in_domain(x)) sites.x.push_back(x), sites.v.push_back(v), sites.volume.push_back(volume);
 }
 
-void ObstacleLattice::collect(const ObstacleSet& obstacles) {
-    moving_.clear();
+std::vector<Vec3> ObstacleLattice::moving_sites() const {
+    std::vector<Vec3> x = skinned_.x;
+    for (std::size_t b : rigid_)
+        for (const Vec3& p : bodies_[b].local)
+            if (in_domain(bodies_[b].pose.to_world(p))) x.push_back(bodies_[b].pose.to_world(p));
+    return x;
+}
+
+void ObstacleLattice::collect_skinned(const ObstacleSet& obstacles) {
+    skinned_.clear();
     std::vector<Vec3> x, v;
     std::vector<Real> volume;
     std::vector<char> inside;
     for (const Body& body : bodies_) {
-        const Obstacle& o = obstacles[body.obstacle];
-        if (body.kind == Kind::rigid) {
-            const Pose& pose = static_cast<const MovingObstacle&>(o).pose();
-            const Real grown = std::pow(pose.scale / body.scale, 3);
-            for (std::size_t i = 0; i < body.local.size(); ++i) {
-                const Vec3 p = pose.to_world(body.local[i]);
-                keep(moving_, p, pose.velocity_at(p), body.volume[i] * grown);
-            }
-        } else if (body.kind == Kind::skinned) {
-            // A site is kept in a pose only at its depth: the layers past the middle of a
-            // limb (the leg is five spacings across) belong to the other side, and linear
-            // blend skinning folds the back of a bent knee into itself.
-            const MeshObstacle& mesh = *mesh_of(o);
-            lay_out(mesh, body.skin, spacing_, x, volume, &v);
-            inside.resize(x.size());
-            parallel_for(
-                0, x.size(),
-                [&](std::size_t i) {
-                    inside[i] = std::abs(mesh.distance(x[i]) + body.skin[i].depth) < spacing_ / 2;
-                },
-                256);
-            for (std::size_t i = 0; i < x.size(); ++i)
-                if (inside[i]) keep(moving_, x[i], v[i], volume[i]);
-        }
+        if (body.kind != Kind::skinned) continue;
+        // A site is kept in a pose only at its depth: the layers past the middle of a limb
+        // (the leg is five spacings across) belong to the other side, and linear blend
+        // skinning folds the back of a bent knee into itself.
+        const MeshObstacle& mesh = *mesh_of(obstacles[body.obstacle]);
+        lay_out(mesh, body.skin, spacing_, x, volume, &v);
+        inside.resize(x.size());
+        parallel_for(
+            0, x.size(),
+            [&](std::size_t i) {
+                inside[i] = std::abs(mesh.distance(x[i]) + body.skin[i].depth) < spacing_ / 2;
+            },
+            256);
+        for (std::size_t i = 0; i < x.size(); ++i)
+            if (inside[i]) keep(skinned_, x[i], v[i], volume[i]);
     }
-    moving_.grid.build(moving_.x, support_);
+    skinned_.grid.build(skinned_.x, support_);
 }
 
 void ObstacleLattice::pose(const ObstacleSet& obstacles) {
-    if (moves_) collect(obstacles);
+    for (std::size_t b : rigid_) {
+        Body& body = bodies_[b];
+        body.pose = static_cast<const MovingObstacle&>(obstacles[body.obstacle]).pose();
+        body.reach = Aabb();
+        if (body.local.empty()) continue;
+        Aabb local;
+        for (const Vec3& p : body.local) local.extend(p);
+        for (int c = 0; c < 8; ++c) body.reach.extend(body.pose.to_world(local.corner(c)));
+        body.reach = overlap(body.reach.padded(support_), domain_.padded(support_));
+    }
+    if (moves_) collect_skinned(obstacles);
+}
+
+void ObstacleLattice::add_rigid(const Body& body, const Vec3& x, const CubicKernel& W,
+                                Sums& s) const {
+    if (!body.reach.contains(x)) return;
+    const Pose& pose = body.pose;
+    const Real grown = std::pow(pose.scale / body.scale, 3);
+    body.grid.for_each_neighbor(
+        pose.to_body(x), support_ / pose.scale, [&](std::uint32_t j, Real d2) {
+            const Vec3 p = pose.to_world(body.local[j]);
+            if (!in_domain(p)) return;  // (as keep())
+            const Real r = pose.scale * std::sqrt(d2), volume = grown * body.volume[j];
+            const Vec3 g = volume * W.gradient(p - x, r);
+            s.density += volume * W.value(r);
+            s.push += g;
+            s.rate += pose.velocity_at(p).dot(g);
+        });
 }
 
 ObstacleLattice::Sums ObstacleLattice::sums(const Vec3& x, const CubicKernel& W) const {
     Sums s;
-    for (const Sites* sites : {&still_, &moving_})
+    for (const Sites* sites : {&still_, &skinned_})
         sites->grid.for_each_neighbor(x, support_, [&](std::uint32_t j, Real d2) {
             const Real r = std::sqrt(d2);
             const Vec3 g = sites->volume[j] * W.gradient(sites->x[j] - x, r);
@@ -316,6 +351,7 @@ ObstacleLattice::Sums ObstacleLattice::sums(const Vec3& x, const CubicKernel& W)
             s.push += g;
             s.rate += sites->v[j].dot(g);
         });
+    for (std::size_t b : rigid_) add_rigid(bodies_[b], x, W, s);
     return s;
 }
 

@@ -25,10 +25,10 @@
 ///   A site farther than a quarter spacing from its depth (a layer past a thin wall's middle)
 ///   is left out.
 ///
-/// A rigidly moving obstacle is sampled once in its own frame and posed each step. An
-/// animated mesh's sites keep their triangle and barycentric place and are laid out again on
-/// each pose, with the skin's velocity. Sites outside the domain box are left to the box's
-/// own continued lattice.
+/// A rigidly moving obstacle is sampled and indexed once in its own frame, and a query is
+/// carried into that frame (nothing is rebuilt per step). An animated mesh's sites keep
+/// their triangle and barycentric place and are laid out again on each pose, with the skin's
+/// velocity. Sites outside the domain box are left to the box's own continued lattice.
 #include <array>
 #include <cstdint>
 #include <optional>
@@ -46,7 +46,8 @@ class ObstacleLattice {
     /// Samples every obstacle of `obstacles` at its current time.
     ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domain, Real spacing, Real support);
 
-    /// Moves the sites to the obstacles' current time (a no-op when none moves).
+    /// Moves the sites to the obstacles' current time: a rigid body takes its pose, an
+    /// animated mesh's sites are laid out again (a no-op when none moves).
     void pose(const ObstacleSet& obstacles);
 
     /// Of the sites within the support of x, each weighted by its volume in particles: sum W,
@@ -60,9 +61,10 @@ class ObstacleLattice {
     };
     Sums sums(const Vec3& x, const CubicKernel& W) const;
 
-    std::size_t size() const { return still_.x.size() + moving_.x.size(); }
-    /// The sites of the moving obstacles, in their current pose.
-    const std::vector<Vec3>& moving_sites() const { return moving_.x; }
+    /// Sites of all obstacles (a rigid body's, whether in the domain or not).
+    std::size_t size() const;
+    /// The moving obstacles' sites in the domain, where their current pose puts them.
+    std::vector<Vec3> moving_sites() const;
 
   private:
     /// A site on a mesh's layer: barycentric place on a triangle, depth, and its share of the
@@ -86,20 +88,26 @@ class ObstacleLattice {
     /// Where a mesh's sites lie in its current pose, their volumes and velocities.
     void lay_out(const MeshObstacle& mesh, const std::vector<MeshSite>& sites, Real spacing,
                  std::vector<Vec3>& x, std::vector<Real>& volume, std::vector<Vec3>* v) const;
-    /// The moving obstacles' sites in their current pose.
-    void collect(const ObstacleSet& obstacles);
+    /// The animated meshes' sites in their current pose.
+    void collect_skinned(const ObstacleSet& obstacles);
 
     enum class Kind { fixed, rigid, skinned };
     struct Body {
         std::size_t obstacle = 0;
         Kind kind = Kind::fixed;
-        /// (fixed: the sites, kept in still_) rigid: the sites in the body's frame, posed
-        /// each step
+        /// (fixed: the sites, kept in still_) rigid: the sites in the body's frame
         std::vector<Vec3> local;
         std::vector<Real> volume;
         std::vector<MeshSite> skin;  ///< skinned: laid out at each pose
-        Real scale = 1;              ///< rigid: the pose's scale when sampled
+        /// rigid: the pose's scale when sampled, the sites indexed in the body's frame, the
+        /// current pose, and where in the world a query can reach a site
+        Real scale = 1;
+        NeighborGrid grid;
+        Pose pose;
+        Aabb reach;
     };
+    /// A rigid body's part of sums(x).
+    void add_rigid(const Body& body, const Vec3& x, const CubicKernel& W, Sums& s) const;
     std::vector<Body> bodies_;
     Aabb domain_;
     Real spacing_ = 0, support_ = 0;
@@ -112,9 +120,14 @@ class ObstacleLattice {
         NeighborGrid grid;
         void clear() { x.clear(), v.clear(), volume.clear(); }
     };
+    bool in_domain(const Vec3& x) const {
+        return (x.array() > domain_.min.array()).all() && (x.array() < domain_.max.array()).all();
+    }
     void keep(Sites& sites, const Vec3& x, const Vec3& v, Real volume) const;
-    /// The still obstacles' sites, sampled and indexed once; the moving ones', at each pose.
-    Sites still_, moving_;
+    /// The still obstacles' sites, sampled and indexed once; the animated meshes', at each
+    /// pose.
+    Sites still_, skinned_;
+    std::vector<std::size_t> rigid_;  ///< bodies_ that move rigidly
 };
 
 }  // namespace tide::solvers

@@ -130,24 +130,40 @@ TEST(ObstacleLattice, SitesMoveWithTheObstacleAtItsSurfaceVelocity) {
     ASSERT_EQ(lattice.size(), count);
     const auto& moving = static_cast<const MovingObstacle&>(set[0]);
     const CubicKernel W(kSupport);
+    const std::vector<Vec3> sites = lattice.moving_sites();
+    ASSERT_EQ(sites.size(), count);
     for (std::size_t i = 0; i < count; i += 7) {
-        const Vec3& x = lattice.moving_sites()[i];
+        const Vec3& x = sites[i];
         // inside, at one of the layers' depths
         const Real depth = -set[0].distance(x) / kSpacing;
         EXPECT_NEAR(depth - std::floor(depth), 0.5, 1e-4) << i;
     }
-    // The sums' rate at a point equals sum over its sites of v_site.grad W, with v_site the
-    // pose's surface velocity.
-    const Vec3 probe(0.2, 0.262, 0.2);
-    double rate = 0;
-    for (const Vec3& x : lattice.moving_sites()) {
-        const Real r = (x - probe).norm();
-        if (r < kSupport)
-            rate += double(moving.pose().velocity_at(x).dot(W.gradient(x - probe, r)));
+    // The sums at a point (found in the body's frame) equal the sums over the posed sites
+    // within the support: sum W, sum grad W and sum v_site.grad W, with v_site the pose's
+    // surface velocity.
+    int probed = 0;
+    // (points of the body's frame: above, beside and below it, off a corner, in its middle)
+    for (const Vec3& at : {Vec3(0.2, 0.262, 0.2), Vec3(0.262, 0.21, 0.19), Vec3(0.2, 0.2, 0.142),
+                           Vec3(0.258, 0.258, 0.258), Vec3(0.2, 0.2, 0.2)}) {
+        const Vec3 probe = moving.pose().to_world(at);
+        double density = 0, rate = 0;
+        Eigen::Vector3d push = Eigen::Vector3d::Zero();
+        for (const Vec3& x : sites) {
+            const Real r = (x - probe).norm();
+            if (!(r < kSupport)) continue;
+            const Vec3 g = W.gradient(x - probe, r);
+            density += double(W.value(r));
+            push += g.cast<double>();
+            rate += double(moving.pose().velocity_at(x).dot(g));
+        }
+        const ObstacleLattice::Sums measured = lattice.sums(probe, W);
+        probed += density > 0;
+        EXPECT_NEAR(double(measured.density), density, kRoundOff * std::max(1.0, density));
+        EXPECT_LT((measured.push.cast<double>() - push).norm(),
+                  kRoundOff * std::max(1.0, push.norm()));
+        EXPECT_NEAR(double(measured.rate), rate, kRoundOff * std::max(1.0, std::abs(rate)));
     }
-    const double measured = double(lattice.sums(probe, W).rate);
-    EXPECT_NE(rate, 0);
-    EXPECT_NEAR(measured, rate, kRoundOff * std::abs(rate));
+    EXPECT_EQ(probed, 4);
 }
 
 }  // namespace

@@ -445,7 +445,9 @@ void expect_plunger_sweeps_its_volume(PressureSolver pressure) {
     // The fill is dfsph's claim. eos packs the particles beside a moving wall denser than
     // they read (1.020 here, 1.03 at c0 = 60 m/s; see docs/solvers/sph_mao2006.md): for it
     // the plunger only has to keep out of the liquid without squeezing it.
-    if (pressure == PressureSolver::dfsph) EXPECT_NEAR(swept, 1, 0.02) << name;
+    if (pressure == PressureSolver::dfsph) {
+        EXPECT_NEAR(swept, 1, 0.02) << name;
+    }
     EXPECT_LT(sph.max_compression(), 0.01) << name;  // and not by squeezing it
     EXPECT_LT(deepest, 0.5 * p.spacing) << name;
 }
