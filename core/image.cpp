@@ -2,6 +2,7 @@
 
 #include <png.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <memory>
 #include <sstream>
@@ -88,25 +89,32 @@ void put_attribute(std::string& out, const char* name, const char* type, const s
 
 }  // namespace
 
-void write_exr(const std::filesystem::path& path, int width, int height, const float* rgb) {
+void write_exr(const std::filesystem::path& path, int width, int height,
+               std::vector<ExrChannel> channels) {
     if (width <= 0 || height <= 0) throw IoError(path.string() + ": cannot write an empty image");
-    // OpenEXR 2 single-part scanline file, uncompressed, 32-bit float channels B, G, R
-    // (channels are listed and stored in alphabetical order).
+    if (channels.empty()) throw IoError(path.string() + ": an EXR file needs a channel");
+    // OpenEXR 2 single-part scanline file, uncompressed, 32-bit float channels, listed and
+    // stored in alphabetical order as the format requires.
+    std::sort(channels.begin(), channels.end(),
+              [](const ExrChannel& a, const ExrChannel& b) { return a.name < b.name; });
+    for (std::size_t c = 1; c < channels.size(); ++c)
+        if (channels[c].name == channels[c - 1].name)
+            throw IoError(path.string() + ": channel '" + channels[c].name + "' given twice");
     std::string out;
     put(out, std::int32_t(20000630));  // magic
     put(out, std::int32_t(2));         // version 2, no flags
-    std::string channels;
-    for (const char* c : {"B", "G", "R"}) {
-        channels += c;
-        channels += '\0';
-        put(channels, std::int32_t(2));  // FLOAT
-        put(channels, std::uint8_t(0));  // pLinear
-        channels.append(3, '\0');        // reserved
-        put(channels, std::int32_t(1));  // x sampling
-        put(channels, std::int32_t(1));  // y sampling
+    std::string list;
+    for (const ExrChannel& c : channels) {
+        list += c.name;
+        list += '\0';
+        put(list, std::int32_t(2));  // FLOAT
+        put(list, std::uint8_t(0));  // pLinear
+        list.append(3, '\0');        // reserved
+        put(list, std::int32_t(1));  // x sampling
+        put(list, std::int32_t(1));  // y sampling
     }
-    channels += '\0';
-    put_attribute(out, "channels", "chlist", channels);
+    list += '\0';
+    put_attribute(out, "channels", "chlist", list);
     put_attribute(out, "compression", "compression", std::string(1, '\0'));
     std::string window;
     for (std::int32_t v : {0, 0, width - 1, height - 1}) put(window, v);
@@ -122,18 +130,24 @@ void write_exr(const std::filesystem::path& path, int width, int height, const f
     put_attribute(out, "screenWindowCenter", "v2f", center);
     put_attribute(out, "screenWindowWidth", "float", one);
     out += '\0';  // end of header
-    const std::size_t line_bytes = std::size_t(width) * 3 * sizeof(float);
+    const std::size_t line_bytes = std::size_t(width) * channels.size() * sizeof(float);
     const std::size_t table_end = out.size() + std::size_t(height) * sizeof(std::uint64_t);
     for (int y = 0; y < height; ++y)
         put(out, std::uint64_t(table_end + std::size_t(y) * (8 + line_bytes)));
     for (int y = 0; y < height; ++y) {
         put(out, std::int32_t(y));
         put(out, std::int32_t(line_bytes));
-        for (int c : {2, 1, 0})  // B, G, R
-            for (int x = 0; x < width; ++x) put(out, rgb[(std::size_t(y) * width + x) * 3 + c]);
+        for (const ExrChannel& c : channels)
+            for (int x = 0; x < width; ++x)
+                put(out, c.data[(std::size_t(y) * std::size_t(width) + std::size_t(x)) *
+                                std::size_t(c.stride)]);
     }
     write_file_atomic(path,
                       [&](std::ostream& s) { s.write(out.data(), std::streamsize(out.size())); });
+}
+
+void write_exr(const std::filesystem::path& path, int width, int height, const float* rgb) {
+    write_exr(path, width, height, {{"R", rgb, 3}, {"G", rgb + 1, 3}, {"B", rgb + 2, 3}});
 }
 
 }  // namespace tide

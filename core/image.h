@@ -26,8 +26,18 @@ void write_png(const std::filesystem::path& path, const Image& image);
 /// Reads any PNG as RGBA8; IoError on failure.
 Image read_png(const std::filesystem::path& path);
 
-/// Writes linear RGB floats (rows top to bottom, width * height * 3) as an uncompressed
-/// OpenEXR file, atomically; IoError on failure.
+/// One channel of an OpenEXR file: its name ("R", "albedo.G", "Z") and its values, pixel p
+/// (rows top to bottom) at data[p * stride].
+struct ExrChannel {
+    std::string name;
+    const float* data = nullptr;
+    int stride = 1;
+};
+/// Writes 32-bit float channels as an uncompressed single-part scanline OpenEXR file,
+/// atomically; IoError on failure (also for no channels or a name given twice).
+void write_exr(const std::filesystem::path& path, int width, int height,
+               std::vector<ExrChannel> channels);
+/// Linear RGB floats (rows top to bottom, width * height * 3) as channels R, G, B.
 void write_exr(const std::filesystem::path& path, int width, int height, const float* rgb);
 
 /// Image comparison for regression tests: the share of pixels whose largest channel

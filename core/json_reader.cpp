@@ -170,6 +170,29 @@ void JsonReader::read_choice(const std::string& key, std::string& value,
     record(key, "choice", def, value, "one of: " + list, doc);
 }
 
+void JsonReader::read_choices(const std::string& key, std::vector<std::string>& values,
+                              const std::vector<std::string>& choices, const std::string& doc) {
+    std::string list;
+    for (const auto& c : choices) list += (list.empty() ? "" : ", ") + c;
+    const Json def = values;
+    const Json* v = lookup(key);
+    if (!v) return record(key, "list of names", def, def, "any of: " + list, doc);
+    if (!v->is_array()) fail(key, "expected a list of [" + list + "], got " + v->dump());
+    std::vector<std::string> read;
+    for (std::size_t i = 0; i < v->size(); ++i) {
+        const std::string at = key + "/" + std::to_string(i);
+        if (!(*v)[i].is_string()) fail(at, "expected one of [" + list + "], got " + (*v)[i].dump());
+        const std::string s = (*v)[i].get<std::string>();
+        if (std::find(choices.begin(), choices.end(), s) == choices.end())
+            fail(at, "unknown name \"" + s + "\"" + did_you_mean(s, choices) + "; valid: " + list);
+        if (std::find(read.begin(), read.end(), s) != read.end())
+            fail(at, "\"" + s + "\" is listed twice");
+        read.push_back(s);
+    }
+    values = read;
+    record(key, "list of names", def, Json(values), "any of: " + list, doc);
+}
+
 JsonReader JsonReader::object(const std::string& key, const std::string& doc) {
     static const Json kEmpty = Json::object();
     const Json* v = lookup(key);

@@ -77,6 +77,10 @@ class JsonReader {
     void read_choice(const std::string& key, std::string& value,
                      const std::vector<std::string>& choices, const std::string& doc);
 
+    /// A list of distinct strings, each one of `choices` (layers, passes, ...).
+    void read_choices(const std::string& key, std::vector<std::string>& values,
+                      const std::vector<std::string>& choices, const std::string& doc);
+
     /// Sub-object; absent keys give an empty object, so its defaults apply.
     JsonReader object(const std::string& key, const std::string& doc = "");
     /// Array of objects; absent gives an empty list.

@@ -944,14 +944,7 @@ void Shot::render(const StageOptions& o) {
                           [](const render::ImplicitObject& s) { return !s.material.visible; });
             warn_if_nothing_in_view(rs, rp.settings, f);
             const Image image = backend->render(rs, rp.settings);
-            if (rp.exr) {
-                const render::LinearImage* linear = backend->linear();
-                if (!linear)
-                    throw ConfigError(scene_.file.string() + ": /render/exr: backend '" +
-                                      rp.backend + "' has no linear film; use backend embree");
-                write_exr(frame_path(out_dir, "frame", f, "exr"), linear->width, linear->height,
-                          linear->rgb.data());
-            }
+            if (rp.exr || !rp.aovs.empty()) write_frame_exr(*backend, rp, out_dir, f);
             write_png(png, image);
             manifest_.set_frame(kRender, f,
                                 {inputs, hash_file(png), timer.seconds(), {}, render_key_});
@@ -960,6 +953,35 @@ void Shot::render(const StageOptions& o) {
         });
     }
     progress.end();
+}
+
+void Shot::write_frame_exr(const render::Backend& backend, const render::RenderParams& rp,
+                           const fs::path& out_dir, int frame) const {
+    // The beauty as R, G, B and each layer asked for under the names compositors read:
+    // albedo.R/G/B and N.X/Y/Z (Arnold's), Z and id (OpenEXR's standard channel names).
+    const render::LinearImage* linear = backend.linear();
+    const render::FeatureLayers* layers = backend.features();
+    const char* key = rp.aovs.empty() ? "/render/exr" : "/render/aovs";
+    if (!linear || (!rp.aovs.empty() && !layers))
+        throw ConfigError(scene_.file.string() + ": " + key + ": backend '" + rp.backend +
+                          "' has no linear film or feature layers; use backend embree with "
+                          "view path");
+    const float* rgb = linear->rgb.data();
+    std::vector<ExrChannel> channels{{"R", rgb, 3}, {"G", rgb + 1, 3}, {"B", rgb + 2, 3}};
+    for (const std::string& aov : rp.aovs) {
+        if (aov == "albedo")
+            for (int c = 0; c < 3; ++c)
+                channels.push_back({std::string("albedo.") + "RGB"[c], layers->albedo.data() + c, 3});
+        else if (aov == "normal")
+            for (int c = 0; c < 3; ++c)
+                channels.push_back({std::string("N.") + "XYZ"[c], layers->normal.data() + c, 3});
+        else if (aov == "depth")
+            channels.push_back({"Z", layers->depth.data(), 1});
+        else if (aov == "object_id")
+            channels.push_back({"id", layers->object_id.data(), 1});
+    }
+    write_exr(frame_path(out_dir, "frame", frame, "exr"), linear->width, linear->height,
+              std::move(channels));
 }
 
 void Shot::keep_frame(const char* stage, int frame, FrameRecord record, const std::string& key) {

@@ -138,6 +138,9 @@ class Shot {
     std::vector<int> frames_not_rendered() const;
     /// An up-to-date frame of a frame stage: records its key where the record lacks it.
     void keep_frame(const char* stage, int frame, FrameRecord record, const std::string& key);
+    /// render/frame_NNNN.exr: the linear beauty and the layers `render.aovs` lists.
+    void write_frame_exr(const render::Backend& backend, const render::RenderParams& rp,
+                         const std::filesystem::path& out_dir, int frame) const;
     /// Names of the simulated solids (their meshes are sim/solid_<name>_NNNN.ply).
     std::vector<std::string> solids() const;
 

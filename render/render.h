@@ -89,6 +89,26 @@ struct LinearImage {
     std::vector<float> rgb;  ///< width * height * 3
 };
 
+/// The path tracer's feature layers (RenderSettings::features), per pixel, rows top to
+/// bottom, averaged over the pixel's samples. Albedo and normal are those of the first
+/// diffuse or glossy surface each path reaches, through any glass and water in front of it
+/// (the denoiser's guides, as OIDN and Cycles define them: what a ball behind a tank's wall
+/// is, not the wall); depth and object are those of the first surface a camera ray meets.
+struct FeatureLayers {
+    std::vector<float> albedo;  ///< 3 a pixel, in [0, 1]; a path leaving to the sky: its colour
+    std::vector<float> normal;  ///< 3 a pixel, world space, unit or 0 (the sky)
+    /// 1 a pixel: distance from the camera plane along the view axis [m] (OpenEXR's Z); the
+    /// sky: infinity
+    std::vector<float> depth;
+    /// 1 a pixel: 1 + the index of the object (RenderScene::objects, then sphere sets and
+    /// implicit surfaces, in order) the centre sample's camera ray meets; 0 the sky, -1 the
+    /// ground, -2 an area light
+    std::vector<float> object_id;
+    /// 1 a pixel: variance of the pixel's mean luminance, from its samples [radiance^2]
+    std::vector<float> variance;
+    bool empty() const { return albedo.empty(); }
+};
+
 /// Particles drawn as spheres (a debug view of a simulation, no surfacing).
 struct SphereSet {
     std::string name;
@@ -141,6 +161,11 @@ struct RenderSettings {
     /// Path tracer: false renders the clay preview (camera rays only, shaded by how each
     /// surface faces the eye), for framing and layout at a fraction of the cost.
     bool path_trace = true;
+    /// Path tracer: also keep the feature layers (FeatureLayers), for AOV output.
+    bool features = false;
+    /// Path tracer: filter the noise out of the film, guided by the feature layers (which it
+    /// implies): render/denoise.h.
+    bool denoise = false;
 };
 
 /// Top-to-bottom rows of RGBA8 pixels (core/image.h, which also writes PNG).
@@ -152,6 +177,8 @@ class Backend {
     virtual Image render(const RenderScene& scene, const RenderSettings& settings) = 0;
     /// The last frame's linear radiance, for backends that have it (EXR output).
     virtual const LinearImage* linear() const { return nullptr; }
+    /// The last frame's feature layers, for backends that keep them (settings.features).
+    virtual const FeatureLayers* features() const { return nullptr; }
     /// One line about the last frame (rays per second, build time), or empty.
     virtual std::string summary() const { return {}; }
 };

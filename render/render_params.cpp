@@ -96,6 +96,11 @@ Material RenderParams::material_for(const std::string& name, bool obstacle) cons
     return obstacle ? named_material("glass") : Material{};
 }
 
+const std::vector<std::string>& aov_names() {
+    static const std::vector<std::string> names{"albedo", "normal", "depth", "object_id"};
+    return names;
+}
+
 RenderParams read_render_params(JsonReader& b) {
     RenderParams p;
     b.read_choice("backend", p.backend, backend_names(), "render backend");
@@ -123,6 +128,13 @@ RenderParams read_render_params(JsonReader& b) {
                   "path tracer: path (the final image) or clay (camera rays only, for layout)");
     p.settings.path_trace = view == "path";
     b.read("exr", p.exr, "path tracer: also write linear render/frame_NNNN.exr");
+    b.read_choices("aovs", p.aovs, aov_names(),
+                   "path tracer: layers written with the beauty into render/frame_NNNN.exr "
+                   "(albedo.RGB, N.XYZ, Z, id; docs/render.md)");
+    b.read("denoise", p.settings.denoise,
+           "path tracer: filter the film's noise, guided by albedo and normal (an "
+           "edge-avoiding a-trous wavelet filter, docs/render.md)");
+    p.settings.features = !p.aovs.empty() || p.settings.denoise;
     JsonReader cam = b.object("camera", "pinhole camera");
     cam.read("eye", p.camera.eye, Range{}, "camera position [m]");
     cam.read("look_at", p.camera.look_at, Range{}, "point the camera looks at [m]");

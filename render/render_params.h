@@ -21,6 +21,8 @@ struct RenderParams {
     Real environment_intensity = 1;
     Real ambient = 0.25;
     bool exr = false;
+    /// Feature layers written with the beauty into render/frame_NNNN.exr (aov_names()).
+    std::vector<std::string> aovs;
     std::string environment_image;  ///< PNG path as written (relative: to the scene file)
     Real environment_rotation_deg = 0;
     bool particles = false;  ///< draw the simulation's particles as spheres, not surfaces
@@ -32,6 +34,9 @@ struct RenderParams {
     /// The material of `name`, or a default: fluids blue plastic, obstacles glass.
     Material material_for(const std::string& name, bool obstacle) const;
 };
+
+/// The layers `render.aovs` may list: albedo, normal, depth, object_id.
+const std::vector<std::string>& aov_names();
 
 /// Reads the block strictly (finishes it: unknown keys throw ConfigError).
 RenderParams read_render_params(JsonReader& block);

@@ -11,6 +11,7 @@
 #include <cmath>
 
 #include "core/timer.h"
+#include "render/denoise.h"
 #include "render/embree/path_tracer.h"
 
 namespace tide::render {
@@ -65,20 +66,27 @@ namespace {
 /// random stream, so the image does not depend on how tiles are scheduled.
 void render_tile(const embree::PathTracer& tracer, const RenderSettings& settings,
                  std::uint64_t seed, const tbb::blocked_range2d<int>& tile, LinearImage& film,
-                 embree::TraceStats& stats) {
+                 FeatureLayers* layers, embree::TraceStats& stats) {
     const int n = settings.samples;
     const int sx = int(std::ceil(std::sqrt(double(n))));
     const int sy = (n + sx - 1) / sx;
+    // The sample whose stratum holds the pixel's centre gives its depth and object.
+    const int centre = std::min(n - 1, (sy / 2) * sx + sx / 2);
+    const bool path = settings.path_trace;
+    const bool features = layers && path;
     for (int y = tile.rows().begin(); y != tile.rows().end(); ++y)
         for (int x0 = tile.cols().begin(); x0 < tile.cols().end(); x0 += 8) {
             std::array<embree::Rng, 8> rng;
             bool active[8];
-            Vec3f sum[8];
+            Vec3f sum[8], albedo[8], normal[8];
+            double luminance[8], squares[8];
+            embree::PathFeatures at_centre[8], seen[8];
             for (int i = 0; i < 8; ++i) {
                 active[i] = x0 + i < tile.cols().end();
                 rng[std::size_t(i)] = embree::Rng(
                     seed, std::size_t(y) * std::size_t(film.width) + std::size_t(x0 + i));
-                sum[i] = Vec3f::Zero();
+                sum[i] = albedo[i] = normal[i] = Vec3f::Zero();
+                luminance[i] = squares[i] = 0;
             }
             for (int s = 0; s < n; ++s) {
                 embree::Ray rays[8];
@@ -92,9 +100,13 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                     rays[i] = tracer.camera_ray(float(x0 + i) + fx, float(y) + fy, lu, lv);
                 }
                 Vec3f L[8];
-                if (settings.path_trace) {
-                    for (int i = 0; i < 8; ++i)
-                        if (active[i]) L[i] = tracer.radiance(rays[i], rng[std::size_t(i)], stats);
+                if (path) {
+                    for (int i = 0; i < 8; ++i) {
+                        if (!active[i]) continue;
+                        seen[i] = {};
+                        L[i] = tracer.radiance(rays[i], rng[std::size_t(i)], stats,
+                                               features ? &seen[i] : nullptr);
+                    }
                 } else {
                     tracer.preview8(rays, active, L, stats);
                 }
@@ -103,7 +115,12 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                     if (L[i].allFinite())
                         sum[i] += L[i];
                     else
-                        ++stats.bad_samples;
+                        ++stats.bad_samples, L[i] = Vec3f::Zero();
+                    if (!features) continue;
+                    const double l = 0.2126 * L[i].x() + 0.7152 * L[i].y() + 0.0722 * L[i].z();
+                    luminance[i] += l, squares[i] += l * l;
+                    albedo[i] += seen[i].albedo, normal[i] += seen[i].normal;
+                    if (s == centre) at_centre[i] = seen[i];
                 }
             }
             for (int i = 0; i < 8; ++i) {
@@ -112,6 +129,19 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                     std::size_t(y) * std::size_t(film.width) + std::size_t(x0 + i);
                 for (int c = 0; c < 3; ++c)
                     film.rgb[pixel * 3 + std::size_t(c)] = sum[i][c] / float(n);
+                if (!features) continue;
+                const float norm = normal[i].norm();
+                for (int c = 0; c < 3; ++c) {
+                    layers->albedo[pixel * 3 + std::size_t(c)] = albedo[i][c] / float(n);
+                    layers->normal[pixel * 3 + std::size_t(c)] =
+                        norm > 0 ? normal[i][c] / norm : 0.0f;
+                }
+                layers->depth[pixel] = at_centre[i].depth;
+                layers->object_id[pixel] = float(at_centre[i].object);
+                // The variance of the pixel's mean: the samples' spread over n - 1, over n.
+                const double mean = luminance[i] / n;
+                layers->variance[pixel] =
+                    n > 1 ? float(std::max(0.0, squares[i] / n - mean * mean) / (n - 1)) : 0.0f;
             }
         }
 }
@@ -136,6 +166,15 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
     linear_.width = W;
     linear_.height = H;
     linear_.rgb.resize(std::size_t(W) * H * 3);  // every pixel is written below
+    const bool features = (settings.features || settings.denoise) && settings.path_trace;
+    const std::size_t pixels = std::size_t(W) * std::size_t(H);
+    features_ = {};
+    if (features) {
+        features_.albedo.resize(3 * pixels), features_.normal.resize(3 * pixels);
+        features_.depth.resize(pixels), features_.object_id.resize(pixels);
+        features_.variance.resize(pixels);
+    }
+    const bool denoised = settings.denoise && features;
     Image image(W, H);
     std::atomic<std::uint64_t> rays{0}, bad{0};
     const std::uint64_t seed = mix(settings.seed);
@@ -146,16 +185,31 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
                           _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
                           _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
                           embree::TraceStats stats;
-                          render_tile(tracer, settings, seed, tile, linear_, stats);
-                          tone_map_tile(curve, tile, linear_, image);
+                          render_tile(tracer, settings, seed, tile, linear_,
+                                      features ? &features_ : nullptr, stats);
+                          if (!denoised) tone_map_tile(curve, tile, linear_, image);
                           rays += stats.rays;
                           bad += stats.bad_samples;
                       });
+    double denoise_seconds = 0;
+    if (denoised) {
+        Timer filter;
+        denoise(linear_, features_, settings.samples);
+        tbb::parallel_for(tbb::blocked_range2d<int>(0, H, kTile, 0, W, kTile),
+                          [&](const tbb::blocked_range2d<int>& tile) {
+                              tone_map_tile(curve, tile, linear_, image);
+                          });
+        denoise_seconds = filter.seconds();
+    }
     const double seconds = timer.seconds();
-    stats_ = {seconds, tracer.build_seconds(), rays.load()};
+    stats_ = {seconds, tracer.build_seconds(), rays.load(), denoise_seconds};
     char buf[160];
-    std::snprintf(buf, sizeof buf, "%.1f s, %.2f M rays/s, BVH %.2f s%s", seconds,
+    std::snprintf(buf, sizeof buf, "%.1f s, %.2f M rays/s, BVH %.2f s%s%s", seconds,
                   double(rays.load()) / seconds * 1e-6, tracer.build_seconds(),
+                  denoised ? (", denoised in " + std::to_string(int(denoise_seconds * 1000)) +
+                              " ms")
+                                 .c_str()
+                           : "",
                   bad.load()
                       ? (", " + std::to_string(bad.load()) + " non-finite samples dropped").c_str()
                       : "");

@@ -10,17 +10,23 @@ class EmbreeBackend : public Backend {
   public:
     Image render(const RenderScene& scene, const RenderSettings& settings) override;
     const LinearImage* linear() const override { return &linear_; }
+    const FeatureLayers* features() const override {
+        return features_.empty() ? nullptr : &features_;
+    }
     std::string summary() const override { return summary_; }
 
-    /// The last frame's figures: wall time, the BVH build within it, rays traced.
+    /// The last frame's figures: wall time, the BVH build within it, rays traced, the
+    /// denoiser's time within it.
     struct Stats {
         double seconds = 0, build_seconds = 0;
         std::uint64_t rays = 0;
+        double denoise_seconds = 0;
     };
     const Stats& stats() const { return stats_; }
 
   private:
     LinearImage linear_;
+    FeatureLayers features_;
     std::string summary_;
     Stats stats_;
 };

@@ -408,24 +408,41 @@ PathTracer::Crossing PathTracer::crossing(int object, bool entering,
     return c;
 }
 
-Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats) const {
+Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
+                           PathFeatures* features) const {
     Vec3f L = Vec3f::Zero(), beta = Vec3f::Ones();
     Ray ray = primary;
     MediumStack media;           // the camera is in air
     bool count_emission = true;  // false after a vertex whose lights were sampled directly
     int specular_events = 0, diffuse_events = 0, passes = 0;
     const int max_passes = settings_.max_specular_bounces + settings_.max_diffuse_bounces + 16;
+    // The feature vertex: the first that is not glass or water (features->albedo, normal).
+    bool featured = features == nullptr;
+    auto feature = [&](const Vec3f& albedo, const Vec3f& normal) {
+        if (featured) return;
+        features->albedo = albedo.cwiseMax(0.0f).cwiseMin(1.0f), features->normal = normal;
+        featured = true;
+    };
     while (passes < max_passes) {
         ++passes;
         const Intersection x = intersect(ray, stats);
+        if (features && passes == 1) {
+            using K = Intersection::Kind;
+            features->object = x.kind == K::mesh ? x.index + 1 : x.kind == K::ground ? -1
+                               : x.kind == K::light                      ? -2
+                                                                         : 0;
+            if (x.kind != K::none) features->depth = x.t * ray.direction.dot(forward_);
+        }
         const int top = top_medium(media);
         if (top >= 0 && x.kind != Intersection::Kind::none)
             beta = beta.cwiseProduct(exp_neg(objects_[std::size_t(top)].sigma_a, x.t));
         if (x.kind == Intersection::Kind::none) {
             L += beta.cwiseProduct(sky(ray.direction));
+            feature(sky(ray.direction), Vec3f::Zero());
             break;
         }
         if (x.kind == Intersection::Kind::light) {
+            feature(Vec3f::Ones(), -ray.direction);
             if (count_emission) {
                 const Light& l = scene_.lights[std::size_t(x.index)];
                 const float area = float(l.width * l.height);
@@ -475,9 +492,10 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats) cons
         }
 
         // Diffuse or coated surface (the ground is diffuse).
+        const Vec3f albedo = mat ? to_f(mat->color) : ground_albedo(x.p);
+        feature(albedo, ns);
         if (diffuse_events >= settings_.max_diffuse_bounces) break;
         ++diffuse_events;
-        const Vec3f albedo = mat ? to_f(mat->color) : ground_albedo(x.p);
         const bool coated = mat && mat->type == MaterialType::glossy;
         const float cos_o = std::max(0.0f, -d.dot(ns));
         const float coat = coated ? schlick(float(mat->specular) / 10, cos_o) : 0.0f;

@@ -8,6 +8,7 @@
 /// with "caustics off" in production renderers). docs/render.md has the equations.
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -52,13 +53,22 @@ struct TraceStats {
     std::uint64_t bad_samples = 0;  ///< non-finite radiance, dropped
 };
 
+/// What one path records for the feature layers (FeatureLayers in render.h).
+struct PathFeatures {
+    Vec3f albedo{0, 0, 0}, normal{0, 0, 0};  ///< at the first diffuse or glossy vertex
+    float depth = std::numeric_limits<float>::infinity();  ///< first hit, along the view axis
+    int object = 0;  ///< first hit: 1 + object index, 0 sky, -1 ground, -2 an area light
+};
+
 class PathTracer {
   public:
     /// Builds the BVH over every object's mesh. The scene must outlive the tracer.
     PathTracer(const RenderScene& scene, const RenderSettings& settings);
 
-    /// The radiance arriving at the camera along one primary ray (a path from the eye).
-    Vec3f radiance(const Ray& primary, Rng& rng, TraceStats& stats) const;
+    /// The radiance arriving at the camera along one primary ray (a path from the eye), and
+    /// what the path meets for the feature layers if `features` is given.
+    Vec3f radiance(const Ray& primary, Rng& rng, TraceStats& stats,
+                   PathFeatures* features = nullptr) const;
     /// The camera ray through film position (x, y) in pixels (top-left origin), with a lens
     /// sample in [0, 1)^2 for depth of field.
     Ray camera_ray(float x, float y, float lens_u, float lens_v) const;

@@ -1,0 +1,194 @@
+#include "render/denoise.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/error.h"
+#include "core/parallel.h"
+
+namespace tide::render {
+namespace {
+
+float luminance(const float* c) { return 0.2126f * c[0] + 0.7152f * c[1] + 0.0722f * c[2]; }
+
+/// An albedo channel to divide by: a black or unknown one leaves the radiance as it is.
+float divisor(float albedo) { return albedo > 1e-3f ? albedo : 1.0f; }
+
+/// cos^e for an integer power of two e, by squaring (e = 128: seven multiplies).
+float power(float cos, float exponent) {
+    if (exponent <= 0) return 1;
+    float v = std::max(0.0f, cos);
+    for (float e = 1; e < exponent; e *= 2) v *= v;
+    return v;
+}
+
+}  // namespace
+
+void denoise(LinearImage& image, const FeatureLayers& features, int samples,
+             const DenoiseSettings& settings) {
+    const int W = image.width, H = image.height;
+    const std::size_t n = std::size_t(W) * std::size_t(H);
+    if (features.albedo.size() != 3 * n || features.normal.size() != 3 * n ||
+        features.variance.size() != n || image.rgb.size() != 3 * n)
+        throw ConfigError("denoise: the feature layers do not match the film");
+    const float* albedo = features.albedo.data();
+    const float* normal = features.normal.data();
+    // The light alone (radiance over albedo), and its luminance's variance over the same.
+    std::vector<float> light(3 * n), next(3 * n), variance(n), next_variance(n);
+    parallel_for(
+        0, n,
+        [&](std::size_t p) {
+            for (int c = 0; c < 3; ++c)
+                light[3 * p + std::size_t(c)] =
+                    image.rgb[3 * p + std::size_t(c)] / divisor(albedo[3 * p + std::size_t(c)]);
+        },
+        4096);
+    auto at = [&](int x, int y) { return std::size_t(y) * std::size_t(W) + std::size_t(x); };
+    // The noise's variance: from the samples, or with one sample from the 5 x 5 spread of
+    // the luminance around the pixel; then a 3 x 3 blur (Schied et al. 2017) so that the
+    // weights do not follow a single lucky or unlucky estimate.
+    parallel_for(
+        0, std::size_t(H),
+        [&](std::size_t row) {
+            const int y = int(row);
+            for (int x = 0; x < W; ++x) {
+                const std::size_t p = at(x, y);
+                const float a = luminance(&albedo[3 * p]);
+                const float scale = a > 1e-3f ? 1 / (a * a) : 1.0f;
+                if (samples > 1) {
+                    next_variance[p] = features.variance[p] * scale;
+                    continue;
+                }
+                double sum = 0, squares = 0;
+                int count = 0;
+                for (int dy = -2; dy <= 2; ++dy)
+                    for (int dx = -2; dx <= 2; ++dx) {
+                        const int qx = x + dx, qy = y + dy;
+                        if (qx < 0 || qy < 0 || qx >= W || qy >= H) continue;
+                        const double l = luminance(&light[3 * at(qx, qy)]);
+                        sum += l, squares += l * l, ++count;
+                    }
+                const double mean = sum / count;
+                next_variance[p] = float(std::max(0.0, squares / count - mean * mean));
+            }
+        },
+        8);
+    parallel_for(
+        0, std::size_t(H),
+        [&](std::size_t row) {
+            const int y = int(row);
+            static constexpr float k[3] = {0.25f, 0.5f, 0.25f};
+            for (int x = 0; x < W; ++x) {
+                float sum = 0, weight = 0;
+                for (int dy = -1; dy <= 1; ++dy)
+                    for (int dx = -1; dx <= 1; ++dx) {
+                        const int qx = x + dx, qy = y + dy;
+                        if (qx < 0 || qy < 0 || qx >= W || qy >= H) continue;
+                        const float w = k[dx + 1] * k[dy + 1];
+                        sum += w * next_variance[at(qx, qy)], weight += w;
+                    }
+                variance[at(x, y)] = sum / weight;
+            }
+        },
+        8);
+    static constexpr float kB3[5] = {1.0f / 16, 1.0f / 4, 3.0f / 8, 1.0f / 4, 1.0f / 16};
+    for (int level = 0; level < settings.levels; ++level) {
+        const int step = 1 << level;
+        parallel_for(
+            0, std::size_t(H),
+            [&](std::size_t row) {
+                const int y = int(row);
+                for (int x = 0; x < W; ++x) {
+                    const std::size_t p = at(x, y);
+                    const float* lp = &light[3 * p];
+                    const float l = luminance(lp);
+                    const float spread =
+                        settings.sigma_luminance * std::sqrt(variance[p]) + 1e-4f;
+                    const float* np = &normal[3 * p];
+                    const bool sky = np[0] == 0 && np[1] == 0 && np[2] == 0;
+                    const float* ap = &albedo[3 * p];
+                    float sum[3] = {0, 0, 0}, weights = 0, variances = 0;
+                    for (int dy = -2; dy <= 2; ++dy) {
+                        const int qy = y + dy * step;
+                        if (qy < 0 || qy >= H) continue;
+                        for (int dx = -2; dx <= 2; ++dx) {
+                            const int qx = x + dx * step;
+                            if (qx < 0 || qx >= W) continue;
+                            const std::size_t q = at(qx, qy);
+                            const float* lq = &light[3 * q];
+                            const float* nq = &normal[3 * q];
+                            const float* aq = &albedo[3 * q];
+                            const bool sky_q = nq[0] == 0 && nq[1] == 0 && nq[2] == 0;
+                            if (sky != sky_q) continue;
+                            const float wn =
+                                sky ? 1.0f
+                                    : power(np[0] * nq[0] + np[1] * nq[1] + np[2] * nq[2],
+                                            settings.sigma_normal);
+                            const float da = std::abs(ap[0] - aq[0]) + std::abs(ap[1] - aq[1]) +
+                                             std::abs(ap[2] - aq[2]);
+                            const float w = kB3[dx + 2] * kB3[dy + 2] * wn *
+                                            std::exp(-std::abs(l - luminance(lq)) / spread -
+                                                     da / settings.sigma_albedo);
+                            for (int c = 0; c < 3; ++c) sum[c] += w * lq[c];
+                            weights += w, variances += w * w * variance[q];
+                        }
+                    }
+                    // (the centre tap always counts: weights > 0)
+                    for (int c = 0; c < 3; ++c) next[3 * p + std::size_t(c)] = sum[c] / weights;
+                    next_variance[p] = variances / (weights * weights);
+                }
+            },
+            8);
+        light.swap(next);
+        variance.swap(next_variance);
+    }
+    parallel_for(
+        0, n,
+        [&](std::size_t p) {
+            for (int c = 0; c < 3; ++c)
+                image.rgb[3 * p + std::size_t(c)] =
+                    light[3 * p + std::size_t(c)] * divisor(albedo[3 * p + std::size_t(c)]);
+        },
+        4096);
+}
+
+double relative_mse(const LinearImage& image, const LinearImage& reference,
+                    const std::vector<char>* mask) {
+    if (image.rgb.size() != reference.rgb.size())
+        throw ConfigError("relative_mse: images of different sizes");
+    double sum = 0;
+    std::size_t count = 0;
+    const std::size_t n = reference.rgb.size() / 3;
+    for (std::size_t p = 0; p < n; ++p) {
+        if (mask && !(*mask)[p]) continue;
+        for (std::size_t c = 0; c < 3; ++c) {
+            const double r = reference.rgb[3 * p + c], d = image.rgb[3 * p + c] - r;
+            sum += d * d / (r * r + 0.01);
+        }
+        count += 3;
+    }
+    return count ? sum / double(count) : 0.0;
+}
+
+std::vector<char> edge_pixels(const LinearImage& reference, double share) {
+    const int W = reference.width, H = reference.height;
+    std::vector<float> gradient(std::size_t(W) * std::size_t(H), 0);
+    auto lum = [&](int x, int y) {
+        x = std::clamp(x, 0, W - 1), y = std::clamp(y, 0, H - 1);
+        return luminance(&reference.rgb[3 * (std::size_t(y) * std::size_t(W) + std::size_t(x))]);
+    };
+    for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x)
+            gradient[std::size_t(y) * std::size_t(W) + std::size_t(x)] =
+                std::hypot(lum(x + 1, y) - lum(x - 1, y), lum(x, y + 1) - lum(x, y - 1));
+    std::vector<float> sorted = gradient;
+    const std::size_t k =
+        std::min(sorted.size() - 1, std::size_t(double(sorted.size()) * (1 - share)));
+    std::nth_element(sorted.begin(), sorted.begin() + std::ptrdiff_t(k), sorted.end());
+    const float threshold = sorted[k];
+    std::vector<char> mask(gradient.size());
+    for (std::size_t p = 0; p < gradient.size(); ++p) mask[p] = gradient[p] >= threshold;
+    return mask;
+}
+
+}  // namespace tide::render
