@@ -959,22 +959,31 @@ void Shot::write_frame_exr(const render::Backend& backend, const render::RenderP
                            const fs::path& out_dir, int frame) const {
     // The beauty as R, G, B and each layer asked for under the names compositors read:
     // albedo.R/G/B and N.X/Y/Z (Arnold's), Z and id (OpenEXR's standard channel names).
+    // (the preview and the clay view have neither film nor layers: a final preset's layers
+    // are left out of its preview, with a warning, but `exr` asked for the film itself)
     const render::LinearImage* linear = backend.linear();
     const render::FeatureLayers* layers = backend.features();
-    const char* key = rp.aovs.empty() ? "/render/exr" : "/render/aovs";
-    if (!linear || (!rp.aovs.empty() && !layers))
-        throw ConfigError(scene_.file.string() + ": " + key + ": backend '" + rp.backend +
-                          "' has no linear film or feature layers; use backend embree with "
-                          "view path");
+    if (!layers && !rp.aovs.empty() && !warned_no_layers_.exchange(true))
+        log::warn(
+            "{}: /render/aovs: the {} backend{} has no feature layers; frames are "
+            "written without them (use backend embree, view path)",
+            scene_.file.string(), rp.backend, rp.settings.path_trace ? "" : "'s clay view");
+    if (!linear) {
+        if (!rp.exr) return;
+        throw ConfigError(scene_.file.string() + ": /render/exr: backend '" + rp.backend +
+                          "' has no linear film; use backend embree");
+    }
+    if (!layers && !rp.exr) return;
     const float* rgb = linear->rgb.data();
     std::vector<ExrChannel> channels{{"R", rgb, 3}, {"G", rgb + 1, 3}, {"B", rgb + 2, 3}};
-    for (const std::string& aov : rp.aovs) {
+    for (const std::string& aov : layers ? rp.aovs : std::vector<std::string>{}) {
         if (aov == "albedo")
             for (int c = 0; c < 3; ++c)
-                channels.push_back({std::string("albedo.") + "RGB"[c], layers->albedo.data() + c, 3});
+                channels.push_back(
+                    {std::string("albedo.") + "RGB"[c], layers -> albedo.data() + c, 3});
         else if (aov == "normal")
             for (int c = 0; c < 3; ++c)
-                channels.push_back({std::string("N.") + "XYZ"[c], layers->normal.data() + c, 3});
+                channels.push_back({std::string("N.") + "XYZ"[c], layers -> normal.data() + c, 3});
         else if (aov == "depth")
             channels.push_back({"Z", layers->depth.data(), 1});
         else if (aov == "object_id")

@@ -8,6 +8,7 @@
 ///
 /// Each stage skips frames whose inputs are unchanged since they were made, and redoes
 /// exactly the frames whose inputs changed. Every file is written atomically.
+#include <atomic>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -138,6 +139,7 @@ class Shot {
     std::vector<int> frames_not_rendered() const;
     /// An up-to-date frame of a frame stage: records its key where the record lacks it.
     void keep_frame(const char* stage, int frame, FrameRecord record, const std::string& key);
+    mutable std::atomic<bool> warned_no_layers_{false};
     /// render/frame_NNNN.exr: the linear beauty and the layers `render.aovs` lists.
     void write_frame_exr(const render::Backend& backend, const render::RenderParams& rp,
                          const std::filesystem::path& out_dir, int frame) const;

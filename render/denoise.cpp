@@ -29,10 +29,12 @@ void denoise(LinearImage& image, const FeatureLayers& features, int samples,
     const int W = image.width, H = image.height;
     const std::size_t n = std::size_t(W) * std::size_t(H);
     if (features.albedo.size() != 3 * n || features.normal.size() != 3 * n ||
-        features.variance.size() != n || image.rgb.size() != 3 * n)
+        features.variance.size() != n || features.object_id.size() != n ||
+        image.rgb.size() != 3 * n)
         throw ConfigError("denoise: the feature layers do not match the film");
     const float* albedo = features.albedo.data();
     const float* normal = features.normal.data();
+    const float* object_id = features.object_id.data();
     // The light alone (radiance over albedo), and its luminance's variance over the same.
     std::vector<float> light(3 * n), next(3 * n), variance(n), next_variance(n);
     parallel_for(
@@ -44,6 +46,40 @@ void denoise(LinearImage& image, const FeatureLayers& features, int samples,
         },
         4096);
     auto at = [&](int x, int y) { return std::size_t(y) * std::size_t(W) + std::size_t(x); };
+    // Fireflies first: a pixel over twice as bright as the brightest of its eight neighbours
+    // (a rare path that found the light through the water) is scaled down to that neighbour
+    // and takes their mean variance; its own variance, large, would otherwise spread it.
+    std::vector<float> scale(n, 1.0f), sample_variance(features.variance);
+    parallel_for(
+        0, std::size_t(H),
+        [&](std::size_t row) {
+            const int y = int(row);
+            for (int x = 0; x < W; ++x) {
+                const std::size_t p = at(x, y);
+                float brightest = 0, spread = 0;
+                int count = 0;
+                for (int dy = -1; dy <= 1; ++dy)
+                    for (int dx = -1; dx <= 1; ++dx) {
+                        const int qx = x + dx, qy = y + dy;
+                        if ((dx == 0 && dy == 0) || qx < 0 || qy < 0 || qx >= W || qy >= H)
+                            continue;
+                        const std::size_t q = at(qx, qy);
+                        brightest = std::max(brightest, luminance(&light[3 * q]));
+                        spread += features.variance[q], ++count;
+                    }
+                const float l = luminance(&light[3 * p]);
+                if (count == 0 || !(l > 2 * brightest + 1e-4f)) continue;
+                scale[p] = brightest / l;
+                sample_variance[p] = spread / float(count);
+            }
+        },
+        8);
+    parallel_for(
+        0, n,
+        [&](std::size_t p) {
+            for (int c = 0; c < 3; ++c) light[3 * p + std::size_t(c)] *= scale[p];
+        },
+        4096);
     // The noise's variance: from the samples, or with one sample from the 5 x 5 spread of
     // the luminance around the pixel; then a 3 x 3 blur (Schied et al. 2017) so that the
     // weights do not follow a single lucky or unlucky estimate.
@@ -54,9 +90,9 @@ void denoise(LinearImage& image, const FeatureLayers& features, int samples,
             for (int x = 0; x < W; ++x) {
                 const std::size_t p = at(x, y);
                 const float a = luminance(&albedo[3 * p]);
-                const float scale = a > 1e-3f ? 1 / (a * a) : 1.0f;
+                const float to_light = a > 1e-3f ? 1 / (a * a) : 1.0f;
                 if (samples > 1) {
-                    next_variance[p] = features.variance[p] * scale;
+                    next_variance[p] = sample_variance[p] * to_light;
                     continue;
                 }
                 double sum = 0, squares = 0;
@@ -102,11 +138,11 @@ void denoise(LinearImage& image, const FeatureLayers& features, int samples,
                     const std::size_t p = at(x, y);
                     const float* lp = &light[3 * p];
                     const float l = luminance(lp);
-                    const float spread =
-                        settings.sigma_luminance * std::sqrt(variance[p]) + 1e-4f;
+                    const float spread = settings.sigma_luminance * std::sqrt(variance[p]) + 1e-4f;
                     const float* np = &normal[3 * p];
                     const bool sky = np[0] == 0 && np[1] == 0 && np[2] == 0;
                     const float* ap = &albedo[3 * p];
+                    const float id = object_id[p];
                     float sum[3] = {0, 0, 0}, weights = 0, variances = 0;
                     for (int dy = -2; dy <= 2; ++dy) {
                         const int qy = y + dy * step;
@@ -119,7 +155,8 @@ void denoise(LinearImage& image, const FeatureLayers& features, int samples,
                             const float* nq = &normal[3 * q];
                             const float* aq = &albedo[3 * q];
                             const bool sky_q = nq[0] == 0 && nq[1] == 0 && nq[2] == 0;
-                            if (sky != sky_q) continue;
+                            // (a first surface's silhouette: the tank's rim over the ground)
+                            if (sky != sky_q || object_id[q] != id) continue;
                             const float wn =
                                 sky ? 1.0f
                                     : power(np[0] * nq[0] + np[1] * nq[1] + np[2] * nq[2],

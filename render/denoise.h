@@ -20,10 +20,10 @@
 namespace tide::render {
 
 struct DenoiseSettings {
-    int levels = 5;               ///< passes; the widest reaches 2 * 2^(levels-1) pixels
-    float sigma_luminance = 2;    ///< in standard deviations of the noise
-    float sigma_normal = 128;     ///< exponent of the normals' cosine
-    float sigma_albedo = 0.1f;    ///< summed albedo difference over three channels
+    int levels = 5;             ///< passes; the widest reaches 2 * 2^(levels-1) pixels
+    float sigma_luminance = 2;  ///< in standard deviations of the noise
+    float sigma_normal = 128;   ///< exponent of the normals' cosine
+    float sigma_albedo = 0.1f;  ///< summed albedo difference over three channels
 };
 
 /// Filters `image` in place with the guides of `features` (same size; `samples` the pixels'

@@ -204,15 +204,13 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
     const double seconds = timer.seconds();
     stats_ = {seconds, tracer.build_seconds(), rays.load(), denoise_seconds};
     char buf[160];
-    std::snprintf(buf, sizeof buf, "%.1f s, %.2f M rays/s, BVH %.2f s%s%s", seconds,
-                  double(rays.load()) / seconds * 1e-6, tracer.build_seconds(),
-                  denoised ? (", denoised in " + std::to_string(int(denoise_seconds * 1000)) +
-                              " ms")
-                                 .c_str()
-                           : "",
-                  bad.load()
-                      ? (", " + std::to_string(bad.load()) + " non-finite samples dropped").c_str()
-                      : "");
+    std::snprintf(
+        buf, sizeof buf, "%.1f s, %.2f M rays/s, BVH %.2f s%s%s", seconds,
+        double(rays.load()) / seconds * 1e-6, tracer.build_seconds(),
+        denoised ? (", denoised in " + std::to_string(int(denoise_seconds * 1000)) + " ms").c_str()
+                 : "",
+        bad.load() ? (", " + std::to_string(bad.load()) + " non-finite samples dropped").c_str()
+                   : "");
     summary_ = buf;
     return image;
 }

@@ -428,9 +428,10 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
         const Intersection x = intersect(ray, stats);
         if (features && passes == 1) {
             using K = Intersection::Kind;
-            features->object = x.kind == K::mesh ? x.index + 1 : x.kind == K::ground ? -1
-                               : x.kind == K::light                      ? -2
-                                                                         : 0;
+            features->object = x.kind == K::mesh     ? x.index + 1
+                               : x.kind == K::ground ? -1
+                               : x.kind == K::light  ? -2
+                                                     : 0;
             if (x.kind != K::none) features->depth = x.t * ray.direction.dot(forward_);
         }
         const int top = top_medium(media);

@@ -94,6 +94,35 @@ TEST(JsonReader, UnknownChoiceListsValidNames) {
     EXPECT_NE(e.find("a, b"), std::string::npos) << e;
 }
 
+TEST(JsonReader, AListOfChoicesNamesTheBadEntryAndTheValidNames) {
+    auto read_layers = [](const char* text) {
+        const Json doc = Json::parse(text);
+        JsonReader r(doc, "s.json");
+        std::vector<std::string> layers{"albedo"};
+        r.read_choices("aovs", layers, {"albedo", "normal", "depth"}, "layers");
+        return layers;
+    };
+    EXPECT_EQ(read_layers("{}"), std::vector<std::string>{"albedo"});
+    EXPECT_EQ(read_layers(R"({"aovs": ["depth", "normal"]})"),
+              (std::vector<std::string>{"depth", "normal"}));
+    EXPECT_TRUE(read_layers(R"({"aovs": []})").empty());
+    auto error = [&](const char* text) {
+        try {
+            read_layers(text);
+        } catch (const ConfigError& e) {
+            return std::string(e.what());
+        }
+        return std::string();
+    };
+    EXPECT_EQ(error(R"({"aovs": ["albedo", "normals"]})"),
+              "s.json: /aovs/1: unknown name \"normals\"; did you mean \"normal\"?; valid: "
+              "albedo, normal, depth");
+    EXPECT_NE(error(R"({"aovs": ["depth", "depth"]})").find("/aovs/1: \"depth\" is listed twice"),
+              std::string::npos);
+    EXPECT_NE(error(R"({"aovs": "depth"})").find("/aovs: expected a list"), std::string::npos);
+    EXPECT_NE(error(R"({"aovs": [3]})").find("/aovs/0: expected one of"), std::string::npos);
+}
+
 TEST(JsonReader, SchemaRecordsDefaultsAndResolvedValues) {
     Schema schema;
     read(Json::parse(R"({"count": 5})"), &schema);

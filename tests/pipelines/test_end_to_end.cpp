@@ -221,6 +221,39 @@ TEST(EndToEnd, PathTracedShotWritesPngAndLinearExr) {
     EXPECT_LE(diff.fraction_above, 0.03) << "max difference " << diff.max_difference;
 }
 
+TEST(EndToEnd, APathTracedShotWritesItsLayersAndThePreviewLeavesThemOut) {
+    const auto names = render::backend_names();
+    if (std::find(names.begin(), names.end(), "embree") == names.end())
+        GTEST_SKIP() << "this build has no Embree backend";
+    auto shot = temp_dir("layers");
+    const std::string layers =
+        " --set time.frames=1 'render.aovs=[\"albedo\",\"normal\",\"depth\",\"object_id\"]' "
+        "render.denoise=true render.samples=4 render.backend=";
+    Result r = run("tide", "run " + kTiny + " --out " + shot.string() + layers + "embree");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto exr = frame_path(shot / "render", "frame", 1, "exr");
+    ASSERT_TRUE(fs::exists(exr));
+    std::ifstream in(exr, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    // The header's channel list, in the format's alphabetical order, then 11 floats a pixel.
+    std::size_t at = 0;
+    for (const char* name :
+         {"B", "G", "N.X", "N.Y", "N.Z", "R", "Z", "albedo.B", "albedo.G", "albedo.R", "id"}) {
+        const std::size_t found = bytes.find(std::string(name) + '\0' + '\2', at);
+        ASSERT_NE(found, std::string::npos) << name;
+        at = found + 1;
+    }
+    EXPECT_GT(bytes.size(), std::size_t(96 * 64 * 11 * 4));
+    EXPECT_LT(bytes.size(), std::size_t(96 * 64 * 11 * 4 + 64 * 8 * 3 + 4096));
+    // The preview has no layers: the shot renders, says so once, and writes no EXR.
+    auto preview = temp_dir("layers_preview");
+    r = run("tide", "run " + kTiny + " --out " + preview.string() + layers + "osmesa");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.err.find("/render/aovs"), std::string::npos) << r.err;
+    EXPECT_TRUE(fs::exists(frame_path(preview / "render", "frame", 1, "png")));
+    EXPECT_FALSE(fs::exists(frame_path(preview / "render", "frame", 1, "exr")));
+}
+
 TEST(EndToEnd, ImplicitSurfaceIsRayTracedFromTheParticles) {
     const std::string tiny = std::string(TIDE_TEST_DATA) + "/tiny_viscous.json";
     auto shot = temp_dir("implicit");

@@ -4,6 +4,7 @@
 #include "render/denoise.h"
 
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -88,8 +89,8 @@ TEST(FeatureLayers, HoldTheSpheresNormalDepthAlbedoAndObject) {
             const std::size_t p = std::size_t(y) * std::size_t(st.width) + std::size_t(x);
             const Vec3f albedo(f.albedo[3 * p], f.albedo[3 * p + 1], f.albedo[3 * p + 2]);
             const Vec3f normal(f.normal[3 * p], f.normal[3 * p + 1], f.normal[3 * p + 2]);
-            const auto centre = tracer.first_hit(
-                tracer.camera_ray(float(x) + 0.5f, float(y) + 0.5f, 0, 0));
+            const auto centre =
+                tracer.first_hit(tracer.camera_ray(float(x) + 0.5f, float(y) + 0.5f, 0, 0));
             // (the depth is one sample's, somewhere in the pixel: within the corners' range)
             float nearest = 1e30f, farthest = 0;
             for (float dy : {0.0f, 1.0f})
@@ -137,7 +138,8 @@ TEST(FeatureLayers, SeeTheSphereThroughGlass) {
     EmbreeBackend backend;
     backend.render(s.scene, st);
     const FeatureLayers& f = *backend.features();
-    const std::size_t p = std::size_t(st.height / 2) * std::size_t(st.width) + std::size_t(st.width / 2);
+    const std::size_t p =
+        std::size_t(st.height / 2) * std::size_t(st.width) + std::size_t(st.width / 2);
     EXPECT_EQ(f.object_id[p], 2);
     EXPECT_NEAR(f.depth[p], 3 - 1.3, 0.01);
     // (most paths refract through to the ball; a few reflect off the slab to the sky)
@@ -185,9 +187,12 @@ TEST(Denoise, IsTheSameOnAnyNumberOfThreads) {
     RenderSettings st = settings(48, 32, 4);
     st.denoise = true;
     EmbreeBackend one, two;
-    st.threads = 1;
-    const Image a = one.render(s.scene, st);
-    st.threads = 2;
+    Image a;
+    {
+        const tbb::global_control alone(tbb::global_control::max_allowed_parallelism, 1);
+        a = one.render(s.scene, st);
+    }
+    const tbb::global_control pair(tbb::global_control::max_allowed_parallelism, 2);
     EXPECT_EQ(two.render(s.scene, st).rgba, a.rgba);
 }
 
@@ -200,6 +205,7 @@ TEST(Denoise, LeavesAFlatNoiselessFilmAsItIs) {
     f.normal.assign(16 * 8 * 3, 0.0f);
     for (std::size_t p = 0; p < 16 * 8; ++p) f.normal[3 * p + 1] = 1;
     f.variance.assign(16 * 8, 0.0f);
+    f.object_id.assign(16 * 8, 1.0f);
     LinearImage out = image;
     denoise(out, f, 16);
     for (std::size_t i = 0; i < out.rgb.size(); ++i) EXPECT_FLOAT_EQ(out.rgb[i], 0.4f);
@@ -217,9 +223,13 @@ TEST(Exr, LayersReadBackByName) {
     for (std::size_t i = 0; i < rgb.size(); ++i) rgb[i] = 0.01f * float(i), albedo[i] = 1 - rgb[i];
     const auto dir = std::filesystem::path(::testing::TempDir());
     write_exr(dir / "layers.exr", w, h,
-              {{"R", rgb.data(), 3}, {"G", rgb.data() + 1, 3}, {"B", rgb.data() + 2, 3},
-               {"albedo.R", albedo.data(), 3}, {"albedo.G", albedo.data() + 1, 3},
-               {"albedo.B", albedo.data() + 2, 3}, {"Z", z.data(), 1}});
+              {{"R", rgb.data(), 3},
+               {"G", rgb.data() + 1, 3},
+               {"B", rgb.data() + 2, 3},
+               {"albedo.R", albedo.data(), 3},
+               {"albedo.G", albedo.data() + 1, 3},
+               {"albedo.B", albedo.data() + 2, 3},
+               {"Z", z.data(), 1}});
     auto read = [&](const std::string& layer) {
         const std::string cmd = "ffmpeg -loglevel error -y " +
                                 (layer.empty() ? "" : "-layer " + layer + " ") + "-i " +

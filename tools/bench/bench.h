@@ -55,6 +55,7 @@ Result bench_embree_primary(const Args& args);   ///< clay camera rays, 1920x108
 Result bench_embree_frame(const Args& args);     ///< ball_in_tank_final frame (--size: samples)
 Result bench_bvh_build(const Args& args);        ///< one BVH over 1M triangles
 Result bench_implicit_frame(const Args& args);   ///< a viscous_drip frame, implicit surface
+Result bench_denoise(const Args& args);          ///< the denoiser's error and time on both frames
 Result bench_viscous_step(const Args& args);     ///< honey blob on a floor (--size: particles)
 
 }  // namespace tide::bench

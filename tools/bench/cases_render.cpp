@@ -10,6 +10,7 @@
 #include "core/parallel.h"
 #include "core/timer.h"
 #include "pipelines/scene.h"
+#include "render/denoise.h"
 #include "render/render.h"
 #include "render/render_params.h"
 #include "surfacing/marching_cubes.h"
@@ -222,17 +223,66 @@ Result bench_embree_primary(const Args& args) {
     return r;
 }
 
-Result bench_embree_frame(const Args& args) {
-    const TankFrame f = tank_frame();
+/// A ball_in_tank_final frame without its simulation (tank_frame), with the preset's camera,
+/// lights and materials.
+struct TankShot {
+    TankFrame f = tank_frame();
     render::RenderParams p = preset_render("ball_in_tank_final");
     render::RenderScene scene = p.scene();
-    scene.objects.push_back({"liquid", &f.water, p.material_for("liquid", false), true});
-    scene.objects.push_back({"ball", &f.ball, p.material_for("ball", false), true});
-    scene.objects.push_back({"tank", &f.tank, p.material_for("tank", true), true});
-    render::RenderSettings settings = p.settings;
+    TankShot() {
+        scene.objects.push_back({"liquid", &f.water, p.material_for("liquid", false), true});
+        scene.objects.push_back({"ball", &f.ball, p.material_for("ball", false), true});
+        scene.objects.push_back({"tank", &f.tank, p.material_for("tank", true), true});
+    }
+    std::size_t triangles() const {
+        return f.water.triangles.size() + f.ball.triangles.size() + f.tank.triangles.size();
+    }
+};
+
+/// A viscous_drip frame without its simulation: honey spread on the shelf, a thread over
+/// the edge and a pile on the floor, on viscous_drip's lattice; the preset's camera and
+/// lights, at 1920x1080.
+struct DripShot {
+    static constexpr Real d0 = 0.01;
+    std::vector<Vec3> honey = make_honey();
+    pipelines::Scene preset = pipelines::load_scene("viscous_drip");
+    ObstacleSet obstacles = read_preset_obstacles(preset);
+    ImplicitLiquid field{honey, d0 / 2, ImplicitParams{}, &obstacles};
+    TriangleMesh shelf = box_mesh(Vec3f(0.05f, 0.3f, 0.1f), Vec3f(0.35f, 0.34f, 0.5f));
+    render::RenderParams p = preset_render("viscous_drip");
+    render::RenderScene scene = p.scene();
+    DripShot() {
+        std::vector<Vec3f> points;
+        for (const Vec3& x : honey) points.push_back(x.cast<float>());
+        scene.implicits.push_back({"honey", &field, points, p.material_for("honey", false)});
+        scene.objects.push_back({"shelf", &shelf, p.material_for("shelf", true), true});
+        p.settings.width = 1920;
+        p.settings.height = 1080;
+    }
+    static std::vector<Vec3> make_honey() {
+        std::vector<Vec3> honey;
+        for (Real x = 0.22; x <= 0.36; x += d0)  // the puddle, its lip over the edge
+            for (Real z = 0.22; z <= 0.38; z += d0)
+                for (Real y = 0.345; y <= 0.37; y += d0) honey.emplace_back(x, y, z);
+        for (Real y = 0.05; y <= 0.34; y += d0) honey.emplace_back(0.365, y, 0.3);  // the thread
+        for (Real x = 0.32; x <= 0.41; x += d0)                                     // the pile
+            for (Real z = 0.26; z <= 0.34; z += d0)
+                for (Real y = 0.006; y <= 0.05 - 0.4 * std::hypot(x - 0.365, z - 0.3); y += d0)
+                    honey.emplace_back(x, y, z);
+        return honey;
+    }
+    static ObstacleSet read_preset_obstacles(const pipelines::Scene& preset) {
+        JsonReader ob(preset.doc, preset.file.string());
+        return ObstacleSet(read_obstacles(ob, preset.dir));
+    }
+};
+
+Result bench_embree_frame(const Args& args) {
+    const TankShot shot;
+    render::RenderSettings settings = shot.p.settings;
     settings.samples = args.size > 0 ? int(args.size) : 16;
     render::EmbreeBackend backend;
-    backend.render(scene, settings);
+    backend.render(shot.scene, settings);
     const auto& st = backend.stats();
     Result r;
     r.name = "embree_frame";
@@ -244,53 +294,84 @@ Result bench_embree_frame(const Args& args) {
     r.extra["height"] = settings.height;
     r.extra["samples"] = settings.samples;
     r.extra["max_specular_bounces"] = settings.max_specular_bounces;
-    r.extra["triangles"] =
-        double(f.water.triangles.size() + f.ball.triangles.size() + f.tank.triangles.size());
+    r.extra["triangles"] = double(shot.triangles());
     r.extra["bvh_build_s"] = st.build_seconds;
     return r;
 }
 
 Result bench_implicit_frame(const Args& args) {
-    // A viscous_drip frame without its simulation: honey spread on the shelf, a thread over
-    // the edge and a pile on the floor, on viscous_drip's lattice; the preset's camera and
-    // lights, path traced at 1920x1080 with 16 samples (--size: samples).
-    const Real d0 = 0.01;
-    std::vector<Vec3> honey;
-    for (Real x = 0.22; x <= 0.36; x += d0)  // the puddle, its lip over the edge
-        for (Real z = 0.22; z <= 0.38; z += d0)
-            for (Real y = 0.345; y <= 0.37; y += d0) honey.emplace_back(x, y, z);
-    for (Real y = 0.05; y <= 0.34; y += d0) honey.emplace_back(0.365, y, 0.3);  // the thread
-    for (Real x = 0.32; x <= 0.41; x += d0)                                     // the pile
-        for (Real z = 0.26; z <= 0.34; z += d0)
-            for (Real y = 0.006; y <= 0.05 - 0.4 * std::hypot(x - 0.365, z - 0.3); y += d0)
-                honey.emplace_back(x, y, z);
-    pipelines::Scene preset = pipelines::load_scene("viscous_drip");
-    JsonReader ob(preset.doc, preset.file.string());
-    const ObstacleSet obstacles(read_obstacles(ob, preset.dir));
-    const ImplicitLiquid field(honey, d0 / 2, ImplicitParams{}, &obstacles);
-    render::RenderParams p = preset_render("viscous_drip");
-    render::RenderScene scene = p.scene();
-    std::vector<Vec3f> points;
-    for (const Vec3& x : honey) points.push_back(x.cast<float>());
-    scene.implicits.push_back({"honey", &field, points, p.material_for("honey", false)});
-    const TriangleMesh shelf = box_mesh(Vec3f(0.05f, 0.3f, 0.1f), Vec3f(0.35f, 0.34f, 0.5f));
-    scene.objects.push_back({"shelf", &shelf, p.material_for("shelf", true), true});
-    render::RenderSettings settings = p.settings;
-    settings.width = 1920;
-    settings.height = 1080;
+    // (--size: samples)
+    const DripShot shot;
+    render::RenderSettings settings = shot.p.settings;
     settings.samples = args.size > 0 ? int(args.size) : 16;
     render::EmbreeBackend backend;
-    backend.render(scene, settings);
+    backend.render(shot.scene, settings);
     const auto& st = backend.stats();
     Result r;
     r.name = "implicit_frame";
-    r.size = long(honey.size());
+    r.size = long(shot.honey.size());
     r.wall_s = st.seconds;
     r.throughput = double(st.rays) / st.seconds;
     r.unit = "rays/s";
-    r.extra["particles"] = double(honey.size());
-    r.extra["bricks"] = double(field.bricks().size());
+    r.extra["particles"] = double(shot.honey.size());
+    r.extra["bricks"] = double(shot.field.bricks().size());
     r.extra["samples"] = settings.samples;
+    return r;
+}
+
+Result bench_denoise(const Args& args) {
+    // The denoiser judged on a ball_in_tank_final and a viscous_drip frame (the frames of
+    // embree_frame and implicit_frame) at a quarter of 1920x1080 each way (--size: the
+    // divisor; 1 = full size), against 1024 samples: relMSE (render/denoise.h) of 16 samples
+    // denoised and of 64 samples as they are, over all pixels and over the 5 % on the
+    // reference's sharpest edges (the tank's rim, the ball's silhouette, the thread); then
+    // the filter's time on a full 1920x1080 film of 16 samples.
+    const int divisor = args.size > 0 ? int(args.size) : 4;
+    Timer total;
+    Result r;
+    r.name = "denoise";
+    r.size = divisor;
+    r.unit = "Mpixel/s";
+    auto judge = [&](const render::RenderScene& scene, render::RenderSettings settings,
+                     const std::string& name) {
+        settings.width /= divisor, settings.height /= divisor;
+        auto film = [&](int samples, bool denoised) {
+            render::RenderSettings s = settings;
+            s.samples = samples, s.denoise = denoised, s.seed = std::uint64_t(samples) + 7;
+            render::EmbreeBackend backend;
+            backend.render(scene, s);
+            return *backend.linear();
+        };
+        const render::LinearImage reference = film(1024, false);
+        const render::LinearImage denoised = film(16, true), noisy = film(16, false),
+                                  better = film(64, false);
+        const std::vector<char> edges = render::edge_pixels(reference, 0.05);
+        r.extra["error_16spp_" + name] = render::relative_mse(noisy, reference);
+        r.extra["error_16spp_denoised_" + name] = render::relative_mse(denoised, reference);
+        r.extra["error_64spp_" + name] = render::relative_mse(better, reference);
+        r.extra["edge_error_16spp_denoised_" + name] =
+            render::relative_mse(denoised, reference, &edges);
+        r.extra["edge_error_64spp_" + name] = render::relative_mse(better, reference, &edges);
+    };
+    const TankShot tank;
+    judge(tank.scene, tank.p.settings, "tank");
+    {
+        const DripShot drip;
+        judge(drip.scene, drip.p.settings, "drip");
+    }
+    // The headline fields: the two frames' mean.
+    for (const char* field : {"error_16spp_denoised", "error_64spp"})
+        r.extra[field] =
+            (r.extra[std::string(field) + "_tank"] + r.extra[std::string(field) + "_drip"]) / 2;
+    render::RenderSettings full = tank.p.settings;
+    full.samples = 16, full.denoise = true;
+    render::EmbreeBackend backend;
+    backend.render(tank.scene, full);
+    const double seconds = backend.stats().denoise_seconds;
+    r.extra["denoise_ms"] = 1000 * seconds;
+    r.extra["render_16spp_s"] = backend.stats().seconds - seconds;
+    r.throughput = double(full.width) * double(full.height) * 1e-6 / seconds;
+    r.wall_s = total.seconds();
     return r;
 }
 
