@@ -11,6 +11,8 @@ namespace tide {
 struct TriangleMesh {
     std::vector<Vec3f> positions;
     std::vector<Vec3f> normals;  ///< empty, or one unit normal per position
+    /// empty, or one velocity per position [m/s]: the path tracer's motion blur
+    std::vector<Vec3f> velocities;
     std::vector<Tri> triangles;
 
     bool empty() const { return triangles.empty(); }

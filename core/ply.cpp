@@ -300,12 +300,17 @@ ParticleSet read_particles_ply(const std::filesystem::path& path, PlyComments* c
 
 void write_mesh_ply(const std::filesystem::path& path, const TriangleMesh& mesh) {
     const bool normals = mesh.normals.size() == mesh.positions.size() && !mesh.positions.empty();
+    const bool velocities =
+        mesh.velocities.size() == mesh.positions.size() && !mesh.positions.empty();
     std::string body;
-    body.reserve(mesh.positions.size() * (normals ? 24 : 12) + mesh.triangles.size() * 13);
+    body.reserve(mesh.positions.size() * (12 + (normals ? 12 : 0) + (velocities ? 12 : 0)) +
+                 mesh.triangles.size() * 13);
     for (std::size_t i = 0; i < mesh.positions.size(); ++i) {
         for (int a = 0; a < 3; ++a) put(body, mesh.positions[i][a]);
         if (normals)
             for (int a = 0; a < 3; ++a) put(body, mesh.normals[i][a]);
+        if (velocities)
+            for (int a = 0; a < 3; ++a) put(body, mesh.velocities[i][a]);
     }
     for (const auto& t : mesh.triangles) {
         put(body, std::uint8_t(3));
@@ -316,6 +321,7 @@ void write_mesh_ply(const std::filesystem::path& path, const TriangleMesh& mesh)
         out << "element vertex " << mesh.positions.size() << "\n";
         out << "property float x\nproperty float y\nproperty float z\n";
         if (normals) out << "property float nx\nproperty float ny\nproperty float nz\n";
+        if (velocities) out << "property float vx\nproperty float vy\nproperty float vz\n";
         out << "element face " << mesh.triangles.size() << "\n";
         out << "property list uchar int vertex_indices\nend_header\n";
         out.write(body.data(), std::streamsize(body.size()));
@@ -328,17 +334,20 @@ TriangleMesh read_mesh_ply(const std::filesystem::path& path) {
     if (!v) throw IoError(path.string() + ": PLY has no vertex element");
     const PlyProperty *x = v->find("x"), *y = v->find("y"), *z = v->find("z");
     if (!x || !y || !z) throw IoError(path.string() + ": PLY vertices lack x, y or z");
-    const PlyProperty *nx = v->find("nx"), *ny = v->find("ny"), *nz = v->find("nz");
     TriangleMesh mesh;
     mesh.positions.resize(v->count);
     for (std::size_t i = 0; i < v->count; ++i)
         mesh.positions[i] = Vec3f(float(x->values[i]), float(y->values[i]), float(z->values[i]));
-    if (nx && ny && nz) {
-        mesh.normals.resize(v->count);
+    auto triple = [&](const char* name, std::vector<Vec3f>& out) {
+        const std::string n(name);
+        const PlyProperty *a = v->find(n + "x"), *b = v->find(n + "y"), *c = v->find(n + "z");
+        if (!a || !b || !c) return;
+        out.resize(v->count);
         for (std::size_t i = 0; i < v->count; ++i)
-            mesh.normals[i] =
-                Vec3f(float(nx->values[i]), float(ny->values[i]), float(nz->values[i]));
-    }
+            out[i] = Vec3f(float(a->values[i]), float(b->values[i]), float(c->values[i]));
+    };
+    triple("n", mesh.normals);
+    triple("v", mesh.velocities);
     if (const PlyElement* f = ply.find("face")) {
         const PlyProperty* idx = f->find("vertex_indices");
         if (!idx) idx = f->find("vertex_index");

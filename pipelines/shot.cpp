@@ -675,8 +675,10 @@ void Shot::surface(const StageOptions& o) {
             };
             std::string output;
             for (std::size_t p = 0; p < names.size(); ++p) {
-                TriangleMesh mesh = surfacing::surface_particles(
-                    fluid_particles(particles, p), Real(0), surface_params_, solid_distance);
+                const ParticleSet fluid = fluid_particles(particles, p);
+                TriangleMesh mesh =
+                    surfacing::surface_particles(fluid, Real(0), surface_params_, solid_distance);
+                surfacing::add_vertex_velocities(mesh, fluid, Real(0), surface_params_);
                 const auto file = frame_path(out_dir, names[p], f, "ply");
                 write_mesh_ply(file, mesh);
                 output += hash_file(file);
@@ -804,6 +806,7 @@ void Shot::render(const StageOptions& o) {
         manifest_.save();
     }
     rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
+    rp.settings.shutter_seconds = rp.shutter / scene_.time.fps;
 
     std::string environment_hash;  // the sky image is an input of every frame
     if (!rp.environment_image.empty()) {
@@ -932,6 +935,13 @@ void Shot::render(const StageOptions& o) {
                 } else if (dynamic_cast<const AnimatedMeshObstacle*>(&obstacles_[i])) {
                     posed[i] = exact_obstacle_mesh(obstacles_[i]);
                     mesh = &posed[i];
+                }
+                if (mesh == &posed[i]) {
+                    // The surface's own velocity at each vertex, for motion blur.
+                    posed[i].velocities.resize(posed[i].positions.size());
+                    for (std::size_t k = 0; k < posed[i].positions.size(); ++k)
+                        posed[i].velocities[k] =
+                            obstacles_[i].velocity(posed[i].positions[k].cast<Real>()).cast<float>();
                 }
                 rs.objects.push_back({obstacles_[i].name(), mesh,
                                       rp.material_for(obstacles_[i].name(), true),

@@ -161,6 +161,9 @@ struct RenderSettings {
     /// Path tracer: false renders the clay preview (camera rays only, shaded by how each
     /// surface faces the eye), for framing and layout at a fraction of the cost.
     bool path_trace = true;
+    /// Path tracer: how long the shutter is open, centred on the frame's time [s]; meshes
+    /// with vertex velocities move over it (motion blur). 0: frozen.
+    Real shutter_seconds = 0;
     /// Path tracer: also keep the feature layers (FeatureLayers), for AOV output.
     bool features = false;
     /// Path tracer: filter the noise out of the film, guided by the feature layers (which it

@@ -131,6 +131,10 @@ RenderParams read_render_params(JsonReader& b) {
     b.read_choices("aovs", p.aovs, aov_names(),
                    "path tracer: layers written with the beauty into render/frame_NNNN.exr "
                    "(albedo.RGB, N.XYZ, Z, id; docs/render.md)");
+    b.read("shutter", p.shutter, Range::closed(0, 1),
+           "path tracer: how long the shutter is open, centred on each frame's time, as a "
+           "fraction of the frame interval (motion blur of liquids and moving obstacles; 0 = "
+           "frozen; the preview ignores it) [-]");
     b.read("denoise", p.settings.denoise,
            "path tracer: filter the film's noise, guided by albedo and normal (an "
            "edge-avoiding a-trous wavelet filter, docs/render.md)");

@@ -21,6 +21,8 @@ struct RenderParams {
     Real environment_intensity = 1;
     Real ambient = 0.25;
     bool exr = false;
+    /// Path tracer: the shutter's open time, a fraction of the frame interval (motion blur).
+    Real shutter = 0.5;
     /// Feature layers written with the beauty into render/frame_NNNN.exr (aov_names()).
     std::vector<std::string> aovs;
     std::string environment_image;  ///< PNG path as written (relative: to the scene file)

@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "core/error.h"
+#include "core/neighbors.h"
 #include "core/parallel.h"
 #include "surfacing/marching_cubes.h"
 #include "surfacing/mesh_smoothing.h"
@@ -312,6 +314,44 @@ TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius
         smooth_bodies(mesh, field, particles, particle_radii(particles, default_radius), near_solid,
                       params);
     return mesh;
+}
+
+}  // namespace tide::surfacing
+
+namespace tide::surfacing {
+
+void add_vertex_velocities(TriangleMesh& mesh, const ParticleSet& particles, Real default_radius,
+                           const SurfaceParams& params) {
+    mesh.velocities.clear();
+    if (mesh.positions.empty() || particles.size() == 0 || !particles.has_vector("v")) return;
+    const std::vector<Vec3>& v = particles.vector("v");
+    const std::vector<Real> r = particle_radii(particles, default_radius);
+    const Real reach = params.kernel_scale * *std::max_element(r.begin(), r.end());
+    NeighborGrid grid;
+    grid.build(particles.position, reach);
+    mesh.velocities.resize(mesh.positions.size());
+    parallel_for(
+        0, mesh.positions.size(),
+        [&](std::size_t k) {
+            const Vec3 x = mesh.positions[k].cast<Real>();
+            Vec3 sum = Vec3::Zero();
+            Real weights = 0, nearest = std::numeric_limits<Real>::infinity();
+            std::uint32_t closest = 0;
+            grid.for_each_neighbor(x, reach, [&](std::uint32_t j, Real d2) {
+                const Real R = params.kernel_scale * r[j], q = 1 - d2 / (R * R);
+                if (d2 < nearest) nearest = d2, closest = j;
+                if (q <= 0) return;
+                const Real w = q * q * q;
+                sum += w * v[j], weights += w;
+            });
+            // (a vertex farther than every kernel, after smoothing or a volume fix: the
+            // nearest particle's; none within reach at all: at rest)
+            const Vec3 u = weights > 0 ? Vec3(sum / weights)
+                           : std::isfinite(nearest) ? v[closest]
+                                                    : Vec3::Zero();
+            mesh.velocities[k] = u.cast<float>();
+        },
+        1024);
 }
 
 }  // namespace tide::surfacing

@@ -88,6 +88,18 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                 sum[i] = albedo[i] = normal[i] = Vec3f::Zero();
                 luminance[i] = squares[i] = 0;
             }
+            // The shutter's times: a golden-ratio sequence from a per-pixel offset, drawn
+            // apart from the pixel's stream (a scene at rest renders as with the shutter
+            // shut) and not tied to the strata of the film (no pattern of time over the
+            // pixel).
+            float time_offset[8];
+            for (int i = 0; i < 8; ++i)
+                time_offset[i] =
+                    float(mix(seed ^ (0xD1B54A32D192ED03ULL *
+                                      (std::size_t(y) * std::size_t(film.width) +
+                                       std::size_t(x0 + i) + 1))) >>
+                          40) *
+                    0x1p-24f;
             for (int s = 0; s < n; ++s) {
                 embree::Ray rays[8];
                 for (int i = 0; i < 8; ++i) {
@@ -97,7 +109,9 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                     const float fx = (float(s % sx) + r.uniform()) / float(sx);
                     const float fy = (float(s / sx) + r.uniform()) / float(sy);
                     const float lu = r.uniform(), lv = r.uniform();
-                    rays[i] = tracer.camera_ray(float(x0 + i) + fx, float(y) + fy, lu, lv);
+                    float time = time_offset[i] + 0.61803398875f * float(s);
+                    time -= std::floor(time);
+                    rays[i] = tracer.camera_ray(float(x0 + i) + fx, float(y) + fy, lu, lv, time);
                 }
                 Vec3f L[8];
                 if (path) {

@@ -69,7 +69,7 @@ void to_rtc(const Ray& r, RTCRayHit& rh) {
     rh.ray.dir_z = r.direction.z();
     rh.ray.tnear = r.t_near;
     rh.ray.tfar = r.t_far;
-    rh.ray.time = 0;
+    rh.ray.time = r.time;
     rh.ray.mask = 0xFFFFFFFFu;  // Debian builds Embree with ray masks on: set it or miss all
     rh.ray.id = 0;
     rh.ray.flags = 0;
@@ -167,16 +167,27 @@ unsigned Scene::attach(RTCGeometry g, const char* what) {
     return count_++;
 }
 
-unsigned Scene::add(const TriangleMesh& mesh) {
+unsigned Scene::add(const TriangleMesh& mesh, float shutter) {
     RTCGeometry g = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
-    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
-        g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), mesh.positions.size()));
+    const std::size_t n = mesh.positions.size();
+    const bool moves = shutter > 0 && mesh.velocities.size() == n && n > 0;
+    static_assert(sizeof(Vec3f) == 3 * sizeof(float) && sizeof(Tri) == 3 * sizeof(std::int32_t));
+    if (moves) rtcSetGeometryTimeStepCount(g, 2);
+    for (unsigned step = 0; step < (moves ? 2u : 1u); ++step) {
+        auto* v = static_cast<Vec3f*>(rtcSetNewGeometryBuffer(
+            g, RTC_BUFFER_TYPE_VERTEX, step, RTC_FORMAT_FLOAT3, 3 * sizeof(float), n));
+        check("rtcSetNewGeometryBuffer");
+        if (!moves) {
+            std::memcpy(v, mesh.positions.data(), n * sizeof(Vec3f));
+            continue;
+        }
+        const float along = (step == 0 ? -0.5f : 0.5f) * shutter;
+        for (std::size_t i = 0; i < n; ++i) v[i] = mesh.positions[i] + along * mesh.velocities[i];
+    }
     auto* t = static_cast<std::uint32_t*>(
         rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
                                 3 * sizeof(std::uint32_t), mesh.triangles.size()));
     check("rtcSetNewGeometryBuffer");
-    static_assert(sizeof(Vec3f) == 3 * sizeof(float) && sizeof(Tri) == 3 * sizeof(std::int32_t));
-    std::memcpy(v, mesh.positions.data(), mesh.positions.size() * sizeof(Vec3f));
     std::memcpy(t, mesh.triangles.data(), mesh.triangles.size() * sizeof(Tri));
     return attach(g, "adding a triangle mesh");
 }
@@ -250,7 +261,7 @@ void Scene::intersect8(const Ray* rays, const bool* active, Hit* hits) const {
         rh.ray.dir_z[i] = r.direction.z();
         rh.ray.tnear[i] = r.t_near;
         rh.ray.tfar[i] = r.t_far;
-        rh.ray.time[i] = 0;
+        rh.ray.time[i] = r.time;
         rh.ray.mask[i] = 0xFFFFFFFFu;
         rh.ray.id[i] = unsigned(i);
         rh.ray.flags[i] = 0;

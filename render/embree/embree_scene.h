@@ -18,6 +18,7 @@ struct Ray {
     Vec3f direction;  ///< need not be unit; t is in units of its length
     float t_near = 0;
     float t_far = std::numeric_limits<float>::infinity();
+    float time = 0;  ///< within the shutter, [0, 1]: where moving meshes are (motion blur)
 };
 
 struct Hit {
@@ -53,8 +54,10 @@ class Scene {
     Scene(const Scene&) = delete;
     Scene& operator=(const Scene&) = delete;
 
-    /// Adds a copy of the mesh; returns its geometry index (0, 1, ... in call order).
-    unsigned add(const TriangleMesh& mesh);
+    /// Adds a copy of the mesh; returns its geometry index (0, 1, ... in call order). With
+    /// vertex velocities and a shutter open `shutter` seconds, the mesh moves linearly over
+    /// it (Embree's motion blur, two time steps: x -+ v shutter / 2 at ray times 0 and 1).
+    unsigned add(const TriangleMesh& mesh, float shutter = 0);
     /// Adds spheres (Embree's sphere points); a hit's primitive is the sphere's index.
     unsigned add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii);
     /// Adds user geometry (kept by reference: it must outlive the scene).

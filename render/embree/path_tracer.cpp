@@ -12,6 +12,7 @@ namespace tide::render::embree {
 namespace {
 
 constexpr float kPi = 3.14159265358979f;
+constexpr float kFar = std::numeric_limits<float>::infinity();
 
 Vec3f to_f(const Vec3& v) { return v.cast<float>(); }
 
@@ -135,7 +136,7 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
     for (std::size_t i = 0; i < scene.objects.size(); ++i) {
         const auto& o = scene.objects[i];
         if (!o.mesh || o.mesh->empty()) continue;
-        bvh_.add(*o.mesh);
+        bvh_.add(*o.mesh, float(settings.shutter_seconds));
         object_of_geometry_.push_back(unsigned(i));
     }
     for (std::size_t i = 0; i < scene.spheres.size(); ++i) {
@@ -186,12 +187,12 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
     sky_rotation_ = float(scene.environment_rotation_deg * M_PI / 180);
 }
 
-Ray PathTracer::camera_ray(float x, float y, float lens_u, float lens_v) const {
+Ray PathTracer::camera_ray(float x, float y, float lens_u, float lens_v, float time) const {
     const float aspect = float(settings_.width) / float(settings_.height);
     const float sx = (2 * x / float(settings_.width) - 1) * tan_half_fov_ * aspect;
     const float sy = (1 - 2 * y / float(settings_.height)) * tan_half_fov_;
     Vec3f dir = (forward_ + right_ * sx + up_ * sy).normalized();
-    Ray ray{eye_, dir};
+    Ray ray{eye_, dir, 0, kFar, time};
     if (aperture_ > 0) {
         const Vec3f focus = eye_ + dir * (focus_distance_ / dir.dot(forward_));
         const float r = aperture_ * std::sqrt(lens_u), phi = 2 * kPi * lens_v;
@@ -312,7 +313,8 @@ float PathTracer::medium_ior(const MediumStack& media) const {
 }
 
 /// Light from every source reaching p, times the cosine at p (the BRDF is the caller's).
-Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, const MediumStack& media, Rng& rng,
+Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, float time,
+                               const MediumStack& media, Rng& rng,
                                TraceStats& stats) const {
     Vec3f sum = Vec3f::Zero();
     for (const Light& l : scene_.lights) {
@@ -324,7 +326,7 @@ Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, const MediumStack
                                       : Vec3f(-to_f(l.direction));
             const float cos = n.dot(wi);
             if (cos <= 0) continue;
-            sum += color.cwiseProduct(transmittance(p, p + wi, true, media, stats)) * cos;
+            sum += color.cwiseProduct(transmittance(p, p + wi, time, true, media, stats)) * cos;
             continue;
         }
         Vec3f q = to_f(l.position);
@@ -343,21 +345,21 @@ Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, const MediumStack
         const float d2 = wi.squaredNorm();
         const float cos = n.dot(wi) / std::sqrt(d2);
         if (cos <= 0) continue;
-        sum += color.cwiseProduct(transmittance(p, q, false, media, stats)) * (cos * geometry / d2);
+        sum += color.cwiseProduct(transmittance(p, q, time, false, media, stats)) * (cos * geometry / d2);
     }
     return sum;
 }
 
 /// The fraction of light that travels the straight segment origin -> target: zero behind an
 /// opaque surface, Fresnel transmission and Beer-Lambert absorption through dielectrics.
-Vec3f PathTracer::transmittance(Vec3f origin, const Vec3f& target, bool to_infinity,
+Vec3f PathTracer::transmittance(Vec3f origin, const Vec3f& target, float time, bool to_infinity,
                                 MediumStack media, TraceStats& stats) const {
     Vec3f dir = target - origin;
     float remaining = to_infinity ? std::numeric_limits<float>::infinity() : dir.norm();
     dir.normalize();
     Vec3f T = Vec3f::Ones();
     for (int surfaces = 0; surfaces < 16; ++surfaces) {
-        Ray r{origin, dir, 0, remaining * (1 - 1e-4f)};
+        Ray r{origin, dir, 0, remaining * (1 - 1e-4f), time};
         const Intersection x = intersect(r, stats);
         const int top = top_medium(media);
         if (x.kind == Intersection::Kind::none || x.kind == Intersection::Kind::light) {
@@ -461,7 +463,7 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
             const Crossing c = crossing(x.index, front, media);
             if (!c.real) {  // a surface inside a higher-priority medium is not there
                 media = c.after;
-                ray = Ray{leave(x, -ng), d};
+                ray = Ray{leave(x, -ng), d, 0, kFar, primary.time};
                 continue;
             }
             if (++specular_events > settings_.max_specular_bounces) break;
@@ -484,10 +486,10 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
             if (!through) {
                 next = (d + n * (2 * cos_i)).normalized();
                 if (next.dot(ng) <= 0) next = (d + ng * (-2 * d.dot(ng))).normalized();
-                ray = Ray{leave(x, ng), next};
+                ray = Ray{leave(x, ng), next, 0, kFar, primary.time};
             } else {
                 media = c.after;
-                ray = Ray{leave(x, -ng), next};
+                ray = Ray{leave(x, -ng), next, 0, kFar, primary.time};
             }
             continue;
         }
@@ -502,7 +504,7 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
         const float coat = coated ? schlick(float(mat->specular) / 10, cos_o) : 0.0f;
         const Vec3f origin = leave(x, ng);
         // The diffuse lobe takes its light by sampling the lights (next-event estimation).
-        L += beta.cwiseProduct(albedo).cwiseProduct(direct_light(origin, ns, media, rng, stats)) *
+        L += beta.cwiseProduct(albedo).cwiseProduct(direct_light(origin, ns, primary.time, media, rng, stats)) *
              ((1 - coat) / kPi);
         Vec3f next;
         if (coated && rng.uniform() < coat) {
@@ -525,7 +527,7 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
             beta = beta.cwiseProduct(albedo);
             count_emission = false;
         }
-        ray = Ray{origin, next};
+        ray = Ray{origin, next, 0, kFar, primary.time};
         if (diffuse_events >= 3) {  // Russian roulette keeps long paths unbiased and cheap
             const float q = std::min(0.95f, max_component(beta));
             if (rng.uniform() >= q) break;

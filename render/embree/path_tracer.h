@@ -70,8 +70,8 @@ class PathTracer {
     Vec3f radiance(const Ray& primary, Rng& rng, TraceStats& stats,
                    PathFeatures* features = nullptr) const;
     /// The camera ray through film position (x, y) in pixels (top-left origin), with a lens
-    /// sample in [0, 1)^2 for depth of field.
-    Ray camera_ray(float x, float y, float lens_u, float lens_v) const;
+    /// sample in [0, 1)^2 for depth of field, at `time` within the shutter ([0, 1]).
+    Ray camera_ray(float x, float y, float lens_u, float lens_v, float time = 0.5f) const;
 
     /// The preview view: 8 coherent camera rays traced as one packet and clay-shaded (albedo
     /// by the facing ratio), no light or secondary rays. Lanes with active[i] false are left.
@@ -111,9 +111,11 @@ class PathTracer {
     static Vec3f leave(const Intersection& x, const Vec3f& n);
     Vec3f sky(const Vec3f& direction) const;
     Vec3f ground_albedo(const Vec3f& p) const;
-    Vec3f direct_light(const Vec3f& p, const Vec3f& n, const MediumStack& media, Rng& rng,
+    Vec3f direct_light(const Vec3f& p, const Vec3f& n, float time, const MediumStack& media,
+                       Rng& rng,
                        TraceStats& stats) const;
-    Vec3f transmittance(Vec3f origin, const Vec3f& target, bool to_infinity, MediumStack media,
+    Vec3f transmittance(Vec3f origin, const Vec3f& target, float time, bool to_infinity,
+                        MediumStack media,
                         TraceStats& stats) const;
     int top_medium(const MediumStack& media) const;
     float medium_ior(const MediumStack& media) const;

@@ -68,6 +68,13 @@ TEST(Ply, MeshRoundTripWithNormals) {
     EXPECT_EQ(q.positions, m.positions);
     EXPECT_EQ(q.normals, m.normals);
     EXPECT_EQ(q.triangles, m.triangles);
+    EXPECT_TRUE(q.velocities.empty());
+    // Vertex velocities (vx vy vz, for motion blur) go along when present.
+    m.velocities = {{0.5f, 0, 0}, {0, -2, 0}, {0, 0, 3}, {1, 1, 1}};
+    write_mesh_ply(dir / "moving.ply", m);
+    q = read_mesh_ply(dir / "moving.ply");
+    EXPECT_EQ(q.velocities, m.velocities);
+    EXPECT_EQ(q.normals, m.normals);
 }
 
 TEST(Ply, ReadsAsciiPolygonsAndRejectsTruncatedFiles) {

@@ -493,3 +493,80 @@ TEST(EmbreeFilm, ExrHoldsTheLinearValues) {
 
 }  // namespace
 }  // namespace tide::render
+
+namespace tide::render {
+namespace {
+
+/// A black sphere of radius 0.3 against a white sky, seen from +z at 4 m (37 pixels a metre
+/// there), moving along +x at `speed`; the share of the sky it hides in each pixel of the
+/// middle row.
+std::vector<double> sphere_row(float speed, Real shutter_seconds, int samples) {
+    TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.3f, 5);
+    if (speed != 0) sphere.velocities.assign(sphere.positions.size(), Vec3f(speed, 0, 0));
+    RenderScene s = one_object(sphere, diffuse(Vec3::Zero()), 1.0);
+    RenderSettings st = small(320, 80, samples);
+    st.shutter_seconds = shutter_seconds;
+    EmbreeBackend backend;
+    backend.render(s, st);
+    const LinearImage& img = *backend.linear();
+    std::vector<double> covered(std::size_t(img.width));
+    for (int x = 0; x < img.width; ++x)
+        covered[std::size_t(x)] =
+            1 - img.rgb[(std::size_t(img.height / 2) * std::size_t(img.width) + std::size_t(x)) * 3];
+    return covered;
+}
+
+/// The row's extent where the sphere hides more than `share` of the sky, in pixels (the
+/// crossings interpolated between pixel centres).
+double extent(const std::vector<double>& row, double share) {
+    auto crossing = [&](int from, int step) {
+        for (int x = from; x >= 0 && x < int(row.size()); x += step)
+            if (row[std::size_t(x)] > share) {
+                const double a = row[std::size_t(x - step)], b = row[std::size_t(x)];
+                return x - step * (b - share) / (b - a);
+            }
+        return double(from);
+    };
+    return crossing(int(row.size()) - 1, -1) - crossing(0, 1);
+}
+
+TEST(EmbreeMotionBlur, AMovingSphereDrawsAStreakOfSpeedTimesShutter) {
+    // Over the shutter the disc of diameter D sweeps L = v t_s: the row is hidden where the
+    // disc passed, fully over D - L in the middle and less towards the ends, over D + L in
+    // all; the extent where it hides more than a share q of the sky is D + L (1 - 2q).
+    REQUIRE_EMBREE();
+    const double fov = 30, distance = 4, height = 80;
+    const double pixels_per_m = height / 2 / std::tan(fov * kPi / 360) / distance;
+    const std::vector<double> still = sphere_row(0, 0.1, 64);
+    for (const float speed : {3.0f, 6.0f}) {
+        const std::vector<double> moving = sphere_row(speed, 0.1, 256);
+        const double L = speed * 0.1 * pixels_per_m;  // the streak [pixels]
+        for (const double q : {0.1, 0.25}) {
+            const double grown = extent(moving, q) - extent(still, 0.5);
+            std::printf("[ info ] v = %.0f m/s: extent above %.2f grew %.2f px, expected %.2f\n",
+                        double(speed), q, grown, L * (1 - 2 * q));
+            EXPECT_NEAR(grown, L * (1 - 2 * q), 1.0) << speed << " " << q;
+        }
+        // The disc's area is kept: the summed hidden share equals the still one's.
+        double a = 0, b = 0;
+        for (std::size_t x = 0; x < still.size(); ++x) a += still[x], b += moving[x];
+        EXPECT_NEAR(b, a, 0.5);
+    }
+}
+
+TEST(EmbreeMotionBlur, AStillSceneRendersTheSameWithTheShutterOpen) {
+    REQUIRE_EMBREE();
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+    RenderScene s = one_object(sphere, diffuse(Vec3::Constant(0.5)));
+    s.ground = true;
+    s.ground_height = -0.8;
+    s.lights.push_back(Light{LightType::area, Vec3(0, 3, 1), Vec3(1, 1, 1), 40});
+    RenderSettings st = small(96, 64, 4);
+    EmbreeBackend a, b;
+    const Image shut = a.render(s, st);
+    st.shutter_seconds = 0.02;
+    EXPECT_EQ(b.render(s, st).rgba, shut.rgba);
+}
+
+}  // namespace
+}  // namespace tide::render

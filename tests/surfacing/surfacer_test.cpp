@@ -3,6 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdio>
+
 namespace tide::surfacing {
 namespace {
 
@@ -58,6 +61,42 @@ TEST(SurfaceParams, RejectsBadValues) {
 TEST(SurfaceParams, Names) {
     EXPECT_EQ(surfacer_names(), (std::vector<std::string>{"metaball", "zhu_bridson2005",
                                                           "marker_field", "yu_turk2013"}));
+}
+
+TEST(VertexVelocities, ABallSpinningAsOneBodyGivesItsVerticesOmegaCrossR) {
+    // A ball of particles (radius 0.01, spacing 0.02) spinning rigidly about +y and drifting:
+    // the velocity field is linear, so the kernel mean at a vertex is u + omega x x up to the
+    // kernel's lopsidedness at the surface (the particles all lie inside), a fraction of R
+    // times omega.
+    ParticleSet p;
+    for (Real x = -0.2; x <= 0.2; x += 0.02)
+        for (Real y = -0.2; y <= 0.2; y += 0.02)
+            for (Real z = -0.2; z <= 0.2; z += 0.02)
+                if (x * x + y * y + z * z <= 0.2 * 0.2) p.position.emplace_back(x, y, z);
+    const Vec3 drift(0.3, 0, 0), omega(0, 2, 0);
+    auto& v = p.add_vector("v");
+    for (std::size_t i = 0; i < p.size(); ++i) v[i] = drift + omega.cross(p.position[i]);
+    SurfaceParams params;
+    TriangleMesh mesh = surface_particles(p, 0.01, params);
+    ASSERT_FALSE(mesh.empty());
+    add_vertex_velocities(mesh, p, 0.01, params);
+    ASSERT_EQ(mesh.velocities.size(), mesh.positions.size());
+    double worst = 0;
+    for (std::size_t k = 0; k < mesh.positions.size(); ++k) {
+        const Vec3 x = mesh.positions[k].cast<Real>();
+        // (the particles within reach lie inwards of the vertex, by under the kernel's
+        // reach R = 0.025: the mean is the velocity of a point up to R inside)
+        const Vec3 expected = drift + omega.cross(x);
+        worst = std::max(worst, double((mesh.velocities[k].cast<Real>() - expected).norm()));
+    }
+    std::printf("[ info ] spinning ball: vertex velocities within %.4f m/s of u + omega x r\n",
+                worst);
+    EXPECT_LT(worst, 2 * 0.025);  // omega times the kernel's reach
+    // Particles without velocities leave the mesh without them.
+    ParticleSet still;
+    still.position = p.position;
+    add_vertex_velocities(mesh, still, 0.01, params);
+    EXPECT_TRUE(mesh.velocities.empty());
 }
 
 }  // namespace
