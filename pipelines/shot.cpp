@@ -151,10 +151,14 @@ ParticleSet fluid_particles(const ParticleSet& all, std::size_t phase_index) {
     const auto& all_radius = all.scalar("radius");
     ParticleSet fluid;
     auto& radius = fluid.add_scalar("radius");
+    // (the velocities too, where the solver writes them: the surfaces' motion blur)
+    const std::vector<Vec3>* all_v = all.has_vector("v") ? &all.vector("v") : nullptr;
+    std::vector<Vec3>* v = all_v ? &fluid.add_vector("v") : nullptr;
     for (std::size_t i = 0; i < all.size(); ++i) {
         if (std::lround(phase[i]) != long(phase_index)) continue;
         fluid.position.push_back(all.position[i]);
         radius.push_back(all_radius[i]);
+        if (v) v->push_back((*all_v)[i]);
     }
     return fluid;
 }

@@ -698,8 +698,12 @@ std::vector<TriangleMesh> SpringMass::solid_meshes(const State& s) const {
     std::vector<TriangleMesh> out;
     for (const Embedding& e : surfaces_) {
         TriangleMesh m = e.rest;
-        for (std::size_t v = 0; v < m.positions.size(); ++v)
+        // (the velocities carried as the positions are: the renderer's motion blur)
+        m.velocities.resize(m.positions.size());
+        for (std::size_t v = 0; v < m.positions.size(); ++v) {
             m.positions[v] = e.carried(v, s.x).cast<float>();
+            m.velocities[v] = e.carried(v, s.v, false).cast<float>();
+        }
         m.normals.clear();
         compute_vertex_normals(m);
         out.push_back(std::move(m));
