@@ -19,6 +19,7 @@ using Vec3 = Eigen::Matrix<Real, 3, 1>;
 using Mat3 = Eigen::Matrix<Real, 3, 3>;
 using Vec3i = Eigen::Vector3i;
 using Vec3f = Eigen::Vector3f;
+using Vec2f = Eigen::Vector2f;
 using Tri = Eigen::Matrix<std::int32_t, 3, 1>;
 
 /// Axis-aligned box; empty when min > max on any axis.

@@ -811,6 +811,7 @@ void Shot::render(const StageOptions& o) {
     }
     rp.settings.threads = ThreadLimit::active();  // llvmpipe follows --threads
     rp.settings.shutter_seconds = rp.shutter / scene_.time.fps;
+    rp.settings.frame_seconds = 1 / scene_.time.fps;
 
     std::string environment_hash;  // the sky image is an input of every frame
     if (!rp.environment_image.empty()) {
@@ -944,8 +945,9 @@ void Shot::render(const StageOptions& o) {
                     // The surface's own velocity at each vertex, for motion blur.
                     posed[i].velocities.resize(posed[i].positions.size());
                     for (std::size_t k = 0; k < posed[i].positions.size(); ++k)
-                        posed[i].velocities[k] =
-                            obstacles_[i].velocity(posed[i].positions[k].cast<Real>()).cast<float>();
+                        posed[i].velocities[k] = obstacles_[i]
+                                                     .velocity(posed[i].positions[k].cast<Real>())
+                                                     .cast<float>();
                 }
                 rs.objects.push_back({obstacles_[i].name(), mesh,
                                       rp.material_for(obstacles_[i].name(), true),
@@ -972,7 +974,8 @@ void Shot::render(const StageOptions& o) {
 void Shot::write_frame_exr(const render::Backend& backend, const render::RenderParams& rp,
                            const fs::path& out_dir, int frame) const {
     // The beauty as R, G, B and each layer asked for under the names compositors read:
-    // albedo.R/G/B and N.X/Y/Z (Arnold's), Z and id (OpenEXR's standard channel names).
+    // albedo.R/G/B and N.X/Y/Z (Arnold's), Z and id (OpenEXR's standard channel names),
+    // motion.u/v (Nuke's motion layer).
     // (the preview and the clay view have neither film nor layers: a final preset's layers
     // are left out of its preview, with a warning, but `exr` asked for the film itself)
     const render::LinearImage* linear = backend.linear();
@@ -1002,6 +1005,10 @@ void Shot::write_frame_exr(const render::Backend& backend, const render::RenderP
             channels.push_back({"Z", layers->depth.data(), 1});
         else if (aov == "object_id")
             channels.push_back({"id", layers->object_id.data(), 1});
+        else if (aov == "motion")
+            for (int c = 0; c < 2; ++c)
+                channels.push_back(
+                    {std::string("motion.") + "uv"[c], layers -> motion.data() + c, 2});
     }
     write_exr(frame_path(out_dir, "frame", frame, "exr"), linear->width, linear->height,
               std::move(channels));

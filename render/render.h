@@ -104,6 +104,10 @@ struct FeatureLayers {
     /// implicit surfaces, in order) the centre sample's camera ray meets; 0 the sky, -1 the
     /// ground, -2 an area light
     std::vector<float> object_id;
+    /// 2 a pixel: where the first surface of the centre sample moves on the film over one
+    /// frame interval, in pixels, u to the right and v up (Nuke's motion.u, motion.v); 0 for
+    /// the sky, the ground and anything at rest
+    std::vector<float> motion;
     /// 1 a pixel: variance of the pixel's mean luminance, from its samples [radiance^2]
     std::vector<float> variance;
     bool empty() const { return albedo.empty(); }
@@ -164,6 +168,8 @@ struct RenderSettings {
     /// Path tracer: how long the shutter is open, centred on the frame's time [s]; meshes
     /// with vertex velocities move over it (motion blur). 0: frozen.
     Real shutter_seconds = 0;
+    /// Path tracer: the time from one frame to the next [s], for the motion layer.
+    Real frame_seconds = 1.0 / 24;
     /// Path tracer: also keep the feature layers (FeatureLayers), for AOV output.
     bool features = false;
     /// Path tracer: filter the noise out of the film, guided by the feature layers (which it

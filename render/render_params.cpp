@@ -97,7 +97,7 @@ Material RenderParams::material_for(const std::string& name, bool obstacle) cons
 }
 
 const std::vector<std::string>& aov_names() {
-    static const std::vector<std::string> names{"albedo", "normal", "depth", "object_id"};
+    static const std::vector<std::string> names{"albedo", "normal", "depth", "object_id", "motion"};
     return names;
 }
 
@@ -130,7 +130,7 @@ RenderParams read_render_params(JsonReader& b) {
     b.read("exr", p.exr, "path tracer: also write linear render/frame_NNNN.exr");
     b.read_choices("aovs", p.aovs, aov_names(),
                    "path tracer: layers written with the beauty into render/frame_NNNN.exr "
-                   "(albedo.RGB, N.XYZ, Z, id; docs/render.md)");
+                   "(albedo.RGB, N.XYZ, Z, id, motion.uv; docs/render.md)");
     b.read("shutter", p.shutter, Range::closed(0, 1),
            "path tracer: how long the shutter is open, centred on each frame's time, as a "
            "fraction of the frame interval (motion blur of liquids and moving obstacles; 0 = "

@@ -37,7 +37,7 @@ struct RenderParams {
     Material material_for(const std::string& name, bool obstacle) const;
 };
 
-/// The layers `render.aovs` may list: albedo, normal, depth, object_id.
+/// The layers `render.aovs` may list: albedo, normal, depth, object_id, motion.
 const std::vector<std::string>& aov_names();
 
 /// Reads the block strictly (finishes it: unknown keys throw ConfigError).

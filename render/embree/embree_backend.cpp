@@ -94,12 +94,11 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
             // pixel).
             float time_offset[8];
             for (int i = 0; i < 8; ++i)
-                time_offset[i] =
-                    float(mix(seed ^ (0xD1B54A32D192ED03ULL *
-                                      (std::size_t(y) * std::size_t(film.width) +
-                                       std::size_t(x0 + i) + 1))) >>
-                          40) *
-                    0x1p-24f;
+                time_offset[i] = float(mix(seed ^ (0xD1B54A32D192ED03ULL *
+                                                   (std::size_t(y) * std::size_t(film.width) +
+                                                    std::size_t(x0 + i) + 1))) >>
+                                       40) *
+                                 0x1p-24f;
             for (int s = 0; s < n; ++s) {
                 embree::Ray rays[8];
                 for (int i = 0; i < 8; ++i) {
@@ -152,6 +151,8 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                 }
                 layers->depth[pixel] = at_centre[i].depth;
                 layers->object_id[pixel] = float(at_centre[i].object);
+                layers->motion[pixel * 2] = at_centre[i].motion.x();
+                layers->motion[pixel * 2 + 1] = at_centre[i].motion.y();
                 // The variance of the pixel's mean: the samples' spread over n - 1, over n.
                 const double mean = luminance[i] / n;
                 layers->variance[pixel] =
@@ -186,6 +187,7 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
     if (features) {
         features_.albedo.resize(3 * pixels), features_.normal.resize(3 * pixels);
         features_.depth.resize(pixels), features_.object_id.resize(pixels);
+        features_.motion.resize(2 * pixels);
         features_.variance.resize(pixels);
     }
     const bool denoised = settings.denoise && features;

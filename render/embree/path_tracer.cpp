@@ -119,10 +119,11 @@ struct PathTracer::Intersection {
     enum class Kind { none, mesh, ground, light } kind = Kind::none;
     float t = 0;
     Vec3f p{0, 0, 0};
-    Vec3f ng{0, 1, 0};  ///< unit geometric normal, outward
-    Vec3f ns{0, 1, 0};  ///< unit shading normal, outward
-    int index = -1;     ///< object (mesh) or light (light)
-    float slack = 0;    ///< how far a path must leave the point to be off the surface
+    Vec3f ng{0, 1, 0};        ///< unit geometric normal, outward
+    Vec3f ns{0, 1, 0};        ///< unit shading normal, outward
+    int index = -1;           ///< object (mesh) or light (light)
+    Vec3f velocity{0, 0, 0};  ///< of a moving mesh's surface there [m/s]
+    float slack = 0;          ///< how far a path must leave the point to be off the surface
 };
 
 /// A path's next origin off the surface point x on the side of n.
@@ -202,6 +203,15 @@ Ray PathTracer::camera_ray(float x, float y, float lens_u, float lens_v, float t
     return ray;
 }
 
+Vec2f PathTracer::project(const Vec3f& point) const {
+    const float aspect = float(settings_.width) / float(settings_.height);
+    const Vec3f d = point - eye_;
+    const float z = d.dot(forward_);
+    const float sx = d.dot(right_) / (z * tan_half_fov_ * aspect),
+                sy = d.dot(up_) / (z * tan_half_fov_);
+    return {(sx + 1) / 2 * float(settings_.width), (1 - sy) / 2 * float(settings_.height)};
+}
+
 PathTracer::Intersection PathTracer::mesh_hit(const Ray& ray, const Hit& h) const {
     Intersection x;
     if (!h.hit()) return x;
@@ -222,6 +232,12 @@ PathTracer::Intersection PathTracer::mesh_hit(const Ray& ray, const Hit& h) cons
         const float len = n.norm();
         if (len > 1e-12f) x.ns = n / len;
         if (x.ns.dot(x.ng) < 0) x.ns = x.ng;  // a flipped normal: trust the geometry
+    }
+    if (mesh && !mesh->velocities.empty()) {
+        const Tri& tri = mesh->triangles[h.primitive];
+        x.velocity = mesh->velocities[std::size_t(tri[0])] * (1 - h.u - h.v) +
+                     mesh->velocities[std::size_t(tri[1])] * h.u +
+                     mesh->velocities[std::size_t(tri[2])] * h.v;
     }
     return x;
 }
@@ -313,9 +329,8 @@ float PathTracer::medium_ior(const MediumStack& media) const {
 }
 
 /// Light from every source reaching p, times the cosine at p (the BRDF is the caller's).
-Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, float time,
-                               const MediumStack& media, Rng& rng,
-                               TraceStats& stats) const {
+Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, float time, const MediumStack& media,
+                               Rng& rng, TraceStats& stats) const {
     Vec3f sum = Vec3f::Zero();
     for (const Light& l : scene_.lights) {
         const Vec3f color = to_f(l.color) * float(l.intensity);
@@ -345,7 +360,8 @@ Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, float time,
         const float d2 = wi.squaredNorm();
         const float cos = n.dot(wi) / std::sqrt(d2);
         if (cos <= 0) continue;
-        sum += color.cwiseProduct(transmittance(p, q, time, false, media, stats)) * (cos * geometry / d2);
+        sum += color.cwiseProduct(transmittance(p, q, time, false, media, stats)) *
+               (cos * geometry / d2);
     }
     return sum;
 }
@@ -435,6 +451,11 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
                                : x.kind == K::light  ? -2
                                                      : 0;
             if (x.kind != K::none) features->depth = x.t * ray.direction.dot(forward_);
+            if (x.kind == K::mesh && x.velocity != Vec3f::Zero()) {
+                const Vec2f from = project(x.p),
+                            to = project(x.p + x.velocity * float(settings_.frame_seconds));
+                features->motion = Vec2f(to.x() - from.x(), from.y() - to.y());
+            }
         }
         const int top = top_medium(media);
         if (top >= 0 && x.kind != Intersection::Kind::none)
@@ -504,7 +525,8 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
         const float coat = coated ? schlick(float(mat->specular) / 10, cos_o) : 0.0f;
         const Vec3f origin = leave(x, ng);
         // The diffuse lobe takes its light by sampling the lights (next-event estimation).
-        L += beta.cwiseProduct(albedo).cwiseProduct(direct_light(origin, ns, primary.time, media, rng, stats)) *
+        L += beta.cwiseProduct(albedo).cwiseProduct(
+                 direct_light(origin, ns, primary.time, media, rng, stats)) *
              ((1 - coat) / kPi);
         Vec3f next;
         if (coated && rng.uniform() < coat) {

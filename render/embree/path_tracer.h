@@ -57,7 +57,8 @@ struct TraceStats {
 struct PathFeatures {
     Vec3f albedo{0, 0, 0}, normal{0, 0, 0};  ///< at the first diffuse or glossy vertex
     float depth = std::numeric_limits<float>::infinity();  ///< first hit, along the view axis
-    int object = 0;  ///< first hit: 1 + object index, 0 sky, -1 ground, -2 an area light
+    int object = 0;      ///< first hit: 1 + object index, 0 sky, -1 ground, -2 an area light
+    Vec2f motion{0, 0};  ///< first hit: its move on the film over a frame [pixels, u right, v up]
 };
 
 class PathTracer {
@@ -72,6 +73,9 @@ class PathTracer {
     /// The camera ray through film position (x, y) in pixels (top-left origin), with a lens
     /// sample in [0, 1)^2 for depth of field, at `time` within the shutter ([0, 1]).
     Ray camera_ray(float x, float y, float lens_u, float lens_v, float time = 0.5f) const;
+    /// Where a point projects on the film, in pixels (top-left origin), as camera_ray's
+    /// pinhole sees it.
+    Vec2f project(const Vec3f& point) const;
 
     /// The preview view: 8 coherent camera rays traced as one packet and clay-shaded (albedo
     /// by the facing ratio), no light or secondary rays. Lanes with active[i] false are left.
@@ -112,11 +116,9 @@ class PathTracer {
     Vec3f sky(const Vec3f& direction) const;
     Vec3f ground_albedo(const Vec3f& p) const;
     Vec3f direct_light(const Vec3f& p, const Vec3f& n, float time, const MediumStack& media,
-                       Rng& rng,
-                       TraceStats& stats) const;
+                       Rng& rng, TraceStats& stats) const;
     Vec3f transmittance(Vec3f origin, const Vec3f& target, float time, bool to_infinity,
-                        MediumStack media,
-                        TraceStats& stats) const;
+                        MediumStack media, TraceStats& stats) const;
     int top_medium(const MediumStack& media) const;
     float medium_ior(const MediumStack& media) const;
 

@@ -227,7 +227,8 @@ TEST(EndToEnd, APathTracedShotWritesItsLayersAndThePreviewLeavesThemOut) {
         GTEST_SKIP() << "this build has no Embree backend";
     auto shot = temp_dir("layers");
     const std::string layers =
-        " --set time.frames=1 'render.aovs=[\"albedo\",\"normal\",\"depth\",\"object_id\"]' "
+        " --set time.frames=1 "
+        "'render.aovs=[\"albedo\",\"normal\",\"depth\",\"object_id\",\"motion\"]' "
         "render.denoise=true render.samples=4 render.backend=";
     Result r = run("tide", "run " + kTiny + " --out " + shot.string() + layers + "embree");
     ASSERT_EQ(r.code, 0) << r.err;
@@ -235,16 +236,16 @@ TEST(EndToEnd, APathTracedShotWritesItsLayersAndThePreviewLeavesThemOut) {
     ASSERT_TRUE(fs::exists(exr));
     std::ifstream in(exr, std::ios::binary);
     const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    // The header's channel list, in the format's alphabetical order, then 11 floats a pixel.
+    // The header's channel list, in the format's alphabetical order, then 13 floats a pixel.
     std::size_t at = 0;
-    for (const char* name :
-         {"B", "G", "N.X", "N.Y", "N.Z", "R", "Z", "albedo.B", "albedo.G", "albedo.R", "id"}) {
+    for (const char* name : {"B", "G", "N.X", "N.Y", "N.Z", "R", "Z", "albedo.B", "albedo.G",
+                             "albedo.R", "id", "motion.u", "motion.v"}) {
         const std::size_t found = bytes.find(std::string(name) + '\0' + '\2', at);
         ASSERT_NE(found, std::string::npos) << name;
         at = found + 1;
     }
-    EXPECT_GT(bytes.size(), std::size_t(96 * 64 * 11 * 4));
-    EXPECT_LT(bytes.size(), std::size_t(96 * 64 * 11 * 4 + 64 * 8 * 3 + 4096));
+    EXPECT_GT(bytes.size(), std::size_t(96 * 64 * 13 * 4));
+    EXPECT_LT(bytes.size(), std::size_t(96 * 64 * 13 * 4 + 64 * 8 * 3 + 4096));
     // The preview has no layers: the shot renders, says so once, and writes no EXR.
     auto preview = temp_dir("layers_preview");
     r = run("tide", "run " + kTiny + " --out " + preview.string() + layers + "osmesa");

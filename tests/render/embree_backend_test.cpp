@@ -512,7 +512,8 @@ std::vector<double> sphere_row(float speed, Real shutter_seconds, int samples) {
     std::vector<double> covered(std::size_t(img.width));
     for (int x = 0; x < img.width; ++x)
         covered[std::size_t(x)] =
-            1 - img.rgb[(std::size_t(img.height / 2) * std::size_t(img.width) + std::size_t(x)) * 3];
+            1 -
+            img.rgb[(std::size_t(img.height / 2) * std::size_t(img.width) + std::size_t(x)) * 3];
     return covered;
 }
 
@@ -552,6 +553,27 @@ TEST(EmbreeMotionBlur, AMovingSphereDrawsAStreakOfSpeedTimesShutter) {
         for (std::size_t x = 0; x < still.size(); ++x) a += still[x], b += moving[x];
         EXPECT_NEAR(b, a, 0.5);
     }
+}
+
+TEST(EmbreeMotionBlur, TheMotionLayerHoldsTheFilmMotionOverAFrame) {
+    // The sphere's nearest point, 3.7 m from the eye, moving at (3, 1.5, 0) m/s for 1/24 s:
+    // on the film f x / z with f = (H / 2) / tan(fov / 2), u to the right, v up.
+    REQUIRE_EMBREE();
+    TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.3f, 5);
+    sphere.velocities.assign(sphere.positions.size(), Vec3f(3, 1.5f, 0));
+    RenderScene s = one_object(sphere, diffuse(Vec3::Constant(0.5)), 1.0);
+    RenderSettings st = small(320, 80, 4);
+    st.features = true;
+    st.frame_seconds = 1.0 / 24;
+    EmbreeBackend backend;
+    backend.render(s, st);
+    const FeatureLayers& f = *backend.features();
+    const double focal = 40 / std::tan(30 * kPi / 360);
+    const std::size_t centre = std::size_t(40) * 320 + 160;
+    EXPECT_NEAR(f.motion[2 * centre], focal * 3 / 24 / 3.7, 0.05);
+    EXPECT_NEAR(f.motion[2 * centre + 1], focal * 1.5 / 24 / 3.7, 0.05);
+    EXPECT_EQ(f.motion[0], 0);  // the sky
+    EXPECT_EQ(f.motion[1], 0);
 }
 
 TEST(EmbreeMotionBlur, AStillSceneRendersTheSameWithTheShutterOpen) {
