@@ -24,6 +24,37 @@ float power(float cos, float exponent) {
 
 }  // namespace
 
+namespace {
+
+/// The image's pixels in parallel, a row a task: f(x, y, p) with p the pixel's index.
+template <class F>
+void for_each_pixel(int W, int H, F&& f) {
+    parallel_for(
+        0, std::size_t(H),
+        [&](std::size_t row) {
+            for (int x = 0; x < W; ++x)
+                f(x, int(row), std::size_t(row) * std::size_t(W) + std::size_t(x));
+        },
+        8);
+}
+
+/// f(q, dx, dy) for the pixels q at (x + step dx, y + step dy), |dx|, |dy| <= radius, that
+/// lie in the image.
+template <class F>
+void for_each_tap(int W, int H, int x, int y, int radius, int step, F&& f) {
+    for (int dy = -radius; dy <= radius; ++dy) {
+        const int qy = y + dy * step;
+        if (qy < 0 || qy >= H) continue;
+        for (int dx = -radius; dx <= radius; ++dx) {
+            const int qx = x + dx * step;
+            if (qx < 0 || qx >= W) continue;
+            f(std::size_t(qy) * std::size_t(W) + std::size_t(qx), dx, dy);
+        }
+    }
+}
+
+}  // namespace
+
 void denoise(LinearImage& image, const FeatureLayers& features, int samples,
              const DenoiseSettings& settings) {
     const int W = image.width, H = image.height;
@@ -37,156 +68,97 @@ void denoise(LinearImage& image, const FeatureLayers& features, int samples,
     const float* object_id = features.object_id.data();
     // The light alone (radiance over albedo), and its luminance's variance over the same.
     std::vector<float> light(3 * n), next(3 * n), variance(n), next_variance(n);
-    parallel_for(
-        0, n,
-        [&](std::size_t p) {
-            for (int c = 0; c < 3; ++c)
-                light[3 * p + std::size_t(c)] =
-                    image.rgb[3 * p + std::size_t(c)] / divisor(albedo[3 * p + std::size_t(c)]);
-        },
-        4096);
-    auto at = [&](int x, int y) { return std::size_t(y) * std::size_t(W) + std::size_t(x); };
+    for_each_pixel(W, H, [&](int, int, std::size_t p) {
+        for (std::size_t c = 0; c < 3; ++c)
+            light[3 * p + c] = image.rgb[3 * p + c] / divisor(albedo[3 * p + c]);
+    });
     // Fireflies first: a pixel over twice as bright as the brightest of its eight neighbours
     // (a rare path that found the light through the water) is scaled down to that neighbour
     // and takes their mean variance; its own variance, large, would otherwise spread it.
     std::vector<float> scale(n, 1.0f), sample_variance(features.variance);
-    parallel_for(
-        0, std::size_t(H),
-        [&](std::size_t row) {
-            const int y = int(row);
-            for (int x = 0; x < W; ++x) {
-                const std::size_t p = at(x, y);
-                float brightest = 0, spread = 0;
-                int count = 0;
-                for (int dy = -1; dy <= 1; ++dy)
-                    for (int dx = -1; dx <= 1; ++dx) {
-                        const int qx = x + dx, qy = y + dy;
-                        if ((dx == 0 && dy == 0) || qx < 0 || qy < 0 || qx >= W || qy >= H)
-                            continue;
-                        const std::size_t q = at(qx, qy);
-                        brightest = std::max(brightest, luminance(&light[3 * q]));
-                        spread += features.variance[q], ++count;
-                    }
-                const float l = luminance(&light[3 * p]);
-                if (count == 0 || !(l > 2 * brightest + 1e-4f)) continue;
-                scale[p] = brightest / l;
-                sample_variance[p] = spread / float(count);
-            }
-        },
-        8);
-    parallel_for(
-        0, n,
-        [&](std::size_t p) {
-            for (int c = 0; c < 3; ++c) light[3 * p + std::size_t(c)] *= scale[p];
-        },
-        4096);
+    for_each_pixel(W, H, [&](int x, int y, std::size_t p) {
+        float brightest = 0, spread = 0;
+        int count = 0;
+        for_each_tap(W, H, x, y, 1, 1, [&](std::size_t q, int, int) {
+            if (q == p) return;
+            brightest = std::max(brightest, luminance(&light[3 * q]));
+            spread += features.variance[q], ++count;
+        });
+        const float l = luminance(&light[3 * p]);
+        if (count == 0 || !(l > 2 * brightest + 1e-4f)) return;
+        scale[p] = brightest / l;
+        sample_variance[p] = spread / float(count);
+    });
+    for_each_pixel(W, H, [&](int, int, std::size_t p) {
+        for (std::size_t c = 0; c < 3; ++c) light[3 * p + c] *= scale[p];
+    });
     // The noise's variance: from the samples, or with one sample from the 5 x 5 spread of
     // the luminance around the pixel; then a 3 x 3 blur (Schied et al. 2017) so that the
     // weights do not follow a single lucky or unlucky estimate.
-    parallel_for(
-        0, std::size_t(H),
-        [&](std::size_t row) {
-            const int y = int(row);
-            for (int x = 0; x < W; ++x) {
-                const std::size_t p = at(x, y);
-                const float a = luminance(&albedo[3 * p]);
-                const float to_light = a > 1e-3f ? 1 / (a * a) : 1.0f;
-                if (samples > 1) {
-                    next_variance[p] = sample_variance[p] * to_light;
-                    continue;
-                }
-                double sum = 0, squares = 0;
-                int count = 0;
-                for (int dy = -2; dy <= 2; ++dy)
-                    for (int dx = -2; dx <= 2; ++dx) {
-                        const int qx = x + dx, qy = y + dy;
-                        if (qx < 0 || qy < 0 || qx >= W || qy >= H) continue;
-                        const double l = luminance(&light[3 * at(qx, qy)]);
-                        sum += l, squares += l * l, ++count;
-                    }
-                const double mean = sum / count;
-                next_variance[p] = float(std::max(0.0, squares / count - mean * mean));
-            }
-        },
-        8);
-    parallel_for(
-        0, std::size_t(H),
-        [&](std::size_t row) {
-            const int y = int(row);
-            static constexpr float k[3] = {0.25f, 0.5f, 0.25f};
-            for (int x = 0; x < W; ++x) {
-                float sum = 0, weight = 0;
-                for (int dy = -1; dy <= 1; ++dy)
-                    for (int dx = -1; dx <= 1; ++dx) {
-                        const int qx = x + dx, qy = y + dy;
-                        if (qx < 0 || qy < 0 || qx >= W || qy >= H) continue;
-                        const float w = k[dx + 1] * k[dy + 1];
-                        sum += w * next_variance[at(qx, qy)], weight += w;
-                    }
-                variance[at(x, y)] = sum / weight;
-            }
-        },
-        8);
+    for_each_pixel(W, H, [&](int x, int y, std::size_t p) {
+        const float a = luminance(&albedo[3 * p]);
+        const float to_light = a > 1e-3f ? 1 / (a * a) : 1.0f;
+        if (samples > 1) {
+            next_variance[p] = sample_variance[p] * to_light;
+            return;
+        }
+        double sum = 0, squares = 0;
+        int count = 0;
+        for_each_tap(W, H, x, y, 2, 1, [&](std::size_t q, int, int) {
+            const double l = luminance(&light[3 * q]);
+            sum += l, squares += l * l, ++count;
+        });
+        const double mean = sum / count;
+        next_variance[p] = float(std::max(0.0, squares / count - mean * mean));
+    });
+    for_each_pixel(W, H, [&](int x, int y, std::size_t p) {
+        static constexpr float k[3] = {0.25f, 0.5f, 0.25f};
+        float sum = 0, weight = 0;
+        for_each_tap(W, H, x, y, 1, 1, [&](std::size_t q, int dx, int dy) {
+            const float w = k[dx + 1] * k[dy + 1];
+            sum += w * next_variance[q], weight += w;
+        });
+        variance[p] = sum / weight;
+    });
     static constexpr float kB3[5] = {1.0f / 16, 1.0f / 4, 3.0f / 8, 1.0f / 4, 1.0f / 16};
     for (int level = 0; level < settings.levels; ++level) {
-        const int step = 1 << level;
-        parallel_for(
-            0, std::size_t(H),
-            [&](std::size_t row) {
-                const int y = int(row);
-                for (int x = 0; x < W; ++x) {
-                    const std::size_t p = at(x, y);
-                    const float* lp = &light[3 * p];
-                    const float l = luminance(lp);
-                    const float spread = settings.sigma_luminance * std::sqrt(variance[p]) + 1e-4f;
-                    const float* np = &normal[3 * p];
-                    const bool sky = np[0] == 0 && np[1] == 0 && np[2] == 0;
-                    const float* ap = &albedo[3 * p];
-                    const float id = object_id[p];
-                    float sum[3] = {0, 0, 0}, weights = 0, variances = 0;
-                    for (int dy = -2; dy <= 2; ++dy) {
-                        const int qy = y + dy * step;
-                        if (qy < 0 || qy >= H) continue;
-                        for (int dx = -2; dx <= 2; ++dx) {
-                            const int qx = x + dx * step;
-                            if (qx < 0 || qx >= W) continue;
-                            const std::size_t q = at(qx, qy);
-                            const float* lq = &light[3 * q];
-                            const float* nq = &normal[3 * q];
-                            const float* aq = &albedo[3 * q];
-                            const bool sky_q = nq[0] == 0 && nq[1] == 0 && nq[2] == 0;
-                            // (a first surface's silhouette: the tank's rim over the ground)
-                            if (sky != sky_q || object_id[q] != id) continue;
-                            const float wn =
-                                sky ? 1.0f
-                                    : power(np[0] * nq[0] + np[1] * nq[1] + np[2] * nq[2],
-                                            settings.sigma_normal);
-                            const float da = std::abs(ap[0] - aq[0]) + std::abs(ap[1] - aq[1]) +
-                                             std::abs(ap[2] - aq[2]);
-                            const float w = kB3[dx + 2] * kB3[dy + 2] * wn *
-                                            std::exp(-std::abs(l - luminance(lq)) / spread -
-                                                     da / settings.sigma_albedo);
-                            for (int c = 0; c < 3; ++c) sum[c] += w * lq[c];
-                            weights += w, variances += w * w * variance[q];
-                        }
-                    }
-                    // (the centre tap always counts: weights > 0)
-                    for (int c = 0; c < 3; ++c) next[3 * p + std::size_t(c)] = sum[c] / weights;
-                    next_variance[p] = variances / (weights * weights);
-                }
-            },
-            8);
+        for_each_pixel(W, H, [&](int x, int y, std::size_t p) {
+            const float* lp = &light[3 * p];
+            const float l = luminance(lp);
+            const float spread = settings.sigma_luminance * std::sqrt(variance[p]) + 1e-4f;
+            const float* np = &normal[3 * p];
+            const bool sky = np[0] == 0 && np[1] == 0 && np[2] == 0;
+            const float* ap = &albedo[3 * p];
+            float sum[3] = {0, 0, 0}, weights = 0, variances = 0;
+            for_each_tap(W, H, x, y, 2, 1 << level, [&](std::size_t q, int dx, int dy) {
+                const float* lq = &light[3 * q];
+                const float* nq = &normal[3 * q];
+                const float* aq = &albedo[3 * q];
+                const bool sky_q = nq[0] == 0 && nq[1] == 0 && nq[2] == 0;
+                // (a first surface's silhouette: the tank's rim over the ground)
+                if (sky != sky_q || object_id[q] != object_id[p]) return;
+                const float wn = sky ? 1.0f
+                                     : power(np[0] * nq[0] + np[1] * nq[1] + np[2] * nq[2],
+                                             settings.sigma_normal);
+                const float da =
+                    std::abs(ap[0] - aq[0]) + std::abs(ap[1] - aq[1]) + std::abs(ap[2] - aq[2]);
+                const float w =
+                    kB3[dx + 2] * kB3[dy + 2] * wn *
+                    std::exp(-std::abs(l - luminance(lq)) / spread - da / settings.sigma_albedo);
+                for (int c = 0; c < 3; ++c) sum[c] += w * lq[c];
+                weights += w, variances += w * w * variance[q];
+            });
+            // (the centre tap always counts: weights > 0)
+            for (std::size_t c = 0; c < 3; ++c) next[3 * p + c] = sum[c] / weights;
+            next_variance[p] = variances / (weights * weights);
+        });
         light.swap(next);
         variance.swap(next_variance);
     }
-    parallel_for(
-        0, n,
-        [&](std::size_t p) {
-            for (int c = 0; c < 3; ++c)
-                image.rgb[3 * p + std::size_t(c)] =
-                    light[3 * p + std::size_t(c)] * divisor(albedo[3 * p + std::size_t(c)]);
-        },
-        4096);
+    for_each_pixel(W, H, [&](int, int, std::size_t p) {
+        for (std::size_t c = 0; c < 3; ++c)
+            image.rgb[3 * p + c] = light[3 * p + c] * divisor(albedo[3 * p + c]);
+    });
 }
 
 double relative_mse(const LinearImage& image, const LinearImage& reference,

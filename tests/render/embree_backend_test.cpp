@@ -383,13 +383,19 @@ TEST(EmbreeCamera, SphereSilhouetteMatchesItsProjection) {
     EXPECT_NEAR(covered / (kPi * rho * rho), 1.0, 0.01);
 }
 
-TEST(EmbreeFilm, TheSameFrameRendersBitForBitAndTheSeedChangesTheNoise) {
-    REQUIRE_EMBREE();
-    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+/// A grey sphere on the ground under an area light.
+RenderScene lit_sphere(const TriangleMesh& sphere) {
     RenderScene s = one_object(sphere, diffuse(Vec3::Constant(0.5)));
     s.ground = true;
     s.ground_height = -0.8;
     s.lights.push_back(Light{LightType::area, Vec3(0, 3, 1), Vec3(1, 1, 1), 40});
+    return s;
+}
+
+TEST(EmbreeFilm, TheSameFrameRendersBitForBitAndTheSeedChangesTheNoise) {
+    REQUIRE_EMBREE();
+    const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
+    const RenderScene s = lit_sphere(sphere);
     RenderSettings st = small(96, 64, 4);
     EmbreeBackend a, b;
     const Image first = a.render(s, st), second = b.render(s, st);
@@ -491,11 +497,6 @@ TEST(EmbreeFilm, ExrHoldsTheLinearValues) {
                             rgb[std::size_t(p) * 3 + std::size_t(c)]);
 }
 
-}  // namespace
-}  // namespace tide::render
-
-namespace tide::render {
-namespace {
 
 /// A black sphere of radius 0.3 against a white sky, seen from +z at 4 m (37 pixels a metre
 /// there), moving along +x at `speed`; the share of the sky it hides in each pixel of the
@@ -579,10 +580,7 @@ TEST(EmbreeMotionBlur, TheMotionLayerHoldsTheFilmMotionOverAFrame) {
 TEST(EmbreeMotionBlur, AStillSceneRendersTheSameWithTheShutterOpen) {
     REQUIRE_EMBREE();
     const TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.8f, 4);
-    RenderScene s = one_object(sphere, diffuse(Vec3::Constant(0.5)));
-    s.ground = true;
-    s.ground_height = -0.8;
-    s.lights.push_back(Light{LightType::area, Vec3(0, 3, 1), Vec3(1, 1, 1), 40});
+    const RenderScene s = lit_sphere(sphere);
     RenderSettings st = small(96, 64, 4);
     EmbreeBackend a, b;
     const Image shut = a.render(s, st);
