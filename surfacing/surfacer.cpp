@@ -346,7 +346,7 @@ void add_vertex_velocities(TriangleMesh& mesh, const ParticleSet& particles, Rea
             });
             // (a vertex farther than every kernel, after smoothing or a volume fix: the
             // nearest particle's; none within reach at all: at rest)
-            const Vec3 u = weights > 0 ? Vec3(sum / weights)
+            const Vec3 u = weights > 0              ? Vec3(sum / weights)
                            : std::isfinite(nearest) ? v[closest]
                                                     : Vec3::Zero();
             mesh.velocities[k] = u.cast<float>();

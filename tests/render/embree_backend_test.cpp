@@ -497,7 +497,6 @@ TEST(EmbreeFilm, ExrHoldsTheLinearValues) {
                             rgb[std::size_t(p) * 3 + std::size_t(c)]);
 }
 
-
 /// A black sphere of radius 0.3 against a white sky, seen from +z at 4 m (37 pixels a metre
 /// there), moving along +x at `speed`; the share of the sky it hides in each pixel of the
 /// middle row.
