@@ -743,6 +743,7 @@ TriangleMesh MeshObstacle::triangle_mesh() const {
     TriangleMesh m;
     m.positions.reserve(impl_->vertices.size());
     for (const V3& v : impl_->vertices) m.positions.push_back(v.cast<float>());
+    for (const V3& u : impl_->velocities) m.velocities.push_back(u.cast<float>());
     m.triangles = impl_->triangles;
     return m;
 }

@@ -239,7 +239,8 @@ class MeshObstacle : public Obstacle {
     double winding_number(const Vec3& p) const;
 
     std::size_t triangle_count() const;
-    /// The mesh as used (welded, outward-oriented), e.g. for drawing.
+    /// The mesh as used (welded, outward-oriented), e.g. for drawing, with the vertices'
+    /// velocities of the last refit (none at rest).
     TriangleMesh triangle_mesh() const;
     /// The same mesh in double precision, its triangles in a fixed order (the hierarchy's;
     /// a refit keeps it), with per vertex the velocity of the last refit (empty: at rest).

@@ -104,7 +104,11 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
 TriangleMesh posed_mesh(const TriangleMesh& body, const MovingObstacle& moving) {
     const Pose& pose = moving.pose();
     TriangleMesh m = body;
-    for (Vec3f& p : m.positions) p = pose.to_world(p.cast<Real>()).cast<float>();
+    m.velocities.clear();  // (the surface's own, v + omega x r: the renderer's motion blur)
+    for (Vec3f& p : m.positions) {
+        p = pose.to_world(p.cast<Real>()).cast<float>();
+        m.velocities.push_back(pose.velocity_at(p.cast<Real>()).cast<float>());
+    }
     const Eigen::Matrix3f rotation = pose.rotation.cast<float>();
     for (Vec3f& n : m.normals) n = rotation * n;
     return m;
@@ -941,14 +945,6 @@ void Shot::render(const StageOptions& o) {
                     posed[i] = exact_obstacle_mesh(obstacles_[i]);
                     mesh = &posed[i];
                 }
-                if (mesh == &posed[i]) {
-                    // The surface's own velocity at each vertex, for motion blur.
-                    posed[i].velocities.resize(posed[i].positions.size());
-                    for (std::size_t k = 0; k < posed[i].positions.size(); ++k)
-                        posed[i].velocities[k] = obstacles_[i]
-                                                     .velocity(posed[i].positions[k].cast<Real>())
-                                                     .cast<float>();
-                }
                 rs.objects.push_back({obstacles_[i].name(), mesh,
                                       rp.material_for(obstacles_[i].name(), true),
                                       /*closed=*/true});
@@ -993,23 +989,20 @@ void Shot::write_frame_exr(const render::Backend& backend, const render::RenderP
     if (!layers && !rp.exr) return;
     const float* rgb = linear->rgb.data();
     std::vector<ExrChannel> channels{{"R", rgb, 3}, {"G", rgb + 1, 3}, {"B", rgb + 2, 3}};
-    for (const std::string& aov : layers ? rp.aovs : std::vector<std::string>{}) {
-        if (aov == "albedo")
-            for (int c = 0; c < 3; ++c)
-                channels.push_back(
-                    {std::string("albedo.") + "RGB"[c], layers -> albedo.data() + c, 3});
-        else if (aov == "normal")
-            for (int c = 0; c < 3; ++c)
-                channels.push_back({std::string("N.") + "XYZ"[c], layers -> normal.data() + c, 3});
-        else if (aov == "depth")
-            channels.push_back({"Z", layers->depth.data(), 1});
-        else if (aov == "object_id")
-            channels.push_back({"id", layers->object_id.data(), 1});
-        else if (aov == "motion")
-            for (int c = 0; c < 2; ++c)
-                channels.push_back(
-                    {std::string("motion.") + "uv"[c], layers -> motion.data() + c, 2});
-    }
+    // A layer's channels, interleaved in its buffer.
+    auto add = [&](const std::vector<float>& layer, std::vector<std::string> names) {
+        const int stride = int(names.size());
+        for (int c = 0; c < stride; ++c)
+            channels.push_back({std::move(names[std::size_t(c)]), layer.data() + c, stride});
+    };
+    if (layers)
+        for (const std::string& aov : rp.aovs) {
+            if (aov == "albedo") add(layers->albedo, {"albedo.R", "albedo.G", "albedo.B"});
+            if (aov == "normal") add(layers->normal, {"N.X", "N.Y", "N.Z"});
+            if (aov == "depth") add(layers->depth, {"Z"});
+            if (aov == "object_id") add(layers->object_id, {"id"});
+            if (aov == "motion") add(layers->motion, {"motion.u", "motion.v"});
+        }
     write_exr(frame_path(out_dir, "frame", frame, "exr"), linear->width, linear->height,
               std::move(channels));
 }

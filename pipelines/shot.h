@@ -139,7 +139,6 @@ class Shot {
     std::vector<int> frames_not_rendered() const;
     /// An up-to-date frame of a frame stage: records its key where the record lacks it.
     void keep_frame(const char* stage, int frame, FrameRecord record, const std::string& key);
-    mutable std::atomic<bool> warned_no_layers_{false};
     /// render/frame_NNNN.exr: the linear beauty and the layers `render.aovs` lists.
     void write_frame_exr(const render::Backend& backend, const render::RenderParams& rp,
                          const std::filesystem::path& out_dir, int frame) const;
@@ -167,6 +166,7 @@ class Shot {
     void write_obstacle_poses(const std::filesystem::path& sim_dir, int f) const;
     render::LinearImage environment_;
     bool render_assets_loaded_ = false;
+    mutable std::atomic<bool> warned_no_layers_{false};  ///< /render/aovs without layers
     Json resolved_;
     std::vector<ParamDoc> params_;
     std::string sim_key_, surface_key_, render_key_;

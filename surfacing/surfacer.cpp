@@ -345,7 +345,11 @@ void add_vertex_velocities(TriangleMesh& mesh, const ParticleSet& particles, Rea
                 sum += w * v[j], weights += w;
             });
             // (a vertex farther than every kernel, after smoothing or a volume fix: the
-            // nearest particle's; none within reach at all: at rest)
+            // nearest particle's within four reaches; none that near: at rest)
+            if (!std::isfinite(nearest))
+                grid.for_each_neighbor(x, 4 * reach, [&](std::uint32_t j, Real d2) {
+                    if (d2 < nearest) nearest = d2, closest = j;
+                });
             const Vec3 u = weights > 0              ? Vec3(sum / weights)
                            : std::isfinite(nearest) ? v[closest]
                                                     : Vec3::Zero();

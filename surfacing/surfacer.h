@@ -63,8 +63,9 @@ TriangleMesh surface_particles(const ParticleSet& particles, Real default_radius
 
 /// The particles' velocities (vector attribute "v") at the mesh's vertices, for motion blur:
 /// a kernel-weighted mean, (1 - d^2 / R^2)^3 over the particles within R = kernel_scale x
-/// their radius (as surface_particles takes it), the nearest particle's where none is that
-/// near. Leaves the mesh without velocities when the particles have none.
+/// their radius (as surface_particles takes it); where no kernel reaches a vertex, the
+/// nearest particle's within four times the largest R, and beyond that at rest. Leaves the
+/// mesh without velocities when the particles have none.
 void add_vertex_velocities(TriangleMesh& mesh, const ParticleSet& particles, Real default_radius,
                            const SurfaceParams& params);
 

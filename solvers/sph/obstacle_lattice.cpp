@@ -116,6 +116,7 @@ ObstacleLattice::ObstacleLattice(const ObstacleSet& obstacles, const Aabb& domai
         }
         if (body.kind == Kind::rigid) {
             body.grid.build(body.local, support_ / scale);
+            for (const Vec3& p : body.local) body.local_bounds.extend(p);
             rigid_.push_back(bodies_.size());
         }
         bodies_.push_back(std::move(body));
@@ -280,8 +281,10 @@ void ObstacleLattice::keep(Sites& sites, const Vec3& x, const Vec3& v, Real volu
 std::vector<Vec3> ObstacleLattice::moving_sites() const {
     std::vector<Vec3> x = skinned_.x;
     for (std::size_t b : rigid_)
-        for (const Vec3& p : bodies_[b].local)
-            if (in_domain(bodies_[b].pose.to_world(p))) x.push_back(bodies_[b].pose.to_world(p));
+        for (const Vec3& p : bodies_[b].local) {
+            const Vec3 world = bodies_[b].pose.to_world(p);
+            if (in_domain(world)) x.push_back(world);
+        }
     return x;
 }
 
@@ -314,11 +317,11 @@ void ObstacleLattice::pose(const ObstacleSet& obstacles) {
     for (std::size_t b : rigid_) {
         Body& body = bodies_[b];
         body.pose = static_cast<const MovingObstacle&>(obstacles[body.obstacle]).pose();
+        body.grown = std::pow(body.pose.scale / body.scale, 3);
         body.reach = Aabb();
         if (body.local.empty()) continue;
-        Aabb local;
-        for (const Vec3& p : body.local) local.extend(p);
-        for (int c = 0; c < 8; ++c) body.reach.extend(body.pose.to_world(local.corner(c)));
+        for (int c = 0; c < 8; ++c)
+            body.reach.extend(body.pose.to_world(body.local_bounds.corner(c)));
         body.reach = overlap(body.reach.padded(support_), domain_.padded(support_));
     }
     if (moves_) collect_skinned(obstacles);
@@ -328,12 +331,11 @@ void ObstacleLattice::add_rigid(const Body& body, const Vec3& x, const CubicKern
                                 Sums& s) const {
     if (!body.reach.contains(x)) return;
     const Pose& pose = body.pose;
-    const Real grown = std::pow(pose.scale / body.scale, 3);
     body.grid.for_each_neighbor(
         pose.to_body(x), support_ / pose.scale, [&](std::uint32_t j, Real d2) {
             const Vec3 p = pose.to_world(body.local[j]);
             if (!in_domain(p)) return;  // (as keep())
-            const Real r = pose.scale * std::sqrt(d2), volume = grown * body.volume[j];
+            const Real r = pose.scale * std::sqrt(d2), volume = body.grown * body.volume[j];
             const Vec3 g = volume * W.gradient(p - x, r);
             s.density += volume * W.value(r);
             s.push += g;

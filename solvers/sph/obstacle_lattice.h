@@ -99,11 +99,14 @@ class ObstacleLattice {
         std::vector<Vec3> local;
         std::vector<Real> volume;
         std::vector<MeshSite> skin;  ///< skinned: laid out at each pose
-        /// rigid: the pose's scale when sampled, the sites indexed in the body's frame, the
-        /// current pose, and where in the world a query can reach a site
+        /// rigid: the pose's scale when sampled, the sites indexed in the body's frame and
+        /// their bounds there; the current pose, the sites' volume growth under its scale,
+        /// and where in the world a query can reach a site
         Real scale = 1;
         NeighborGrid grid;
+        Aabb local_bounds;
         Pose pose;
+        Real grown = 1;
         Aabb reach;
     };
     /// A rigid body's part of sums(x).

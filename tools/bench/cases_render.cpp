@@ -229,6 +229,7 @@ struct TankShot {
     TankFrame f = tank_frame();
     render::RenderParams p = preset_render("ball_in_tank_final");
     render::RenderScene scene = p.scene();
+    TankShot(const TankShot&) = delete;  // (the scene points into the meshes)
     TankShot() {
         scene.objects.push_back({"liquid", &f.water, p.material_for("liquid", false), true});
         scene.objects.push_back({"ball", &f.ball, p.material_for("ball", false), true});
@@ -251,6 +252,7 @@ struct DripShot {
     TriangleMesh shelf = box_mesh(Vec3f(0.05f, 0.3f, 0.1f), Vec3f(0.35f, 0.34f, 0.5f));
     render::RenderParams p = preset_render("viscous_drip");
     render::RenderScene scene = p.scene();
+    DripShot(const DripShot&) = delete;  // (the scene points into the honey and shelf)
     DripShot() {
         std::vector<Vec3f> points;
         for (const Vec3& x : honey) points.push_back(x.cast<float>());
@@ -296,6 +298,7 @@ Result bench_embree_frame(const Args& args) {
     r.extra["max_specular_bounces"] = settings.max_specular_bounces;
     r.extra["triangles"] = double(shot.triangles());
     r.extra["bvh_build_s"] = st.build_seconds;
+    r.extra["denoise_s"] = st.denoise_seconds;  // (within wall_s: the preset denoises)
     return r;
 }
 
