@@ -14,14 +14,6 @@ float luminance(const float* c) { return 0.2126f * c[0] + 0.7152f * c[1] + 0.072
 /// An albedo channel to divide by: a black or unknown one leaves the radiance as it is.
 float divisor(float albedo) { return albedo > 1e-3f ? albedo : 1.0f; }
 
-/// cos^e for an integer power of two e, by squaring (e = 128: seven multiplies).
-float power(float cos, float exponent) {
-    if (exponent <= 0) return 1;
-    float v = std::max(0.0f, cos);
-    for (float e = 1; e < exponent; e *= 2) v *= v;
-    return v;
-}
-
 }  // namespace
 
 namespace {
@@ -121,30 +113,41 @@ void denoise(LinearImage& image, const FeatureLayers& features, int samples,
         variance[p] = sum / weight;
     });
     static constexpr float kB3[5] = {1.0f / 16, 1.0f / 4, 3.0f / 8, 1.0f / 4, 1.0f / 16};
+    const float* albedo_noise =
+        features.albedo_variance.empty() ? nullptr : features.albedo_variance.data();
+    const float* normal_noise =
+        features.normal_variance.empty() ? nullptr : features.normal_variance.data();
     for (int level = 0; level < settings.levels; ++level) {
         for_each_pixel(W, H, [&](int x, int y, std::size_t p) {
-            const float* lp = &light[3 * p];
-            const float l = luminance(lp);
-            const float spread = settings.sigma_luminance * std::sqrt(variance[p]) + 1e-4f;
+            const float l = luminance(&light[3 * p]);
             const float* np = &normal[3 * p];
             const bool sky = np[0] == 0 && np[1] == 0 && np[2] == 0;
             const float* ap = &albedo[3 * p];
             float sum[3] = {0, 0, 0}, weights = 0, variances = 0;
             for_each_tap(W, H, x, y, 2, 1 << level, [&](std::size_t q, int dx, int dy) {
+                // (a first surface's silhouette: the tank's rim over the ground)
+                if (object_id[q] != object_id[p]) return;
                 const float* lq = &light[3 * q];
                 const float* nq = &normal[3 * q];
                 const float* aq = &albedo[3 * q];
                 const bool sky_q = nq[0] == 0 && nq[1] == 0 && nq[2] == 0;
-                // (a first surface's silhouette: the tank's rim over the ground)
-                if (sky != sky_q || object_id[q] != object_id[p]) return;
-                const float wn = sky ? 1.0f
-                                     : power(np[0] * nq[0] + np[1] * nq[1] + np[2] * nq[2],
-                                             settings.sigma_normal);
-                const float da =
-                    std::abs(ap[0] - aq[0]) + std::abs(ap[1] - aq[1]) + std::abs(ap[2] - aq[2]);
+                // The guides' differences, less what their own noise explains.
+                float dn =
+                    sky && sky_q ? 0.0f : 1 - (np[0] * nq[0] + np[1] * nq[1] + np[2] * nq[2]);
+                float da = 0;
+                for (int c = 0; c < 3; ++c) da += (ap[c] - aq[c]) * (ap[c] - aq[c]);
+                if (normal_noise)
+                    dn = std::max(0.0f,
+                                  dn - settings.normal_noise * (normal_noise[p] + normal_noise[q]));
+                if (albedo_noise)
+                    da = std::max(0.0f,
+                                  da - settings.albedo_noise * (albedo_noise[p] + albedo_noise[q]));
+                const float spread =
+                    settings.sigma_luminance * std::sqrt(variance[p] + variance[q]) + 1e-4f;
                 const float w =
-                    kB3[dx + 2] * kB3[dy + 2] * wn *
-                    std::exp(-std::abs(l - luminance(lq)) / spread - da / settings.sigma_albedo);
+                    kB3[dx + 2] * kB3[dy + 2] *
+                    std::exp(-std::abs(l - luminance(lq)) / spread - settings.sigma_normal * dn -
+                             da / (settings.sigma_albedo * settings.sigma_albedo));
                 for (int c = 0; c < 3; ++c) sum[c] += w * lq[c];
                 weights += w, variances += w * w * variance[q];
             });

@@ -110,6 +110,12 @@ struct FeatureLayers {
     std::vector<float> motion;
     /// 1 a pixel: variance of the pixel's mean luminance, from its samples [radiance^2]
     std::vector<float> variance;
+    /// 1 a pixel each: how far the guides themselves are noise, as the variance of their
+    /// pixel means, summed over the channels (a pixel whose paths split between the sky and
+    /// the floor at a water surface has a noisy albedo and normal); the denoiser lets
+    /// differences of that size pass
+    std::vector<float> albedo_variance, normal_variance;
+
     bool empty() const { return albedo.empty(); }
 };
 
@@ -159,8 +165,11 @@ struct RenderSettings {
     /// takes 6 to cross; internal reflections take more, and a path cut short renders black.
     int max_specular_bounces = 24;
     int max_diffuse_bounces = 3;  ///< path tracer: diffuse or glossy scattering per path
-    std::uint64_t seed = 1;       ///< path tracer: the same seed renders the same image
-    Real exposure = 0;            ///< path tracer: stops (EV) before the tone map
+    /// path tracer: a camera path's first this many glass or water surfaces trace both the
+    /// reflection and the refraction (0: one of them, by the Fresnel odds)
+    int fresnel_splits = 1;
+    std::uint64_t seed = 1;  ///< path tracer: the same seed renders the same image
+    Real exposure = 0;       ///< path tracer: stops (EV) before the tone map
     ToneMap tone_map = ToneMap::filmic;
     /// Path tracer: false renders the clay preview (camera rays only, shaded by how each
     /// surface faces the eye), for framing and layout at a fraction of the cost.

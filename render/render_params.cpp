@@ -114,6 +114,9 @@ RenderParams read_render_params(JsonReader& b) {
            "path tracer: reflections and refractions at dielectrics per path");
     b.read("max_diffuse_bounces", p.settings.max_diffuse_bounces, Range::closed(0, 64),
            "path tracer: diffuse or glossy scattering events per path");
+    b.read("fresnel_splits", p.settings.fresnel_splits, Range::closed(0, 4),
+           "path tracer: a camera path's first glass or water surfaces that trace both the "
+           "reflection and the refraction (each doubles those paths; 0 picks one by Fresnel)");
     int seed = int(p.settings.seed);
     b.read("seed", seed, Range::closed(0, 2147483647), "path tracer: random seed");
     p.settings.seed = std::uint64_t(seed);

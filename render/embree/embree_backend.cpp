@@ -80,13 +80,16 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
             bool active[8];
             Vec3f sum[8], albedo[8], normal[8];
             double luminance[8], squares[8];
+            float albedo_squares[8], normal_squares[8];
             embree::PathFeatures at_centre[8], seen[8];
+
             for (int i = 0; i < 8; ++i) {
                 active[i] = x0 + i < tile.cols().end();
                 rng[std::size_t(i)] = embree::Rng(
                     seed, std::size_t(y) * std::size_t(film.width) + std::size_t(x0 + i));
                 sum[i] = albedo[i] = normal[i] = Vec3f::Zero();
                 luminance[i] = squares[i] = 0;
+                albedo_squares[i] = normal_squares[i] = 0;
             }
             // The shutter's times: a golden-ratio sequence from a per-pixel offset, drawn
             // apart from the pixel's stream (a scene at rest renders as with the shutter
@@ -133,6 +136,8 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                     const double l = 0.2126 * L[i].x() + 0.7152 * L[i].y() + 0.0722 * L[i].z();
                     luminance[i] += l, squares[i] += l * l;
                     albedo[i] += seen[i].albedo, normal[i] += seen[i].normal;
+                    albedo_squares[i] += seen[i].albedo.squaredNorm();
+                    normal_squares[i] += seen[i].normal.squaredNorm();
                     if (s == centre) at_centre[i] = seen[i];
                 }
             }
@@ -144,6 +149,7 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                     film.rgb[pixel * 3 + std::size_t(c)] = sum[i][c] / float(n);
                 if (!features) continue;
                 const float norm = normal[i].norm();
+
                 for (int c = 0; c < 3; ++c) {
                     layers->albedo[pixel * 3 + std::size_t(c)] = albedo[i][c] / float(n);
                     layers->normal[pixel * 3 + std::size_t(c)] =
@@ -157,6 +163,14 @@ void render_tile(const embree::PathTracer& tracer, const RenderSettings& setting
                 const double mean = luminance[i] / n;
                 layers->variance[pixel] =
                     n > 1 ? float(std::max(0.0, squares[i] / n - mean * mean) / (n - 1)) : 0.0f;
+                // The guides' own: E|f|^2 - |E f|^2 over n - 1, over n.
+                auto spread = [n](float squares, const Vec3f& sum) {
+                    const float mean_squared = sum.squaredNorm() / float(n * n);
+                    return n > 1 ? std::max(0.0f, squares / float(n) - mean_squared) / float(n - 1)
+                                 : 0.0f;
+                };
+                layers->albedo_variance[pixel] = spread(albedo_squares[i], albedo[i]);
+                layers->normal_variance[pixel] = spread(normal_squares[i], normal[i]);
             }
         }
 }
@@ -189,6 +203,7 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
         features_.depth.resize(pixels), features_.object_id.resize(pixels);
         features_.motion.resize(2 * pixels);
         features_.variance.resize(pixels);
+        features_.albedo_variance.resize(pixels), features_.normal_variance.resize(pixels);
     }
     const bool denoised = settings.denoise && features;
     Image image(W, H);

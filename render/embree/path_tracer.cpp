@@ -59,6 +59,10 @@ float fresnel(float cos_i, float n1, float n2, float& cos_t) {
     return 0.5f * (rs * rs + rp * rp);
 }
 
+/// The power heuristic's weight (beta = 2) of a sample drawn with density a, against a second
+/// strategy's density b for the same direction.
+float power_heuristic(float a, float b) { return a * a / (a * a + b * b); }
+
 float schlick(float f0, float cos) {
     const float m = std::clamp(1 - cos, 0.0f, 1.0f);
     return f0 + (1 - f0) * m * m * m * m * m;
@@ -329,9 +333,17 @@ float PathTracer::medium_ior(const MediumStack& media) const {
 }
 
 /// Light from every source reaching p, times the cosine at p (the BRDF is the caller's).
-Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, float time, const MediumStack& media,
-                               Rng& rng, TraceStats& stats) const {
+float PathTracer::CoatLobe::value(const Vec3f& w) const {
+    if (weight <= 0 || w.dot(geometric_normal) <= 0) return 0;  // (below: absorbed)
+    const float c = std::max(0.0f, w.dot(mirror));
+    return weight * (exponent + 1) / (2 * kPi) * std::pow(c, exponent);
+}
+
+Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, const CoatLobe& coat, float time,
+                               const MediumStack& media, Rng& rng, TraceStats& stats,
+                               Vec3f& glossy) const {
     Vec3f sum = Vec3f::Zero();
+    glossy = Vec3f::Zero();
     for (const Light& l : scene_.lights) {
         const Vec3f color = to_f(l.color) * float(l.intensity);
         const float u = rng.uniform(), v = rng.uniform();
@@ -341,7 +353,11 @@ Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, float time, const
                                       : Vec3f(-to_f(l.direction));
             const float cos = n.dot(wi);
             if (cos <= 0) continue;
-            sum += color.cwiseProduct(transmittance(p, p + wi, time, true, media, stats)) * cos;
+            const Vec3f light =
+                color.cwiseProduct(transmittance(p, p + wi, time, true, media, stats));
+            sum += light * cos;
+            // (a path never meets the sun: its highlight in the coat is this sample's alone)
+            glossy += light * coat.value(wi);
             continue;
         }
         Vec3f q = to_f(l.position);
@@ -360,8 +376,20 @@ Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, float time, const
         const float d2 = wi.squaredNorm();
         const float cos = n.dot(wi) / std::sqrt(d2);
         if (cos <= 0) continue;
-        sum += color.cwiseProduct(transmittance(p, q, time, false, media, stats)) *
-               (cos * geometry / d2);
+        const Vec3f light =
+            color.cwiseProduct(transmittance(p, q, time, false, media, stats)) * (geometry / d2);
+        sum += light * cos;
+        if (coat.weight <= 0) continue;
+        const Vec3f w = wi / std::sqrt(d2);
+        const float f = coat.value(w);
+        if (l.type != LightType::area) {  // a point: the coat's sampling never finds it
+            glossy += light * f;
+            continue;
+        }
+        // An area light is also found by the coat's own sampling: the power heuristic
+        // (Veach & Guibas 1995) between the light's density d^2 / (A cos_l) and the coat's.
+        const float pdf_light = d2 / (float(l.width * l.height) * (-w.dot(to_f(l.direction))));
+        glossy += light * (f * power_heuristic(pdf_light, f));
     }
     return sum;
 }
@@ -428,12 +456,24 @@ PathTracer::Crossing PathTracer::crossing(int object, bool entering,
 
 Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
                            PathFeatures* features) const {
-    Vec3f L = Vec3f::Zero(), beta = Vec3f::Ones();
-    Ray ray = primary;
-    MediumStack media;           // the camera is in air
-    bool count_emission = true;  // false after a vertex whose lights were sampled directly
-    int specular_events = 0, diffuse_events = 0, passes = 0;
+    Vec3f L = Vec3f::Zero();
+    // A path and the branches split off it at its first glass and water surfaces.
+    struct Branch {
+        Ray ray;
+        Vec3f beta = Vec3f::Ones();
+        MediumStack media;           // the camera is in air
+        bool count_emission = true;  // false after a vertex whose lights were sampled directly
+        /// After a coat's sampled reflection: its density there (for the power heuristic
+        /// against the light's own sampling when the path meets an area light); 0 otherwise
+        float coat_pdf = 0;
+        int specular_events = 0, diffuse_events = 0, passes = 0;
+    };
+    std::array<Branch, 4> pending;
+    int pending_count = 0;
+    Branch branch;
+    branch.ray = primary;
     const int max_passes = settings_.max_specular_bounces + settings_.max_diffuse_bounces + 16;
+    const int split_events = settings_.fresnel_splits;
     // The feature vertex: the first that is not glass or water (features->albedo, normal).
     bool featured = features == nullptr;
     auto feature = [&](const Vec3f& albedo, const Vec3f& normal) {
@@ -441,119 +481,167 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
         features->albedo = albedo.cwiseMax(0.0f).cwiseMin(1.0f), features->normal = normal;
         featured = true;
     };
-    while (passes < max_passes) {
-        ++passes;
-        const Intersection x = intersect(ray, stats);
-        if (features && passes == 1) {
-            using K = Intersection::Kind;
-            features->object = x.kind == K::mesh     ? x.index + 1
-                               : x.kind == K::ground ? -1
-                               : x.kind == K::light  ? -2
-                                                     : 0;
-            if (x.kind != K::none) features->depth = x.t * ray.direction.dot(forward_);
-            if (x.kind == K::mesh && x.velocity != Vec3f::Zero()) {
-                const Vec2f from = project(x.p),
-                            to = project(x.p + x.velocity * float(settings_.frame_seconds));
-                features->motion = Vec2f(to.x() - from.x(), from.y() - to.y());
+    for (bool first = true;; first = false) {
+        if (!first) {
+            if (pending_count == 0) break;
+            branch = pending[std::size_t(--pending_count)];
+        }
+        Ray& ray = branch.ray;
+        Vec3f& beta = branch.beta;
+        MediumStack& media = branch.media;
+        bool& count_emission = branch.count_emission;
+        float& coat_pdf = branch.coat_pdf;
+        int& specular_events = branch.specular_events;
+        int& diffuse_events = branch.diffuse_events;
+        int& passes = branch.passes;
+        while (passes < max_passes) {
+            ++passes;
+            const Intersection x = intersect(ray, stats);
+            if (features && first && passes == 1) {
+                using K = Intersection::Kind;
+                features->object = x.kind == K::mesh     ? x.index + 1
+                                   : x.kind == K::ground ? -1
+                                   : x.kind == K::light  ? -2
+                                                         : 0;
+                if (x.kind != K::none) features->depth = x.t * ray.direction.dot(forward_);
+                if (x.kind == K::mesh && x.velocity != Vec3f::Zero()) {
+                    const Vec2f from = project(x.p),
+                                to = project(x.p + x.velocity * float(settings_.frame_seconds));
+                    features->motion = Vec2f(to.x() - from.x(), from.y() - to.y());
+                }
             }
-        }
-        const int top = top_medium(media);
-        if (top >= 0 && x.kind != Intersection::Kind::none)
-            beta = beta.cwiseProduct(exp_neg(objects_[std::size_t(top)].sigma_a, x.t));
-        if (x.kind == Intersection::Kind::none) {
-            L += beta.cwiseProduct(sky(ray.direction));
-            feature(sky(ray.direction), Vec3f::Zero());
-            break;
-        }
-        if (x.kind == Intersection::Kind::light) {
-            feature(Vec3f::Ones(), -ray.direction);
-            if (count_emission) {
-                const Light& l = scene_.lights[std::size_t(x.index)];
-                const float area = float(l.width * l.height);
-                L += beta.cwiseProduct(to_f(l.color) * float(l.intensity / (M_PI * area)));
+            const int top = top_medium(media);
+            if (top >= 0 && x.kind != Intersection::Kind::none)
+                beta = beta.cwiseProduct(exp_neg(objects_[std::size_t(top)].sigma_a, x.t));
+            if (x.kind == Intersection::Kind::none) {
+                L += beta.cwiseProduct(sky(ray.direction));
+                feature(sky(ray.direction), Vec3f::Zero());
+                break;
             }
-            break;
-        }
-        const Vec3f d = ray.direction;
-        const bool front = d.dot(x.ng) < 0;
-        const Vec3f ng = front ? x.ng : Vec3f(-x.ng);  // both facing the incoming ray
-        const Vec3f ns = front ? x.ns : Vec3f(-x.ns);
-        const Material* mat = x.index >= 0 ? &objects_[std::size_t(x.index)].material : nullptr;
+            if (x.kind == Intersection::Kind::light) {
+                feature(Vec3f::Ones(), -ray.direction);
+                if (count_emission) {
+                    const Light& l = scene_.lights[std::size_t(x.index)];
+                    const float area = float(l.width * l.height);
+                    float weight = 1;
+                    if (coat_pdf > 0)
+                        weight = power_heuristic(
+                            coat_pdf,
+                            x.t * x.t / (area * std::abs(ray.direction.dot(to_f(l.direction)))));
+                    L += beta.cwiseProduct(to_f(l.color) * float(l.intensity / (M_PI * area))) *
+                         weight;
+                }
+                break;
+            }
+            const Vec3f d = ray.direction;
+            const bool front = d.dot(x.ng) < 0;
+            const Vec3f ng = front ? x.ng : Vec3f(-x.ng);  // both facing the incoming ray
+            const Vec3f ns = front ? x.ns : Vec3f(-x.ns);
+            const Material* mat = x.index >= 0 ? &objects_[std::size_t(x.index)].material : nullptr;
 
-        if (mat && mat->type == MaterialType::dielectric) {
-            const Crossing c = crossing(x.index, front, media);
-            if (!c.real) {  // a surface inside a higher-priority medium is not there
-                media = c.after;
-                ray = Ray{leave(x, -ng), d, 0, kFar, primary.time};
+            if (mat && mat->type == MaterialType::dielectric) {
+                const Crossing c = crossing(x.index, front, media);
+                if (!c.real) {  // a surface inside a higher-priority medium is not there
+                    media = c.after;
+                    ray = Ray{leave(x, -ng), d, 0, kFar, primary.time};
+                    continue;
+                }
+                if (++specular_events > settings_.max_specular_bounces) break;
+                const float n1 = c.n1, n2 = c.n2;
+                Vec3f n = ns;
+                float cos_i = -d.dot(n);
+                if (cos_i <= 0) {  // the shading normal faces away: use the true surface
+                    n = ng;
+                    cos_i = -d.dot(n);
+                }
+                float cos_t;
+                const float F = fresnel(cos_i, n1, n2, cos_t);
+                // The first few glass and water surfaces of a camera path are split: the
+                // reflection goes on as a branch of weight F and the refraction with 1 - F, in
+                // place of choosing one with those odds (the noise of that choice, a bright sky
+                // against the tank's inside, is most of a glass frame's).
+                const bool split = F > 0 && F < 1 && diffuse_events == 0 &&
+                                   specular_events <= split_events &&
+                                   pending_count < int(pending.size());
+                if (split) {
+                    Vec3f mirror = (d + n * (2 * cos_i)).normalized();
+                    if (mirror.dot(ng) <= 0) mirror = (d + ng * (-2 * d.dot(ng))).normalized();
+                    const float eta = n1 / n2;
+                    const Vec3f refracted = (d * eta + n * (eta * cos_i - cos_t)).normalized();
+                    if (refracted.dot(ng) < 0) {
+                        Branch reflected = branch;
+                        reflected.beta = beta * F;
+                        reflected.ray = Ray{leave(x, ng), mirror, 0, kFar, primary.time};
+                        pending[std::size_t(pending_count++)] = reflected;
+                        beta *= 1 - F;
+                        media = c.after;
+                        ray = Ray{leave(x, -ng), refracted, 0, kFar, primary.time};
+                        continue;
+                    }
+                }
+                Vec3f next;
+                bool through = rng.uniform() >= F;
+                if (through) {
+                    const float eta = n1 / n2;
+                    next = (d * eta + n * (eta * cos_i - cos_t)).normalized();
+                    if (next.dot(ng) >= 0) through = false;  // shading normal bent it back out
+                }
+                if (!through) {
+                    next = (d + n * (2 * cos_i)).normalized();
+                    if (next.dot(ng) <= 0) next = (d + ng * (-2 * d.dot(ng))).normalized();
+                    ray = Ray{leave(x, ng), next, 0, kFar, primary.time};
+                } else {
+                    media = c.after;
+                    ray = Ray{leave(x, -ng), next, 0, kFar, primary.time};
+                }
                 continue;
             }
-            if (++specular_events > settings_.max_specular_bounces) break;
-            const float n1 = c.n1, n2 = c.n2;
-            Vec3f n = ns;
-            float cos_i = -d.dot(n);
-            if (cos_i <= 0) {  // the shading normal faces away: use the true surface
-                n = ng;
-                cos_i = -d.dot(n);
-            }
-            float cos_t;
-            const float F = fresnel(cos_i, n1, n2, cos_t);
-            Vec3f next;
-            bool through = rng.uniform() >= F;
-            if (through) {
-                const float eta = n1 / n2;
-                next = (d * eta + n * (eta * cos_i - cos_t)).normalized();
-                if (next.dot(ng) >= 0) through = false;  // shading normal bent it back out
-            }
-            if (!through) {
-                next = (d + n * (2 * cos_i)).normalized();
-                if (next.dot(ng) <= 0) next = (d + ng * (-2 * d.dot(ng))).normalized();
-                ray = Ray{leave(x, ng), next, 0, kFar, primary.time};
-            } else {
-                media = c.after;
-                ray = Ray{leave(x, -ng), next, 0, kFar, primary.time};
-            }
-            continue;
-        }
 
-        // Diffuse or coated surface (the ground is diffuse).
-        const Vec3f albedo = mat ? to_f(mat->color) : ground_albedo(x.p);
-        feature(albedo, ns);
-        if (diffuse_events >= settings_.max_diffuse_bounces) break;
-        ++diffuse_events;
-        const bool coated = mat && mat->type == MaterialType::glossy;
-        const float cos_o = std::max(0.0f, -d.dot(ns));
-        const float coat = coated ? schlick(float(mat->specular) / 10, cos_o) : 0.0f;
-        const Vec3f origin = leave(x, ng);
-        // The diffuse lobe takes its light by sampling the lights (next-event estimation).
-        L += beta.cwiseProduct(albedo).cwiseProduct(
-                 direct_light(origin, ns, primary.time, media, rng, stats)) *
-             ((1 - coat) / kPi);
-        Vec3f next;
-        if (coated && rng.uniform() < coat) {
-            // The coat: a Phong lobe about the mirror direction, found by path sampling alone
-            // (so lights it reflects count on hit).
-            const float r = std::max(float(mat->roughness), 0.01f);
-            const float exponent = 2 / (r * r) - 2;
-            const Vec3f mirror = d + ns * (2 * cos_o);
-            const float c = std::pow(rng.uniform(), 1 / (exponent + 1));
-            Vec3f t, b;
-            basis(mirror.normalized(), t, b);
-            const float s = std::sqrt(std::max(0.0f, 1 - c * c)), phi = 2 * kPi * rng.uniform();
-            next = (t * (s * std::cos(phi)) + b * (s * std::sin(phi)) + mirror.normalized() * c)
-                       .normalized();
-            if (next.dot(ng) <= 0) break;  // scattered into the surface: absorbed
-            count_emission = true;
-        } else {
-            next = cosine_sample(ns, rng.uniform(), rng.uniform());
-            if (next.dot(ng) <= 0) next = cosine_sample(ng, rng.uniform(), rng.uniform());
-            beta = beta.cwiseProduct(albedo);
-            count_emission = false;
-        }
-        ray = Ray{origin, next, 0, kFar, primary.time};
-        if (diffuse_events >= 3) {  // Russian roulette keeps long paths unbiased and cheap
-            const float q = std::min(0.95f, max_component(beta));
-            if (rng.uniform() >= q) break;
-            beta /= q;
+            // Diffuse or coated surface (the ground is diffuse).
+            const Vec3f albedo = mat ? to_f(mat->color) : ground_albedo(x.p);
+            feature(albedo, ns);
+            if (diffuse_events >= settings_.max_diffuse_bounces) break;
+            ++diffuse_events;
+            const bool coated = mat && mat->type == MaterialType::glossy;
+            const float cos_o = std::max(0.0f, -d.dot(ns));
+            const float coat = coated ? schlick(float(mat->specular) / 10, cos_o) : 0.0f;
+            const Vec3f origin = leave(x, ng);
+            // The coat: a Phong lobe about the mirror direction, chosen with probability `coat`.
+            CoatLobe lobe;
+            if (coated) {
+                const float r = std::max(float(mat->roughness), 0.01f);
+                lobe = CoatLobe{coat, 2 / (r * r) - 2, (d + ns * (2 * cos_o)).normalized(), ng};
+            }
+            // Both lobes take their light by sampling the lights (next-event estimation); the
+            // coat's is weighted against its own sampling below.
+            Vec3f glossy;
+            const Vec3f diffuse =
+                direct_light(origin, ns, lobe, primary.time, media, rng, stats, glossy);
+            L += beta.cwiseProduct(albedo.cwiseProduct(diffuse) * ((1 - coat) / kPi) + glossy);
+            Vec3f next;
+            coat_pdf = 0;
+            if (coated && rng.uniform() < coat) {
+                const float c = std::pow(rng.uniform(), 1 / (lobe.exponent + 1));
+                Vec3f t, b;
+                basis(lobe.mirror, t, b);
+                const float s = std::sqrt(std::max(0.0f, 1 - c * c)), phi = 2 * kPi * rng.uniform();
+                next = (t * (s * std::cos(phi)) + b * (s * std::sin(phi)) + lobe.mirror * c)
+                           .normalized();
+                if (next.dot(ng) <= 0) break;  // scattered into the surface: absorbed
+                count_emission = true;
+                coat_pdf = lobe.value(next);
+            } else {
+                next = cosine_sample(ns, rng.uniform(), rng.uniform());
+                if (next.dot(ng) <= 0) next = cosine_sample(ng, rng.uniform(), rng.uniform());
+                beta = beta.cwiseProduct(albedo);
+                count_emission = false;
+            }
+            ray = Ray{origin, next, 0, kFar, primary.time};
+            if (diffuse_events >= 3) {  // Russian roulette keeps long paths unbiased and cheap
+                const float q = std::min(0.95f, max_component(beta));
+                if (rng.uniform() >= q) break;
+                beta /= q;
+            }
         }
     }
     return L;

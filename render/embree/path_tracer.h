@@ -115,8 +115,19 @@ class PathTracer {
     static Vec3f leave(const Intersection& x, const Vec3f& n);
     Vec3f sky(const Vec3f& direction) const;
     Vec3f ground_albedo(const Vec3f& p) const;
-    Vec3f direct_light(const Vec3f& p, const Vec3f& n, float time, const MediumStack& media,
-                       Rng& rng, TraceStats& stats) const;
+    /// A coated surface's glossy lobe: chosen with probability `weight`, then a Phong lobe
+    /// of `exponent` about `mirror`; a direction below the surface is absorbed.
+    struct CoatLobe {
+        float weight = 0, exponent = 0;
+        Vec3f mirror{0, 0, 1}, geometric_normal{0, 0, 1};
+        /// The lobe's density of w times `weight`: also its reflectance times cos, as the
+        /// sampled lobe carries the path's weight unchanged.
+        float value(const Vec3f& w) const;
+    };
+    /// The lights seen from p: returns sum_l E_l cos (for the diffuse lobe: times albedo / pi)
+    /// and sets `glossy` to the coat's reflected radiance from them.
+    Vec3f direct_light(const Vec3f& p, const Vec3f& n, const CoatLobe& coat, float time,
+                       const MediumStack& media, Rng& rng, TraceStats& stats, Vec3f& glossy) const;
     Vec3f transmittance(Vec3f origin, const Vec3f& target, float time, bool to_infinity,
                         MediumStack media, TraceStats& stats) const;
     int top_medium(const MediumStack& media) const;
