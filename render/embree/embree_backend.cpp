@@ -61,116 +61,141 @@ std::uint8_t ToneCurve::operator()(float linear) const {
 
 namespace {
 
-/// Renders one tile into the linear film: eight pixels of a row at a time, a coherent packet
-/// for the clay view; the path tracer follows each path on its own. Every pixel has its own
-/// random stream, so the image does not depend on how tiles are scheduled.
-void render_tile(const embree::PathTracer& tracer, const RenderSettings& settings,
-                 std::uint64_t seed, const tbb::blocked_range2d<int>& tile, LinearImage& film,
-                 FeatureLayers* layers, embree::TraceStats& stats) {
-    const int n = settings.samples;
-    const int sx = int(std::ceil(std::sqrt(double(n))));
-    const int sy = (n + sx - 1) / sx;
-    // The sample whose stratum holds the pixel's centre gives its depth and object.
-    const int centre = std::min(n - 1, (sy / 2) * sx + sx / 2);
-    const bool path = settings.path_trace;
-    const bool features = layers && path;
-    for (int y = tile.rows().begin(); y != tile.rows().end(); ++y)
-        for (int x0 = tile.cols().begin(); x0 < tile.cols().end(); x0 += 8) {
-            std::array<embree::Rng, 8> rng;
-            bool active[8];
-            Vec3f sum[8], albedo[8], normal[8];
-            double luminance[8], squares[8];
-            float albedo_squares[8], normal_squares[8];
-            embree::PathFeatures at_centre[8], seen[8];
+/// One pixel's camera samples: its own random stream (so the image does not depend on how
+/// tiles are scheduled), stratified positions on the film, lens points, and shutter times.
+class PixelSamples {
+  public:
+    PixelSamples() = default;
+    PixelSamples(std::uint64_t seed, const LinearImage& film, int x, int y, int samples)
+        : x_(x),
+          y_(y),
+          sx_(int(std::ceil(std::sqrt(double(samples))))),
+          sy_((samples + sx_ - 1) / sx_),
+          rng_(seed, std::size_t(y) * std::size_t(film.width) + std::size_t(x)),
+          // The shutter's times: a golden-ratio sequence from a per-pixel offset, drawn
+          // apart from the pixel's stream (a scene at rest renders as with the shutter
+          // shut) and not tied to the strata of the film (no pattern of time over the
+          // pixel).
+          time_offset_(
+              float(mix(seed ^ (0xD1B54A32D192ED03ULL *
+                                (std::size_t(y) * std::size_t(film.width) + std::size_t(x) + 1))) >>
+                    40) *
+              0x1p-24f) {}
 
-            for (int i = 0; i < 8; ++i) {
-                active[i] = x0 + i < tile.cols().end();
-                rng[std::size_t(i)] = embree::Rng(
-                    seed, std::size_t(y) * std::size_t(film.width) + std::size_t(x0 + i));
-                sum[i] = albedo[i] = normal[i] = Vec3f::Zero();
-                luminance[i] = squares[i] = 0;
-                albedo_squares[i] = normal_squares[i] = 0;
-            }
-            // The shutter's times: a golden-ratio sequence from a per-pixel offset, drawn
-            // apart from the pixel's stream (a scene at rest renders as with the shutter
-            // shut) and not tied to the strata of the film (no pattern of time over the
-            // pixel).
-            float time_offset[8];
-            for (int i = 0; i < 8; ++i)
-                time_offset[i] = float(mix(seed ^ (0xD1B54A32D192ED03ULL *
-                                                   (std::size_t(y) * std::size_t(film.width) +
-                                                    std::size_t(x0 + i) + 1))) >>
-                                       40) *
-                                 0x1p-24f;
+    /// The camera ray of sample s: one jittered point in each cell of an sx * sy grid.
+    embree::Ray ray(const embree::PathTracer& tracer, int s) {
+        const float fx = (float(s % sx_) + rng_.uniform()) / float(sx_);
+        const float fy = (float(s / sx_) + rng_.uniform()) / float(sy_);
+        const float lu = rng_.uniform(), lv = rng_.uniform();
+        float time = time_offset_ + 0.61803398875f * float(s);
+        time -= std::floor(time);
+        return tracer.camera_ray(float(x_) + fx, float(y_) + fy, lu, lv, time);
+    }
+    /// The sample whose stratum holds the pixel's centre (it gives the depth and object).
+    int centre(int samples) const { return std::min(samples - 1, (sy_ / 2) * sx_ + sx_ / 2); }
+    embree::Rng& rng() { return rng_; }
+
+  private:
+    int x_ = 0, y_ = 0, sx_ = 1, sy_ = 1;
+    embree::Rng rng_;
+    float time_offset_ = 0;
+};
+
+/// What a pixel's samples add up to: radiance, and for the feature layers the guides and
+/// the spreads of luminance, albedo and normal.
+struct PixelSums {
+    Vec3f radiance = Vec3f::Zero(), albedo = Vec3f::Zero(), normal = Vec3f::Zero();
+    double luminance = 0, squares = 0;
+    float albedo_squares = 0, normal_squares = 0;
+    embree::PathFeatures at_centre;
+};
+
+/// The variance of a mean of n samples from their sum and sum of squares: the samples'
+/// spread over n - 1, over n.
+double variance_of_mean(double squares, double sum_squared, int n) {
+    return n > 1 ? std::max(0.0, squares / n - sum_squared / (double(n) * n)) / (n - 1) : 0.0;
+}
+
+void write_layers(const PixelSums& p, int n, std::size_t pixel, FeatureLayers& layers) {
+    const float norm = p.normal.norm();
+    for (std::size_t c = 0; c < 3; ++c) {
+        layers.albedo[pixel * 3 + c] = p.albedo[int(c)] / float(n);
+        layers.normal[pixel * 3 + c] = norm > 0 ? p.normal[int(c)] / norm : 0.0f;
+    }
+    layers.depth[pixel] = p.at_centre.depth;
+    layers.object_id[pixel] = float(p.at_centre.object);
+    layers.motion[pixel * 2] = p.at_centre.motion.x();
+    layers.motion[pixel * 2 + 1] = p.at_centre.motion.y();
+    layers.variance[pixel] = float(variance_of_mean(p.squares, p.luminance * p.luminance, n));
+    layers.albedo_variance[pixel] =
+        float(variance_of_mean(p.albedo_squares, p.albedo.squaredNorm(), n));
+    layers.normal_variance[pixel] =
+        float(variance_of_mean(p.normal_squares, p.normal.squaredNorm(), n));
+}
+
+/// Path traces one tile into the linear film, pixel by pixel.
+void render_path_tile(const embree::PathTracer& tracer, const RenderSettings& settings,
+                      std::uint64_t seed, const tbb::blocked_range2d<int>& tile, LinearImage& film,
+                      FeatureLayers* layers, embree::TraceStats& stats) {
+    const int n = settings.samples;
+    for (int y = tile.rows().begin(); y != tile.rows().end(); ++y)
+        for (int x = tile.cols().begin(); x != tile.cols().end(); ++x) {
+            PixelSamples samples(seed, film, x, y, n);
+            const int centre = samples.centre(n);
+            PixelSums sums;
             for (int s = 0; s < n; ++s) {
-                embree::Ray rays[8];
-                for (int i = 0; i < 8; ++i) {
-                    if (!active[i]) continue;
-                    // Stratified: one jittered sample in each cell of an sx * sy grid.
-                    embree::Rng& r = rng[std::size_t(i)];
-                    const float fx = (float(s % sx) + r.uniform()) / float(sx);
-                    const float fy = (float(s / sx) + r.uniform()) / float(sy);
-                    const float lu = r.uniform(), lv = r.uniform();
-                    float time = time_offset[i] + 0.61803398875f * float(s);
-                    time -= std::floor(time);
-                    rays[i] = tracer.camera_ray(float(x0 + i) + fx, float(y) + fy, lu, lv, time);
-                }
-                Vec3f L[8];
-                if (path) {
-                    for (int i = 0; i < 8; ++i) {
-                        if (!active[i]) continue;
-                        seen[i] = {};
-                        L[i] = tracer.radiance(rays[i], rng[std::size_t(i)], stats,
-                                               features ? &seen[i] : nullptr);
-                    }
-                } else {
-                    tracer.preview8(rays, active, L, stats);
-                }
-                for (int i = 0; i < 8; ++i) {
-                    if (!active[i]) continue;
-                    if (L[i].allFinite())
-                        sum[i] += L[i];
-                    else
-                        ++stats.bad_samples, L[i] = Vec3f::Zero();
-                    if (!features) continue;
-                    const double l = 0.2126 * L[i].x() + 0.7152 * L[i].y() + 0.0722 * L[i].z();
-                    luminance[i] += l, squares[i] += l * l;
-                    albedo[i] += seen[i].albedo, normal[i] += seen[i].normal;
-                    albedo_squares[i] += seen[i].albedo.squaredNorm();
-                    normal_squares[i] += seen[i].normal.squaredNorm();
-                    if (s == centre) at_centre[i] = seen[i];
-                }
+                embree::PathFeatures seen;
+                Vec3f L = tracer.radiance(samples.ray(tracer, s), samples.rng(), stats,
+                                          layers ? &seen : nullptr);
+                if (!L.allFinite()) ++stats.bad_samples, L = Vec3f::Zero();
+                sums.radiance += L;
+                if (!layers) continue;
+                const double l = 0.2126 * L.x() + 0.7152 * L.y() + 0.0722 * L.z();
+                sums.luminance += l, sums.squares += l * l;
+                sums.albedo += seen.albedo, sums.normal += seen.normal;
+                sums.albedo_squares += seen.albedo.squaredNorm();
+                sums.normal_squares += seen.normal.squaredNorm();
+                if (s == centre) sums.at_centre = seen;
             }
-            for (int i = 0; i < 8; ++i) {
+            const std::size_t pixel = std::size_t(y) * std::size_t(film.width) + std::size_t(x);
+            for (std::size_t c = 0; c < 3; ++c)
+                film.rgb[pixel * 3 + c] = sums.radiance[int(c)] / float(n);
+            if (layers) write_layers(sums, n, pixel, *layers);
+        }
+}
+
+/// The clay view of one tile: 4 x 4 blocks of pixels, each sample of a block's pixels traced
+/// as one coherent packet of 16 camera rays.
+void render_clay_tile(const embree::PathTracer& tracer, const RenderSettings& settings,
+                      std::uint64_t seed, const tbb::blocked_range2d<int>& tile, LinearImage& film,
+                      embree::TraceStats& stats) {
+    const int n = settings.samples;
+    for (int y0 = tile.rows().begin(); y0 < tile.rows().end(); y0 += 4)
+        for (int x0 = tile.cols().begin(); x0 < tile.cols().end(); x0 += 4) {
+            PixelSamples pixels[16];
+            bool active[16];
+            for (int i = 0; i < 16; ++i) {
+                const int x = x0 + i % 4, y = y0 + i / 4;
+                active[i] = x < tile.cols().end() && y < tile.rows().end();
+                if (active[i]) pixels[i] = PixelSamples(seed, film, x, y, n);
+            }
+            Vec3f sum[16];
+            for (Vec3f& v : sum) v = Vec3f::Zero();
+            for (int s = 0; s < n; ++s) {
+                embree::Ray rays[16];
+                for (int i = 0; i < 16; ++i)
+                    if (active[i]) rays[i] = pixels[i].ray(tracer, s);
+                Vec3f L[16];
+                tracer.preview16(rays, active, L, stats);
+                for (int i = 0; i < 16; ++i)
+                    if (active[i]) sum[i] += L[i];
+            }
+            for (int i = 0; i < 16; ++i) {
                 if (!active[i]) continue;
                 const std::size_t pixel =
-                    std::size_t(y) * std::size_t(film.width) + std::size_t(x0 + i);
-                for (int c = 0; c < 3; ++c)
-                    film.rgb[pixel * 3 + std::size_t(c)] = sum[i][c] / float(n);
-                if (!features) continue;
-                const float norm = normal[i].norm();
-
-                for (int c = 0; c < 3; ++c) {
-                    layers->albedo[pixel * 3 + std::size_t(c)] = albedo[i][c] / float(n);
-                    layers->normal[pixel * 3 + std::size_t(c)] =
-                        norm > 0 ? normal[i][c] / norm : 0.0f;
-                }
-                layers->depth[pixel] = at_centre[i].depth;
-                layers->object_id[pixel] = float(at_centre[i].object);
-                layers->motion[pixel * 2] = at_centre[i].motion.x();
-                layers->motion[pixel * 2 + 1] = at_centre[i].motion.y();
-                // The variance of the pixel's mean: the samples' spread over n - 1, over n.
-                const double mean = luminance[i] / n;
-                layers->variance[pixel] =
-                    n > 1 ? float(std::max(0.0, squares[i] / n - mean * mean) / (n - 1)) : 0.0f;
-                // The guides' own: E|f|^2 - |E f|^2 over n - 1, over n.
-                auto spread = [n](float squares, const Vec3f& sum) {
-                    const float mean_squared = sum.squaredNorm() / float(n * n);
-                    return n > 1 ? std::max(0.0f, squares / float(n) - mean_squared) / float(n - 1)
-                                 : 0.0f;
-                };
-                layers->albedo_variance[pixel] = spread(albedo_squares[i], albedo[i]);
-                layers->normal_variance[pixel] = spread(normal_squares[i], normal[i]);
+                    std::size_t(y0 + i / 4) * std::size_t(film.width) + std::size_t(x0 + i % 4);
+                for (std::size_t c = 0; c < 3; ++c)
+                    film.rgb[pixel * 3 + c] = sum[i][int(c)] / float(n);
             }
         }
 }
@@ -216,8 +241,11 @@ Image EmbreeBackend::render(const RenderScene& scene, const RenderSettings& sett
                           _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
                           _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
                           embree::TraceStats stats;
-                          render_tile(tracer, settings, seed, tile, linear_,
-                                      features ? &features_ : nullptr, stats);
+                          if (settings.path_trace)
+                              render_path_tile(tracer, settings, seed, tile, linear_,
+                                               features ? &features_ : nullptr, stats);
+                          else
+                              render_clay_tile(tracer, settings, seed, tile, linear_, stats);
                           if (!denoised) tone_map_tile(curve, tile, linear_, image);
                           rays += stats.rays;
                           bad += stats.bad_samples;

@@ -247,10 +247,10 @@ bool Scene::occluded(const Ray& ray) const {
     return rh.ray.tfar < 0;  // Embree marks an occluded ray with tfar = -inf
 }
 
-void Scene::intersect8(const Ray* rays, const bool* active, Hit* hits) const {
-    alignas(32) int valid[8];
-    alignas(32) RTCRayHit8 rh;
-    for (int i = 0; i < 8; ++i) {
+void Scene::intersect16(const Ray* rays, const bool* active, Hit* hits) const {
+    alignas(64) int valid[16];
+    alignas(64) RTCRayHit16 rh;
+    for (int i = 0; i < 16; ++i) {
         valid[i] = active[i] ? -1 : 0;
         const Ray& r = rays[i];
         rh.ray.org_x[i] = r.origin.x();
@@ -271,8 +271,8 @@ void Scene::intersect8(const Ray* rays, const bool* active, Hit* hits) const {
     RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-    rtcIntersect8(valid, h_->scene, &ctx, &rh);
-    for (int i = 0; i < 8; ++i) {
+    rtcIntersect16(valid, h_->scene, &ctx, &rh);
+    for (int i = 0; i < 16; ++i) {
         Hit& hit = hits[i];
         hit = Hit{};
         if (!active[i] || rh.hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;

@@ -67,8 +67,9 @@ class Scene {
 
     Hit intersect(const Ray& ray) const;
     bool occluded(const Ray& ray) const;
-    /// Traces 8 coherent rays (camera rays) as one packet; `active[i]` false skips lane i.
-    void intersect8(const Ray* rays, const bool* active, Hit* hits) const;
+    /// Traces 16 coherent rays (camera rays through a 4 x 4 block of pixels) as one packet;
+    /// `active[i]` false skips lane i.
+    void intersect16(const Ray* rays, const bool* active, Hit* hits) const;
 
   private:
     unsigned attach(::RTCGeometryTy* geometry, const char* what);

@@ -647,11 +647,11 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
     return L;
 }
 
-void PathTracer::preview8(const Ray* rays, const bool* active, Vec3f* out,
-                          TraceStats& stats) const {
-    Hit hits[8];
-    bvh_.intersect8(rays, active, hits);
-    for (int i = 0; i < 8; ++i) {
+void PathTracer::preview16(const Ray* rays, const bool* active, Vec3f* out,
+                           TraceStats& stats) const {
+    Hit hits[16];
+    bvh_.intersect16(rays, active, hits);
+    for (int i = 0; i < 16; ++i) {
         if (!active[i]) continue;
         ++stats.rays;
         const Ray& r = rays[i];

@@ -77,9 +77,9 @@ class PathTracer {
     /// pinhole sees it.
     Vec2f project(const Vec3f& point) const;
 
-    /// The preview view: 8 coherent camera rays traced as one packet and clay-shaded (albedo
+    /// The clay view: 16 coherent camera rays traced as one packet and clay-shaded (albedo
     /// by the facing ratio), no light or secondary rays. Lanes with active[i] false are left.
-    void preview8(const Ray* rays, const bool* active, Vec3f* out, TraceStats& stats) const;
+    void preview16(const Ray* rays, const bool* active, Vec3f* out, TraceStats& stats) const;
 
     /// First hit of a ray against meshes and ground, as the integrator sees it (for tests).
     struct SurfacePoint {
