@@ -13,6 +13,7 @@
 #include "core/image.h"
 #include "core/implicit_field.h"
 #include "core/mesh.h"
+#include "render/denoise.h"
 #include "render/embree/implicit_geometry.h"
 #include "render/embree/path_tracer.h"
 #include "render/render.h"
@@ -183,6 +184,93 @@ TEST(EmbreeLights, SmallAreaLightMatchesAPointLightOfEqualIntensity) {
     EXPECT_NEAR(L, 0.6 * 8 / (2 * 2) / kPi, 2e-3);
 }
 
+/// A coated plane facing the camera (F0 = 0.5 at normal incidence, roughness 0.25: a Phong
+/// lobe of exponent e = 30) with a black sky: the radiance a light gives it is the
+/// diffuse base's albedo (1 - F) E cos / pi plus the coat's F (e + 1) / (2 pi) cos^e alpha E.
+struct CoatedPlane {
+    static constexpr double F = 0.5, e = 30, albedo = 0.6;
+    TriangleMesh plane = box_mesh(Vec3f(-2, -2, -1), Vec3f(2, 2, 0));
+    RenderScene scene;
+    explicit CoatedPlane(const Light& light) {
+        Material m;
+        m.type = MaterialType::glossy;
+        m.color = Vec3::Constant(albedo);
+        m.specular = 10 * F;
+        m.roughness = std::sqrt(2 / (e + 2));
+        scene = one_object(plane, m, 0);
+        scene.camera.fov_deg = 1;  // the middle pixels look straight down the normal
+        scene.lights.push_back(light);
+    }
+    /// The radiance towards the camera from light arriving along w (unit, towards the light)
+    /// with irradiance E on a surface facing it.
+    static double reflected(const Vec3& w, double E) {
+        const double cos_alpha = std::max(0.0, w.z());  // the mirror of the view is +z
+        return E *
+               (albedo * (1 - F) * w.z() / kPi + F * (e + 1) / (2 * kPi) * std::pow(cos_alpha, e));
+    }
+    /// The mean of the 3 x 3 middle pixels of a 9 x 9 film (channel 0).
+    double middle(int samples) const {
+        EmbreeBackend backend;
+        backend.render(scene, small(9, 9, samples));
+        double sum = 0;
+        for (int y = 3; y < 6; ++y)
+            for (int x = 3; x < 6; ++x) sum += backend.linear()->rgb[std::size_t(y * 9 + x) * 3];
+        return sum / 9;
+    }
+};
+
+TEST(EmbreeLights, TheSunsHighlightInACoatIsItsLobe) {
+    // The sun 5 degrees off the mirror direction: no sampled reflection can meet it, so its
+    // highlight comes from the light samples alone.
+    REQUIRE_EMBREE();
+    Light sun;
+    sun.type = LightType::directional;
+    const double a = 5 * kPi / 180;
+    sun.direction = Vec3(-std::sin(a), 0, -std::cos(a));
+    sun.intensity = 2;
+    sun.angle_deg = 0;
+    const CoatedPlane s(sun);
+    const double expected = CoatedPlane::reflected(-sun.direction, 2);
+    EXPECT_NEAR(s.middle(4), expected, 0.003 * expected);
+}
+
+TEST(EmbreeLights, AnAreaLightInACoatIsCountedOnceByBothStrategies) {
+    // A 0.4 m square light 2 m above the plane, a little off the mirror direction: the coat
+    // finds it by its sampled reflections and by the light samples, and the power heuristic
+    // must weigh the two to one. The expected radiance is the light's integral by quadrature.
+    REQUIRE_EMBREE();
+    Light area;
+    area.type = LightType::area;
+    area.position = Vec3(0.25, 0, 2);
+    area.direction = Vec3(-0.1, 0, -1).normalized();
+    area.width = area.height = 0.4;
+    area.intensity = 10;  // W: radiance P / (pi A)
+    const CoatedPlane s(area);
+    // The light's axes, as the path tracer builds them (Duff et al. 2017's basis).
+    const Vec3 n = area.direction;
+    const double sign = std::copysign(1.0, n.z()), inv = -1 / (sign + n.z()),
+                 c = n.x() * n.y() * inv;
+    const Vec3 a(1 + sign * n.x() * n.x() * inv, sign * c, -sign * n.x()),
+        b(c, sign + n.y() * n.y() * inv, -n.y());
+    const int k = 400;
+    const double radiance = area.intensity / (kPi * area.width * area.height);
+    double expected = 0;
+    for (int i = 0; i < k; ++i)
+        for (int j = 0; j < k; ++j) {
+            const Vec3 q = area.position + a * ((i + 0.5) / k - 0.5) * area.width +
+                           b * ((j + 0.5) / k - 0.5) * area.height;
+            const double d2 = q.squaredNorm();
+            const Vec3 w = q / std::sqrt(d2);
+            const double cos_l = -w.dot(area.direction);
+            const double dA = area.width * area.height / (double(k) * k);
+            expected += CoatedPlane::reflected(w, radiance * cos_l * dA / d2);
+        }
+    const double L = s.middle(1024);
+    std::printf("[ info ] coated plane under an area light: %.5f rendered, %.5f by quadrature\n", L,
+                expected);
+    EXPECT_NEAR(L, expected, 0.01 * expected);
+}
+
 TEST(EmbreeLights, AnOpaqueBlockerCastsAShadowAndGlassOnlyDimsIt) {
     REQUIRE_EMBREE();
     TriangleMesh scene_mesh = box_mesh(Vec3f(-2, -2, -1), Vec3f(2, 2, 0));
@@ -250,6 +338,41 @@ TEST(EmbreeDielectric, GlassSlabShiftsARayByTheAnalyticOffset) {
         EXPECT_NEAR(shift, expected, 1e-5) << theta_deg;
         EXPECT_NEAR(e.y(), -d, 1e-6);
     }
+}
+
+TEST(EmbreeDielectric, FresnelSplitsKeepTheMeanAndCutTheNoise) {
+    // A glass ball in front of a lit diffuse wall under a bright sky, seen whole: following
+    // both the reflection and the refraction at the first surface (fresnel_splits 1) in
+    // place of one by the Fresnel odds changes the expected image nowhere and lowers the
+    // noise of 16 samples against 512.
+    REQUIRE_EMBREE();
+    const TriangleMesh ball = icosphere_mesh(Vec3f(0, 0, 0), 0.7f, 4);
+    const TriangleMesh wall = box_mesh(Vec3f(-3, -3, -2), Vec3f(3, 3, -1.8f));
+    RenderScene s = one_object(ball, clear_dielectric(1.5), 1.0);
+    s.objects.push_back({"wall", &wall, diffuse(Vec3(0.2, 0.3, 0.6)), true});
+    Light sun;
+    sun.type = LightType::directional;
+    sun.direction = Vec3(0.3, -0.4, -1).normalized();
+    sun.intensity = 2;
+    s.lights.push_back(sun);
+    auto film = [&](int splits, int samples) {
+        RenderSettings st = small(48, 36, samples);
+        st.fresnel_splits = splits;
+        st.seed = std::uint64_t(samples + splits);
+        EmbreeBackend backend;
+        backend.render(s, st);
+        return *backend.linear();
+    };
+    const LinearImage reference = film(0, 512), split_reference = film(1, 512);
+    double mean = 0, split_mean = 0;
+    for (std::size_t i = 0; i < reference.rgb.size(); ++i)
+        mean += reference.rgb[i], split_mean += split_reference.rgb[i];
+    EXPECT_NEAR(split_mean / mean, 1, 0.003);
+    const double chosen = relative_mse(film(0, 16), reference),
+                 split = relative_mse(film(1, 16), reference);
+    std::printf("[ info ] glass ball, 16 samples: relMSE %.5f choosing, %.5f split\n", chosen,
+                split);
+    EXPECT_LT(split, 0.8 * chosen);
 }
 
 TEST(EmbreeDielectric, NestedDielectricsLetTheHigherPriorityOwnTheOverlap) {

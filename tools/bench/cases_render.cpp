@@ -155,8 +155,9 @@ TriangleMesh mesh_field(const Aabb& box, Real voxel, const std::function<Real(co
 TankFrame tank_frame() {
     TankFrame f;
     const BoxContainerObstacle tank("tank", Vec3(0, 0, 0), Vec3(1, 0.8, 1), 0.02, true);
-    f.tank = mesh_field(Aabb{Vec3::Constant(-0.05), Vec3(1.05, 0.85, 1.05)}, 1.0 / 96,
-                        [&](const Vec3& p) { return tank.display_distance(p); });
+    // (as the render stage draws a tank: its exact walls, pipelines/shot.cpp)
+    f.tank = tank_mesh(tank.inner_min().cast<float>(), tank.inner_max().cast<float>(),
+                       float(tank.wall()), tank.open_top());
     f.water =
         mesh_field(Aabb{Vec3::Constant(-0.02), Vec3(1.02, 0.6, 1.02)}, 0.01, [](const Vec3& p) {
             const Vec3 q = (p - Vec3(0.5, 0.25, 0.5)).cwiseAbs() - Vec3(0.505, 0.25, 0.505);
