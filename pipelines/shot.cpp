@@ -919,9 +919,12 @@ void Shot::render(const StageOptions& o) {
                     const ParticleSet fluid = fluid_particles(all, p);
                     render::SphereSet set{names[p], {}, {}, rp.material_for(names[p], false)};
                     const auto& radius = fluid.scalar("radius");
+                    const std::vector<Vec3>* velocity =
+                        fluid.has_vector("v") ? &fluid.vector("v") : nullptr;
                     for (std::size_t i = 0; i < fluid.size(); ++i) {
                         set.centers.push_back(fluid.position[i].cast<float>());
                         set.radii.push_back(float(radius[i]));
+                        if (velocity) set.velocities.push_back((*velocity)[i].cast<float>());
                     }
                     rs.spheres.push_back(std::move(set));
                 }

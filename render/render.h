@@ -125,6 +125,8 @@ struct SphereSet {
     std::vector<Vec3f> centers;
     std::vector<float> radii;  ///< one per center
     Material material;
+    /// One per center [m/s] for motion blur, or empty (at rest)
+    std::vector<Vec3f> velocities;
 };
 
 /// A liquid given as an implicit field (Kim 2000's layer over its particles), ray traced by

@@ -192,16 +192,23 @@ unsigned Scene::add(const TriangleMesh& mesh, float shutter) {
     return attach(g, "adding a triangle mesh");
 }
 
-unsigned Scene::add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii) {
+unsigned Scene::add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii,
+                            const std::vector<Vec3f>& velocities, float shutter) {
     RTCGeometry g = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_SPHERE_POINT);
-    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
-        g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT4, 4 * sizeof(float), centers.size()));
-    check("rtcSetNewGeometryBuffer");
-    for (std::size_t i = 0; i < centers.size(); ++i) {
-        v[4 * i + 0] = centers[i].x();
-        v[4 * i + 1] = centers[i].y();
-        v[4 * i + 2] = centers[i].z();
-        v[4 * i + 3] = radii[i];
+    const bool moves = shutter > 0 && velocities.size() == centers.size() && !centers.empty();
+    if (moves) rtcSetGeometryTimeStepCount(g, 2);
+    for (unsigned step = 0; step < (moves ? 2u : 1u); ++step) {
+        auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
+            g, RTC_BUFFER_TYPE_VERTEX, step, RTC_FORMAT_FLOAT4, 4 * sizeof(float), centers.size()));
+        check("rtcSetNewGeometryBuffer");
+        const float along = moves ? (step == 0 ? -0.5f : 0.5f) * shutter : 0.0f;
+        for (std::size_t i = 0; i < centers.size(); ++i) {
+            const Vec3f c = moves ? Vec3f(centers[i] + along * velocities[i]) : centers[i];
+            v[4 * i + 0] = c.x();
+            v[4 * i + 1] = c.y();
+            v[4 * i + 2] = c.z();
+            v[4 * i + 3] = radii[i];
+        }
     }
     return attach(g, "adding spheres");
 }

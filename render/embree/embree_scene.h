@@ -58,8 +58,10 @@ class Scene {
     /// vertex velocities and a shutter open `shutter` seconds, the mesh moves linearly over
     /// it (Embree's motion blur, two time steps: x -+ v shutter / 2 at ray times 0 and 1).
     unsigned add(const TriangleMesh& mesh, float shutter = 0);
-    /// Adds spheres (Embree's sphere points); a hit's primitive is the sphere's index.
-    unsigned add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii);
+    /// Adds spheres (Embree's sphere points); a hit's primitive is the sphere's index. With
+    /// `velocities` (one per sphere) and an open `shutter` [s] they move as add() moves a mesh.
+    unsigned add_spheres(const std::vector<Vec3f>& centers, const std::vector<float>& radii,
+                         const std::vector<Vec3f>& velocities = {}, float shutter = 0);
     /// Adds user geometry (kept by reference: it must outlive the scene).
     unsigned add_user(const UserGeometry& geometry);
     /// Builds the BVH; call once after the last add(). Throws Error on an Embree failure.

@@ -147,7 +147,7 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
     for (std::size_t i = 0; i < scene.spheres.size(); ++i) {
         const SphereSet& set = scene.spheres[i];
         if (set.centers.empty()) continue;
-        bvh_.add_spheres(set.centers, set.radii);
+        bvh_.add_spheres(set.centers, set.radii, set.velocities, float(settings.shutter_seconds));
         object_of_geometry_.push_back(unsigned(scene.objects.size() + i));
     }
     for (std::size_t i = 0; i < scene.implicits.size(); ++i) {
@@ -163,21 +163,24 @@ PathTracer::PathTracer(const RenderScene& scene, const RenderSettings& settings)
         const Material* material;
         const TriangleMesh* mesh;
         float slack;
+        const std::vector<Vec3f>* velocities;
     };
     std::vector<Source> all;
-    for (const auto& o : scene.objects) all.push_back({&o.material, o.mesh, 0});
-    for (const auto& set : scene.spheres) all.push_back({&set.material, nullptr, 0});
+    for (const auto& o : scene.objects) all.push_back({&o.material, o.mesh, 0, nullptr});
+    for (const auto& set : scene.spheres)
+        all.push_back({&set.material, nullptr, 0, &set.velocities});
     // An implicit hit is only known to the bisection tolerance: paths leave it by twice that.
     for (const auto& imp : scene.implicits)
-        all.push_back({&imp.material, nullptr, imp.field ? float(2 * imp.field->tolerance()) : 0});
-    for (const auto& [material, mesh, slack] : all) {
+        all.push_back(
+            {&imp.material, nullptr, imp.field ? float(2 * imp.field->tolerance()) : 0, nullptr});
+    for (const auto& [material, mesh, slack, velocities] : all) {
         Vec3f sigma = Vec3f::Zero();
         const Material& m = *material;
         if (m.type == MaterialType::dielectric)
             for (int c = 0; c < 3; ++c)
                 sigma[c] = float(-std::log(std::max(m.absorption_color[c], Real(1e-4))) /
                                  m.absorption_depth);
-        objects_.push_back({m, mesh, sigma, slack});
+        objects_.push_back({m, mesh, sigma, slack, velocities});
     }
     const Camera& cam = scene.camera;
     eye_ = to_f(cam.eye);
@@ -237,6 +240,8 @@ PathTracer::Intersection PathTracer::mesh_hit(const Ray& ray, const Hit& h) cons
         if (len > 1e-12f) x.ns = n / len;
         if (x.ns.dot(x.ng) < 0) x.ns = x.ng;  // a flipped normal: trust the geometry
     }
+    const std::vector<Vec3f>* points = objects_[std::size_t(x.index)].point_velocities;
+    if (points && !points->empty()) x.velocity = (*points)[h.primitive];
     if (mesh && !mesh->velocities.empty()) {
         const Tri& tri = mesh->triangles[h.primitive];
         x.velocity = mesh->velocities[std::size_t(tri[0])] * (1 - h.u - h.v) +

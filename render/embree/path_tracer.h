@@ -101,6 +101,7 @@ class PathTracer {
         const TriangleMesh* mesh;  ///< null for spheres and implicit surfaces
         Vec3f sigma_a;             ///< absorption coefficient [1/m] (Beer-Lambert)
         float slack;               ///< implicit surfaces: twice the bisection tolerance [m]
+        const std::vector<Vec3f>* point_velocities;  ///< spheres: one per sphere, or null
     };
     struct Intersection;
     struct Crossing {

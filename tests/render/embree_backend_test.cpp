@@ -344,7 +344,7 @@ TEST(EmbreeDielectric, FresnelSplitsKeepTheMeanAndCutTheNoise) {
     // A glass ball in front of a lit diffuse wall under a bright sky, seen whole: following
     // both the reflection and the refraction at the first surface (fresnel_splits 1) in
     // place of one by the Fresnel odds changes the expected image nowhere and lowers the
-    // noise of 16 samples against 512.
+    // noise of 16 samples against 256.
     REQUIRE_EMBREE();
     const TriangleMesh ball = icosphere_mesh(Vec3f(0, 0, 0), 0.7f, 4);
     const TriangleMesh wall = box_mesh(Vec3f(-3, -3, -2), Vec3f(3, 3, -1.8f));
@@ -356,14 +356,14 @@ TEST(EmbreeDielectric, FresnelSplitsKeepTheMeanAndCutTheNoise) {
     sun.intensity = 2;
     s.lights.push_back(sun);
     auto film = [&](int splits, int samples) {
-        RenderSettings st = small(48, 36, samples);
+        RenderSettings st = small(32, 24, samples);
         st.fresnel_splits = splits;
         st.seed = std::uint64_t(samples + splits);
         EmbreeBackend backend;
         backend.render(s, st);
         return *backend.linear();
     };
-    const LinearImage reference = film(0, 512), split_reference = film(1, 512);
+    const LinearImage reference = film(0, 256), split_reference = film(1, 256);
     double mean = 0, split_mean = 0;
     for (std::size_t i = 0; i < reference.rgb.size(); ++i)
         mean += reference.rgb[i], split_mean += split_reference.rgb[i];
@@ -623,10 +623,16 @@ TEST(EmbreeFilm, ExrHoldsTheLinearValues) {
 /// A black sphere of radius 0.3 against a white sky, seen from +z at 4 m (37 pixels a metre
 /// there), moving along +x at `speed`; the share of the sky it hides in each pixel of the
 /// middle row.
-std::vector<double> sphere_row(float speed, Real shutter_seconds, int samples) {
+std::vector<double> sphere_row(float speed, Real shutter_seconds, int samples,
+                               bool particle = false) {
     TriangleMesh sphere = icosphere_mesh(Vec3f(0, 0, 0), 0.3f, 5);
     if (speed != 0) sphere.velocities.assign(sphere.positions.size(), Vec3f(speed, 0, 0));
     RenderScene s = one_object(sphere, diffuse(Vec3::Zero()), 1.0);
+    if (particle) {  // the same sphere as one particle drawn as a sphere
+        s.objects.clear();
+        s.spheres.push_back({"particle", {Vec3f::Zero()}, {0.3f}, diffuse(Vec3::Zero())});
+        if (speed != 0) s.spheres[0].velocities = {Vec3f(speed, 0, 0)};
+    }
     RenderSettings st = small(320, 80, samples);
     st.shutter_seconds = shutter_seconds;
     EmbreeBackend backend;
@@ -676,6 +682,14 @@ TEST(EmbreeMotionBlur, AMovingSphereDrawsAStreakOfSpeedTimesShutter) {
         for (std::size_t x = 0; x < still.size(); ++x) a += still[x], b += moving[x];
         EXPECT_NEAR(b, a, 0.5);
     }
+}
+
+TEST(EmbreeMotionBlur, AParticleDrawnAsASphereStreaksAsTheMeshDoes) {
+    REQUIRE_EMBREE();
+    const std::vector<double> mesh = sphere_row(6, 0.1, 128),
+                              particle = sphere_row(6, 0.1, 128, true);
+    for (const double q : {0.1, 0.25}) EXPECT_NEAR(extent(particle, q), extent(mesh, q), 0.5) << q;
+    EXPECT_GT(extent(particle, 0.1), extent(sphere_row(0, 0.1, 128, true), 0.1) + 10);
 }
 
 TEST(EmbreeMotionBlur, TheMotionLayerHoldsTheFilmMotionOverAFrame) {

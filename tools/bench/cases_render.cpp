@@ -241,9 +241,9 @@ struct TankShot {
     }
 };
 
-/// A viscous_drip frame without its simulation: honey spread on the shelf, a thread over
-/// the edge and a pile on the floor, on viscous_drip's lattice; the preset's camera and
-/// lights, at 1920x1080.
+/// A viscous_drip_final frame without its simulation: honey spread on the shelf, a thread
+/// over the edge and a pile on the floor, on viscous_drip's lattice; the preset's camera,
+/// lights and film (1920x1080).
 struct DripShot {
     static constexpr Real d0 = 0.01;
     std::vector<Vec3> honey = make_honey();
@@ -251,7 +251,7 @@ struct DripShot {
     ObstacleSet obstacles = read_preset_obstacles(preset);
     ImplicitLiquid field{honey, d0 / 2, ImplicitParams{}, &obstacles};
     TriangleMesh shelf = box_mesh(Vec3f(0.05f, 0.3f, 0.1f), Vec3f(0.35f, 0.34f, 0.5f));
-    render::RenderParams p = preset_render("viscous_drip");
+    render::RenderParams p = preset_render("viscous_drip_final");
     render::RenderScene scene = p.scene();
     DripShot(const DripShot&) = delete;  // (the scene points into the honey and shelf)
     DripShot() {
@@ -259,8 +259,6 @@ struct DripShot {
         for (const Vec3& x : honey) points.push_back(x.cast<float>());
         scene.implicits.push_back({"honey", &field, points, p.material_for("honey", false)});
         scene.objects.push_back({"shelf", &shelf, p.material_for("shelf", true), true});
-        p.settings.width = 1920;
-        p.settings.height = 1080;
     }
     static std::vector<Vec3> make_honey() {
         std::vector<Vec3> honey;
@@ -281,9 +279,10 @@ struct DripShot {
 };
 
 Result bench_embree_frame(const Args& args) {
+    // (--size: samples; by default the preset's own, denoised as the preset is)
     const TankShot shot;
     render::RenderSettings settings = shot.p.settings;
-    settings.samples = args.size > 0 ? int(args.size) : 16;
+    if (args.size > 0) settings.samples = int(args.size);
     render::EmbreeBackend backend;
     backend.render(shot.scene, settings);
     const auto& st = backend.stats();
@@ -339,9 +338,10 @@ Result bench_denoise(const Args& args) {
     auto judge = [&](const render::RenderScene& scene, render::RenderSettings settings,
                      const std::string& name) {
         settings.width /= divisor, settings.height /= divisor;
-        auto film = [&](int samples, bool denoised) {
+        auto film = [&](int samples, bool denoised, int fresnel_splits = -1) {
             render::RenderSettings s = settings;
             s.samples = samples, s.denoise = denoised, s.seed = std::uint64_t(samples) + 7;
+            if (fresnel_splits >= 0) s.fresnel_splits = fresnel_splits;
             render::EmbreeBackend backend;
             backend.render(scene, s);
             return *backend.linear();
@@ -356,6 +356,12 @@ Result bench_denoise(const Args& args) {
         r.extra["edge_error_16spp_denoised_" + name] =
             render::relative_mse(denoised, reference, &edges);
         r.extra["edge_error_64spp_" + name] = render::relative_mse(better, reference, &edges);
+        // The preset's own samples denoised, against 16 samples that choose one way at each
+        // glass surface (the renderer before fresnel_splits).
+        r.extra["error_preset_denoised_" + name] =
+            render::relative_mse(film(settings.samples, true), reference);
+        r.extra["error_16spp_unsplit_" + name] =
+            render::relative_mse(film(16, false, 0), reference);
     };
     const TankShot tank;
     judge(tank.scene, tank.p.settings, "tank");

@@ -95,11 +95,13 @@ int main(int argc, char** argv) {
         "1 s; --size = particles, --fluids 2 splits the block), embree_primary (clay camera rays "
         "at 1920x1080 on 1M "
         "triangles filling the frame), embree_frame (a ball_in_tank_final frame at 1920x1080, "
-        "16 samples; --size = samples), bvh_build (1M triangles), viscous_step (a honey blob "
+        "the preset's 8 samples denoised; --size = samples), bvh_build (1M triangles), "
+        "viscous_step (a honey blob "
         "dropped on a floor, 0.25 s; --size = particles), implicit_frame (a viscous_drip "
         "frame's implicit surface at 1920x1080, 16 samples), denoise (both frames at a quarter "
-        "size each way, 16 samples denoised and 64 as they are against 1024: relMSE, and the "
-        "filter's time at 1920x1080; --size = the divisor)\n"
+        "size each way, 16 samples denoised and 64 as they are against 1024: relMSE; the "
+        "preset's samples denoised and 16 unsplit; the filter's time at 1920x1080; --size = "
+        "the divisor)\n"
         "Examples:\n  tide-bench\n  tide-bench neighbors --size 100000 -j 1\n");
     CLI11_PARSE(app, argc, argv);
     if (selected.empty()) selected = names;
