@@ -917,7 +917,7 @@ void Shot::render(const StageOptions& o) {
                 const ParticleSet all = read_particles_ply(particle_file);
                 for (std::size_t p = 0; p < names.size(); ++p) {
                     const ParticleSet fluid = fluid_particles(all, p);
-                    render::SphereSet set{names[p], {}, {}, rp.material_for(names[p], false)};
+                    render::SphereSet set{names[p], {}, {}, rp.material_for(names[p], false), {}};
                     const auto& radius = fluid.scalar("radius");
                     const std::vector<Vec3>* velocity =
                         fluid.has_vector("v") ? &fluid.vector("v") : nullptr;

@@ -204,7 +204,7 @@ struct CoatedPlane {
     /// The radiance towards the camera from light arriving along w (unit, towards the light)
     /// with irradiance E on a surface facing it.
     static double reflected(const Vec3& w, double E) {
-        const double cos_alpha = std::max(0.0, w.z());  // the mirror of the view is +z
+        const double cos_alpha = std::max(0.0, double(w.z()));  // the view's mirror is +z
         return E *
                (albedo * (1 - F) * w.z() / kPi + F * (e + 1) / (2 * kPi) * std::pow(cos_alpha, e));
     }
@@ -452,7 +452,7 @@ TEST(EmbreeSpheres, ParticleSpheresHitAtTheirRadius) {
     RenderScene s;
     s.ground = false;
     s.spheres.push_back(
-        {"particles", {Vec3f(0, 0, 0), Vec3f(1, 0, 0)}, {0.25f, 0.1f}, diffuse(Vec3::Ones())});
+        {"particles", {Vec3f(0, 0, 0), Vec3f(1, 0, 0)}, {0.25f, 0.1f}, diffuse(Vec3::Ones()), {}});
     const embree::PathTracer tracer(s, small());
     const auto hit = tracer.first_hit({Vec3f(0, 0, 3), Vec3f(0, 0, -1)});
     ASSERT_TRUE(hit.hit);
@@ -630,7 +630,7 @@ std::vector<double> sphere_row(float speed, Real shutter_seconds, int samples,
     RenderScene s = one_object(sphere, diffuse(Vec3::Zero()), 1.0);
     if (particle) {  // the same sphere as one particle drawn as a sphere
         s.objects.clear();
-        s.spheres.push_back({"particle", {Vec3f::Zero()}, {0.3f}, diffuse(Vec3::Zero())});
+        s.spheres.push_back({"particle", {Vec3f::Zero()}, {0.3f}, diffuse(Vec3::Zero()), {}});
         if (speed != 0) s.spheres[0].velocities = {Vec3f(speed, 0, 0)};
     }
     RenderSettings st = small(320, 80, samples);
