@@ -13,6 +13,9 @@ struct TriangleMesh {
     std::vector<Vec3f> normals;  ///< empty, or one unit normal per position
     /// empty, or one velocity per position [m/s]: the path tracer's motion blur
     std::vector<Vec3f> velocities;
+    /// empty, or the positions at three or more evenly spaced times over the shutter, first
+    /// to last: a motion blur that follows a turn (otherwise positions +- velocities)
+    std::vector<std::vector<Vec3f>> shutter_positions;
     std::vector<Tri> triangles;
 
     bool empty() const { return triangles.empty(); }

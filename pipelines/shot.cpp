@@ -100,8 +100,19 @@ std::vector<TriangleMesh> mesh_obstacles(const ObstacleSet& obstacles, const Aab
     return meshes;
 }
 
-/// A moving obstacle's mesh, made as written, at its current pose.
-TriangleMesh posed_mesh(const TriangleMesh& body, const MovingObstacle& moving) {
+/// The shutter steps a body turning at omega needs: one for each 10 degrees it turns while
+/// the shutter is open (a point at r then strays at most r (1 - cos 5 deg) = 0.004 r from
+/// its arc between two steps), two at least (a straight line), nine at most.
+int shutter_steps(const Vec3& omega, Real shutter_seconds) {
+    const Real turn = omega.norm() * shutter_seconds;
+    return int(std::clamp<Real>(1 + std::ceil(turn / (10 * M_PI / 180)), 2, 9));
+}
+
+/// A moving obstacle's mesh, made as written, at its pose at time t; with the shutter open
+/// for `shutter` seconds about t and a turn that needs more than two steps, its positions at
+/// those steps too (TriangleMesh::shutter_positions).
+TriangleMesh posed_mesh(const TriangleMesh& body, const MovingObstacle& moving, Real t,
+                        Real shutter) {
     const Pose& pose = moving.pose();
     TriangleMesh m = body;
     m.velocities.clear();  // (the surface's own, v + omega x r: the renderer's motion blur)
@@ -111,6 +122,13 @@ TriangleMesh posed_mesh(const TriangleMesh& body, const MovingObstacle& moving) 
     }
     const Eigen::Matrix3f rotation = pose.rotation.cast<float>();
     for (Vec3f& n : m.normals) n = rotation * n;
+    const int steps = shutter > 0 ? shutter_steps(pose.omega, shutter) : 2;
+    for (int k = 0; steps > 2 && k < steps; ++k) {
+        const Pose at = moving.motion().at(t + shutter * (Real(k) / (steps - 1) - 0.5));
+        std::vector<Vec3f>& step = m.shutter_positions.emplace_back();
+        for (const Vec3f& p : body.positions)
+            step.push_back(at.to_world(p.cast<Real>()).cast<float>());
+    }
     return m;
 }
 
@@ -942,7 +960,8 @@ void Shot::render(const StageOptions& o) {
                 if (obstacle_meshes_[i].empty()) continue;
                 const TriangleMesh* mesh = &obstacle_meshes_[i];
                 if (const auto* moving = dynamic_cast<const MovingObstacle*>(&obstacles_[i])) {
-                    posed[i] = posed_mesh(obstacle_meshes_[i], *moving);
+                    posed[i] = posed_mesh(obstacle_meshes_[i], *moving, frame_time(f),
+                                          rp.settings.shutter_seconds);
                     mesh = &posed[i];
                 } else if (dynamic_cast<const AnimatedMeshObstacle*>(&obstacles_[i])) {
                     posed[i] = exact_obstacle_mesh(obstacles_[i]);

@@ -2,6 +2,7 @@
 
 #include <embree3/rtcore.h>
 
+#include <algorithm>
 #include <cstring>
 #include <mutex>
 #include <string>
@@ -171,14 +172,20 @@ unsigned Scene::add(const TriangleMesh& mesh, float shutter) {
     RTCGeometry g = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
     const std::size_t n = mesh.positions.size();
     const bool moves = shutter > 0 && mesh.velocities.size() == n && n > 0;
+    // More than two steps where the mesh carries them (a turning body), all of n positions.
+    const bool stepped = shutter > 0 && mesh.shutter_positions.size() > 2 &&
+                         std::all_of(mesh.shutter_positions.begin(), mesh.shutter_positions.end(),
+                                     [n](const auto& step) { return step.size() == n; });
+    const unsigned steps = stepped ? unsigned(mesh.shutter_positions.size()) : moves ? 2u : 1u;
     static_assert(sizeof(Vec3f) == 3 * sizeof(float) && sizeof(Tri) == 3 * sizeof(std::int32_t));
-    if (moves) rtcSetGeometryTimeStepCount(g, 2);
-    for (unsigned step = 0; step < (moves ? 2u : 1u); ++step) {
+    if (steps > 1) rtcSetGeometryTimeStepCount(g, steps);
+    for (unsigned step = 0; step < steps; ++step) {
         auto* v = static_cast<Vec3f*>(rtcSetNewGeometryBuffer(
             g, RTC_BUFFER_TYPE_VERTEX, step, RTC_FORMAT_FLOAT3, 3 * sizeof(float), n));
         check("rtcSetNewGeometryBuffer");
-        if (!moves) {
-            std::memcpy(v, mesh.positions.data(), n * sizeof(Vec3f));
+        if (steps == 1 || stepped) {
+            const auto& from = stepped ? mesh.shutter_positions[step] : mesh.positions;
+            std::memcpy(static_cast<void*>(v), from.data(), n * sizeof(Vec3f));
             continue;
         }
         const float along = (step == 0 ? -0.5f : 0.5f) * shutter;

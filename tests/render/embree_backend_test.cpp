@@ -692,6 +692,45 @@ TEST(EmbreeMotionBlur, AParticleDrawnAsASphereStreaksAsTheMeshDoes) {
     EXPECT_GT(extent(particle, 0.1), extent(sphere_row(0, 0.1, 128, true), 0.1) + 10);
 }
 
+TEST(EmbreeMotionBlur, ABallThatTurnsAQuarterRoundDrawsAnArcGivenTheShuttersSteps) {
+    // A small ball on a 1 m arm turns a quarter round about the view axis while the shutter
+    // is open. Given its positions at nine steps it is drawn along the arc, whose centroid
+    // lies 0.900 R out along the bisector (R sin(pi/4) / (pi/4)); as two steps it would be
+    // the chord, 0.707 R out.
+    REQUIRE_EMBREE();
+    TriangleMesh ball = icosphere_mesh(Vec3f(1, 0, 0), 0.05f, 3);
+    const std::vector<Vec3f> body = ball.positions;
+    for (int k = 0; k < 9; ++k) {
+        const float a = float(kPi / 2 * k / 8);
+        std::vector<Vec3f>& step = ball.shutter_positions.emplace_back();
+        for (const Vec3f& p : body)
+            step.emplace_back(std::cos(a) * p.x() - std::sin(a) * p.y(),
+                              std::sin(a) * p.x() + std::cos(a) * p.y(), p.z());
+    }
+    RenderScene s = one_object(ball, diffuse(Vec3::Zero()), 1.0);
+    s.camera.eye = Vec3(0.5, 0.5, 6);
+    s.camera.look_at = Vec3(0.5, 0.5, 0);
+    RenderSettings st = small(160, 160, 64);
+    st.shutter_seconds = 0.02;
+    EmbreeBackend backend;
+    backend.render(s, st);
+    const embree::PathTracer tracer(s, st);
+    const Vec2f origin = tracer.project(Vec3f(0, 0, 0)), arm = tracer.project(Vec3f(1, 0, 0));
+    const double pixels_per_m = double(arm.x() - origin.x());
+    double sx = 0, sy = 0, hidden = 0;
+    const LinearImage& img = *backend.linear();
+    for (int y = 0; y < img.height; ++y)
+        for (int x = 0; x < img.width; ++x) {
+            const double h = 1 - img.rgb[(std::size_t(y) * std::size_t(img.width) + x) * 3];
+            sx += h * (x + 0.5 - origin.x()), sy += h * (origin.y() - (y + 0.5)), hidden += h;
+        }
+    const double out = std::hypot(sx, sy) / hidden / pixels_per_m;
+    std::printf("[ info ] the turning ball's centroid: %.3f R out at %.1f degrees\n", out,
+                std::atan2(sy, sx) * 180 / kPi);
+    EXPECT_NEAR(out, 0.900, 0.02);
+    EXPECT_NEAR(std::atan2(sy, sx), kPi / 4, 0.02);
+}
+
 TEST(EmbreeMotionBlur, TheMotionLayerHoldsTheFilmMotionOverAFrame) {
     // The sphere's nearest point, 3.7 m from the eye, moving at (3, 1.5, 0) m/s for 1/24 s:
     // on the film f x / z with f = (H / 2) / tan(fov / 2), u to the right, v up.
