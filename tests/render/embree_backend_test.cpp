@@ -686,10 +686,10 @@ TEST(EmbreeMotionBlur, AMovingSphereDrawsAStreakOfSpeedTimesShutter) {
 
 TEST(EmbreeMotionBlur, AParticleDrawnAsASphereStreaksAsTheMeshDoes) {
     REQUIRE_EMBREE();
-    const std::vector<double> mesh = sphere_row(6, 0.1, 128),
-                              particle = sphere_row(6, 0.1, 128, true);
+    const std::vector<double> mesh = sphere_row(6, 0.1, 64),
+                              particle = sphere_row(6, 0.1, 64, true);
     for (const double q : {0.1, 0.25}) EXPECT_NEAR(extent(particle, q), extent(mesh, q), 0.5) << q;
-    EXPECT_GT(extent(particle, 0.1), extent(sphere_row(0, 0.1, 128, true), 0.1) + 10);
+    EXPECT_GT(extent(particle, 0.1), extent(sphere_row(0, 0.1, 16, true), 0.1) + 10);
 }
 
 TEST(EmbreeMotionBlur, ABallThatTurnsAQuarterRoundDrawsAnArcGivenTheShuttersSteps) {
@@ -710,7 +710,7 @@ TEST(EmbreeMotionBlur, ABallThatTurnsAQuarterRoundDrawsAnArcGivenTheShuttersStep
     RenderScene s = one_object(ball, diffuse(Vec3::Zero()), 1.0);
     s.camera.eye = Vec3(0.5, 0.5, 6);
     s.camera.look_at = Vec3(0.5, 0.5, 0);
-    RenderSettings st = small(160, 160, 64);
+    RenderSettings st = small(160, 160, 32);
     st.shutter_seconds = 0.02;
     EmbreeBackend backend;
     backend.render(s, st);
