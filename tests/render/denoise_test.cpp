@@ -174,8 +174,8 @@ TEST(Denoise, SixteenSamplesFilteredHalveTheErrorAndSharpenTheEdges) {
         "[ info ] relMSE: 16 spp %.5f, 64 spp %.5f, 16 spp denoised %.5f; on edges 16 spp "
         "%.5f, 64 spp %.5f, 16 spp denoised %.5f\n",
         e16, e64, e16d, edge16, edge64, edge16d);
-    // (measured: 16 spp 0.00210, denoised 0.00079, 64 spp 0.00056; on the edges 0.0114,
-    // 0.0073 and 0.0030: on a frame this small the filter's reach is a large part of the
+    // (measured: 16 spp 0.00210, denoised 0.00075, 64 spp 0.00056; on the edges 0.0114,
+    // 0.0067 and 0.0030: on a frame this small the filter's reach is a large part of the
     // picture, and it does not reach 64 samples here; docs/render.md has the full frames)
     EXPECT_LT(e16d, 0.5 * e16);
     EXPECT_LT(edge16d, 0.8 * edge16);
