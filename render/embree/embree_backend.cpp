@@ -116,6 +116,7 @@ double variance_of_mean(double squares, double sum_squared, int n) {
     return n > 1 ? std::max(0.0, squares / n - sum_squared / (double(n) * n)) / (n - 1) : 0.0;
 }
 
+/// A pixel's n samples into its feature layers: means, the centre sample's, and spreads.
 void write_layers(const PixelSums& p, int n, std::size_t pixel, FeatureLayers& layers) {
     const float norm = p.normal.norm();
     for (std::size_t c = 0; c < 3; ++c) {

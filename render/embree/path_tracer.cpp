@@ -337,13 +337,14 @@ float PathTracer::medium_ior(const MediumStack& media) const {
     return top < 0 ? 1.0f : float(objects_[std::size_t(top)].material.ior);
 }
 
-/// Light from every source reaching p, times the cosine at p (the BRDF is the caller's).
 float PathTracer::CoatLobe::value(const Vec3f& w) const {
     if (weight <= 0 || w.dot(geometric_normal) <= 0) return 0;  // (below: absorbed)
     const float c = std::max(0.0f, w.dot(mirror));
     return weight * (exponent + 1) / (2 * kPi) * std::pow(c, exponent);
 }
 
+/// Light from every source reaching p, times the cosine at p (the diffuse BRDF is the
+/// caller's); the coat's share in `glossy`.
 Vec3f PathTracer::direct_light(const Vec3f& p, const Vec3f& n, const CoatLobe& coat, float time,
                                const MediumStack& media, Rng& rng, TraceStats& stats,
                                Vec3f& glossy) const {
@@ -561,43 +562,33 @@ Vec3f PathTracer::radiance(const Ray& primary, Rng& rng, TraceStats& stats,
                 }
                 float cos_t;
                 const float F = fresnel(cos_i, n1, n2, cos_t);
+                const float eta = n1 / n2;
+                const Vec3f refracted = (d * eta + n * (eta * cos_i - cos_t)).normalized();
+                // (no refraction under total internal reflection, nor where the shading
+                // normal bends it back out)
+                const bool refracts = F < 1 && refracted.dot(ng) < 0;
+                Vec3f mirror = (d + n * (2 * cos_i)).normalized();
+                if (mirror.dot(ng) <= 0) mirror = (d + ng * (-2 * d.dot(ng))).normalized();
+                const Ray reflection{leave(x, ng), mirror, 0, kFar, primary.time};
                 // The first few glass and water surfaces of a camera path are split: the
                 // reflection goes on as a branch of weight F and the refraction with 1 - F, in
                 // place of choosing one with those odds (the noise of that choice, a bright sky
                 // against the tank's inside, is most of a glass frame's).
-                const bool split = F > 0 && F < 1 && diffuse_events == 0 &&
+                const bool split = refracts && F > 0 && diffuse_events == 0 &&
                                    specular_events <= split_events &&
                                    pending_count < int(pending.size());
                 if (split) {
-                    Vec3f mirror = (d + n * (2 * cos_i)).normalized();
-                    if (mirror.dot(ng) <= 0) mirror = (d + ng * (-2 * d.dot(ng))).normalized();
-                    const float eta = n1 / n2;
-                    const Vec3f refracted = (d * eta + n * (eta * cos_i - cos_t)).normalized();
-                    if (refracted.dot(ng) < 0) {
-                        Branch reflected = branch;
-                        reflected.beta = beta * F;
-                        reflected.ray = Ray{leave(x, ng), mirror, 0, kFar, primary.time};
-                        pending[std::size_t(pending_count++)] = reflected;
-                        beta *= 1 - F;
-                        media = c.after;
-                        ray = Ray{leave(x, -ng), refracted, 0, kFar, primary.time};
-                        continue;
-                    }
+                    Branch reflected = branch;
+                    reflected.beta = beta * F;
+                    reflected.ray = reflection;
+                    pending[std::size_t(pending_count++)] = reflected;
+                    beta *= 1 - F;
                 }
-                Vec3f next;
-                bool through = rng.uniform() >= F;
-                if (through) {
-                    const float eta = n1 / n2;
-                    next = (d * eta + n * (eta * cos_i - cos_t)).normalized();
-                    if (next.dot(ng) >= 0) through = false;  // shading normal bent it back out
-                }
-                if (!through) {
-                    next = (d + n * (2 * cos_i)).normalized();
-                    if (next.dot(ng) <= 0) next = (d + ng * (-2 * d.dot(ng))).normalized();
-                    ray = Ray{leave(x, ng), next, 0, kFar, primary.time};
-                } else {
+                if (split || (rng.uniform() >= F && refracts)) {
                     media = c.after;
-                    ray = Ray{leave(x, -ng), next, 0, kFar, primary.time};
+                    ray = Ray{leave(x, -ng), refracted, 0, kFar, primary.time};
+                } else {
+                    ray = reflection;
                 }
                 continue;
             }
